@@ -1,0 +1,36 @@
+# Compile every public header alone in its own translation unit, against only the target it
+# belongs to: a header that forgets an include, or uses OpenCV/Ceres outside its component,
+# fails to build. Headers needing OpenCV live in trocar/opencv/ or end in _opencv.hpp; headers
+# needing Ceres end in _ceres.hpp.
+file(GLOB_RECURSE _trocar_headers CONFIGURE_DEPENDS RELATIVE ${PROJECT_SOURCE_DIR}/include
+     ${PROJECT_SOURCE_DIR}/include/trocar/*.hpp)
+set(_core_srcs)
+set(_opencv_srcs)
+set(_ceres_srcs)
+foreach(_h IN LISTS _trocar_headers)
+  string(REPLACE "/" "__" _stem "${_h}")
+  string(REPLACE ".hpp" ".cpp" _stem "${_stem}")
+  set(_src ${PROJECT_BINARY_DIR}/header_check/${_stem})
+  file(CONFIGURE OUTPUT ${_src} CONTENT "#include <${_h}>\n#include <${_h}>  // include guard\n")
+  if(_h MATCHES "trocar/opencv/" OR _h MATCHES "_opencv\\.hpp$")
+    list(APPEND _opencv_srcs ${_src})
+  elseif(_h MATCHES "_ceres\\.hpp$")
+    list(APPEND _ceres_srcs ${_src})
+  else()
+    list(APPEND _core_srcs ${_src})
+  endif()
+endforeach()
+
+add_library(trocar_header_check_core OBJECT ${_core_srcs})
+target_link_libraries(trocar_header_check_core PRIVATE trocar trocar_warnings)
+if(_opencv_srcs)
+  if(NOT TARGET trocar_opencv)
+    message(FATAL_ERROR "OpenCV headers present but OpenCV was not found")
+  endif()
+  add_library(trocar_header_check_opencv OBJECT ${_opencv_srcs})
+  target_link_libraries(trocar_header_check_opencv PRIVATE trocar_opencv trocar_warnings)
+endif()
+if(_ceres_srcs)
+  add_library(trocar_header_check_ceres OBJECT ${_ceres_srcs})
+  target_link_libraries(trocar_header_check_ceres PRIVATE trocar_ceres trocar_warnings)
+endif()

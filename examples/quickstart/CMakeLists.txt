@@ -1,0 +1,1 @@
+trocar_add_example(quickstart SOURCES main.cpp LIBS trocar_opencv)

@@ -1,0 +1,165 @@
+// Small Lie-group helpers on Eigen: skew, SO(3) and SE(3) exp/log, and frame conventions.
+// Frames: T_a_b maps points of frame b into frame a (p_a = T_a_b * p_b); T_a_c = T_a_b * T_b_c.
+// A twist is (v, w): linear part first, as in Sophus; se3::exp(xi) = exp([w]x, V v).
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <cmath>
+
+#include "trocar/core/types.hpp"
+
+namespace trocar {
+
+/// The library's one rigid-transform type: T_a_b maps points of frame b into frame a.
+template <Scalar S>
+using Pose3 = Eigen::Transform<S, 3, Eigen::Isometry>;
+using Pose3d = Pose3<double>;
+using Pose3f = Pose3<float>;
+
+/// The skew-symmetric matrix [w]x with [w]x v = w x v.
+template <class Derived>
+[[nodiscard]] Eigen::Matrix<typename Derived::Scalar, 3, 3> skew(const Eigen::MatrixBase<Derived>& w) {
+  using S = typename Derived::Scalar;
+  Eigen::Matrix<S, 3, 3> m;
+  m << S(0), -w(2), w(1), w(2), S(0), -w(0), -w(1), w(0), S(0);
+  return m;
+}
+
+/// The vector w of a skew-symmetric matrix (the antisymmetric part of a general one).
+template <class Derived>
+[[nodiscard]] Eigen::Matrix<typename Derived::Scalar, 3, 1> vee(const Eigen::MatrixBase<Derived>& m) {
+  using S = typename Derived::Scalar;
+  return Eigen::Matrix<S, 3, 1>(m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)) * S(0.5);
+}
+
+namespace so3 {
+
+/// Rotation matrix exp([w]x) (Rodrigues), accurate near w = 0.
+template <Scalar S>
+[[nodiscard]] Mat3<S> exp(const Vec3<S>& w) {
+  const S theta2 = w.squaredNorm();
+  const S theta = std::sqrt(theta2);
+  const Mat3<S> W = skew(w);
+  S a;
+  S b;
+  if (theta < S(1e-4)) {
+    a = S(1) - theta2 / S(6);
+    b = S(0.5) - theta2 / S(24);
+  } else {
+    a = std::sin(theta) / theta;
+    b = (S(1) - std::cos(theta)) / theta2;
+  }
+  return Mat3<S>::Identity() + a * W + b * W * W;
+}
+
+/// Rotation vector w with exp(w) = R, |w| in [0, pi]. R must be a rotation matrix.
+template <Scalar S>
+[[nodiscard]] Vec3<S> log(const Mat3<S>& R) {
+  // The quaternion route is stable at every angle, including theta near pi.
+  Eigen::Quaternion<S> q(R);
+  q.normalize();
+  if (q.w() < S(0)) q.coeffs() = -q.coeffs();
+  const Vec3<S> v = q.vec();
+  const S sin_half = v.norm();
+  if (sin_half < S(1e-8)) return S(2) * v / q.w();  // small angle: w ~ 2 v
+  const S theta = S(2) * std::atan2(sin_half, q.w());
+  return v * (theta / sin_half);
+}
+
+/// Left Jacobian V(w) of SO(3): the map from a twist's linear part to the translation of exp.
+template <Scalar S>
+[[nodiscard]] Mat3<S> left_jacobian(const Vec3<S>& w) {
+  const S theta2 = w.squaredNorm();
+  const S theta = std::sqrt(theta2);
+  const Mat3<S> W = skew(w);
+  S b;
+  S c;
+  if (theta < S(1e-4)) {
+    b = S(0.5) - theta2 / S(24);
+    c = S(1) / S(6) - theta2 / S(120);
+  } else {
+    b = (S(1) - std::cos(theta)) / theta2;
+    c = (theta - std::sin(theta)) / (theta2 * theta);
+  }
+  return Mat3<S>::Identity() + b * W + c * W * W;
+}
+
+/// Inverse of left_jacobian(w).
+template <Scalar S>
+[[nodiscard]] Mat3<S> left_jacobian_inverse(const Vec3<S>& w) {
+  const S theta2 = w.squaredNorm();
+  const S theta = std::sqrt(theta2);
+  const Mat3<S> W = skew(w);
+  S e;
+  if (theta < S(1e-4)) {
+    e = S(1) / S(12) + theta2 / S(720);
+  } else {
+    const S half = theta / S(2);
+    e = (S(1) - half * std::cos(half) / std::sin(half)) / theta2;
+  }
+  return Mat3<S>::Identity() - S(0.5) * W + e * W * W;
+}
+
+/// Geodesic angle between two rotations, in radians.
+template <Scalar S>
+[[nodiscard]] S angle_between(const Mat3<S>& Ra, const Mat3<S>& Rb) {
+  return log<S>(Ra.transpose() * Rb).norm();
+}
+
+}  // namespace so3
+
+namespace se3 {
+
+/// exp of a twist xi = (v, w): rotation exp(w), translation V(w) v.
+template <Scalar S>
+[[nodiscard]] Pose3<S> exp(const Vec6<S>& xi) {
+  const Vec3<S> v = xi.template head<3>();
+  const Vec3<S> w = xi.template tail<3>();
+  Pose3<S> T = Pose3<S>::Identity();
+  T.linear() = so3::exp<S>(w);
+  T.translation() = so3::left_jacobian<S>(w) * v;
+  return T;
+}
+
+/// Twist (v, w) with exp(xi) = T.
+template <Scalar S>
+[[nodiscard]] Vec6<S> log(const Pose3<S>& T) {
+  const Vec3<S> w = so3::log<S>(T.linear());
+  Vec6<S> xi;
+  xi.template head<3>() = so3::left_jacobian_inverse<S>(w) * T.translation();
+  xi.template tail<3>() = w;
+  return xi;
+}
+
+/// A pose from a rotation and a translation.
+template <Scalar S>
+[[nodiscard]] Pose3<S> make_pose(const Mat3<S>& R, const Vec3<S>& t) {
+  Pose3<S> T = Pose3<S>::Identity();
+  T.linear() = R;
+  T.translation() = t;
+  return T;
+}
+
+/// The 6x6 adjoint of T, mapping twists (v, w) expressed in frame b to frame a for T = T_a_b.
+template <Scalar S>
+[[nodiscard]] Mat6<S> adjoint(const Pose3<S>& T) {
+  Mat6<S> A = Mat6<S>::Zero();
+  const Mat3<S> R = T.linear();
+  A.template topLeftCorner<3, 3>() = R;
+  A.template topRightCorner<3, 3>() = skew(T.translation()) * R;
+  A.template bottomRightCorner<3, 3>() = R;
+  return A;
+}
+
+/// Project a near-rotation part back onto SO(3) (e.g. after many compositions in float).
+template <Scalar S>
+[[nodiscard]] Pose3<S> orthonormalize(const Pose3<S>& T) {
+  Eigen::Quaternion<S> q(Mat3<S>(T.linear()));
+  q.normalize();
+  return make_pose<S>(q.toRotationMatrix(), T.translation());
+}
+
+}  // namespace se3
+
+}  // namespace trocar

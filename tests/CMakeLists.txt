@@ -1,0 +1,40 @@
+# One test executable per module (tests/<module>/CMakeLists.txt), labelled with the module name.
+set(TROCAR_TEST_MODULES core sim markers edges geometry servo tracking steering calib gaze)
+foreach(_m IN LISTS TROCAR_TEST_MODULES)
+  if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${_m}/CMakeLists.txt)
+    add_subdirectory(${_m})
+  endif()
+endforeach()
+
+# ---- package tests (label package) -------------------------------------------------------------
+# Install into a temporary prefix, then build tests/consumer with find_package: once with the
+# core alone, once with both components.
+if(NOT TROCAR_SANITIZE)
+  foreach(_variant core full)
+    add_test(NAME package_consumer_${_variant}
+             COMMAND ${CMAKE_COMMAND}
+                     -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
+                     -DBUILD_DIR=${PROJECT_BINARY_DIR}
+                     -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR}/package_${_variant}
+                     -DVARIANT=${_variant}
+                     -DGENERATOR=${CMAKE_GENERATOR}
+                     -DCXX_COMPILER=${CMAKE_CXX_COMPILER}
+                     -P ${CMAKE_CURRENT_SOURCE_DIR}/consumer/run_consumer.cmake)
+    set_tests_properties(package_consumer_${_variant} PROPERTIES LABELS "package" TIMEOUT 600)
+  endforeach()
+  set_tests_properties(package_consumer_full PROPERTIES DEPENDS package_consumer_core)
+
+  add_test(NAME package_layering
+           COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
+                   -DOUTPUT=${CMAKE_CURRENT_BINARY_DIR}/include_graph.dot
+                   -P ${PROJECT_SOURCE_DIR}/cmake/CheckLayers.cmake)
+  set_tests_properties(package_layering PROPERTIES LABELS "package")
+
+  find_program(TROCAR_DOXYGEN doxygen)
+  if(TROCAR_DOXYGEN)
+    add_test(NAME package_doxygen COMMAND ${TROCAR_DOXYGEN} ${PROJECT_SOURCE_DIR}/docs/Doxyfile
+             WORKING_DIRECTORY ${PROJECT_SOURCE_DIR})
+    set_tests_properties(package_doxygen PROPERTIES LABELS "package" TIMEOUT 300
+                         ENVIRONMENT "TROCAR_DOXYGEN_OUT=${CMAKE_CURRENT_BINARY_DIR}/doxygen")
+  endif()
+endif()

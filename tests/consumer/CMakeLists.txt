@@ -1,0 +1,23 @@
+# A tiny downstream project: finds an installed trocar the way users do.
+cmake_minimum_required(VERSION 3.22)
+project(trocar_consumer LANGUAGES CXX)
+option(WITH_COMPONENTS "Ask for the opencv and ceres components" OFF)
+
+if(WITH_COMPONENTS)
+  find_package(trocar 0.1 CONFIG REQUIRED COMPONENTS opencv ceres)
+  add_executable(consumer_full main_full.cpp)
+  target_link_libraries(consumer_full PRIVATE trocar::opencv trocar::ceres)
+else()
+  find_package(trocar 0.1 CONFIG REQUIRED)
+  # Components not asked for must pull in no dependency and define no target.
+  foreach(_t trocar::opencv trocar::ceres opencv_core Ceres::ceres)
+    if(TARGET ${_t})
+      message(FATAL_ERROR "find_package(trocar) without components defined ${_t}")
+    endif()
+  endforeach()
+  if(DEFINED OpenCV_FOUND OR DEFINED Ceres_FOUND)
+    message(FATAL_ERROR "find_package(trocar) without components looked for OpenCV or Ceres")
+  endif()
+endif()
+add_executable(consumer_core main_core.cpp)
+target_link_libraries(consumer_core PRIVATE trocar::trocar)
