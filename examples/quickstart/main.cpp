@@ -17,7 +17,8 @@ int main() {
   for (int y = 0; y < kH; ++y)
     for (int x = 0; x < kW; ++x) {
       const double r2 = (x - 32.0) * (x - 32.0) + (y - 24.0) * (y - 24.0);
-      if (field_of_row(y) == Field::Even) frame(x, y) = static_cast<std::uint8_t>(60 + 180 * std::exp(-r2 / 40.0));
+      if (field_of_row(y) == Field::Even)
+        frame(x, y) = static_cast<std::uint8_t>(60 + 180 * std::exp(-r2 / 40.0));
     }
   const auto even = frame.cview().field(Field::Even);
   const auto odd = frame.cview().field(Field::Odd);
@@ -54,8 +55,9 @@ int main() {
   txt << "even field rows: " << even.height() << ", odd field rows: " << odd.height() << "\n"
       << "peak at (32, 24): even " << int(frame(32, 24)) << ", odd neighbour " << int(frame(32, 25)) << "\n"
       << "worst SO(3) round-trip error over [0, pi]: " << worst << " rad\n";
-  std::printf("quickstart: fields %dx%d and %dx%d, worst exp/log error %.2e rad; wrote %s\n", even.width(),
-              even.height(), odd.width(), odd.height(), worst,
-              ok1 && ok2 ? "quickstart_fields.png, quickstart_lie.png, quickstart.txt" : "(PNG write FAILED)");
+  std::printf(
+      "quickstart: fields %dx%d and %dx%d, worst exp/log error %.2e rad; wrote %s\n", even.width(),
+      even.height(), odd.width(), odd.height(), worst,
+      ok1 && ok2 ? "quickstart_fields.png, quickstart_lie.png, quickstart.txt" : "(PNG write FAILED)");
   return ok1 && ok2 ? 0 : 1;
 }

@@ -28,7 +28,9 @@ struct MinimalCamera {
 
 struct MinimalStrobe {
   bool on[2] = {true, true};
-  [[nodiscard]] Field lit_field(hw::MarkerGroup g) const { return g == hw::MarkerGroup::Lasers ? Field::Even : Field::Odd; }
+  [[nodiscard]] Field lit_field(hw::MarkerGroup g) const {
+    return g == hw::MarkerGroup::Lasers ? Field::Even : Field::Odd;
+  }
   [[nodiscard]] bool enabled(hw::MarkerGroup g) const { return on[static_cast<int>(g)]; }
   Status set_enabled(hw::MarkerGroup g, bool v) {
     on[static_cast<int>(g)] = v;

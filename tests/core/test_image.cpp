@@ -17,7 +17,8 @@ struct Padded {
   std::vector<std::uint16_t> buf = std::vector<std::uint16_t>(kStridePixels * kH, 0xFFFF);
   Padded() {
     for (int y = 0; y < kH; ++y)
-      for (int x = 0; x < kW; ++x) buf[static_cast<std::size_t>(y * kStridePixels + x)] = static_cast<std::uint16_t>(100 * y + x);
+      for (int x = 0; x < kW; ++x)
+        buf[static_cast<std::size_t>(y * kStridePixels + x)] = static_cast<std::uint16_t>(100 * y + x);
   }
   ImageView<std::uint16_t> view() { return {buf.data(), kW, kH, kStridePixels * 2}; }
 };

@@ -106,8 +106,10 @@ TEST(SO3, LeftJacobianInverse) {
   std::mt19937 rng(1);
   for (int i = 0; i < 200; ++i) {
     const Vec3<double> w = random_rotation_vector(rng, 3.0);
-    ASSERT_LT((so3::left_jacobian<double>(w) * so3::left_jacobian_inverse<double>(w) - Mat3<double>::Identity()).norm(),
-              1e-10);
+    ASSERT_LT(
+        (so3::left_jacobian<double>(w) * so3::left_jacobian_inverse<double>(w) - Mat3<double>::Identity())
+            .norm(),
+        1e-10);
   }
 }
 

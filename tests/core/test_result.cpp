@@ -20,7 +20,9 @@ Result<double> chained(double x) noexcept {
   return *checked_sqrt(x) + 1.0;
 }
 
-Status always_fails() noexcept { return trocar::fail(Errc::kSafetyStop, "stop"); }
+Status always_fails() noexcept {
+  return trocar::fail(Errc::kSafetyStop, "stop");
+}
 
 TEST(Result, HoldsValueOrError) {
   const auto good = checked_sqrt(4.0);

@@ -13,11 +13,11 @@ namespace trocar::hw {
 /// One interlaced frame. The view stays valid until the next grab() on the same camera.
 template <class Pixel>
 struct InterlacedFrame {
-  ImageView<const Pixel> image;     ///< full frame: both fields woven together
-  double timestamp_s{0.0};          ///< exposure start of the first field, s (monotonic clock)
-  double field_period_s{0.02};      ///< time between the two fields' exposures (20 ms for PAL)
-  Field first_field{Field::Even};   ///< the field that was exposed first
-  std::uint64_t sequence{0};        ///< frame counter, increasing by one per frame
+  ImageView<const Pixel> image;    ///< full frame: both fields woven together
+  double timestamp_s{0.0};         ///< exposure start of the first field, s (monotonic clock)
+  double field_period_s{0.02};     ///< time between the two fields' exposures (20 ms for PAL)
+  Field first_field{Field::Even};  ///< the field that was exposed first
+  std::uint64_t sequence{0};       ///< frame counter, increasing by one per frame
 };
 
 /// The two groups of blinking markers of Krupa et al.: laser spots and the LEDs on the tool tip.

@@ -34,7 +34,8 @@ class ImageView {
   }
   /// A contiguous view (stride = width * sizeof(Pixel)).
   constexpr ImageView(Pixel* data, int width, int height) noexcept
-      : ImageView(data, width, height, static_cast<std::ptrdiff_t>(width) * static_cast<std::ptrdiff_t>(sizeof(Pixel))) {}
+      : ImageView(data, width, height,
+                  static_cast<std::ptrdiff_t>(width) * static_cast<std::ptrdiff_t>(sizeof(Pixel))) {}
 
   /// Checked construction: a clear error for a null pointer, negative sizes, a stride smaller
   /// than a row or not a multiple of the pixel size.
@@ -51,9 +52,7 @@ class ImageView {
 
   /// Read-only view of a mutable one.
   // NOLINTNEXTLINE(google-explicit-constructor)
-  constexpr operator ImageView<const Pixel>() const noexcept
-    requires(!std::is_const_v<Pixel>)
-  {
+  constexpr operator ImageView<const Pixel>() const noexcept requires(!std::is_const_v<Pixel>) {
     return ImageView<const Pixel>(data_, width_, height_, stride_);
   }
 
@@ -70,7 +69,8 @@ class ImageView {
   /// Pointer to the first pixel of row `y` (0 <= y < height()).
   [[nodiscard]] Pixel* row(int y) const noexcept {
     assert(y >= 0 && y < height_);
-    return reinterpret_cast<Pixel*>(reinterpret_cast<Byte*>(data_) + static_cast<std::ptrdiff_t>(y) * stride_);
+    return reinterpret_cast<Pixel*>(reinterpret_cast<Byte*>(data_) +
+                                    static_cast<std::ptrdiff_t>(y) * stride_);
   }
   /// Pixel at column x, row y.
   [[nodiscard]] Pixel& operator()(int x, int y) const noexcept {

@@ -30,17 +30,28 @@ enum class Errc {
 /// Short name of an error code, for logs.
 constexpr std::string_view to_string(Errc code) noexcept {
   switch (code) {
-    case Errc::kInvalidArgument: return "invalid argument";
-    case Errc::kEmptyInput: return "empty input";
-    case Errc::kNotFinite: return "not finite";
-    case Errc::kDegenerate: return "degenerate";
-    case Errc::kSingular: return "singular";
-    case Errc::kInsufficientData: return "insufficient data";
-    case Errc::kNotConverged: return "not converged";
-    case Errc::kOutOfRange: return "out of range";
-    case Errc::kSafetyStop: return "safety stop";
-    case Errc::kNotVisible: return "not visible";
-    case Errc::kDeviceError: return "device error";
+    case Errc::kInvalidArgument:
+      return "invalid argument";
+    case Errc::kEmptyInput:
+      return "empty input";
+    case Errc::kNotFinite:
+      return "not finite";
+    case Errc::kDegenerate:
+      return "degenerate";
+    case Errc::kSingular:
+      return "singular";
+    case Errc::kInsufficientData:
+      return "insufficient data";
+    case Errc::kNotConverged:
+      return "not converged";
+    case Errc::kOutOfRange:
+      return "out of range";
+    case Errc::kSafetyStop:
+      return "safety stop";
+    case Errc::kNotVisible:
+      return "not visible";
+    case Errc::kDeviceError:
+      return "device error";
   }
   return "unknown";
 }
@@ -165,14 +176,16 @@ class [[nodiscard]] Result<void> {
 using Status = Result<void>;
 
 /// Success for Result<void>.
-[[nodiscard]] constexpr Status ok() noexcept { return Status{}; }
+[[nodiscard]] constexpr Status ok() noexcept {
+  return Status{};
+}
 
 }  // namespace trocar
 
 /// Propagate an error: `TROCAR_TRY(view.roi(r));` returns the error from the enclosing function.
-#define TROCAR_TRY(expr)                              \
-  do {                                                \
+#define TROCAR_TRY(expr)                               \
+  do {                                                 \
     if (auto trocar_try_r_ = (expr); !trocar_try_r_) { \
       return ::trocar::Failure{trocar_try_r_.error()}; \
-    }                                                 \
+    }                                                  \
   } while (false)

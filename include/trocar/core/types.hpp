@@ -16,24 +16,33 @@ concept Scalar = std::same_as<T, float> || std::same_as<T, double>;
 
 /// A pixel type that trocar's per-pixel code accepts (possibly const-qualified).
 template <class T>
-concept PixelType = std::same_as<std::remove_const_t<T>, std::uint8_t> ||
-                    std::same_as<std::remove_const_t<T>, std::uint16_t> ||
-                    std::same_as<std::remove_const_t<T>, float>;
+concept PixelType =
+    std::same_as<std::remove_const_t<T>, std::uint8_t> ||
+    std::same_as<std::remove_const_t<T>, std::uint16_t> || std::same_as < std::remove_const_t<T>,
+float > ;
 
 /// One of the two fields of an interlaced frame. Row 0 belongs to the even field; which field
 /// a camera exposed first is reported by the camera, never assumed.
 enum class Field : std::uint8_t { Even = 0, Odd = 1 };
 
 /// The other field.
-constexpr Field other(Field f) noexcept { return f == Field::Even ? Field::Odd : Field::Even; }
+constexpr Field other(Field f) noexcept {
+  return f == Field::Even ? Field::Odd : Field::Even;
+}
 
 /// The field a frame row belongs to.
-constexpr Field field_of_row(int row) noexcept { return (row & 1) == 0 ? Field::Even : Field::Odd; }
+constexpr Field field_of_row(int row) noexcept {
+  return (row & 1) == 0 ? Field::Even : Field::Odd;
+}
 
 /// 0 for the even field, 1 for the odd one: the first row of the field.
-constexpr int first_row(Field f) noexcept { return static_cast<int>(f); }
+constexpr int first_row(Field f) noexcept {
+  return static_cast<int>(f);
+}
 
-constexpr std::string_view to_string(Field f) noexcept { return f == Field::Even ? "even" : "odd"; }
+constexpr std::string_view to_string(Field f) noexcept {
+  return f == Field::Even ? "even" : "odd";
+}
 
 template <Scalar S>
 using Vec2 = Eigen::Matrix<S, 2, 1>;

@@ -42,7 +42,8 @@ concept MarkerStrobe = requires(M& m, const M& cm, MarkerGroup g, bool on) {
 template <class R>
 concept RcmVelocityRobot = requires(R& r, const R& cr, const RcmVelocity& v) {
   { r.send(v) } -> std::same_as<Status>;
-  { r.stop() } noexcept;
+  { r.stop() }
+  noexcept;
   { cr.limits() } -> std::convertible_to<RcmLimits>;
   { cr.period_s() } -> std::convertible_to<double>;
 };
@@ -70,7 +71,8 @@ concept EyeTracker = requires(E& e, const E& ce) {
 template <class L>
 concept Laser = requires(L& l, const L& cl) {
   { l.fire() } -> std::same_as<Status>;
-  { l.off() } noexcept;
+  { l.off() }
+  noexcept;
   { cl.is_firing() } -> std::same_as<bool>;
 };
 

@@ -33,8 +33,8 @@ struct Series {
 
 /// A colour of the default palette (BGR), cycling.
 inline cv::Scalar palette(std::size_t i) {
-  static const cv::Scalar colors[] = {{180, 119, 31}, {14, 127, 255}, {44, 160, 44},  {40, 39, 214},
-                                      {189, 103, 148}, {75, 86, 140}, {194, 119, 227}, {127, 127, 127},
+  static const cv::Scalar colors[] = {{180, 119, 31},  {14, 127, 255}, {44, 160, 44},   {40, 39, 214},
+                                      {189, 103, 148}, {75, 86, 140},  {194, 119, 227}, {127, 127, 127},
                                       {34, 189, 188},  {207, 190, 23}};
   return colors[i % (sizeof(colors) / sizeof(colors[0]))];
 }
@@ -60,11 +60,28 @@ class Figure {
  public:
   explicit Figure(int width = 800, int height = 560) : width_(width), height_(height) {}
 
-  Figure& title(std::string t) { title_ = std::move(t); return *this; }
-  Figure& xlabel(std::string t) { xlabel_ = std::move(t); return *this; }
-  Figure& ylabel(std::string t) { ylabel_ = std::move(t); return *this; }
-  Figure& xlim(double lo, double hi) { xlim_ = {lo, hi}; fixed_x_ = true; return *this; }
-  Figure& ylim(double lo, double hi) { ylim_ = {lo, hi}; fixed_y_ = true; return *this; }
+  Figure& title(std::string t) {
+    title_ = std::move(t);
+    return *this;
+  }
+  Figure& xlabel(std::string t) {
+    xlabel_ = std::move(t);
+    return *this;
+  }
+  Figure& ylabel(std::string t) {
+    ylabel_ = std::move(t);
+    return *this;
+  }
+  Figure& xlim(double lo, double hi) {
+    xlim_ = {lo, hi};
+    fixed_x_ = true;
+    return *this;
+  }
+  Figure& ylim(double lo, double hi) {
+    ylim_ = {lo, hi};
+    fixed_y_ = true;
+    return *this;
+  }
 
   /// Add a series drawn as a polyline.
   Figure& line(std::vector<double> x, std::vector<double> y, std::string label = {}, int thickness = 2) {
@@ -93,7 +110,9 @@ class Figure {
     const int left = 80, right = 20, top = title_.empty() ? 20 : 45, bottom = 60;
     const cv::Rect plot(left, top, std::max(10, width_ - left - right), std::max(10, height_ - top - bottom));
     auto px = [&](double x) { return plot.x + (x - xr.first) / (xr.second - xr.first) * plot.width; };
-    auto py = [&](double y) { return plot.y + plot.height - (y - yr.first) / (yr.second - yr.first) * plot.height; };
+    auto py = [&](double y) {
+      return plot.y + plot.height - (y - yr.first) / (yr.second - yr.first) * plot.height;
+    };
     const int font = cv::FONT_HERSHEY_SIMPLEX;
     const cv::Scalar black(0, 0, 0), grid(225, 225, 225);
 
@@ -156,7 +175,8 @@ class Figure {
   /// Render and write a PNG.
   [[nodiscard]] Status save(const std::string& path) const {
     try {
-      if (!cv::imwrite(path, render())) return fail(Errc::kDeviceError, "plot::Figure::save: cannot write file");
+      if (!cv::imwrite(path, render()))
+        return fail(Errc::kDeviceError, "plot::Figure::save: cannot write file");
     } catch (const cv::Exception&) {
       return fail(Errc::kDeviceError, "plot::Figure::save: OpenCV could not encode the image");
     }
@@ -173,13 +193,31 @@ class Figure {
   [[nodiscard]] std::pair<std::pair<double, double>, std::pair<double, double>> ranges() const {
     double x0 = std::numeric_limits<double>::infinity(), x1 = -x0, y0 = x0, y1 = -x0;
     for (const Series& s : series_) {
-      for (double v : s.x) if (std::isfinite(v)) { x0 = std::min(x0, v); x1 = std::max(x1, v); }
-      for (double v : s.y) if (std::isfinite(v)) { y0 = std::min(y0, v); y1 = std::max(y1, v); }
+      for (double v : s.x)
+        if (std::isfinite(v)) {
+          x0 = std::min(x0, v);
+          x1 = std::max(x1, v);
+        }
+      for (double v : s.y)
+        if (std::isfinite(v)) {
+          y0 = std::min(y0, v);
+          y1 = std::max(y1, v);
+        }
     }
     auto widen = [](double& lo, double& hi, bool pad) {
-      if (!std::isfinite(lo) || !std::isfinite(hi)) { lo = 0; hi = 1; }
-      if (hi - lo < 1e-12 * std::max(1.0, std::abs(hi))) { lo -= 0.5; hi += 0.5; }
-      if (pad) { const double m = 0.05 * (hi - lo); lo -= m; hi += m; }
+      if (!std::isfinite(lo) || !std::isfinite(hi)) {
+        lo = 0;
+        hi = 1;
+      }
+      if (hi - lo < 1e-12 * std::max(1.0, std::abs(hi))) {
+        lo -= 0.5;
+        hi += 0.5;
+      }
+      if (pad) {
+        const double m = 0.05 * (hi - lo);
+        lo -= m;
+        hi += m;
+      }
     };
     widen(x0, x1, false);
     widen(y0, y1, true);

@@ -125,13 +125,15 @@ class PinholeCamera {
     return Vec3<S>(xy.x(), xy.y(), S(1)).normalized();
   }
   /// Unit ray through a pixel, in the world frame (starting at the optical centre).
-  [[nodiscard]] Vec3<S> ray_world(const Vec2<S>& uv) const noexcept { return T_world_cam_.linear() * ray_camera(uv); }
+  [[nodiscard]] Vec3<S> ray_world(const Vec2<S>& uv) const noexcept {
+    return T_world_cam_.linear() * ray_camera(uv);
+  }
   [[nodiscard]] Vec3<S> centre_world() const noexcept { return T_world_cam_.translation(); }
 
   /// True when a pixel lies inside the image with the given margin (pixels).
   [[nodiscard]] bool in_image(const Vec2<S>& uv, S margin = S(0)) const noexcept {
-    return uv.x() >= -S(0.5) + margin && uv.y() >= -S(0.5) + margin && uv.x() <= S(k_.width) - S(0.5) - margin &&
-           uv.y() <= S(k_.height) - S(0.5) - margin;
+    return uv.x() >= -S(0.5) + margin && uv.y() >= -S(0.5) + margin &&
+           uv.x() <= S(k_.width) - S(0.5) - margin && uv.y() <= S(k_.height) - S(0.5) - margin;
   }
 
  private:
@@ -143,7 +145,8 @@ class PinholeCamera {
 
 /// A camera pose looking from `eye` towards `target`, with image-down roughly along `down`.
 template <Scalar S>
-[[nodiscard]] Pose3<S> look_at(const Vec3<S>& eye, const Vec3<S>& target, const Vec3<S>& down = Vec3<S>(0, 1, 0)) {
+[[nodiscard]] Pose3<S> look_at(const Vec3<S>& eye, const Vec3<S>& target,
+                               const Vec3<S>& down = Vec3<S>(0, 1, 0)) {
   const Vec3<S> z = (target - eye).normalized();
   Vec3<S> x = down.cross(z);
   if (x.norm() < S(1e-9)) x = Vec3<S>(0, 0, 1).cross(z);

@@ -76,9 +76,11 @@ class Organ {
   /// A plane with hills: height h(x, y) = H/2 (1 + sin(2 pi x / L) sin(2 pi y / L)) above the
   /// plane along its normal, so hills of height H (default 5 mm) and period L (default 20 mm).
   [[nodiscard]] static Result<Organ> hills(const Vec3<S>& point, const Vec3<S>& normal, S height = S(0.005),
-                                           S wavelength = S(0.02), const Breathing<S>& breathing = no_breathing()) {
+                                           S wavelength = S(0.02),
+                                           const Breathing<S>& breathing = no_breathing()) {
     if (!(normal.norm() > S(1e-12)) || !(height >= S(0)) || !(wavelength > S(0)))
-      return fail(Errc::kInvalidArgument, "Organ::hills: need a non-zero normal, height >= 0, wavelength > 0");
+      return fail(Errc::kInvalidArgument,
+                  "Organ::hills: need a non-zero normal, height >= 0, wavelength > 0");
     TROCAR_TRY(check(breathing));
     Organ o(OrganShape::Hills, breathing);
     o.T_world_organ_ = frame_from_normal(point, normal.normalized());
@@ -112,9 +114,15 @@ class Organ {
     const Vec3<S> d = R.transpose() * (dir / n);
     std::optional<RayHit<S>> hit;
     switch (shape_) {
-      case OrganShape::Plane: hit = intersect_plane(o, d, t_min); break;
-      case OrganShape::Ellipsoid: hit = intersect_ellipsoid(o, d, t_min); break;
-      case OrganShape::Hills: hit = intersect_hills(o, d, t_min); break;
+      case OrganShape::Plane:
+        hit = intersect_plane(o, d, t_min);
+        break;
+      case OrganShape::Ellipsoid:
+        hit = intersect_ellipsoid(o, d, t_min);
+        break;
+      case OrganShape::Hills:
+        hit = intersect_hills(o, d, t_min);
+        break;
     }
     if (!hit) return std::nullopt;
     hit->point = T * hit->point;
@@ -210,7 +218,10 @@ class Organ {
         S lo = t_prev, hi = t;
         for (int i = 0; i < 60; ++i) {
           const S mid = S(0.5) * (lo + hi);
-          if ((f(mid) <= S(0)) == (f_prev <= S(0))) lo = mid; else hi = mid;
+          if ((f(mid) <= S(0)) == (f_prev <= S(0)))
+            lo = mid;
+          else
+            hi = mid;
         }
         return make_hills_hit(o, d, S(0.5) * (lo + hi));
       }

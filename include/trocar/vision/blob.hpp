@@ -19,12 +19,12 @@ struct BlobPixel {
 
 /// A connected set of detected pixels of one field.
 struct Blob {
-  Field field{Field::Even};            ///< the field whose rows the pixels lie on
-  Rect bbox{};                         ///< frame coordinates, inclusive of every pixel
-  int pixel_count{0};                  ///< number of detected pixels
-  double response_sum{0.0};            ///< sum of the pixels' filter responses
-  Vec2<double> centroid{0.0, 0.0};     ///< response-weighted centre, frame pixels
-  std::span<const BlobPixel> pixels{}; ///< the pixels (non-owning)
+  Field field{Field::Even};             ///< the field whose rows the pixels lie on
+  Rect bbox{};                          ///< frame coordinates, inclusive of every pixel
+  int pixel_count{0};                   ///< number of detected pixels
+  double response_sum{0.0};             ///< sum of the pixels' filter responses
+  Vec2<double> centroid{0.0, 0.0};      ///< response-weighted centre, frame pixels
+  std::span<const BlobPixel> pixels{};  ///< the pixels (non-owning)
 };
 
 }  // namespace trocar::vision

@@ -1,0 +1,1 @@
+trocar_add_test(test_sim LABELS sim SOURCES test_endoscope.cpp)
