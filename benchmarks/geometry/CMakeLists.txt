@@ -1,0 +1,1 @@
+trocar_add_benchmark(bench_geometry SOURCES bench_geometry.cpp LIBS trocar_opencv)
