@@ -244,7 +244,9 @@ TEST(Depth, BadInputsReturnTheirErrors) {
   // and tau > beta beyond it.
   const Mat3<double> A = s.camera.A();
   const Vec3<double> dir_cam = s.camera.T_cam_world().linear() * s.axis();
-  if (dir_cam.z() > 1e-3) {  // the vanishing point exists in front of the camera
+  ASSERT_GT(dir_cam.z(),
+            1e-3);  // the axis recedes from the camera: its vanishing point is in the image plane
+  {
     const Vec3<double> h = A * dir_cam;
     auto vp = im;
     vp.spot = Vec2<double>(h.x() / h.z(), h.y() / h.z());
@@ -398,6 +400,59 @@ TEST(Sensitivity, FigureEightSlopeMatchesMonteCarloAndGrowsWithDistances) {
       (g::depth_sigma_curve<double>(A, c, sp, std::span<const double>(sig), std::span<double>(short_out))
            .code()),
       trocar::Errc::kInvalidArgument);
+}
+
+}  // namespace
+
+namespace {
+
+// o_q from noisy axis images at four poses: its reported covariance explains the errors
+// (mean squared Mahalanobis distance 2 for a 2-D point), and d2 follows from it.
+TEST(IncisionImage, CovarianceExplainsTheNoiseAndGivesD2) {
+  std::mt19937 rng(61);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  int scenes = 0;
+  while (scenes < 3) {
+    ToolScene s = random_scene(rng, 15.0);
+    std::vector<g::AxisImage<double>> clean;
+    ToolScene moved = s;
+    for (int k = 0; k < 20 && clean.size() < 4; ++k) {
+      moved.aim(Vec3<double>(0.04 * u(rng), 0.04 * u(rng), 0.0));
+      if (moved.visible(20.0)) clean.push_back(moved.image());
+    }
+    const Vec3<double> h = s.camera.A() * (s.camera.T_cam_world() * s.oq);
+    const Vec2<double> truth(h.x() / h.z(), h.y() / h.z());
+    if (clean.size() < 4 || !g::estimate_incision_image<double>(clean, 0.5)) continue;
+    const auto exact = g::estimate_incision_image<double>(clean, 0.5);
+    EXPECT_LT((exact->point - truth).norm(), 1e-6 * (1.0 + truth.norm()));
+    if (exact->covariance.trace() > 1e4) continue;  // o_q too ill-determined for a first-order check
+    ++scenes;
+    double m2 = 0.0;
+    const int trials = 1000;
+    for (int t = 0; t < trials; ++t) {
+      std::vector<g::AxisImage<double>> noisy;
+      for (const auto& im : clean) noisy.push_back(add_noise(im, rng, 0.5));
+      const auto r = g::estimate_incision_image<double>(noisy, 0.5);
+      ASSERT_TRUE(r) << r.error().message;
+      const Vec2<double> e = r->point - truth;
+      m2 += e.dot(r->covariance.inverse() * e);
+    }
+    EXPECT_NEAR(m2 / trials, 2.0, 0.3) << "covariance\n" << exact->covariance;
+    // d2 from the exact o_q.
+    const auto im = s.image();
+    g::DepthOptions<double> opt;
+    opt.max_oq_line_distance = 1e-3 * (1.0 + truth.norm());
+    const auto d2 = g::measure_insertion<double>(im.led1, im.led2, im.led3, exact->point, s.spacing(), opt);
+    ASSERT_TRUE(d2) << d2.error().message;
+    EXPECT_NEAR(d2->d2, s.d2(), 0.05e-3);
+  }
+  // Errors.
+  std::vector<g::AxisImage<double>> one(1);
+  EXPECT_EQ(g::estimate_incision_image<double>(one, 0.5).code(), Errc::kInsufficientData);
+  const ToolScene s = random_scene(rng);
+  std::vector<g::AxisImage<double>> same = {s.image(), s.image()};
+  EXPECT_EQ(g::estimate_incision_image<double>(same, 0.5).code(), Errc::kDegenerate);
+  EXPECT_EQ(g::estimate_incision_image<double>(same, 0.0).code(), Errc::kInvalidArgument);
 }
 
 }  // namespace

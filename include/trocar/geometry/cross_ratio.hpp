@@ -369,6 +369,53 @@ template <Scalar S>
   return m;
 }
 
+/// o_q, the image of the incision point, from the tool axis imaged at two or more poses about
+/// it (Krupa et al. §IV.A: O_Q is motionless, so the axis images meet at o_q). Each pose's axis is
+/// the total-least-squares line through its LED images (and the spot when include_spot); the
+/// lines are intersected once with equal weights, then again with each line weighted by the
+/// inverse variance of its offset at that first estimate, for isotropic point noise sigma_px.
+/// The result's covariance is then o_q's first-order covariance (px^2). Errors: those of
+/// fit_line and intersect_lines (kDegenerate for (nearly) parallel axis images), kInvalidArgument
+/// for sigma_px <= 0. noexcept, allocation-free.
+template <Scalar S>
+[[nodiscard]] Result<LineIntersection<S>> estimate_incision_image(
+    std::span<const AxisImage<S>> poses, S sigma_px, bool include_spot = true,
+    const IntersectionOptions<S>& options = {}) noexcept {
+  if (!std::isfinite(sigma_px) || !(sigma_px > S(0)))
+    return fail(Errc::kInvalidArgument, "estimate_incision_image: sigma_px must be positive");
+  if (poses.size() < 2)
+    return fail(Errc::kInsufficientData, "estimate_incision_image: need at least two poses");
+  const std::size_t n = include_spot ? 4 : 3;
+  auto fit_pose = [n](const AxisImage<S>& im) noexcept {
+    const Vec2<S> pts[4] = {im.led1, im.led2, im.led3, im.spot};
+    return fit_line<S>(std::span<const Vec2<S>>(pts, n));
+  };
+  detail::NormalEquations<S> first;
+  for (const AxisImage<S>& im : poses) {
+    auto f = fit_pose(im);
+    if (!f) return f.error();
+    TROCAR_TRY(first.add(f->line, S(1)));
+  }
+  auto x0 = first.solve(options);
+  if (!x0) return x0;
+  detail::NormalEquations<S> second;
+  for (const AxisImage<S>& im : poses) {
+    auto f = fit_pose(im);
+    if (!f) return f.error();
+    TROCAR_TRY(second.add(f->line, S(1) / f->offset_variance_at(x0->point, sigma_px)));
+  }
+  auto r = second.solve(options);
+  if (!r) return r;
+  for (const AxisImage<S>& im : poses) {
+    auto f = fit_pose(im);
+    if (!f) return f.error();
+    const S dist = f->line.signed_distance(r->point);
+    r->chi2 += dist * dist / f->offset_variance_at(x0->point, sigma_px);
+  }
+  r->rms_residual = std::sqrt(r->chi2 / second.W);
+  return r;
+}
+
 /// A geometric configuration of Fig. 8: the angle between the optical axis and the tool axis
 /// (radians), the depth d0 (m) and the distance dC (m) from the camera centre to the laser spot.
 template <Scalar S>

@@ -148,6 +148,63 @@ struct LineIntersection {
   std::size_t count{0};     ///< number of lines used (weight > 0)
 };
 
+namespace detail {
+
+/// Accumulated normal equations sum w n n^T x = -sum w c n of a line intersection.
+template <Scalar S>
+struct NormalEquations {
+  Mat2<S> M{Mat2<S>::Zero()};
+  Vec2<S> b{Vec2<S>::Zero()};
+  S W{S(0)};
+  std::size_t count{0};
+
+  [[nodiscard]] Status add(const Line2<S>& l, S w) noexcept {
+    if (!l.normal.allFinite() || !std::isfinite(l.offset) || !std::isfinite(w))
+      return fail(Errc::kNotFinite, "intersect_lines: non-finite line or weight");
+    if (w < S(0)) return fail(Errc::kInvalidArgument, "intersect_lines: negative weight");
+    if (w == S(0)) return ok();
+    const S n2 = l.normal.squaredNorm();
+    if (!(n2 > S(0))) return fail(Errc::kInvalidArgument, "intersect_lines: a line has a zero normal");
+    // Normalise here so that lines built by hand with non-unit normals still work.
+    const S inv = S(1) / std::sqrt(n2);
+    const Vec2<S> n = l.normal * inv;
+    M += w * n * n.transpose();
+    b -= w * (l.offset * inv) * n;
+    W += w;
+    ++count;
+    return ok();
+  }
+
+  /// Point, covariance and conditioning (chi2 and rms are left to the caller).
+  [[nodiscard]] Result<LineIntersection<S>> solve(const IntersectionOptions<S>& options) const noexcept {
+    if (count < 2) return fail(Errc::kInsufficientData, "intersect_lines: need at least two lines");
+    const S half_trace = S(0.5) * (M(0, 0) + M(1, 1));
+    const S root = std::hypot(S(0.5) * (M(0, 0) - M(1, 1)), M(0, 1));
+    const S lmax = half_trace + root;
+    const S lmin = half_trace - root;
+    if (!(lmax > S(0)) || !(lmin > S(0)))
+      return fail(Errc::kDegenerate, "intersect_lines: the lines are parallel");
+    const S angle = S(2) * std::atan(std::sqrt(lmin / lmax));
+    if (!(angle >= options.min_angle))
+      return fail(Errc::kDegenerate, "intersect_lines: the lines are nearly parallel (ill-conditioned)");
+    const S det = M(0, 0) * M(1, 1) - M(0, 1) * M(1, 0);
+    Mat2<S> Minv;
+    Minv << M(1, 1), -M(0, 1), -M(1, 0), M(0, 0);
+    Minv /= det;
+    LineIntersection<S> r;
+    r.point = Minv * b;
+    if (!r.point.allFinite() || !Minv.allFinite())
+      return fail(Errc::kNotFinite, "intersect_lines: non-finite intersection");
+    r.covariance = Minv;
+    r.condition = lmax / lmin;
+    r.effective_angle = angle;
+    r.count = count;
+    return r;
+  }
+};
+
+}  // namespace detail
+
 /// Weighted least-squares intersection: the point x minimising sum_i w_i (n_i·x + c_i)^2.
 /// Fails with kInsufficientData (fewer than two lines of positive weight), kNotFinite,
 /// kInvalidArgument (negative or mismatched weights) or kDegenerate when the lines are
@@ -158,55 +215,18 @@ template <Scalar S>
     const IntersectionOptions<S>& options = {}) noexcept {
   if (!weights.empty() && weights.size() != lines.size())
     return fail(Errc::kInvalidArgument, "intersect_lines: one weight per line");
-  Mat2<S> M = Mat2<S>::Zero();
-  Vec2<S> b = Vec2<S>::Zero();
-  S W = S(0);
-  std::size_t count = 0;
-  for (std::size_t i = 0; i < lines.size(); ++i) {
-    const S w = weights.empty() ? S(1) : weights[i];
-    const Line2<S>& l = lines[i];
-    if (!l.normal.allFinite() || !std::isfinite(l.offset) || !std::isfinite(w))
-      return fail(Errc::kNotFinite, "intersect_lines: non-finite line or weight");
-    if (w < S(0)) return fail(Errc::kInvalidArgument, "intersect_lines: negative weight");
-    if (w == S(0)) continue;
-    const S n2 = l.normal.squaredNorm();
-    if (!(n2 > S(0))) return fail(Errc::kInvalidArgument, "intersect_lines: a line has a zero normal");
-    // Normalise here so that lines built by hand with non-unit normals still work.
-    const S inv = S(1) / std::sqrt(n2);
-    const Vec2<S> n = l.normal * inv;
-    M += w * n * n.transpose();
-    b -= w * (l.offset * inv) * n;
-    W += w;
-    ++count;
-  }
-  if (count < 2) return fail(Errc::kInsufficientData, "intersect_lines: need at least two lines");
-  const S half_trace = S(0.5) * (M(0, 0) + M(1, 1));
-  const S root = std::hypot(S(0.5) * (M(0, 0) - M(1, 1)), M(0, 1));
-  const S lmax = half_trace + root;
-  const S lmin = half_trace - root;
-  if (!(lmax > S(0)) || !(lmin > S(0)))
-    return fail(Errc::kDegenerate, "intersect_lines: the lines are parallel");
-  const S angle = S(2) * std::atan(std::sqrt(lmin / lmax));
-  if (!(angle >= options.min_angle))
-    return fail(Errc::kDegenerate, "intersect_lines: the lines are nearly parallel (ill-conditioned)");
-  const S det = M(0, 0) * M(1, 1) - M(0, 1) * M(1, 0);
-  Mat2<S> Minv;
-  Minv << M(1, 1), -M(0, 1), -M(1, 0), M(0, 0);
-  Minv /= det;
-  LineIntersection<S> r;
-  r.point = Minv * b;
-  if (!r.point.allFinite()) return fail(Errc::kNotFinite, "intersect_lines: non-finite intersection");
-  r.covariance = Minv;
-  r.condition = lmax / lmin;
-  r.effective_angle = angle;
-  r.count = count;
+  detail::NormalEquations<S> ne;
+  for (std::size_t i = 0; i < lines.size(); ++i)
+    TROCAR_TRY(ne.add(lines[i], weights.empty() ? S(1) : weights[i]));
+  auto r = ne.solve(options);
+  if (!r) return r;
   for (std::size_t i = 0; i < lines.size(); ++i) {
     const S w = weights.empty() ? S(1) : weights[i];
     if (w == S(0)) continue;
-    const S res = lines[i].signed_distance(r.point) / lines[i].normal.norm();
-    r.chi2 += w * res * res;
+    const S res = lines[i].signed_distance(r->point) / lines[i].normal.norm();
+    r->chi2 += w * res * res;
   }
-  r.rms_residual = std::sqrt(r.chi2 / W);
+  r->rms_residual = std::sqrt(r->chi2 / ne.W);
   return r;
 }
 
