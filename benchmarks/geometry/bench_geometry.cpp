@@ -108,6 +108,28 @@ void BM_IntersectLines(benchmark::State& state) {
 }
 BENCHMARK(BM_IntersectLines)->Arg(2)->Arg(8);
 
+// o_q from four tool poses (two weighted passes); done once per displacement sequence. The poses
+// are the fixture's image rotated about a point o_q on its axis, so that every axis meets there.
+void BM_EstimateIncisionImage(benchmark::State& state) {
+  Fixture<double> f;
+  const Vec2<double> oq = f.image.led3 + 10.0 * (f.image.led3 - f.image.led1);
+  std::vector<g::AxisImage<double>> poses(4, f.image);
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    const Eigen::Rotation2D<double> R(0.1 * static_cast<double>(i));
+    for (auto* p : {&poses[i].spot, &poses[i].led1, &poses[i].led2, &poses[i].led3}) *p = oq + R * (*p - oq);
+  }
+  const auto check = g::estimate_incision_image<double>(poses, 0.5);
+  if (!check || (check->point - oq).norm() > 1e-6) {
+    state.SkipWithError("estimate_incision_image did not recover o_q");
+    return;
+  }
+  for (auto _ : state) {
+    auto r = g::estimate_incision_image<double>(poses, 0.5);
+    benchmark::DoNotOptimize(r);
+  }
+}
+BENCHMARK(BM_EstimateIncisionImage);
+
 void BM_LaparoscopeInteraction(benchmark::State& state) {
   const Mat3<double> A = trocar::sim::pal_intrinsics<double>(1.0).A();
   const Mat3<double> R = trocar::so3::exp<double>(Vec3<double>(0.3, -0.2, 0.5));

@@ -456,3 +456,37 @@ TEST(IncisionImage, CovarianceExplainsTheNoiseAndGivesD2) {
 }
 
 }  // namespace
+
+namespace {
+
+// Every entry point also works in float, to float accuracy.
+TEST(FloatPaths, InsertionIncisionImageAndUncertainty) {
+  std::mt19937 rng(71);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  auto to_f = [](const g::AxisImage<double>& im) {
+    return g::AxisImage<float>{im.spot.cast<float>(), im.led1.cast<float>(), im.led2.cast<float>(),
+                               im.led3.cast<float>()};
+  };
+  ToolScene s = random_scene(rng, 15.0);
+  const auto spf = *g::LedSpacing<float>::create(float(s.p1p2), float(s.p1p3));
+  std::vector<g::AxisImage<float>> poses = {to_f(s.image())};
+  ToolScene moved = s;
+  while (poses.size() < 3) {
+    moved.aim(Vec3<double>(0.04 * u(rng), 0.04 * u(rng), 0.0));
+    if (moved.visible(20.0)) poses.push_back(to_f(moved.image()));
+  }
+  const auto oq = g::estimate_incision_image<float>(poses, 0.5f);
+  ASSERT_TRUE(oq) << oq.error().message;
+  const auto im = poses[0];
+  g::DepthOptions<float> opt;
+  opt.max_oq_line_distance = 1.0f;
+  const auto d2 = g::measure_insertion<float>(im.led1, im.led2, im.led3, oq->point, spf, opt);
+  ASSERT_TRUE(d2) << d2.error().message;
+  EXPECT_NEAR(d2->d2, s.d2(), 0.5e-3);
+  const auto uf = g::depth_uncertainty<float>(im, spf, 0.5f);
+  const auto ud = g::depth_uncertainty<double>(s.image(), s.spacing(), 0.5);
+  ASSERT_TRUE(uf && ud);
+  EXPECT_NEAR(uf->sigma / ud->sigma, 1.0, 1e-3);
+}
+
+}  // namespace
