@@ -22,18 +22,18 @@ namespace trocar::control {
 // with a1, a2 the first two rows of A and r3 the third row of R_CL.
 
 /// J_S of eq. 17, mapping (omega_x, omega_y, d_dot) to (u_p_dot, v_p_dot) in px/s.
-/// A: camera matrix (upper triangular, last row (0, 0, 1)); R_CL: rotation instrument -> camera;
-/// d: distance from the incision point to the spot P (m); z_p: depth of P in the camera frame
-/// (m, > 0); p: the image (u_p, v_p) of P (px). kInvalidArgument for an A whose last row is not
-/// (0, 0, 1), a non-rotation R_CL or z_p <= 0; kNotFinite for non-finite input. noexcept.
+/// A: camera matrix (upper triangular, last row (0, 0, 1) within 1e-9, 1e-4 in float); R_CL: rotation
+/// instrument -> camera; d: distance from the incision point to the spot P (m); z_p: depth of P in the camera
+/// frame (m, > 0); p: the image (u_p, v_p) of P (px). kInvalidArgument for an A whose last row is not (0, 0,
+/// 1), a non-rotation R_CL or z_p <= 0; kNotFinite for non-finite input. noexcept.
 template <Scalar S>
 [[nodiscard]] Result<Eigen::Matrix<S, 2, 3>> laparoscope_interaction(const Mat3<S>& A, const Mat3<S>& R_CL,
                                                                      S d, S z_p, const Vec2<S>& p) noexcept {
   if (!A.allFinite() || !R_CL.allFinite() || !std::isfinite(d) || !std::isfinite(z_p) || !p.allFinite())
     return fail(Errc::kNotFinite, "laparoscope_interaction: non-finite input");
-  if (A(2, 0) != S(0) || A(2, 1) != S(0) || A(2, 2) != S(1))
-    return fail(Errc::kInvalidArgument, "laparoscope_interaction: A's last row must be (0, 0, 1)");
   const S tol = std::is_same_v<S, float> ? S(1e-4) : S(1e-9);
+  if (!(std::abs(A(2, 0)) <= tol) || !(std::abs(A(2, 1)) <= tol) || !(std::abs(A(2, 2) - S(1)) <= tol))
+    return fail(Errc::kInvalidArgument, "laparoscope_interaction: A's last row must be (0, 0, 1)");
   if (!((R_CL.transpose() * R_CL - Mat3<S>::Identity()).cwiseAbs().maxCoeff() <= tol) ||
       !(R_CL.determinant() > S(0)))
     return fail(Errc::kInvalidArgument, "laparoscope_interaction: R_CL is not a rotation");
