@@ -1,0 +1,134 @@
+// Simulated small devices: a laser source with an interlock (hw::Laser) and the marker strobe
+// that lights Krupa et al.'s markers in alternate video fields (hw::MarkerStrobe; §III-A: laser
+// spots in the even field, CMS LEDs in the odd one, synchronised to the vertical blank, §V-A).
+// Both are safe to switch from another thread, as the concepts require.
+#pragma once
+
+#include <atomic>
+#include <cstdint>
+
+#include "trocar/core/hw_types.hpp"
+#include "trocar/core/result.hpp"
+#include "trocar/core/types.hpp"
+
+namespace trocar::sim {
+
+namespace detail {
+
+/// A std::atomic that can be copied (the copy reads the value): lets simulated devices with
+/// thread-safe switches live in Result<T> and be returned by value. Copying is not itself atomic
+/// with respect to concurrent writers; copy devices only while no other thread touches them.
+template <class T>
+class CopyableAtomic {
+ public:
+  constexpr CopyableAtomic() noexcept = default;
+  constexpr explicit CopyableAtomic(T v) noexcept : v_(v) {}
+  CopyableAtomic(const CopyableAtomic& o) noexcept : v_(o.load()) {}
+  CopyableAtomic& operator=(const CopyableAtomic& o) noexcept {
+    store(o.load());
+    return *this;
+  }
+  [[nodiscard]] T load() const noexcept { return v_.load(std::memory_order_acquire); }
+  void store(T v) noexcept { v_.store(v, std::memory_order_release); }
+  T exchange(T v) noexcept { return v_.exchange(v, std::memory_order_acq_rel); }
+  T fetch_add(T d) noexcept { return v_.fetch_add(d, std::memory_order_acq_rel); }
+
+ private:
+  std::atomic<T> v_{};
+};
+
+}  // namespace detail
+
+/// A simulated laser (pointing or ablation). fire() refuses with Errc::kSafetyStop while the
+/// interlock is open and with Errc::kDeviceError while a fault is injected; opening the interlock
+/// switches the beam off at once. off(), set_interlock() and is_firing() may be called from any
+/// thread. Satisfies hw::Laser.
+class Laser {
+ public:
+  /// A laser that is off, with its interlock closed (ready to fire).
+  Laser() noexcept = default;
+  explicit Laser(bool interlock_closed) noexcept : interlock_closed_(interlock_closed) {}
+
+  /// Switch the beam on; refused while the interlock is open or a fault is injected.
+  Status fire() noexcept {
+    if (!interlock_closed_.load()) return fail(Errc::kSafetyStop, "Laser: interlock open, refusing to fire");
+    if (fault_.load()) return fail(Errc::kDeviceError, "Laser: device fault");
+    if (!firing_.exchange(true)) fire_count_.fetch_add(1);
+    return ok();
+  }
+  /// Switch the beam off (always succeeds).
+  void off() noexcept { firing_.store(false); }
+  [[nodiscard]] bool is_firing() const noexcept { return firing_.load(); }
+
+  /// Close (true) or open (false) the interlock; opening it switches the beam off.
+  void set_interlock(bool closed) noexcept {
+    interlock_closed_.store(closed);
+    if (!closed) firing_.store(false);
+  }
+  [[nodiscard]] bool interlock_closed() const noexcept { return interlock_closed_.load(); }
+
+  /// Inject (true) or clear a device fault: while set, fire() fails with kDeviceError and the
+  /// beam is off.
+  void set_fault(bool fault) noexcept {
+    fault_.store(fault);
+    if (fault) firing_.store(false);
+  }
+  /// Number of off-to-on transitions so far.
+  [[nodiscard]] std::uint64_t fire_count() const noexcept { return fire_count_.load(); }
+
+ private:
+  detail::CopyableAtomic<bool> firing_{false};
+  detail::CopyableAtomic<bool> interlock_closed_{true};
+  detail::CopyableAtomic<bool> fault_{false};
+  detail::CopyableAtomic<std::uint64_t> fire_count_{0};
+};
+
+/// The marker strobe of Krupa et al.: each group (laser spots, LEDs) is lit in one video field
+/// and dark in the other. By default the lasers are lit in the even field and the LEDs in the odd
+/// one; each group's field can be set independently (both in one field is allowed, to simulate a
+/// mis-wired strobe). set_enabled() may be called from any thread. Satisfies hw::MarkerStrobe.
+class MarkerStrobe {
+ public:
+  /// Lasers lit in `laser_field`, LEDs in the other field, both groups enabled.
+  explicit MarkerStrobe(Field laser_field = Field::Even) noexcept
+      : fields_{detail::CopyableAtomic<std::uint8_t>(static_cast<std::uint8_t>(laser_field)),
+                detail::CopyableAtomic<std::uint8_t>(static_cast<std::uint8_t>(other(laser_field)))} {}
+
+  /// The field in which group g is lit.
+  [[nodiscard]] Field lit_field(hw::MarkerGroup g) const noexcept {
+    return static_cast<Field>(fields_[index(g)].load());
+  }
+  [[nodiscard]] bool enabled(hw::MarkerGroup g) const noexcept { return enabled_[index(g)].load(); }
+
+  /// Switch group g on or off; fails with kDeviceError (and changes nothing) while a fault is
+  /// injected.
+  Status set_enabled(hw::MarkerGroup g, bool on) noexcept {
+    if (fault_.load()) return fail(Errc::kDeviceError, "MarkerStrobe: device fault");
+    enabled_[index(g)].store(on);
+    return ok();
+  }
+
+  /// Move group g to field f.
+  void set_lit_field(hw::MarkerGroup g, Field f) noexcept {
+    fields_[index(g)].store(static_cast<std::uint8_t>(f));
+  }
+
+  /// True when group g shines during field f: enabled and f is its lit field. This is what a
+  /// renderer asks for each field it draws.
+  [[nodiscard]] bool lit(hw::MarkerGroup g, Field f) const noexcept {
+    return enabled(g) && lit_field(g) == f;
+  }
+
+  /// Inject (true) or clear a device fault.
+  void set_fault(bool fault) noexcept { fault_.store(fault); }
+
+ private:
+  static constexpr int index(hw::MarkerGroup g) noexcept { return g == hw::MarkerGroup::Lasers ? 0 : 1; }
+
+  detail::CopyableAtomic<std::uint8_t> fields_[2];
+  detail::CopyableAtomic<bool> enabled_[2]{detail::CopyableAtomic<bool>(true),
+                                           detail::CopyableAtomic<bool>(true)};
+  detail::CopyableAtomic<bool> fault_{false};
+};
+
+}  // namespace trocar::sim

@@ -1,0 +1,2 @@
+trocar_add_test(test_sim LABELS sim SOURCES test_devices.cpp test_rcm_robot.cpp test_mirror.cpp
+                test_eye_tracker.cpp)

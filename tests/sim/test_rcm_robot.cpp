@@ -1,0 +1,261 @@
+// The simulated RCM robot: the tool passes through the trocar point in every state (1e-9 m over
+// thousands of random commands), velocity and acceleration limits hold, the tip moves as Krupa et
+// al.'s eq. 12 says, the depth and tilt stops hold, bad commands brake, stop() halts at once, and
+// the control cycle allocates nothing.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <thread>
+#include <trocar/sim/random.hpp>
+#include <trocar/sim/rcm_robot.hpp>
+
+#include "alloc_counter.hpp"
+
+namespace {
+
+using namespace trocar;
+
+/// Distance from the trocar point to the tool's line (through the tip, along z of R_L).
+double trocar_to_tool_line(const sim::RcmRobot& r) {
+  const Pose3d T = r.T_world_tool();
+  const Vec3<double> z = T.linear().col(2);
+  const Vec3<double> q = r.trocar_point() - T.translation();
+  return (q - q.dot(z) * z).norm();
+}
+
+sim::RcmRobotConfig tilted_config() {
+  sim::RcmRobotConfig c;
+  c.T_world_trocar =
+      se3::make_pose<double>(so3::exp<double>(Vec3<double>(0.3, -0.2, 0.1)), Vec3<double>(0.1, -0.05, 0.2));
+  c.R_trocar_tool = so3::exp<double>(Vec3<double>(0.2, 0.1, 0.4));
+  c.depth = 0.12;
+  c.limits.min_depth = 0.02;
+  c.limits.max_depth = 0.25;
+  return c;
+}
+
+TEST(SimRcmRobot, ToolPassesThroughTheTrocarInEveryState) {
+  auto robot = sim::RcmRobot::create(tilted_config());
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  const hw::RcmLimits& l = r.limits();
+  sim::Rng rng(7);
+  int stops = 0, nan_commands = 0;
+  double max_dist = 0.0;
+  for (int i = 0; i < 20000; ++i) {
+    // Hold each random command for a few cycles, up to twice the limits.
+    if (i % 5 == 0) {
+      hw::RcmVelocity v{rng.uniform(-2, 2) * l.max_angular_rate, rng.uniform(-2, 2) * l.max_angular_rate,
+                        rng.uniform(-2, 2) * l.max_insertion_speed, rng.uniform(-2, 2) * l.max_roll_rate};
+      if (rng.bernoulli(0.01)) {
+        v.wy = std::numeric_limits<double>::quiet_NaN();
+        ++nan_commands;
+        EXPECT_EQ(r.send(v).code(), Errc::kNotFinite);
+        continue;
+      }
+      if (rng.bernoulli(0.01)) {
+        r.stop();
+        ++stops;
+      }
+      ASSERT_TRUE(r.send(v));
+    } else {
+      ASSERT_TRUE(r.send(r.command()));
+    }
+    const double d = trocar_to_tool_line(r);
+    max_dist = std::max(max_dist, d);
+    ASSERT_LT(d, 1e-9) << "cycle " << i;
+    // The trocar point is at -d2 along the tool axis in R_L.
+    ASSERT_LT((r.T_world_tool() * Vec3<double>(0, 0, -r.depth()) - r.trocar_point()).norm(), 1e-9);
+    const Mat3<double> R = r.T_world_tool().linear();
+    ASSERT_LT((R.transpose() * R - Mat3<double>::Identity()).cwiseAbs().maxCoeff(), 1e-12);
+    ASSERT_GE(r.depth(), l.min_depth);
+    ASSERT_LE(r.depth(), l.max_depth);
+    ASSERT_LE(r.tilt(), r.config().max_tilt + 1e-9);
+  }
+  EXPECT_GT(stops, 10);
+  EXPECT_GT(nan_commands, 10);
+  EXPECT_EQ(r.stop_count(), static_cast<std::uint64_t>(stops));
+  std::printf("max trocar-to-tool-line distance over 20000 random cycles: %.3g m\n", max_dist);
+}
+
+TEST(SimRcmRobot, VelocityAndAccelerationLimitsHold) {
+  sim::RcmRobotConfig c = tilted_config();
+  c.max_tilt = 1.5;
+  auto robot = sim::RcmRobot::create(c);
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  const hw::RcmLimits& l = r.limits();
+  const double dt = r.period_s(), tol = 1e-12;
+  sim::Rng rng(11);
+  hw::RcmVelocity prev = r.velocity();
+  int checked = 0, saturated = 0;
+  for (int i = 0; i < 10000; ++i) {
+    if (i % 7 == 0) {
+      const hw::RcmVelocity v{
+          rng.uniform(-3, 3) * l.max_angular_rate, rng.uniform(-3, 3) * l.max_angular_rate,
+          rng.uniform(-3, 3) * l.max_insertion_speed, rng.uniform(-3, 3) * l.max_roll_rate};
+      ASSERT_TRUE(r.send(v));
+    } else {
+      ASSERT_TRUE(r.send(r.command()));
+    }
+    const hw::RcmVelocity v = r.velocity();
+    saturated += r.saturated();
+    ASSERT_LE(std::abs(v.wx), l.max_angular_rate + tol);
+    ASSERT_LE(std::abs(v.wy), l.max_angular_rate + tol);
+    ASSERT_LE(std::abs(v.vz), l.max_insertion_speed + tol);
+    ASSERT_LE(std::abs(v.roll_rate), l.max_roll_rate + tol);
+    if (!r.hit_limit()) {  // a hard stop is the one allowed jump
+      ASSERT_LE(std::abs(v.wx - prev.wx), l.max_angular_accel * dt + tol) << i;
+      ASSERT_LE(std::abs(v.wy - prev.wy), l.max_angular_accel * dt + tol) << i;
+      ASSERT_LE(std::abs(v.vz - prev.vz), l.max_insertion_accel * dt + tol) << i;
+      ASSERT_LE(std::abs(v.roll_rate - prev.roll_rate), r.config().max_roll_accel * dt + tol) << i;
+      ++checked;
+    }
+    prev = v;
+  }
+  EXPECT_GT(saturated, 1000);
+  EXPECT_GT(checked, 9000);  // hard stops are rare: the depth is braked before its limits
+}
+
+TEST(SimRcmRobot, SaturationKeepsTheDirectionAndRampsAtTheAccelerationLimit) {
+  sim::RcmRobotConfig c;
+  c.depth = 0.1;
+  auto robot = sim::RcmRobot::create(c);
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  const hw::RcmLimits& l = r.limits();
+  const double dt = r.period_s();
+  // wx = 4 * max, wy = 2 * max: scaled by 1/4, so wy reaches half of max.
+  const hw::RcmVelocity cmd{4 * l.max_angular_rate, 2 * l.max_angular_rate, 0.0, 0.0};
+  ASSERT_TRUE(r.send(cmd));
+  EXPECT_TRUE(r.saturated());
+  EXPECT_NEAR(r.velocity().wx, l.max_angular_accel * dt, 1e-12);  // one period of ramp
+  const int ramp = static_cast<int>(std::ceil(l.max_angular_rate / (l.max_angular_accel * dt)));
+  for (int i = 1; i < ramp + 2; ++i) ASSERT_TRUE(r.send(cmd));
+  EXPECT_NEAR(r.velocity().wx, l.max_angular_rate, 1e-12);
+  EXPECT_NEAR(r.velocity().wy, 0.5 * l.max_angular_rate, 1e-12);
+}
+
+TEST(SimRcmRobot, TipMovesAsEquation12) {
+  sim::RcmRobotConfig c = tilted_config();
+  c.advance_on_send = false;
+  auto robot = sim::RcmRobot::create(c);
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  const hw::RcmVelocity cmd{0.12, -0.07, 0.004, 0.3};
+  ASSERT_TRUE(r.send(cmd));
+  EXPECT_EQ(r.time_s(), 0.0);                              // no motion without step()
+  for (int i = 0; i < 50; ++i) ASSERT_TRUE(r.step(0.01));  // reach the commanded velocity
+  ASSERT_NEAR(r.velocity().wx, cmd.wx, 1e-12);
+  ASSERT_NEAR(r.velocity().vz, cmd.vz, 1e-12);
+  const Pose3d T0 = r.T_world_tool();
+  const double d2 = r.depth();
+  const double h = 1e-6;
+  ASSERT_TRUE(r.step(h));
+  const Vec3<double> v_tool = T0.linear().transpose() * (r.tip() - T0.translation()) / h;
+  const Vec3<double> expected(d2 * cmd.wy, -d2 * cmd.wx, cmd.vz);  // eq. 12
+  EXPECT_LT((v_tool - expected).norm(), 1e-6 * expected.norm() + 1e-12) << v_tool.transpose();
+  EXPECT_LT((r.tip_velocity_tool() - expected).norm(), 1e-7);
+  // The roll turns the tool frame about its own axis: the axis itself does not move by roll.
+  EXPECT_NEAR(r.roll(), 0.3 * (50 * 0.01 - 0.5 * 0.3 / 10.0) + 0.3 * h, 1e-9);
+  EXPECT_EQ(r.step(0.0).code(), Errc::kInvalidArgument);
+  EXPECT_FALSE(r.step(-1.0));
+}
+
+TEST(SimRcmRobot, DepthIsBrakedInsideItsRange) {
+  sim::RcmRobotConfig c;
+  c.depth = 0.2;
+  c.limits.max_depth = 0.22;
+  auto robot = sim::RcmRobot::create(c);
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  double prev_vz = 0.0;
+  for (int i = 0; i < 500; ++i) {
+    ASSERT_TRUE(r.send(hw::RcmVelocity{0.0, 0.0, 1.0, 0.0}));  // push deeper, saturated
+    ASSERT_LE(r.depth(), 0.22);
+    if (!r.hit_limit()) {
+      ASSERT_LE(std::abs(r.velocity().vz - prev_vz), r.limits().max_insertion_accel * r.period_s() + 1e-12);
+    }
+    prev_vz = r.velocity().vz;
+  }
+  EXPECT_NEAR(r.depth(), 0.22, 1e-3);
+  EXPECT_NEAR(r.velocity().vz, 0.0, 1e-3);
+  EXPECT_LE(r.limit_hits(), 5u);
+  // And back out to min_depth = 0.
+  for (int i = 0; i < 2000; ++i) ASSERT_TRUE(r.send(hw::RcmVelocity{0.0, 0.0, -1.0, 0.0}));
+  EXPECT_GE(r.depth(), 0.0);
+  EXPECT_NEAR(r.depth(), 0.0, 1e-3);
+}
+
+TEST(SimRcmRobot, TiltConeIsAHardStop) {
+  sim::RcmRobotConfig c;
+  c.max_tilt = 0.4;
+  auto robot = sim::RcmRobot::create(c);
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  for (int i = 0; i < 400; ++i) {
+    ASSERT_TRUE(r.send(hw::RcmVelocity{0.5, 0.0, 0.0, 0.2}));
+    ASSERT_LE(r.tilt(), 0.4 + 1e-12);
+    ASSERT_LT(trocar_to_tool_line(r), 1e-9);
+  }
+  EXPECT_GT(r.tilt(), 0.4 - 0.5 * 0.02 - 1e-9);  // stopped within one period of motion
+  EXPECT_GT(r.limit_hits(), 0u);
+}
+
+TEST(SimRcmRobot, BadCommandsBrakeAndStopHaltsAtOnce) {
+  auto robot = sim::RcmRobot::create(sim::RcmRobotConfig{});
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  const hw::RcmVelocity go{0.3, 0.0, 0.01, 0.0};
+  for (int i = 0; i < 30; ++i) ASSERT_TRUE(r.send(go));
+  ASSERT_NEAR(r.velocity().wx, 0.3, 1e-12);
+
+  // A NaN command is refused and replaced by zero: the robot decelerates at the limit.
+  const Status s = r.send(hw::RcmVelocity{std::numeric_limits<double>::infinity(), 0.0, 0.0, 0.0});
+  EXPECT_EQ(s.code(), Errc::kNotFinite);
+  EXPECT_NEAR(r.velocity().wx, 0.3 - r.limits().max_angular_accel * r.period_s(), 1e-12);
+  EXPECT_EQ(r.command().wx, 0.0);
+  for (int i = 0; i < 10; ++i) ASSERT_TRUE(r.send(r.command()));
+  EXPECT_EQ(r.velocity().wx, 0.0);
+  EXPECT_TRUE(std::isfinite(r.tip().norm()));
+
+  // stop() halts at once, from any thread; a later send resumes.
+  for (int i = 0; i < 30; ++i) ASSERT_TRUE(r.send(go));
+  std::thread t([&r] { r.stop(); });
+  t.join();
+  EXPECT_EQ(r.velocity().wx, 0.0);
+  EXPECT_EQ(r.command().wx, 0.0);
+  const Pose3d before = r.T_world_tool();
+  ASSERT_TRUE(r.send(hw::RcmVelocity{}));
+  EXPECT_LT((r.T_world_tool().matrix() - before.matrix()).norm(), 1e-15);
+  ASSERT_TRUE(r.send(go));
+  EXPECT_NEAR(r.velocity().wx, r.limits().max_angular_accel * r.period_s(), 1e-12);
+  EXPECT_EQ(r.stop_count(), 1u);
+
+  // An injected fault fails send() and brakes.
+  r.set_fault(true);
+  EXPECT_EQ(r.send(go).code(), Errc::kDeviceError);
+  EXPECT_EQ(r.command().wx, 0.0);
+  r.set_fault(false);
+  EXPECT_TRUE(r.send(go));
+}
+
+TEST(SimRcmRobot, ControlCycleAllocatesNothing) {
+  auto robot = sim::RcmRobot::create(tilted_config());
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  sim::Rng rng(3);
+  double sink = 0.0;
+  test::AllocationCounter counter;
+  for (int i = 0; i < 2000; ++i) {
+    const Status s =
+        r.send(hw::RcmVelocity{rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-0.05, 0.05), 0.1});
+    if (i % 100 == 0) r.stop();
+    sink += r.T_world_tool().translation().x() + r.tip().y() + r.tilt() + (s ? 0.0 : 1.0);
+  }
+  EXPECT_EQ(counter.count(), 0u);
+  EXPECT_TRUE(std::isfinite(sink));
+}
+
+}  // namespace
