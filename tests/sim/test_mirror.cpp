@@ -49,11 +49,11 @@ TEST(SimMirror, BeamTurnsByTwiceTheMirrorAngle) {
     const Vec3<double> z = rig->truth_at(Vec2<double>(a, 0.0)).beam_world;
     EXPECT_NEAR(std::acos(std::clamp(z.dot(z0), -1.0, 1.0)), 2.0 * std::abs(a), 1e-9);
   }
-  // The beta axis lies in the plane of incidence at 45 degrees: the deflection is smaller.
+  // The beta axis lies in the plane of incidence, at 45 degrees to the beam: the beam turns by
+  // about 2 cos(45 deg) beta = sqrt(2) beta, out of the plane of incidence (along world y).
   const Vec3<double> zb = rig->truth_at(Vec2<double>(0.0, 0.02)).beam_world;
-  const double angle_b = std::acos(zb.dot(z0));
-  EXPECT_GT(angle_b, 0.02);
-  EXPECT_LT(angle_b, 0.04);
+  EXPECT_NEAR(std::acos(zb.dot(z0)), std::sqrt(2.0) * 0.02, 1e-5);
+  EXPECT_GT(std::abs(zb.y()), 50.0 * std::abs(zb.x()));
 }
 
 TEST(SimMirror, JointAndRateLimitsHold) {

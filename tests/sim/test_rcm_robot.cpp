@@ -163,6 +163,40 @@ TEST(SimRcmRobot, TipMovesAsEquation12) {
   EXPECT_FALSE(r.step(-1.0));
 }
 
+TEST(SimRcmRobot, PointedOrganPointMovesAsEquation14) {
+  // The tool points at a tilted plane; P (where the axis meets it) moves at (d wy, -d wx, d') in
+  // R_L with d = d0 + d2 (Krupa et al. eq. 14 before the rotation R_CL into the camera frame).
+  sim::RcmRobotConfig c = tilted_config();
+  c.advance_on_send = false;
+  auto robot = sim::RcmRobot::create(c);
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  const Vec3<double> axis = r.tool_axis();
+  auto organ =
+      sim::Organ<double>::plane(r.tip() + 0.06 * axis, -(axis + Vec3<double>(0.2, -0.1, 0.0)).normalized());
+  ASSERT_TRUE(organ);
+  const hw::RcmVelocity cmd{0.1, 0.05, 0.003, 0.0};
+  ASSERT_TRUE(r.send(cmd));
+  for (int i = 0; i < 50; ++i) ASSERT_TRUE(r.step(0.01));
+  const auto h0 = sim::tool_axis_hit(r, *organ);
+  ASSERT_TRUE(h0);
+  EXPECT_NEAR(h0->d, h0->d0 + r.depth(), 1e-15);
+  EXPECT_LT((h0->point - (r.trocar_point() + h0->d * r.tool_axis())).norm(), 1e-12);
+  const Mat3<double> R0 = r.T_world_tool().linear();
+  const double h = 1e-6;
+  ASSERT_TRUE(r.step(h));
+  const auto h1 = sim::tool_axis_hit(r, *organ);
+  ASSERT_TRUE(h1);
+  const Vec3<double> v = R0.transpose() * (h1->point - h0->point) / h;
+  const double d_dot = (h1->d - h0->d) / h;
+  const Vec3<double> expected(h0->d * cmd.wy, -h0->d * cmd.wx, d_dot);
+  EXPECT_LT((v - expected).norm(), 1e-5 * expected.norm()) << v.transpose() << " vs " << expected.transpose();
+  // A tool pointing away from the organ reports no hit.
+  auto behind = sim::Organ<double>::plane(r.tip() - 0.05 * r.tool_axis(), r.tool_axis());
+  ASSERT_TRUE(behind);
+  EXPECT_EQ(sim::tool_axis_hit(r, *behind).code(), Errc::kNotVisible);
+}
+
 TEST(SimRcmRobot, DepthIsBrakedInsideItsRange) {
   sim::RcmRobotConfig c;
   c.depth = 0.2;

@@ -13,6 +13,7 @@
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
 #include "trocar/sim/devices.hpp"
+#include "trocar/sim/organ.hpp"
 
 namespace trocar::sim {
 
@@ -290,5 +291,31 @@ class RcmRobot {
   detail::CopyableAtomic<std::uint64_t> stops_{0};
   detail::CopyableAtomic<bool> fault_{false};
 };
+
+/// Where the tool axis meets an organ: Krupa et al.'s point P (the laser spots' centre, collinear
+/// with the tool axis), the depth d0 from the tip to P and the distance d = d0 + d2 from the
+/// incision point (eq. 14).
+struct ToolAxisHit {
+  Vec3<double> point{Vec3<double>::Zero()};    ///< P in the world
+  Vec3<double> normal{Vec3<double>::UnitZ()};  ///< organ normal at P
+  double d0{0.0};                              ///< tip to P along the tool axis (m)
+  double d{0.0};                               ///< incision point to P: d0 + d2 (m)
+};
+
+/// Ground truth of the depth d0 between the tool tip and the organ along the tool axis, at time
+/// t of the organ's breathing; Errc::kNotVisible when the axis does not meet the organ ahead of
+/// the tip.
+[[nodiscard]] inline Result<ToolAxisHit> tool_axis_hit(const RcmRobot& robot, const Organ<double>& organ,
+                                                       double t = 0.0) noexcept {
+  const Vec3<double> z = robot.tool_axis();
+  const auto hit = organ.intersect(robot.tip(), z, t);
+  if (!hit) return fail(Errc::kNotVisible, "tool_axis_hit: the tool axis does not meet the organ");
+  ToolAxisHit h;
+  h.point = hit->point;
+  h.normal = hit->normal;
+  h.d0 = hit->t;
+  h.d = hit->t + robot.depth();
+  return h;
+}
 
 }  // namespace trocar::sim
