@@ -249,6 +249,33 @@ TEST(SimMirror, BreathingMovesTheSpotWithItsPeriod) {
   EXPECT_NEAR(rig->truth().distance, 0.05, 1e-9);  // back in phase after one period
 }
 
+TEST(SimMirror, ClosedLoopSteersTheSpotToATargetPixel) {
+  // A law in the spirit of Tamadazte et al. eq. 21 (exponential decay of the image error), with a
+  // finite-difference joint-to-pixel Jacobian in camera 0, run on noisy measurements at 25 fps.
+  sim::MirrorRigOptions opt;
+  opt.pixel_noise = 0.2;
+  opt.seed = 5;
+  auto rig = sim::make_default_mirror_rig(sim::OrganShape::Hills, opt);
+  ASSERT_TRUE(rig);
+  const double h = 1e-5;
+  Mat2<double> J;
+  for (int k = 0; k < 2; ++k) {
+    const Vec2<double> dq = k == 0 ? Vec2<double>(h, 0) : Vec2<double>(0, h);
+    J.col(k) = (rig->truth_at(dq).view[0].uv - rig->truth_at(-dq).view[0].uv) / (2 * h);
+  }
+  const Mat2<double> J_inv = J.inverse();
+  const Vec2<double> target = rig->truth_at(Vec2<double>(0.015, -0.01)).view[0].uv;  // reachable
+  for (int i = 0; i < 100; ++i) {
+    const sim::MirrorObservation o = rig->observe();
+    ASSERT_TRUE(o.view[0].visible);
+    ASSERT_TRUE(rig->mirror().command_velocity(-2.0 * J_inv * (o.view[0].measured - target)));
+    ASSERT_TRUE(rig->advance_frame());
+  }
+  // After 4 s (8 time constants) only the noise is left: within a few noise sigmas.
+  EXPECT_LT((rig->truth().view[0].uv - target).norm(), 1.0);
+  EXPECT_LT((rig->mirror().joint_positions() - Vec2<double>(0.015, -0.01)).norm(), 5e-4);
+}
+
 TEST(SimMirror, ClosedLoopCycleAllocatesNothing) {
   sim::MirrorRigOptions opt;
   opt.pixel_noise = 0.2;

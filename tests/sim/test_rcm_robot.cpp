@@ -7,6 +7,8 @@
 #include <cmath>
 #include <limits>
 #include <thread>
+#include <trocar/sim/camera.hpp>
+#include <trocar/sim/organ.hpp>
 #include <trocar/sim/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 
@@ -273,6 +275,52 @@ TEST(SimRcmRobot, BadCommandsBrakeAndStopHaltsAtOnce) {
   EXPECT_EQ(r.command().wx, 0.0);
   r.set_fault(false);
   EXPECT_TRUE(r.send(go));
+}
+
+TEST(SimRcmRobot, ClosedLoopCentresThePointedSpotInTheImage) {
+  // Krupa et al.'s first stage in simulation: rotate the tool (wx, wy) so that the pointed organ
+  // point P reaches a target pixel, with a 2x2 image Jacobian identified by constant-rate motions.
+  sim::RcmRobotConfig c;
+  c.depth = 0.1;
+  auto created = sim::RcmRobot::create(c);
+  ASSERT_TRUE(created);
+  auto organ = sim::Organ<double>::plane(Vec3<double>(0, 0, 0.2), Vec3<double>(0, 0, -1));
+  ASSERT_TRUE(organ);
+  auto cam = sim::PinholeCamera<double>::create(
+      sim::pal_intrinsics<double>(1.0),
+      sim::look_at<double>(Vec3<double>(0.05, 0.0, 0.05), Vec3<double>(0, 0, 0.2)));
+  ASSERT_TRUE(cam);
+  auto pixel = [&](const sim::RcmRobot& r) {
+    const auto h = sim::tool_axis_hit(r, *organ);
+    EXPECT_TRUE(h);
+    return *cam->project(h->point);
+  };
+  // Identify: hold each rate for 20 periods on a copy; the integrated angle is w (N dt - dt / 2)
+  // (one period of ramp at the acceleration limit).
+  const double w = 0.05, dt = c.period_s;
+  const int N = 20;
+  Mat2<double> J;
+  for (int k = 0; k < 2; ++k) {
+    sim::RcmRobot probe = *created;
+    const Vec2<double> uv0 = pixel(probe);
+    for (int i = 0; i < N; ++i)
+      ASSERT_TRUE(probe.send(k == 0 ? hw::RcmVelocity{w, 0, 0, 0} : hw::RcmVelocity{0, w, 0, 0}));
+    J.col(k) = (pixel(probe) - uv0) / (w * (N * dt - 0.5 * dt));
+  }
+  ASSERT_GT(std::abs(J.determinant()), 1e3);
+  const Mat2<double> J_inv = J.inverse();
+  sim::RcmRobot& r = *created;
+  const Vec2<double> target(500.0, 200.0);
+  double err = 0.0;
+  for (int i = 0; i < 400; ++i) {
+    const Vec2<double> e = pixel(r) - target;
+    err = e.norm();
+    const Vec2<double> wxy = -1.5 * J_inv * e;
+    ASSERT_TRUE(r.send(hw::RcmVelocity{wxy.x(), wxy.y(), 0.0, 0.0}));
+    ASSERT_LT(trocar_to_tool_line(r), 1e-9);
+  }
+  EXPECT_LT(err, 0.05);                // pixels: converged (8 s at 50 Hz)
+  EXPECT_NEAR(r.depth(), 0.1, 1e-15);  // vz = 0: the depth has not moved
 }
 
 TEST(SimRcmRobot, ControlCycleAllocatesNothing) {
