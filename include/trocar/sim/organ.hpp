@@ -78,7 +78,8 @@ class Organ {
   [[nodiscard]] static Result<Organ> hills(const Vec3<S>& point, const Vec3<S>& normal, S height = S(0.005),
                                            S wavelength = S(0.02),
                                            const Breathing<S>& breathing = no_breathing()) {
-    if (!(normal.norm() > S(1e-12)) || !(height >= S(0)) || !(wavelength > S(0)))
+    if (!(normal.norm() > S(1e-12)) || !point.allFinite() || !normal.allFinite() || !(height >= S(0)) ||
+        !(wavelength > S(0)) || !std::isfinite(height) || !std::isfinite(wavelength))
       return fail(Errc::kInvalidArgument,
                   "Organ::hills: need a non-zero normal, height >= 0, wavelength > 0");
     TROCAR_TRY(check(breathing));
