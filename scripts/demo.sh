@@ -4,7 +4,7 @@
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 cd "$ROOT"
 ensure_packages
-DEMO=quickstart
+DEMO=depth_sensitivity
 build_preset release "$DEMO"
 mkdir -p build/demo
 cd build/demo
