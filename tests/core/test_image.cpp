@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <cstdint>
+#include <limits>
 #include <trocar/core/image.hpp>
 #include <vector>
 
@@ -72,6 +73,11 @@ TEST(ImageView, RegionsOutsideOrEmptyAreErrors) {
   EXPECT_EQ(v.roi(Rect{-1, 0, 3, 2}).code(), Errc::kOutOfRange);
   EXPECT_EQ(v.roi(Rect{0, 8, 1, 2}).code(), Errc::kOutOfRange);
   EXPECT_EQ(v.roi(Rect{0, 0, 0, 2}).code(), Errc::kEmptyInput);
+  // Untrusted rectangles whose corner overflows int are refused, not wrapped.
+  constexpr int kMax = std::numeric_limits<int>::max();
+  EXPECT_EQ(v.roi(Rect{1, 0, kMax, 1}).code(), Errc::kOutOfRange);
+  EXPECT_EQ(v.roi(Rect{0, 1, 1, kMax}).code(), Errc::kOutOfRange);
+  EXPECT_TRUE((Rect{kMax - 1, 0, 2, 2}.intersect(Rect{0, 0, 10, 10}).empty()));
   EXPECT_TRUE(v.roi(v.rect()));
 }
 
@@ -97,10 +103,13 @@ TEST(Image, OwnsPixelsAndConvertsToConstViews) {
   EXPECT_FLOAT_EQ(cv(0, 0), 1.5f);
   EXPECT_FLOAT_EQ(cv(4, 3), 2.0f);
   trocar::Image<float> dst(5, 4);
-  ASSERT_TRUE(trocar::copy<float>(img.cview(), dst.view()));
+  ASSERT_TRUE(trocar::copy(img.cview(), dst.view()));
+  trocar::Image<float> dst2(5, 4);
+  ASSERT_TRUE(trocar::copy(dst.view(), dst2.view()));  // from a mutable view too
+  EXPECT_FLOAT_EQ(dst2(4, 3), 2.0f);
   EXPECT_FLOAT_EQ(dst(4, 3), 2.0f);
   trocar::Image<float> wrong(4, 4);
-  EXPECT_EQ(trocar::copy<float>(img.cview(), wrong.view()).code(), Errc::kInvalidArgument);
+  EXPECT_EQ(trocar::copy(img.cview(), wrong.view()).code(), Errc::kInvalidArgument);
 }
 
 TEST(Rect, IntersectionAndContainment) {

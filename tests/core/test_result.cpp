@@ -3,6 +3,7 @@
 #include <cmath>
 #include <memory>
 #include <trocar/core/result.hpp>
+#include <vector>
 
 namespace {
 
@@ -71,6 +72,12 @@ TEST(Result, MoveOnlyValues) {
   ASSERT_TRUE(r);
   std::unique_ptr<int> p = std::move(r).value();
   EXPECT_EQ(*p, 5);
+}
+
+TEST(Result, DereferencingATemporaryMovesTheValueOut) {
+  auto make = [] { return Result<std::vector<int>>(std::vector<int>{1, 2, 3}); };
+  const std::vector<int> v = *make();
+  EXPECT_EQ(v.size(), 3u);
 }
 
 TEST(Result, IsNothrowForNothrowTypes) {

@@ -405,6 +405,103 @@ TEST(SimScene, OcclusionAndHiddenSpots) {
   for (const auto& m : tr.leds) EXPECT_FALSE(m.drawn);
 }
 
+TEST(SimScene, ConfigChangesAreRebuiltNotOverrun) {
+  auto scene = EndoscopeScene::make_default(16);
+  ASSERT_TRUE(scene);
+  Image<std::uint8_t> a(768, 572), b(768, 572);
+  ASSERT_TRUE(scene->render(0.0, a.view()));
+  scene->mutable_config().grid_step = 4;  // more grid nodes than were allocated
+  ASSERT_TRUE(scene->render(0.0, b.view()));
+  long diff = 0;
+  for (int y = 0; y < 572; ++y)
+    for (int x = 0; x < 768; ++x) diff += std::abs(a(x, y) - b(x, y));
+  EXPECT_LT(static_cast<double>(diff) / (768.0 * 572.0), 6.0);  // same scene, finer interpolation
+  scene->mutable_config().intrinsics = sim::make_intrinsics<double>(320, 240, 1.0);
+  EXPECT_EQ(scene->render(0.0, a.view()).code(), Errc::kInvalidArgument);  // the size changed
+  Image<std::uint8_t> small(320, 240);
+  EXPECT_TRUE(scene->render(0.0, small.view()));
+  scene->mutable_config().grid_step = 1;
+  EXPECT_EQ(scene->render(0.0, small.view()).code(), Errc::kInvalidArgument);
+}
+
+TEST(SimScene, GroundTruthInsideACavity) {
+  // Camera and tool inside an ellipsoidal cavity: the axis must meet the wall ahead of the tip.
+  auto organ = sim::Organ<double>::ellipsoid(Vec3<double>(0, 0, 0.05), Vec3<double>(0.15, 0.12, 0.1));
+  ASSERT_TRUE(organ);
+  auto scene = EndoscopeScene::create(EndoscopeConfig{}, *organ, 17);
+  ASSERT_TRUE(scene);
+  const Vec3<double> trocar(0.08, -0.05, -0.02), target(0.0, 0.0, 0.15);
+  scene->set_tool_from_trocar(trocar, target, 0.06, 0.0);
+  Image<std::uint8_t> img(768, 572);
+  sim::FrameTruth tr;
+  ASSERT_TRUE(scene->render(0.0, img.view(), &tr));
+  ASSERT_TRUE(tr.axis_hits_organ);
+  const Vec3<double> tip = tr.T_world_tool.translation(), z = tr.T_world_tool.linear().col(2);
+  const auto ahead = organ->intersect(tip, z);
+  ASSERT_TRUE(ahead);
+  EXPECT_NEAR(tr.tip_to_organ, ahead->t, 1e-9);
+  EXPECT_GT(tr.tip_to_organ, 0.0);
+  EXPECT_NEAR(tr.d0, ahead->t + std::abs(scene->config().leds.offsets[0]), 1e-9);
+}
+
+TEST(SimScene, LedsBehindAnInstrumentAreNeitherDrawnNorVisible) {
+  EndoscopeConfig c;
+  c.noise_sigma = 0.0;
+  auto scene = EndoscopeScene::make_default(18, c);
+  ASSERT_TRUE(scene);
+  MarkerImages before = render_pair(*scene, 0.0);
+  ASSERT_TRUE(before.truth.leds[1].visible);
+  // An instrument between the camera and LED 1.
+  sim::Cylinder cyl;
+  const Vec3<double> led = before.truth.leds[1].p_world, cam = scene->camera().centre_world();
+  cyl.tip = led + 0.3 * (cam - led);
+  cyl.axis = Vec3<double>(1, 1, -0.3).normalized();
+  cyl.radius = 0.004;
+  cyl.specular_stripe = false;
+  scene->set_instruments({cyl});
+  const MarkerImages after = render_pair(*scene, 0.0);
+  EXPECT_FALSE(after.truth.leds[1].visible);
+  EXPECT_TRUE(after.truth.leds[0].visible);
+  const int u = static_cast<int>(std::lround(after.truth.leds[1].uv.x()));
+  int v = static_cast<int>(std::lround(after.truth.leds[1].uv.y()));
+  if (field_of_row(v) != after.truth.leds[1].field) ++v;
+  EXPECT_EQ(after.with(u, v), after.without(u, v)) << "LED light drawn over the instrument";
+  const int u0 = static_cast<int>(std::lround(after.truth.leds[0].uv.x()));
+  int v0 = static_cast<int>(std::lround(after.truth.leds[0].uv.y()));
+  if (field_of_row(v0) != after.truth.leds[0].field) ++v0;
+  EXPECT_GT(after.with(u0, v0), after.without(u0, v0) + 50);
+}
+
+TEST(SimOrgan, GrazingRaysOnHillsAreBounded) {
+  auto hills = sim::Organ<double>::hills(Vec3<double>(0, 0, 0.1), Vec3<double>(0, 0, -1), 0.005, 0.02);
+  ASSERT_TRUE(hills);
+  // Nearly parallel to the slab: bounded work (a hang here would time the test out).
+  for (double dz : {1e-6, 1e-9, 1e-13}) {
+    const auto h = hills->intersect(Vec3<double>(0, 0, 0.0975), Vec3<double>(1, 0, dz).normalized());
+    if (h) {
+      const Vec3<double> p = hills->T_world_organ().inverse() * h->point;
+      EXPECT_NEAR(p.z(), hills->height(p.x(), p.y()), 1e-6);
+    }
+  }
+  EXPECT_EQ(sim::Organ<double>::hills(Vec3<double>(0, 0, 0.1), Vec3<double>(0, 0, -1), 0.0).code(),
+            Errc::kInvalidArgument);
+}
+
+TEST(SimOrgan, BreathingIsValidatedAndItsDirectionNormalised) {
+  sim::Breathing<double> b;
+  b.direction = Vec3<double>(0, 0, 2.0);  // not unit: amplitude must still be 3 mm
+  auto organ = sim::Organ<double>::plane(Vec3<double>(0, 0, 0.1), Vec3<double>(0, 0, -1), b);
+  ASSERT_TRUE(organ);
+  EXPECT_NEAR(organ->breathing().displacement(1.0).norm(), 0.003, 1e-12);  // t = T/4: peak
+  sim::Breathing<double> bad;
+  bad.period = 0.0;
+  EXPECT_EQ(organ->set_breathing(bad).code(), Errc::kInvalidArgument);
+  bad.period = 4.0;
+  bad.phase = std::nan("");
+  EXPECT_EQ(organ->set_breathing(bad).code(), Errc::kInvalidArgument);
+  EXPECT_NEAR(organ->breathing().displacement(1.0).norm(), 0.003, 1e-12);  // unchanged
+}
+
 TEST(SimScene, RenderAllocatesNothingAfterCreation) {
   auto scene = EndoscopeScene::make_default(10);
   ASSERT_TRUE(scene);

@@ -86,7 +86,7 @@ class ImageView {
   }
 
   /// The rows of one field as a view: row k of the result is row 2k (even) or 2k+1 (odd).
-  [[nodiscard]] constexpr ImageView field(Field f) const noexcept {
+  [[nodiscard]] ImageView field(Field f) const noexcept {
     const int first = first_row(f);
     const int rows = height_ > first ? (height_ - first + 1) / 2 : 0;
     if (rows == 0) return ImageView(data_, width_, 0, 2 * stride_);
@@ -159,12 +159,14 @@ class Image {
 };
 
 /// Copy `src` into `dst` (same size); an error when the sizes differ.
-template <class Pixel>
-Status copy(ImageView<const Pixel> src, ImageView<Pixel> dst) noexcept {
+template <class SrcPixel, class Pixel>
+requires std::is_same_v<std::remove_const_t<SrcPixel>, Pixel> Status copy(ImageView<SrcPixel> src,
+                                                                          ImageView<Pixel> dst)
+noexcept {
   if (src.width() != dst.width() || src.height() != dst.height())
     return fail(Errc::kInvalidArgument, "copy: image sizes differ");
   for (int y = 0; y < src.height(); ++y) {
-    const Pixel* s = src.row(y);
+    const SrcPixel* s = src.row(y);
     Pixel* d = dst.row(y);
     for (int x = 0; x < src.width(); ++x) d[x] = s[x];
   }

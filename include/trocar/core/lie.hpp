@@ -19,7 +19,8 @@ using Pose3f = Pose3<float>;
 
 /// The skew-symmetric matrix [w]x with [w]x v = w x v.
 template <class Derived>
-[[nodiscard]] Eigen::Matrix<typename Derived::Scalar, 3, 3> skew(const Eigen::MatrixBase<Derived>& w) {
+[[nodiscard]] Eigen::Matrix<typename Derived::Scalar, 3, 3> skew(
+    const Eigen::MatrixBase<Derived>& w) noexcept {
   using S = typename Derived::Scalar;
   Eigen::Matrix<S, 3, 3> m;
   m << S(0), -w(2), w(1), w(2), S(0), -w(0), -w(1), w(0), S(0);
@@ -28,7 +29,8 @@ template <class Derived>
 
 /// The vector w of a skew-symmetric matrix (the antisymmetric part of a general one).
 template <class Derived>
-[[nodiscard]] Eigen::Matrix<typename Derived::Scalar, 3, 1> vee(const Eigen::MatrixBase<Derived>& m) {
+[[nodiscard]] Eigen::Matrix<typename Derived::Scalar, 3, 1> vee(
+    const Eigen::MatrixBase<Derived>& m) noexcept {
   using S = typename Derived::Scalar;
   return Eigen::Matrix<S, 3, 1>(m(2, 1) - m(1, 2), m(0, 2) - m(2, 0), m(1, 0) - m(0, 1)) * S(0.5);
 }
@@ -37,7 +39,7 @@ namespace so3 {
 
 /// Rotation matrix exp([w]x) (Rodrigues), accurate near w = 0.
 template <Scalar S>
-[[nodiscard]] Mat3<S> exp(const Vec3<S>& w) {
+[[nodiscard]] Mat3<S> exp(const Vec3<S>& w) noexcept {
   const S theta2 = w.squaredNorm();
   const S theta = std::sqrt(theta2);
   const Mat3<S> W = skew(w);
@@ -55,7 +57,7 @@ template <Scalar S>
 
 /// Rotation vector w with exp(w) = R, |w| in [0, pi]. R must be a rotation matrix.
 template <Scalar S>
-[[nodiscard]] Vec3<S> log(const Mat3<S>& R) {
+[[nodiscard]] Vec3<S> log(const Mat3<S>& R) noexcept {
   // The quaternion route is stable at every angle, including theta near pi.
   Eigen::Quaternion<S> q(R);
   q.normalize();
@@ -69,7 +71,7 @@ template <Scalar S>
 
 /// Left Jacobian V(w) of SO(3): the map from a twist's linear part to the translation of exp.
 template <Scalar S>
-[[nodiscard]] Mat3<S> left_jacobian(const Vec3<S>& w) {
+[[nodiscard]] Mat3<S> left_jacobian(const Vec3<S>& w) noexcept {
   const S theta2 = w.squaredNorm();
   const S theta = std::sqrt(theta2);
   const Mat3<S> W = skew(w);
@@ -87,7 +89,7 @@ template <Scalar S>
 
 /// Inverse of left_jacobian(w).
 template <Scalar S>
-[[nodiscard]] Mat3<S> left_jacobian_inverse(const Vec3<S>& w) {
+[[nodiscard]] Mat3<S> left_jacobian_inverse(const Vec3<S>& w) noexcept {
   const S theta2 = w.squaredNorm();
   const S theta = std::sqrt(theta2);
   const Mat3<S> W = skew(w);
@@ -103,7 +105,7 @@ template <Scalar S>
 
 /// Geodesic angle between two rotations, in radians.
 template <Scalar S>
-[[nodiscard]] S angle_between(const Mat3<S>& Ra, const Mat3<S>& Rb) {
+[[nodiscard]] S angle_between(const Mat3<S>& Ra, const Mat3<S>& Rb) noexcept {
   return log<S>(Ra.transpose() * Rb).norm();
 }
 
@@ -113,7 +115,7 @@ namespace se3 {
 
 /// exp of a twist xi = (v, w): rotation exp(w), translation V(w) v.
 template <Scalar S>
-[[nodiscard]] Pose3<S> exp(const Vec6<S>& xi) {
+[[nodiscard]] Pose3<S> exp(const Vec6<S>& xi) noexcept {
   const Vec3<S> v = xi.template head<3>();
   const Vec3<S> w = xi.template tail<3>();
   Pose3<S> T = Pose3<S>::Identity();
@@ -124,7 +126,7 @@ template <Scalar S>
 
 /// Twist (v, w) with exp(xi) = T.
 template <Scalar S>
-[[nodiscard]] Vec6<S> log(const Pose3<S>& T) {
+[[nodiscard]] Vec6<S> log(const Pose3<S>& T) noexcept {
   const Vec3<S> w = so3::log<S>(T.linear());
   Vec6<S> xi;
   xi.template head<3>() = so3::left_jacobian_inverse<S>(w) * T.translation();
@@ -134,7 +136,7 @@ template <Scalar S>
 
 /// A pose from a rotation and a translation.
 template <Scalar S>
-[[nodiscard]] Pose3<S> make_pose(const Mat3<S>& R, const Vec3<S>& t) {
+[[nodiscard]] Pose3<S> make_pose(const Mat3<S>& R, const Vec3<S>& t) noexcept {
   Pose3<S> T = Pose3<S>::Identity();
   T.linear() = R;
   T.translation() = t;
@@ -143,7 +145,7 @@ template <Scalar S>
 
 /// The 6x6 adjoint of T, mapping twists (v, w) expressed in frame b to frame a for T = T_a_b.
 template <Scalar S>
-[[nodiscard]] Mat6<S> adjoint(const Pose3<S>& T) {
+[[nodiscard]] Mat6<S> adjoint(const Pose3<S>& T) noexcept {
   Mat6<S> A = Mat6<S>::Zero();
   const Mat3<S> R = T.linear();
   A.template topLeftCorner<3, 3>() = R;
@@ -154,7 +156,7 @@ template <Scalar S>
 
 /// Project a near-rotation part back onto SO(3) (e.g. after many compositions in float).
 template <Scalar S>
-[[nodiscard]] Pose3<S> orthonormalize(const Pose3<S>& T) {
+[[nodiscard]] Pose3<S> orthonormalize(const Pose3<S>& T) noexcept {
   Eigen::Quaternion<S> q(Mat3<S>(T.linear()));
   q.normalize();
   return make_pose<S>(q.toRotationMatrix(), T.translation());

@@ -61,6 +61,7 @@ struct Error {
   Errc code{Errc::kInvalidArgument};
   const char* message{""};
 
+  /// Errors compare by code: messages are for people, codes for programs.
   friend constexpr bool operator==(const Error& a, const Error& b) noexcept { return a.code == b.code; }
 };
 
@@ -88,6 +89,8 @@ struct Failure {
 template <class T>
 class [[nodiscard]] Result {
   static_assert(!std::is_reference_v<T>, "Result<T&> is not supported");
+  static_assert(!std::is_same_v<std::remove_cv_t<T>, Error> && !std::is_same_v<std::remove_cv_t<T>, Failure>,
+                "Result<Error> would be ambiguous");
 
  public:
   using value_type = T;
@@ -126,6 +129,11 @@ class [[nodiscard]] Result {
   constexpr const T& operator*() const& noexcept {
     assert(has_value());
     return *value_;
+  }
+  /// From a temporary: moves the value out (so `auto x = *make();` does not dangle).
+  constexpr T operator*() && noexcept(std::is_nothrow_move_constructible_v<T>) {
+    assert(has_value());
+    return std::move(*value_);
   }
   constexpr T* operator->() noexcept {
     assert(has_value());

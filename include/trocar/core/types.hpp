@@ -69,23 +69,28 @@ struct Rect {
   int height{0};
 
   [[nodiscard]] constexpr bool empty() const noexcept { return width <= 0 || height <= 0; }
-  [[nodiscard]] constexpr int right() const noexcept { return x + width; }
-  [[nodiscard]] constexpr int bottom() const noexcept { return y + height; }
+  /// One past the last column (for rectangles whose corner fits in int; checks use 64 bits).
+  [[nodiscard]] constexpr int right() const noexcept { return static_cast<int>(right64()); }
+  /// One past the last row.
+  [[nodiscard]] constexpr int bottom() const noexcept { return static_cast<int>(bottom64()); }
+  [[nodiscard]] constexpr std::int64_t right64() const noexcept { return std::int64_t{x} + width; }
+  [[nodiscard]] constexpr std::int64_t bottom64() const noexcept { return std::int64_t{y} + height; }
   [[nodiscard]] constexpr bool contains(int u, int v) const noexcept {
-    return u >= x && u < x + width && v >= y && v < y + height;
+    return u >= x && std::int64_t{u} < right64() && v >= y && std::int64_t{v} < bottom64();
   }
   /// The overlap of two rectangles (empty when they do not meet).
   [[nodiscard]] constexpr Rect intersect(const Rect& o) const noexcept {
-    const int x0 = x > o.x ? x : o.x;
-    const int y0 = y > o.y ? y : o.y;
-    const int x1 = right() < o.right() ? right() : o.right();
-    const int y1 = bottom() < o.bottom() ? bottom() : o.bottom();
-    if (x1 <= x0 || y1 <= y0) return Rect{x0, y0, 0, 0};
-    return Rect{x0, y0, x1 - x0, y1 - y0};
+    const std::int64_t x0 = x > o.x ? x : o.x;
+    const std::int64_t y0 = y > o.y ? y : o.y;
+    const std::int64_t x1 = right64() < o.right64() ? right64() : o.right64();
+    const std::int64_t y1 = bottom64() < o.bottom64() ? bottom64() : o.bottom64();
+    if (x1 <= x0 || y1 <= y0) return Rect{static_cast<int>(x0), static_cast<int>(y0), 0, 0};
+    return Rect{static_cast<int>(x0), static_cast<int>(y0), static_cast<int>(x1 - x0),
+                static_cast<int>(y1 - y0)};
   }
-  /// True when `o` lies wholly inside this rectangle.
+  /// True when `o` is non-empty and lies wholly inside this rectangle.
   [[nodiscard]] constexpr bool contains(const Rect& o) const noexcept {
-    return o.x >= x && o.y >= y && o.right() <= right() && o.bottom() <= bottom();
+    return !o.empty() && o.x >= x && o.y >= y && o.right64() <= right64() && o.bottom64() <= bottom64();
   }
   friend constexpr bool operator==(const Rect&, const Rect&) noexcept = default;
 };

@@ -12,7 +12,6 @@
 #include <functional>
 #include <numbers>
 #include <optional>
-#include <random>
 #include <utility>
 #include <vector>
 
@@ -23,6 +22,7 @@
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/noise.hpp"
 #include "trocar/sim/organ.hpp"
+#include "trocar/sim/random.hpp"
 
 namespace trocar::sim {
 
@@ -130,13 +130,7 @@ class EndoscopeScene {
                                                      const Organ<double>& organ, std::uint64_t seed) {
     auto cam = PinholeCamera<double>::create(config.intrinsics);
     if (!cam) return cam.error();
-    if (!(config.field_period_s > 0.0))
-      return fail(Errc::kInvalidArgument, "EndoscopeScene: field period must be > 0");
-    if (config.grid_step < 2 || config.grid_step > 256)
-      return fail(Errc::kInvalidArgument, "EndoscopeScene: grid step must be in [2, 256]");
-    if (!(config.noise_sigma >= 0.0) || !(config.texel_m > 0.0) || !(config.reference_distance > 0.0))
-      return fail(Errc::kInvalidArgument,
-                  "EndoscopeScene: noise must be >= 0, texel and reference distance > 0");
+    TROCAR_TRY(validate(config));
     EndoscopeScene s(config, organ, *cam, seed);
     return s;
   }
@@ -159,6 +153,9 @@ class EndoscopeScene {
 
   // ---- scene setup ----------------------------------------------------------------------------
   [[nodiscard]] const EndoscopeConfig& config() const noexcept { return config_; }
+  /// Change the configuration in place. Fields that shape the precomputed state (intrinsics, grid,
+  /// texture, highlight) are picked up at the next render, which then re-validates and rebuilds it
+  /// (and allocates, once); marker switches and brightness take effect at once.
   [[nodiscard]] EndoscopeConfig& mutable_config() noexcept { return config_; }
   [[nodiscard]] const PinholeCamera<double>& camera() const noexcept { return camera_; }
   [[nodiscard]] const Organ<double>& organ() const noexcept { return organ_; }
@@ -220,6 +217,7 @@ class EndoscopeScene {
 
   /// Render the grey frame whose first field is exposed at time t; fills `truth` when given.
   Status render(double t, ImageView<std::uint8_t> out, FrameTruth* truth = nullptr) {
+    TROCAR_TRY(refresh_if_config_changed());
     if (out.width() != camera_.width() || out.height() != camera_.height())
       return fail(Errc::kInvalidArgument, "EndoscopeScene::render: output size differs from the camera's");
     if (!std::isfinite(t)) return fail(Errc::kNotFinite, "EndoscopeScene::render: time is not finite");
@@ -238,12 +236,12 @@ class EndoscopeScene {
       const int row_step = config_.interlaced ? 2 : 1;
       cast_grid(tf);
       fill_background(out, row0, row_step);
+      prepare_segments(tf, T_world_tool);
       const bool laser_here = !config_.interlaced || f == config_.laser_field;
       const bool led_here = !config_.interlaced || f != config_.laser_field;
       if (laser_here) draw_lasers(out, tf, f, T_world_tool, row0, row_step, tr);
-      draw_cylinders(out, tf, T_world_tool, row0, row_step);
+      draw_cylinders(out, row0, row_step);
       if (led_here) draw_leds(out, tf, f, T_world_tool, row0, row_step, tr);
-      mark_instrument_occlusion(tf, T_world_tool, tr, laser_here, led_here);
     }
     add_noise(out, t);
     fill_frame_truth(t, tr);
@@ -279,25 +277,67 @@ class EndoscopeScene {
   EndoscopeScene(const EndoscopeConfig& c, const Organ<double>& organ, const PinholeCamera<double>& cam,
                  std::uint64_t seed)
       : config_(c), organ_(organ), camera_(cam), seed_(seed), gauss_(splitmix64(seed ^ 0xA11CEULL)) {
-    const int g = c.grid_step;
-    nx_ = (c.intrinsics.width - 1 + g - 1) / g + 1;
-    ny_ = (c.intrinsics.height - 1 + g - 1) / g + 1;
-    nodes_.resize(static_cast<std::size_t>(nx_) * static_cast<std::size_t>(ny_));
-    row_nodes_.resize(static_cast<std::size_t>(nx_));
-    make_texture(seed);
+    build();
+  }
+
+  static Status validate(const EndoscopeConfig& config) {
+    if (!(config.field_period_s > 0.0))
+      return fail(Errc::kInvalidArgument, "EndoscopeScene: field period must be > 0");
+    if (config.grid_step < 2 || config.grid_step > 256)
+      return fail(Errc::kInvalidArgument, "EndoscopeScene: grid step must be in [2, 256]");
+    if (!(config.noise_sigma >= 0.0) || !(config.texel_m > 0.0) || !(config.reference_distance > 0.0))
+      return fail(Errc::kInvalidArgument,
+                  "EndoscopeScene: noise must be >= 0, texel and reference distance > 0");
+    if (config.speckles < 0 || !(config.specular_radius_px > 0.0))
+      return fail(Errc::kInvalidArgument, "EndoscopeScene: speckles must be >= 0, specular radius > 0");
+    return ok();
+  }
+
+  // (Re)build everything that depends on the configuration: grid, texture, highlight.
+  void build() {
+    const int g = config_.grid_step;
+    nx_ = (config_.intrinsics.width - 1 + g - 1) / g + 1;
+    ny_ = (config_.intrinsics.height - 1 + g - 1) / g + 1;
+    nodes_.assign(static_cast<std::size_t>(nx_) * static_cast<std::size_t>(ny_), Node{});
+    row_nodes_.assign(static_cast<std::size_t>(nx_), Node{});
+    make_texture(seed_);
     make_highlight();
+    built_for_ = config_;
+  }
+
+  static bool same_intrinsics(const Intrinsics<double>& a, const Intrinsics<double>& b) noexcept {
+    return a.fx == b.fx && a.fy == b.fy && a.cx == b.cx && a.cy == b.cy && a.skew == b.skew && a.k1 == b.k1 &&
+           a.k2 == b.k2 && a.width == b.width && a.height == b.height;
+  }
+
+  // Pick up configuration changes made through mutable_config().
+  Status refresh_if_config_changed() {
+    const EndoscopeConfig& c = config_;
+    const EndoscopeConfig& b = built_for_;
+    TROCAR_TRY(validate(c));
+    if (!same_intrinsics(c.intrinsics, b.intrinsics)) {
+      auto cam = PinholeCamera<double>::create(c.intrinsics, camera_.T_world_cam());
+      if (!cam) return cam.error();
+      camera_ = *cam;
+      build();
+      return ok();
+    }
+    if (c.grid_step != b.grid_step || c.tissue_mean != b.tissue_mean ||
+        c.tissue_contrast != b.tissue_contrast || c.speckles != b.speckles || c.texel_m != b.texel_m ||
+        c.specular != b.specular || c.specular_radius_px != b.specular_radius_px)
+      build();
+    return ok();
   }
 
   void make_texture(std::uint64_t seed) {
     constexpr int N = kTex;
     std::vector<float> acc(static_cast<std::size_t>(N) * N, 0.0f);
-    std::mt19937_64 rng(splitmix64(seed ^ 0x7E47ULL));
-    std::uniform_real_distribution<float> uni(-1.0f, 1.0f);
+    Rng rng(splitmix64(seed ^ 0x7E47ULL));  // same stream on every standard library
     float total_amp = 0.0f;
     for (int cell = 128, oct = 0; cell >= 2; cell /= 2, ++oct) {
       const int m = N / cell;
       std::vector<float> lattice(static_cast<std::size_t>(m) * m);
-      for (auto& v : lattice) v = uni(rng);
+      for (auto& v : lattice) v = static_cast<float>(rng.uniform(-1.0, 1.0));
       const float amp = std::pow(0.62f, static_cast<float>(oct));
       total_amp += amp * amp;
       for (int y = 0; y < N; ++y) {
@@ -324,11 +364,9 @@ class EndoscopeScene {
       texture_[k] = static_cast<std::uint16_t>(std::clamp(v, 8.0f, 240.0f));
     }
     // Speckles: small saturated reflections that move with the organ.
-    std::uniform_int_distribution<int> pos(0, N - 1);
-    std::uniform_real_distribution<float> rad(0.8f, 2.6f);
     for (int s = 0; s < config_.speckles; ++s) {
-      const int cx = pos(rng), cy = pos(rng);
-      const float r = rad(rng);
+      const int cx = static_cast<int>(rng.below(N)), cy = static_cast<int>(rng.below(N));
+      const auto r = static_cast<float>(rng.uniform(0.8, 2.6));
       const int ri = static_cast<int>(std::ceil(r));
       for (int dy = -ri; dy <= ri; ++dy)
         for (int dx = -ri; dx <= ri; ++dx)
@@ -361,13 +399,14 @@ class EndoscopeScene {
         const Vec3<double> d = camera_.ray_world(uv);
         Node& n = nodes_[static_cast<std::size_t>(j * nx_ + i)];
         const auto hit = organ_.intersect(c, d, tf);
-        if (!hit) {
+        if (!hit || hit->t > kMaxRange) {  // grazing hits far away: treat as no organ
           n = Node{};
           continue;
         }
         const Vec3<double> p = T_organ_world * hit->point;
         const double lambert = std::abs(hit->normal.dot(d));
         const double falloff = std::min(1.6, config_.reference_distance / hit->t);
+        // Texture coordinates stay far inside int range (kMaxRange bounds them).
         n.u = static_cast<float>((p.x() + (curved ? 0.5 * p.z() : 0.0)) * inv_texel);
         n.v = static_cast<float>((p.y() + (curved ? 0.3 * p.z() : 0.0)) * inv_texel);
         n.shade = static_cast<float>((0.35 + 0.65 * lambert) * falloff);
@@ -453,7 +492,8 @@ class EndoscopeScene {
       if (!camera_.in_image(*uv, -3.0 * m.radius_px)) continue;
       draw_gaussian(out, m.uv, m.radius_px, L.peak, row0, row_step);
       m.drawn = camera_.in_image(*uv);
-      m.visible = m.drawn;
+      // Instruments (and the tool's own shaft) are drawn over the spots afterwards.
+      m.visible = m.drawn && !covered(m.uv, p_cam.z(), false);
     }
   }
 
@@ -482,7 +522,9 @@ class EndoscopeScene {
     double dark_fraction{0};
     double grey{100};
     bool stripe{false};
-    double depth_tip{0};  // camera z of the tip
+    double depth_tip{0};   // camera z of the tip end
+    double depth_end{0};   // camera z of the far end
+    bool is_shaft{false};  // the laser instrument's own shaft
     bool valid{false};
   };
 
@@ -514,6 +556,7 @@ class EndoscopeScene {
     s.grey = c.grey;
     s.stripe = c.specular_stripe;
     s.depth_tip = a.z();
+    s.depth_end = b.z();
     s.valid = true;
     return s;
   }
@@ -568,12 +611,9 @@ class EndoscopeScene {
     }
   }
 
-  void draw_cylinders(ImageView<std::uint8_t> out, double tf, const Pose3<double>& T_world_tool, int row0,
-                      int row_step) const {
-    // Farthest first, so that nearer instruments cover farther ones.
-    std::array<std::pair<double, int>, 9> order{};
-    int n = 0;
-    std::array<Segment2, 9> segs{};
+  // Project the tool shaft and the marker-less instruments at time tf, farthest first.
+  void prepare_segments(double tf, const Pose3<double>& T_world_tool) {
+    n_segs_ = 0;
     if (config_.draw_tool_shaft) {
       Cylinder shaft;
       shaft.tip = T_world_tool.translation();
@@ -582,19 +622,36 @@ class EndoscopeScene {
       shaft.dark_tip_length = 0.0;
       shaft.grey = 95.0;
       shaft.specular_stripe = false;
-      segs[0] = project_cylinder(shaft, shaft.tip);
-      if (segs[0].valid) order[static_cast<std::size_t>(n++)] = {segs[0].depth_tip, 0};
+      Segment2 seg = project_cylinder(shaft, shaft.tip);
+      seg.is_shaft = true;
+      if (seg.valid) segs_[n_segs_++] = seg;
     }
-    for (std::size_t i = 0; i < instruments_.size() && i < 8; ++i) {
+    for (std::size_t i = 0; i < instruments_.size() && i < kMaxInstruments; ++i) {
       const Cylinder& c = instruments_[i];
-      segs[i + 1] = project_cylinder(c, c.tip + tf * c.velocity);
-      if (segs[i + 1].valid)
-        order[static_cast<std::size_t>(n++)] = {segs[i + 1].depth_tip, static_cast<int>(i + 1)};
+      const Segment2 seg = project_cylinder(c, c.tip + tf * c.velocity);
+      if (seg.valid) segs_[n_segs_++] = seg;
     }
-    std::sort(order.begin(), order.begin() + n, [](auto& a, auto& b) { return a.first > b.first; });
-    for (int k = 0; k < n; ++k)
-      draw_segment(out, segs[static_cast<std::size_t>(order[static_cast<std::size_t>(k)].second)], row0,
-                   row_step);
+    std::sort(segs_.begin(), segs_.begin() + static_cast<std::ptrdiff_t>(n_segs_),
+              [](const Segment2& a, const Segment2& b) { return a.depth_tip > b.depth_tip; });
+  }
+
+  void draw_cylinders(ImageView<std::uint8_t> out, int row0, int row_step) const {
+    for (std::size_t k = 0; k < n_segs_; ++k) draw_segment(out, segs_[k], row0, row_step);
+  }
+
+  // True when pixel q is covered by a prepared segment nearer than `depth` (camera z, m). With
+  // skip_shaft the tool's own shaft does not count (the LEDs sit on it).
+  [[nodiscard]] bool covered(const Vec2<double>& q, double depth, bool skip_shaft) const noexcept {
+    for (std::size_t k = 0; k < n_segs_; ++k) {
+      const Segment2& seg = segs_[k];
+      if (skip_shaft && seg.is_shaft) continue;
+      double along = 0, across = 0;
+      if (!inside(seg, q, along, across)) continue;
+      // 1/z is affine along the projected segment.
+      const double inv_z = 1.0 / seg.depth_tip + along * (1.0 / seg.depth_end - 1.0 / seg.depth_tip);
+      if (1.0 / inv_z < depth) return true;
+    }
+    return false;
   }
 
   void draw_leds(ImageView<std::uint8_t> out, double tf, Field f, const Pose3<double>& T_world_tool, int row0,
@@ -622,14 +679,14 @@ class EndoscopeScene {
       const bool facing = normal.dot(camera_.centre_world() - c) > 0.0;
       if (!config_.leds_on || !facing || organ_occludes(c, tf) || !camera_.in_image(*uv, -m.radius_px))
         continue;
-      draw_disc(out, *uv, a1, a2, L.peak, row0, row_step);
+      draw_disc(out, *uv, a1, a2, L.peak, row0, row_step, c_cam.z());
       m.drawn = camera_.in_image(*uv);
-      m.visible = m.drawn;
+      m.visible = m.drawn && !covered(*uv, c_cam.z(), true);
     }
   }
 
-  static void draw_disc(ImageView<std::uint8_t> out, const Vec2<double>& c, const Vec2<double>& a1,
-                        const Vec2<double>& a2, double peak, int row0, int row_step) {
+  void draw_disc(ImageView<std::uint8_t> out, const Vec2<double>& c, const Vec2<double>& a1,
+                 const Vec2<double>& a2, double peak, int row0, int row_step, double depth) const {
     Mat2<double> M;
     M.col(0) = a1;
     M.col(1) = a2;
@@ -650,29 +707,11 @@ class EndoscopeScene {
         const double rho = ab.norm();
         double w = (1.0 + soft - rho) / (2.0 * soft);
         if (w <= 0.0) continue;
+        if (covered(Vec2<double>(x, y), depth, true)) continue;  // behind an instrument
         w = std::min(1.0, w);
         add_saturating(o[x], static_cast<int>(std::lround(peak * w)));
       }
     }
-  }
-
-  void mark_instrument_occlusion(double tf, const Pose3<double>& T_world_tool, FrameTruth& tr, bool lasers,
-                                 bool leds) const {
-    auto covered = [&](const MarkerTruth& m) {
-      if (!m.drawn) return false;
-      const double depth = (camera_.T_cam_world() * m.p_world).z();
-      for (const Cylinder& c : instruments_) {
-        const Segment2 s = project_cylinder(c, c.tip + tf * c.velocity);
-        double along = 0, across = 0;
-        if (s.valid && inside(s, m.uv, along, across) && s.depth_tip < depth + 0.02) return true;
-      }
-      return false;
-    };
-    (void)T_world_tool;
-    if (lasers)
-      for (auto& m : tr.lasers) m.visible = m.drawn && !covered(m);
-    if (leds)
-      for (auto& m : tr.leds) m.visible = m.drawn && !covered(m);
   }
 
   void add_noise(ImageView<std::uint8_t> out, double t) const {
@@ -706,7 +745,10 @@ class EndoscopeScene {
     if (tr.visible_lasers > 0) tr.laser_centre_uv = sum / tr.visible_lasers;
     const Vec3<double> tip = tr.T_world_tool.translation();
     const Vec3<double> z = tr.T_world_tool.linear().col(2);
-    const auto hit = organ_.intersect(tip - 0.5 * z, z, t);  // start behind the tip: tip may touch
+    // Ahead of the tip first (inside a cavity the wall behind would be hit), then from behind it
+    // (a tip touching or just past the surface).
+    auto hit = organ_.intersect(tip - 0.001 * z, z, t);
+    if (!hit) hit = organ_.intersect(tip - 0.5 * z, z, t);
     if (hit) {
       tr.axis_hits_organ = true;
       tr.axis_point_world = hit->point;
@@ -725,6 +767,7 @@ class EndoscopeScene {
   }
 
   static constexpr int kTex = 1024;
+  static constexpr double kMaxRange = 2.0;  ///< organ hits farther than this (m) are not drawn
 
   EndoscopeConfig config_;
   Organ<double> organ_;
@@ -742,6 +785,10 @@ class EndoscopeScene {
   std::vector<Node> nodes_;
   std::vector<Node> row_nodes_;
   int nx_{0}, ny_{0};
+  static constexpr std::size_t kMaxInstruments = 8;  ///< marker-less instruments drawn
+  std::array<Segment2, kMaxInstruments + 1> segs_{};
+  std::size_t n_segs_{0};
+  EndoscopeConfig built_for_{};  ///< the configuration the precomputed state was built for
 };
 
 /// A simulated interlaced camera over an EndoscopeScene: each grab() renders the next frame

@@ -6,8 +6,8 @@
 #include <cmath>
 #include <cstdint>
 #include <cstring>
-#include <random>
 #include <vector>
+#include "trocar/sim/random.hpp"
 
 namespace trocar::sim {
 
@@ -31,10 +31,9 @@ class GaussianTable {
   static constexpr std::size_t kSize = 1u << 16;
 
   explicit GaussianTable(std::uint64_t seed = 1) : values_(kSize) {
-    std::mt19937_64 rng(seed);
-    std::normal_distribution<double> n(0.0, 1.0);
+    Rng rng(seed);  // same stream on every standard library
     for (auto& v : values_) {
-      const double s = std::clamp(n(rng), -4.0, 4.0);
+      const double s = std::clamp(rng.normal(), -4.0, 4.0);
       v = static_cast<std::int16_t>(std::lround(s * 256.0));
     }
   }

@@ -78,10 +78,10 @@ class Organ {
   [[nodiscard]] static Result<Organ> hills(const Vec3<S>& point, const Vec3<S>& normal, S height = S(0.005),
                                            S wavelength = S(0.02),
                                            const Breathing<S>& breathing = no_breathing()) {
-    if (!(normal.norm() > S(1e-12)) || !point.allFinite() || !normal.allFinite() || !(height >= S(0)) ||
+    if (!(normal.norm() > S(1e-12)) || !point.allFinite() || !normal.allFinite() || !(height > S(0)) ||
         !(wavelength > S(0)) || !std::isfinite(height) || !std::isfinite(wavelength))
       return fail(Errc::kInvalidArgument,
-                  "Organ::hills: need a non-zero normal, height >= 0, wavelength > 0");
+                  "Organ::hills: need a finite non-zero normal, height > 0 (use plane()), wavelength > 0");
     TROCAR_TRY(check(breathing));
     Organ o(OrganShape::Hills, breathing);
     o.T_world_organ_ = frame_from_normal(point, normal.normalized());
@@ -92,7 +92,12 @@ class Organ {
 
   [[nodiscard]] OrganShape shape() const noexcept { return shape_; }
   [[nodiscard]] const Breathing<S>& breathing() const noexcept { return breathing_; }
-  void set_breathing(const Breathing<S>& b) noexcept { breathing_ = b; }
+  /// Replace the breathing motion (validated and its direction normalised, as at construction).
+  Status set_breathing(const Breathing<S>& b) noexcept {
+    TROCAR_TRY(check(b));
+    breathing_ = normalised(b);
+    return ok();
+  }
   /// Organ frame at rest (no breathing): for planes and hills z is the normal.
   [[nodiscard]] const Pose3<S>& T_world_organ() const noexcept { return T_world_organ_; }
   [[nodiscard]] const Vec3<S>& semi_axes() const noexcept { return semi_axes_; }
@@ -140,15 +145,23 @@ class Organ {
   }
 
  private:
-  Organ(OrganShape s, const Breathing<S>& b) : shape_(s), breathing_(b) {}
+  Organ(OrganShape s, const Breathing<S>& b) : shape_(s), breathing_(normalised(b)) {}
 
   static Breathing<S> no_breathing() {
     Breathing<S> b;
     b.amplitude = S(0);
     return b;
   }
-  static Status check(const Breathing<S>& b) {
-    if (!(b.period > S(0))) return fail(Errc::kInvalidArgument, "Organ: breathing period must be positive");
+  static Breathing<S> normalised(Breathing<S> b) noexcept {
+    if (b.amplitude > S(0)) b.direction.normalize();
+    return b;
+  }
+
+  static Status check(const Breathing<S>& b) noexcept {
+    if (!(b.period > S(0)) || !std::isfinite(b.period))
+      return fail(Errc::kInvalidArgument, "Organ: breathing period must be positive and finite");
+    if (!std::isfinite(b.phase) || !b.direction.allFinite())
+      return fail(Errc::kInvalidArgument, "Organ: breathing phase and direction must be finite");
     if (!(b.amplitude >= S(0)) || !std::isfinite(b.amplitude))
       return fail(Errc::kInvalidArgument, "Organ: breathing amplitude must be finite and >= 0");
     if (b.amplitude > S(0) && !(b.direction.norm() > S(0)))
@@ -201,14 +214,16 @@ class Organ {
     S t_enter = t_min, t_exit;
     if (std::abs(d.z()) < S(1e-12)) {
       if (o.z() < S(0) || o.z() > H) return std::nullopt;
-      t_exit = t_min + S(10);
+      t_exit = t_min + S(10) * wavelength_;
     } else {
       const S ta = (H - o.z()) / d.z(), tb = -o.z() / d.z();
       t_enter = std::max(t_min, std::min(ta, tb));
       t_exit = std::max(ta, tb);
       if (t_exit <= t_enter) return std::nullopt;
     }
-    const S step = wavelength_ / S(64);
+    // At most kMaxSteps samples: a grazing ray crosses a long stretch of the slab.
+    constexpr int kMaxSteps = 4096;
+    const S step = std::max(wavelength_ / S(64), (t_exit - t_enter) / S(kMaxSteps));
     S t_prev = t_enter, f_prev = f(t_prev);
     if (f_prev == S(0)) return make_hills_hit(o, d, t_prev);
     for (S t = t_enter + step;; t += step) {
@@ -217,7 +232,7 @@ class Organ {
       const S ft = f(t);
       if ((ft <= S(0)) != (f_prev <= S(0))) {
         S lo = t_prev, hi = t;
-        for (int i = 0; i < 60; ++i) {
+        for (int i = 0; i < 40; ++i) {
           const S mid = S(0.5) * (lo + hi);
           if ((f(mid) <= S(0)) == (f_prev <= S(0)))
             lo = mid;
