@@ -13,7 +13,9 @@ namespace trocar::control {
 
 // Frames: R_L at the instrument tip O_L, z_L along the tool axis pointing from the incision point
 // O_Q towards the organ, so that P = O_Q + d z_L; R_C the camera frame (x right, y down, z
-// forward). R_CL maps R_L coordinates to R_C coordinates (T_C_L's rotation). (omega_x, omega_y)
+// forward). R_CL maps R_L coordinates to R_C coordinates (T_C_L's rotation); the paper's name is
+// kept here, and in DESIGN.md's frame naming (T_a_b maps b into a) it is R_cam_tool, the rotation
+// of T_cam_tool, e.g. (T_world_cam.inverse() * T_world_tool).linear(). (omega_x, omega_y)
 // is the instrument's angular velocity relative to the (motionless) incision point and camera,
 // expressed in R_L, so that R_CL(t + dt) = R_CL(t) exp([omega]x dt). Then (eq. 14)
 //     dP/dt (in R_C) = R_CL (d omega_y, -d omega_x, d_dot)^T
@@ -23,9 +25,10 @@ namespace trocar::control {
 
 /// J_S of eq. 17, mapping (omega_x, omega_y, d_dot) to (u_p_dot, v_p_dot) in px/s.
 /// A: camera matrix (upper triangular, last row (0, 0, 1) within 1e-9, 1e-4 in float); R_CL: rotation
-/// instrument -> camera; d: distance from the incision point to the spot P (m); z_p: depth of P in the camera
-/// frame (m, > 0); p: the image (u_p, v_p) of P (px). kInvalidArgument for an A whose last row is not (0, 0,
-/// 1), a non-rotation R_CL or z_p <= 0; kNotFinite for non-finite input. noexcept.
+/// instrument -> camera (the paper's R_CL; R_cam_tool in DESIGN.md's naming, T_cam_tool.linear()); d:
+/// distance from the incision point to the spot P (m); z_p: depth of P in the camera frame (m, > 0); p: the
+/// image (u_p, v_p) of P (px). kInvalidArgument for an A whose last row is not (0, 0, 1), a non-rotation R_CL
+/// or z_p <= 0; kNotFinite for non-finite input. noexcept.
 template <Scalar S>
 [[nodiscard]] Result<Eigen::Matrix<S, 2, 3>> laparoscope_interaction(const Mat3<S>& A, const Mat3<S>& R_CL,
                                                                      S d, S z_p, const Vec2<S>& p) noexcept {
