@@ -3,10 +3,12 @@
 #include <cmath>
 #include <limits>
 #include <random>
+#include <string>
 #include <trocar/geometry/cross_ratio.hpp>
 #include <trocar/geometry/line.hpp>
 #include <vector>
 
+#include <trocar/sim/random.hpp>
 #include "alloc_counter.hpp"
 #include "scene.hpp"
 
@@ -139,32 +141,47 @@ TEST(Depth, GradientMatchesNumericalDifferentiation) {
   }
 }
 
-// Normalised errors (d0_hat - d0) / sigma_d0 under 0.5 px noise on every point: unit variance.
+g::AxisImage<double> add_noise(const g::AxisImage<double>& im, trocar::sim::Rng& rng, double sigma) {
+  g::AxisImage<double> r = im;
+  for (Vec2<double>* p : {&r.spot, &r.led1, &r.led2, &r.led3})
+    *p += sigma * Vec2<double>(rng.normal(), rng.normal());
+  return r;
+}
+
+// Normalised errors z = (d0_hat - d0) / sigma_d0 under 0.5 px noise on every point: unit variance.
+// The noise comes from sim::Rng (the same stream on every standard library). With n trials the
+// mean of z^2 has standard deviation sqrt(2 / n) (chi-square with one degree of freedom per
+// trial, to first order); the bound is 3.5 of those (two-sided 5e-4 per scene, 2e-3 over five),
+// plus 0.03 for the second-order bias at sigma_d0 <= 0.1 d0. A sigma_d0 wrong by 20 % gives a
+// mean of 1/1.44 = 0.69 or 1/0.64 = 1.56: far outside the bound, as checked below.
 TEST(Depth, PropagatedSigmaAgreesWithMonteCarlo) {
   std::mt19937 rng(24);
-  g::DepthOptions<double> opt;
-  opt.max_line_distance =
-      10.0;  // the spot lies beyond the LEDs: its offset from their line has sigma > 0.5 px
+  trocar::sim::Rng noise(24);
+  constexpr int n = 4000;
+  const double bound = 3.5 * std::sqrt(2.0 / n) + 0.03;
+  EXPECT_LT(bound, 0.5 * (1.0 - 1.0 / 1.44));  // the test would catch a 20 % error in sigma
   int scenes = 0;
   while (scenes < 5) {
     const ToolScene s = random_scene(rng, 15.0);
     const auto im = s.image();
-    const auto u = g::depth_uncertainty<double>(im, s.spacing(), 0.5, opt);
+    // Default options: the spot tolerance grows with its distance from the LEDs, so the noisy
+    // spots far beyond the LEDs are accepted without raising any tolerance.
+    const auto u = g::depth_uncertainty<double>(im, s.spacing(), 0.5);
     ASSERT_TRUE(u);
     if (u->sigma > 0.1 * s.d0) continue;  // first order needs sigma well below d0
     ++scenes;
     double sum2 = 0.0;
-    int n = 0;
-    for (int t = 0; t < 1000; ++t) {
-      const auto m = g::measure_depth<double>(add_noise(im, rng, 0.5), s.spacing(), opt);
+    for (int t = 0; t < n; ++t) {
+      const auto m = g::measure_depth<double>(add_noise(im, noise, 0.5), s.spacing());
       ASSERT_TRUE(m) << m.error().message;
       const double z = (m->d0 - s.d0) / u->sigma;
       sum2 += z * z;
-      ++n;
     }
     const double var = sum2 / n;
-    EXPECT_GT(var, 0.9) << "sigma " << u->sigma;
-    EXPECT_LT(var, 1.1) << "sigma " << u->sigma;
+    EXPECT_NEAR(var, 1.0, bound) << "sigma " << u->sigma;
+    // The same data judged with a sigma 20 % too large or too small fails the bound.
+    EXPECT_GT(std::abs(var / (1.2 * 1.2) - 1.0), bound);
+    EXPECT_GT(std::abs(var / (0.8 * 0.8) - 1.0), bound);
   }
 }
 
@@ -207,13 +224,39 @@ TEST(Depth, BadInputsReturnTheirErrors) {
   const Vec2<double> e = (im.led3 - im.led1).normalized(), n(-e.y(), e.x());
 
   // The spot off the LED line: refused, and the distance is reported when within tolerance.
+  // The spot tolerance is max_spot_line_distance scaled by sqrt(1 + 1/3 + t^2 / sum t_i^2).
+  const auto m0 = g::measure_depth<double>(im, sp);
+  ASSERT_TRUE(m0);
+  {
+    const double c = im.led1.dot(e) / 3 + im.led2.dot(e) / 3 + im.led3.dot(e) / 3;
+    const double t = im.spot.dot(e) - c, t1 = im.led1.dot(e) - c, t2 = im.led2.dot(e) - c,
+                 t3 = im.led3.dot(e) - c;
+    EXPECT_NEAR(m0->spot_line_tolerance, 4.0 * std::sqrt(4.0 / 3.0 + t * t / (t1 * t1 + t2 * t2 + t3 * t3)),
+                1e-9);
+  }
+  EXPECT_GT(m0->spot_line_tolerance, 4.0 * std::sqrt(4.0 / 3.0));
   auto off = im;
-  off.spot += 3.0 * n;
+  off.spot += 0.9 * m0->spot_line_tolerance * n;
   const auto m_ok = g::measure_depth<double>(off, sp);
   ASSERT_TRUE(m_ok);
-  EXPECT_NEAR(m_ok->spot_line_distance, 3.0, 1e-6);
-  off.spot += 2.0 * n;
+  EXPECT_NEAR(m_ok->spot_line_distance, 0.9 * m0->spot_line_tolerance, 1e-6);
+  off.spot += 0.2 * m0->spot_line_tolerance * n;
   EXPECT_EQ(g::measure_depth<double>(off, sp).code(), Errc::kDegenerate);
+  // The two tolerances are separate: a tight LED tolerance does not refuse an offset spot, and a
+  // tight spot tolerance does not refuse collinear LEDs.
+  {
+    g::DepthOptions<double> tight_leds;
+    tight_leds.max_line_distance = 1e-6;
+    auto shifted = im;
+    shifted.spot += 3.0 * n;
+    EXPECT_TRUE(g::measure_depth<double>(shifted, sp, tight_leds));
+    g::DepthOptions<double> tight_spot;
+    tight_spot.max_spot_line_distance = 0.5;
+    EXPECT_TRUE(g::measure_depth<double>(im, sp, tight_spot));
+    EXPECT_EQ(g::measure_depth<double>(shifted, sp, tight_spot).code(), Errc::kDegenerate);
+    tight_spot.max_spot_line_distance = -1.0;
+    EXPECT_EQ(g::measure_depth<double>(im, sp, tight_spot).code(), Errc::kInvalidArgument);
+  }
   // An LED off the line of the others.
   auto bent = im;
   bent.led2 += 12.0 * n;
@@ -344,6 +387,71 @@ TEST(Insertion, BadInputsReturnTheirErrors) {
   EXPECT_EQ((g::measure_insertion<double>(im.led1, im.led2, im.led3, im.spot, sp).code()), Errc::kDegenerate);
 }
 
+// o_q must be the image of a point beyond P3 on the tool (d2 > |P1P3|). Before this was
+// checked, an o_q between p2 and p3 or between p1 and p2 gave a plausible d2 below |P1P3|.
+TEST(Insertion, OqMustBeBeyondP3OrTheImageOfAPointBehindTheCamera) {
+  const Mat3<double> A = trocar::sim::pal_intrinsics<double>(1.0).A();
+  const auto sp = *g::LedSpacing<double>::create(0.01, 0.02);
+  auto project = [&A](const Vec3<double>& X) {
+    const Vec3<double> h = A * X;  // valid for X behind the camera too (z < 0)
+    return Vec2<double>(h.x() / h.z(), h.y() / h.z());
+  };
+  // Camera frame; the axis from P1 towards O_Q comes towards the camera and crosses its
+  // principal plane (z = 0) at 0.05 / 0.95 ~ 53 mm from P1.
+  const Vec3<double> p1(0.01, 0.004, 0.05);
+  const Vec3<double> u = Vec3<double>(0.3, 0.1, -0.95).normalized();
+  const double k = 0.05 / -u.z();  // distance from P1 to the principal plane
+  ASSERT_GT(k, 0.02 + 0.01);
+  const Vec2<double> i1 = project(p1), i2 = project(p1 + 0.01 * u), i3 = project(p1 + 0.02 * u);
+  g::DepthOptions<double> opt;
+  opt.max_oq_line_distance = 1e-6;
+  // O_Q in front of the camera, beyond P3: o_q beyond p3.
+  for (double d2 : {0.021, 0.03, 0.045}) {
+    const auto m = g::measure_insertion<double>(i1, i2, i3, project(p1 + d2 * u), sp, opt);
+    ASSERT_TRUE(m) << d2 << ": " << m.error().message;
+    EXPECT_NEAR(m->d2, d2, 1e-9);
+    EXPECT_FALSE(m->behind_camera);
+  }
+  // O_Q behind the camera: its image wraps round to the spot side of p1, and d2 is still right.
+  for (double d2 : {k + 0.01, 0.1, 0.3}) {
+    const Vec2<double> oq = project(p1 + d2 * u);
+    ASSERT_LT((oq - i1).dot(i3 - i1), 0.0);  // indeed on the far side of p1
+    const auto m = g::measure_insertion<double>(i1, i2, i3, oq, sp, opt);
+    ASSERT_TRUE(m) << d2 << ": " << m.error().message;
+    EXPECT_NEAR(m->d2, d2, 1e-9);
+    EXPECT_TRUE(m->behind_camera);
+  }
+  // Impossible: o_q between p2 and p3, between p1 and p2, or between p1 and the vanishing point
+  // of the axis, which here lies on the spot side (the images of points on the organ side of P1,
+  // d2 < 0; past the vanishing point, away from p1, is the behind-the-camera arc above).
+  const Vec2<double> vp = project(u);
+  for (const Vec2<double>& oq :
+       {Vec2<double>(0.5 * (i2 + i3)), Vec2<double>(0.9 * i3 + 0.1 * i2), Vec2<double>(0.5 * (i1 + i2)),
+        Vec2<double>(0.99 * i1 + 0.01 * i2), Vec2<double>(0.5 * (vp + i1)), project(p1 - 0.01 * u)}) {
+    const auto m = g::measure_insertion<double>(i1, i2, i3, oq, sp, opt);
+    EXPECT_EQ(m.code(), Errc::kDegenerate)
+        << oq.transpose() << (m ? " gave d2 = " + std::to_string(m->d2) : "");
+  }
+  // The same with the axis receding from the camera (no wrap possible): on the spot side of p1
+  // there is no d2 > |P1P3|.
+  const Vec3<double> w = Vec3<double>(0.3, 0.1, 0.95).normalized();
+  const Vec2<double> j1 = project(p1), j2 = project(p1 + 0.01 * w), j3 = project(p1 + 0.02 * w);
+  const auto far = g::measure_insertion<double>(j1, j2, j3, project(p1 + 0.2 * w), sp, opt);
+  ASSERT_TRUE(far) << far.error().message;
+  EXPECT_NEAR(far->d2, 0.2, 1e-9);
+  EXPECT_FALSE(far->behind_camera);
+  EXPECT_EQ((g::measure_insertion<double>(j1, j2, j3, Vec2<double>(j1 + 2.0 * (j1 - j2)), sp, opt).code()),
+            Errc::kDegenerate);
+  EXPECT_EQ((g::measure_insertion<double>(j1, j2, j3, Vec2<double>(0.5 * (j2 + j3)), sp, opt).code()),
+            Errc::kDegenerate);
+  // Here the vanishing point lies beyond p3: past it (away from p3) there is no valid o_q.
+  const Vec2<double> vw = project(w);
+  ASSERT_GT((vw - j3).dot(j3 - j1), 0.0);
+  EXPECT_EQ((g::measure_insertion<double>(j1, j2, j3, Vec2<double>(vw + 0.5 * (vw - j3)), sp, opt).code()),
+            Errc::kDegenerate);
+  EXPECT_TRUE((g::measure_insertion<double>(j1, j2, j3, Vec2<double>(0.5 * (vw + j3)), sp, opt)));
+}
+
 TEST(Sensitivity, FigureEightSlopeMatchesMonteCarloAndGrowsWithDistances) {
   const Mat3<double> A = trocar::sim::pal_intrinsics<double>(1.0).A();
   const auto sp = *g::LedSpacing<double>::create(0.01, 0.02);
@@ -358,8 +466,7 @@ TEST(Sensitivity, FigureEightSlopeMatchesMonteCarloAndGrowsWithDistances) {
   EXPECT_NEAR(g::measure_depth<double>(sc->image, sp)->d0, c.d0, 1e-12);
   // Monte Carlo standard deviation at sigma_p = 0.3 px.
   std::mt19937 rng(41);
-  g::DepthOptions<double> opt;
-  opt.max_line_distance = 10.0;
+  g::DepthOptions<double> opt;  // defaults: the spot tolerance scales with its distance
   double s1 = 0, s2 = 0;
   const int n = 4000;
   for (int i = 0; i < n; ++i) {
@@ -395,6 +502,21 @@ TEST(Sensitivity, FigureEightSlopeMatchesMonteCarloAndGrowsWithDistances) {
   auto neg = c;
   neg.d0 = -0.01;
   EXPECT_EQ(g::depth_sensitivity<double>(A, neg, sp).code(), trocar::Errc::kInvalidArgument);
+  // A bad sigma anywhere in the input is found before anything is written.
+  const double bad_sig[3] = {0.5, 1.0, -0.5};
+  double kept[3] = {-7.0, -7.0, -7.0};
+  EXPECT_EQ((g::depth_sigma_curve<double>(A, c, sp, std::span<const double>(bad_sig), std::span<double>(kept))
+                 .code()),
+            trocar::Errc::kInvalidArgument);
+  EXPECT_EQ(kept[0], -7.0);
+  EXPECT_EQ(kept[1], -7.0);
+  EXPECT_EQ(kept[2], -7.0);
+  const double nan_sig[2] = {0.5, std::nan("")};
+  EXPECT_EQ(
+      (g::depth_sigma_curve<double>(A, c, sp, std::span<const double>(nan_sig), std::span<double>(kept, 2))
+           .code()),
+      trocar::Errc::kInvalidArgument);
+  EXPECT_EQ(kept[0], -7.0);
   double short_out[2];
   EXPECT_EQ(
       (g::depth_sigma_curve<double>(A, c, sp, std::span<const double>(sig), std::span<double>(short_out))
@@ -448,6 +570,11 @@ TEST(IncisionImage, CovarianceExplainsTheNoiseAndGivesD2) {
   }
   // Errors.
   std::vector<g::AxisImage<double>> one(1);
+  {
+    const std::vector<g::LineFit<double>> no_fits(1);
+    EXPECT_EQ(g::estimate_incision_image<double>(std::span<const g::LineFit<double>>(no_fits), 0.5).code(),
+              Errc::kInsufficientData);
+  }
   EXPECT_EQ(g::estimate_incision_image<double>(one, 0.5).code(), Errc::kInsufficientData);
   const ToolScene s = random_scene(rng);
   std::vector<g::AxisImage<double>> same = {s.image(), s.image()};
@@ -458,6 +585,43 @@ TEST(IncisionImage, CovarianceExplainsTheNoiseAndGivesD2) {
 }  // namespace
 
 namespace {
+
+// Each pose's line is fitted once: the LineFit overload on fits made by the caller gives the same
+// result bit for bit, and so does the refitting path beyond kIncisionFitStack poses.
+TEST(IncisionImage, FitsOnceAndAgreesWithCallerFitsForAnyNumberOfPoses) {
+  std::mt19937 rng(62);
+  trocar::sim::Rng noise(62);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  ToolScene s = random_scene(rng, 15.0);
+  std::vector<g::AxisImage<double>> poses;
+  ToolScene moved = s;
+  while (poses.size() < g::kIncisionFitStack + 8) {
+    moved.aim(Vec3<double>(0.04 * u(rng), 0.04 * u(rng), 0.0));
+    if (moved.visible(20.0)) poses.push_back(add_noise(moved.image(), noise, 0.5));
+  }
+  for (std::size_t count : {std::size_t(4), g::kIncisionFitStack, g::kIncisionFitStack + 8}) {
+    const std::span<const g::AxisImage<double>> some(poses.data(), count);
+    std::vector<g::LineFit<double>> fits;
+    for (const auto& im : some) {
+      const Vec2<double> pts[4] = {im.led1, im.led2, im.led3, im.spot};
+      fits.push_back(*g::fit_line<double>(std::span<const Vec2<double>>(pts, 4)));
+    }
+    const auto a = g::estimate_incision_image<double>(some, 0.5);
+    const auto b = g::estimate_incision_image<double>(std::span<const g::LineFit<double>>(fits), 0.5);
+    ASSERT_TRUE(a && b) << count;
+    EXPECT_EQ(a->point, b->point) << count;
+    EXPECT_EQ(a->covariance, b->covariance) << count;
+    EXPECT_EQ(a->chi2, b->chi2) << count;
+    EXPECT_EQ(a->count, count);
+    // chi2 is that of the weighted lines at the result: about one per line beyond the two
+    // unknowns (a loose check: 0.5 px noise, first order).
+    EXPECT_LT(a->chi2, 3.0 * double(count)) << count;
+  }
+  trocar::test::AllocationCounter counter;
+  const auto r = g::estimate_incision_image<double>(std::span<const g::AxisImage<double>>(poses), 0.5);
+  EXPECT_EQ(counter.count(), 0u);
+  EXPECT_TRUE(r);
+}
 
 // Every entry point also works in float, to float accuracy.
 TEST(FloatPaths, InsertionIncisionImageAndUncertainty) {

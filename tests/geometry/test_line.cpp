@@ -61,6 +61,47 @@ TEST(FitLine, RecoversANoisyLineAndPredictsItsOffsetVariance) {
   EXPECT_NEAR(std::abs(f->line.direction().dot(Vec2<double>(1, 2).normalized())), 1.0, 1e-12);
 }
 
+// Axis-aligned lines are the exact cases where one of the scatter terms (sxy and syy, or sxy and
+// sxx) is zero: the eigenvector must still come out, with the exact normal, in float and double.
+template <class S>
+void check_axis_aligned_fits() {
+  const S tiny = std::numeric_limits<S>::epsilon() * S(16);
+  // v = 3: points spread along u only.
+  const Vec2<S> h[4] = {Vec2<S>(-7, 3), Vec2<S>(1, 3), Vec2<S>(2.5, 3), Vec2<S>(40, 3)};
+  const auto fh = g::fit_line<S>(std::span<const Vec2<S>>(h, 4));
+  ASSERT_TRUE(fh) << fh.error().message;
+  EXPECT_EQ(std::abs(fh->line.direction().x()), S(1));
+  EXPECT_EQ(fh->line.direction().y(), S(0));
+  EXPECT_EQ(fh->max_residual, S(0));
+  EXPECT_EQ(fh->rms_residual, S(0));
+  EXPECT_NEAR(std::abs(fh->line.signed_distance(Vec2<S>(100, 5))), S(2), S(100) * tiny);
+  // u = 5: points spread along v only.
+  const Vec2<S> v[3] = {Vec2<S>(5, -2), Vec2<S>(5, 9), Vec2<S>(5, 0.25)};
+  const auto fv = g::fit_line<S>(std::span<const Vec2<S>>(v, 3));
+  ASSERT_TRUE(fv) << fv.error().message;
+  EXPECT_EQ(fv->line.direction().x(), S(0));
+  EXPECT_EQ(std::abs(fv->line.direction().y()), S(1));
+  EXPECT_EQ(fv->max_residual, S(0));
+  EXPECT_NEAR(std::abs(fv->line.signed_distance(Vec2<S>(1, -50))), S(4), S(100) * tiny);
+  // They meet at (5, 3) at a right angle: condition 1, effective angle pi/2.
+  const g::Line2<S> both[2] = {fh->line, fv->line};
+  const auto x = g::intersect_lines<S>(std::span<const g::Line2<S>>(both, 2));
+  ASSERT_TRUE(x) << x.error().message;
+  EXPECT_NEAR(x->point.x(), S(5), S(10) * tiny);
+  EXPECT_NEAR(x->point.y(), S(3), S(10) * tiny);
+  EXPECT_NEAR(x->condition, S(1), tiny);
+  EXPECT_NEAR(x->effective_angle, S(1.5707963267948966), S(10) * tiny);
+  EXPECT_NEAR(x->chi2, S(0), S(100) * tiny);
+  const auto p = g::intersect<S>(fv->line, fh->line);
+  ASSERT_TRUE(p);
+  EXPECT_NEAR((*p - Vec2<S>(5, 3)).norm(), S(0), S(10) * tiny);
+}
+
+TEST(FitLine, ExactlyHorizontalAndVerticalLinesAndTheirIntersection) {
+  check_axis_aligned_fits<double>();
+  check_axis_aligned_fits<float>();
+}
+
 TEST(FitLine, Errors) {
   const Vec2<double> one[1] = {Vec2<double>(1, 1)};
   EXPECT_EQ(g::fit_line<double>(std::span<const Vec2<double>>(one, 1)).code(), Errc::kInsufficientData);

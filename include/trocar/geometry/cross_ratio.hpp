@@ -132,8 +132,16 @@ struct AxisImage {
 /// Tolerances of the image measurements.
 template <Scalar S>
 struct DepthOptions {
-  /// Largest accepted distance (px) of the spot, and of each LED, from the line fitted to the LEDs.
+  /// Largest accepted distance (px) of each LED from the line fitted to the three LEDs.
   S max_line_distance{S(4)};
+  /// Spot tolerance (px at the LEDs' centroid): the spot is accepted when its distance from the
+  /// LED line is at most max_spot_line_distance * sqrt(1 + 1/3 + t^2 / sum t_i^2), t the spot's
+  /// and t_i the LEDs' coordinates along the line from the LEDs' centroid. The factor is the ratio
+  /// of the standard deviation of the spot's offset from the extrapolated line to that of one
+  /// point, for equal isotropic noise on the four points: the line is only fitted to the LEDs and
+  /// its error grows with the distance from them, so a fixed tolerance would refuse correct spots
+  /// far from the LEDs. The default, like max_line_distance, is 8 sigma at 0.5 px noise.
+  S max_spot_line_distance{S(4)};
   /// Largest accepted distance (px) of o_q from the LED line (o_q is usually far from the LEDs).
   S max_oq_line_distance{S(20)};
   /// Two image points closer than this along the axis (px) count as coincident.
@@ -145,11 +153,12 @@ struct DepthOptions {
 /// A depth measurement (eq. 1-2) and its checks.
 template <Scalar S>
 struct DepthMeasurement {
-  S d0{S(0)};                  ///< organ-to-tool depth |PP1|, metres
-  S tau{S(1)};                 ///< the image cross ratio of eq. 1
-  S spot_line_distance{S(0)};  ///< distance of p from the LED line, px
-  S led_line_residual{S(0)};   ///< largest distance of an LED from its fitted line, px
-  Line2<S> axis{};             ///< the LED line, directed from p1 towards p3
+  S d0{S(0)};                   ///< organ-to-tool depth |PP1|, metres
+  S tau{S(1)};                  ///< the image cross ratio of eq. 1
+  S spot_line_distance{S(0)};   ///< distance of p from the LED line, px
+  S spot_line_tolerance{S(0)};  ///< the scaled tolerance it was checked against, px
+  S led_line_residual{S(0)};    ///< largest distance of an LED from its fitted line, px
+  Line2<S> axis{};              ///< the LED line, directed from p1 towards p3
 };
 
 /// First-order uncertainty of d0 from pixel noise.
@@ -167,6 +176,9 @@ struct InsertionMeasurement {
   S d2{S(0)};                ///< insertion depth |P1 O_Q|, metres
   S mu{S(1)};                ///< the image cross ratio of eq. 3
   S oq_line_distance{S(0)};  ///< distance of o_q from the LED line, px
+  /// True when o_q lies on the spot side of p1: the axis image wrapped through image infinity,
+  /// which happens exactly when O_Q is behind the camera (its image is then still valid).
+  bool behind_camera{false};
 };
 
 namespace detail {
@@ -187,7 +199,7 @@ template <Scalar S>
   if (!p1.allFinite() || !p2.allFinite() || !p3.allFinite())
     return fail(Errc::kNotFinite, "cross-ratio depth: non-finite LED image");
   if (!(o.max_line_distance >= S(0)) || !(o.min_separation > S(0)) || !(o.max_depth > S(0)) ||
-      !(o.max_oq_line_distance >= S(0)))
+      !(o.max_oq_line_distance >= S(0)) || !(o.max_spot_line_distance >= S(0)))
     return fail(Errc::kInvalidArgument, "cross-ratio depth: invalid DepthOptions");
   const Vec2<S> pts[3] = {p1, p2, p3};
   auto fit = fit_line<S>(std::span<const Vec2<S>>(pts, 3));
@@ -219,7 +231,7 @@ template <Scalar S>
 /// X = (s1 - s)(s3 - s2), N = beta (s2 - s1)(s3 - s) - (s2 - s)(s3 - s1).
 template <Scalar S>
 struct DepthTerms {
-  S s, s1, s2, s3, X, N, tau, spot_distance;
+  S s, s1, s2, s3, X, N, tau, spot_distance, spot_tolerance;
 };
 
 template <Scalar S>
@@ -230,10 +242,13 @@ template <Scalar S>
   auto ax = led_axis<S>(im.led1, im.led2, im.led3, o);
   if (!ax) return ax.error();
   DepthTerms<S> t;
-  t.spot_distance = std::abs(ax->line.signed_distance(im.spot));
-  if (!(t.spot_distance <= o.max_line_distance))
-    return fail(Errc::kDegenerate, "cross-ratio depth: the spot image is off the LED line");
   t.s = ax->e.dot(im.spot - ax->centroid);
+  t.spot_distance = std::abs(ax->line.signed_distance(im.spot));
+  // spread > 0: the LED images are at least min_separation apart (checked in led_axis).
+  const S spread = ax->s1 * ax->s1 + ax->s2 * ax->s2 + ax->s3 * ax->s3;
+  t.spot_tolerance = o.max_spot_line_distance * std::sqrt(S(4) / S(3) + t.s * t.s / spread);
+  if (!(t.spot_distance <= t.spot_tolerance))
+    return fail(Errc::kDegenerate, "cross-ratio depth: the spot image is off the LED line");
   t.s1 = ax->s1;
   t.s2 = ax->s2;
   t.s3 = ax->s3;
@@ -268,8 +283,9 @@ template <Scalar S>
 
 /// The depth d0 = |PP1| between the organ and the tool (eq. 1-2) from one image measurement.
 /// Fits a line to p1, p2, p3, takes the points' coordinates along it (directed p1 -> p3) and
-/// evaluates eq. 2 in a form free of cancellation. Errors: kNotFinite; kDegenerate for LEDs or
-/// spot off the line (options.max_line_distance), coincident points (options.min_separation),
+/// evaluates eq. 2 in a form free of cancellation. Errors: kNotFinite; kDegenerate for LEDs off
+/// their line (options.max_line_distance), the spot off it (options.max_spot_line_distance,
+/// scaled with the distance from the LEDs), coincident points (options.min_separation),
 /// points out of the order p, p1, p2, p3, or tau >= beta; kOutOfRange for d0 > options.max_depth.
 /// noexcept, allocation-free; never returns a non-finite depth.
 template <Scalar S>
@@ -284,6 +300,7 @@ template <Scalar S>
   m.d0 = *d0;
   m.tau = t->tau;
   m.spot_line_distance = t->spot_distance;
+  m.spot_line_tolerance = t->spot_tolerance;
   return m;
 }
 
@@ -334,11 +351,17 @@ template <Scalar S>
 }
 
 /// The insertion depth d2 = |P1 O_Q| (eq. 3-4) from the LED images and o_q, the image of the
-/// incision point (for example intersect_lines() over several tool poses). o_q may lie far
-/// outside the image, or be the image of a point behind the camera: the cross ratio is
-/// projective, so only its coordinate along the LED line matters. Errors: as measure_depth for
-/// the LEDs; kDegenerate when o_q is farther than options.max_oq_line_distance from the LED line,
-/// coincides with an LED, or gives no positive finite d2; kOutOfRange for d2 > options.max_depth.
+/// incision point (for example intersect_lines() over several tool poses). O_Q lies beyond P3 on
+/// the tool (d2 > alpha = |P1P3|), so o_q must lie on the arc of the axis image that starts at p3,
+/// leads away from p2 and ends at the vanishing point of the axis. Two cases are accepted:
+///   - o_q beyond p3 (the usual case: O_Q in front of the camera, possibly far outside the image);
+///   - o_q on the spot side of p1 with d2 > alpha: the arc wrapped through image infinity, i.e.
+///     O_Q is behind the camera; reported as behind_camera = true.
+/// Errors: as measure_depth for the LEDs; kDegenerate when o_q is farther than
+/// options.max_oq_line_distance from the LED line, coincides with an LED, lies between p1 and p3
+/// (it would put O_Q between the LEDs), or is on the far side of the vanishing point (no d2 >
+/// alpha; this includes the spot side of p1 when O_Q could not be behind the camera);
+/// kOutOfRange for d2 > options.max_depth.
 template <Scalar S>
 [[nodiscard]] Result<InsertionMeasurement<S>> measure_insertion(
     const Vec2<S>& led1, const Vec2<S>& led2, const Vec2<S>& led3, const Vec2<S>& o_q,
@@ -355,18 +378,82 @@ template <Scalar S>
   if (std::abs(sq - s1) < options.min_separation || std::abs(sq - s2) < options.min_separation ||
       std::abs(sq - s3) < options.min_separation)
     return fail(Errc::kDegenerate, "measure_insertion: o_q coincides with an LED image");
+  // Between p1 and p3 the projective map from the image line to the tool axis gives
+  // 0 < d2 < alpha: O_Q between the LEDs, which the tool cannot be. Refuse it before eq. 4.
+  if (sq > s1 && sq < s3)
+    return fail(Errc::kDegenerate,
+                "measure_insertion: o_q lies between the LED images p1 and p3 (O_Q must be beyond P3)");
   const S beta = spacing.beta();
   // d2 = alpha (s3 - s2)(sq - s1) / [(1 - beta)(s3 - s1)(sq - s2) + beta (s3 - s2)(sq - s1)].
   const S num = (s3 - s2) * (sq - s1);
   const S den = (S(1) - beta) * (s3 - s1) * (sq - s2) + beta * num;
   const S d2 = spacing.alpha() * num / den;
-  if (!std::isfinite(d2) || !(d2 > S(0)))
-    return fail(Errc::kDegenerate,
-                "measure_insertion: o_q gives no positive finite d2 (wrong side or at infinity)");
+  // Beyond p3 (or wrapped round to the spot side of p1), d2 > alpha holds up to the vanishing
+  // point of the axis; past it the map gives d2 < 0 (or d2 <= alpha after rounding).
+  if (!std::isfinite(d2) || !(d2 > spacing.alpha()))
+    return fail(
+        Errc::kDegenerate,
+        "measure_insertion: o_q is at or beyond the vanishing point of the tool axis (no d2 > |P1P3|)");
   if (!(d2 <= options.max_depth)) return fail(Errc::kOutOfRange, "measure_insertion: d2 beyond max_depth");
+  m.behind_camera = sq < s1;
   m.d2 = d2;
   m.mu = ((s3 - s1) * (sq - s2)) / ((s3 - s2) * (sq - s1));
   return m;
+}
+
+namespace detail {
+
+/// The two-pass weighted intersection of estimate_incision_image over `count` line fits, fit(i)
+/// giving the i-th (a stored fit or a fresh one). Called with validated sigma_px and count >= 2.
+template <Scalar S, class FitAt>
+[[nodiscard]] Result<LineIntersection<S>> incision_from_fits(std::size_t count, FitAt&& fit, S sigma_px,
+                                                             const IntersectionOptions<S>& options) noexcept {
+  detail::NormalEquations<S> first;
+  for (std::size_t i = 0; i < count; ++i) {
+    auto f = fit(i);
+    if (!f) return f.error();
+    TROCAR_TRY(first.add(f->line, S(1)));
+  }
+  auto x0 = first.solve(options);
+  if (!x0) return x0;
+  detail::NormalEquations<S> second;
+  for (std::size_t i = 0; i < count; ++i) {
+    auto f = fit(i);
+    if (!f) return f.error();
+    TROCAR_TRY(second.add(f->line, S(1) / f->offset_variance_at(x0->point, sigma_px)));
+  }
+  auto r = second.solve(options);
+  if (!r) return r;
+  for (std::size_t i = 0; i < count; ++i) {
+    auto f = fit(i);
+    if (!f) return f.error();
+    const S dist = f->line.signed_distance(r->point);
+    r->chi2 += dist * dist / f->offset_variance_at(x0->point, sigma_px);
+  }
+  r->rms_residual = std::sqrt(r->chi2 / second.W);
+  return r;
+}
+
+}  // namespace detail
+
+/// Number of poses for which estimate_incision_image keeps every pose's line fit on its stack,
+/// so that each pose is fitted exactly once; with more poses it refits them in its later passes
+/// (or fit them yourself once and call the LineFit overload).
+inline constexpr std::size_t kIncisionFitStack = 32;
+
+/// o_q from the tool-axis line fits of two or more poses (see the AxisImage overload): the fits
+/// are used as given, so each pose is fitted exactly once by the caller, whatever their number.
+/// Errors: those of intersect_lines, kInvalidArgument for sigma_px <= 0, kInsufficientData for
+/// fewer than two fits. noexcept, allocation-free.
+template <Scalar S>
+[[nodiscard]] Result<LineIntersection<S>> estimate_incision_image(
+    std::span<const LineFit<S>> fits, S sigma_px, const IntersectionOptions<S>& options = {}) noexcept {
+  if (!std::isfinite(sigma_px) || !(sigma_px > S(0)))
+    return fail(Errc::kInvalidArgument, "estimate_incision_image: sigma_px must be positive");
+  if (fits.size() < 2)
+    return fail(Errc::kInsufficientData, "estimate_incision_image: need at least two poses");
+  return detail::incision_from_fits<S>(
+      fits.size(), [fits](std::size_t i) noexcept { return Result<LineFit<S>>(fits[i]); }, sigma_px, options);
 }
 
 /// o_q, the image of the incision point, from the tool axis imaged at two or more poses about
@@ -374,7 +461,8 @@ template <Scalar S>
 /// the total-least-squares line through its LED images (and the spot when include_spot); the
 /// lines are intersected once with equal weights, then again with each line weighted by the
 /// inverse variance of its offset at that first estimate, for isotropic point noise sigma_px.
-/// The result's covariance is then o_q's first-order covariance (px^2). Errors: those of
+/// The result's covariance is then o_q's first-order covariance (px^2). Each pose is fitted once
+/// (up to kIncisionFitStack poses; beyond, the fits are recomputed per pass). Errors: those of
 /// fit_line and intersect_lines (kDegenerate for (nearly) parallel axis images), kInvalidArgument
 /// for sigma_px <= 0. noexcept, allocation-free.
 template <Scalar S>
@@ -390,30 +478,17 @@ template <Scalar S>
     const Vec2<S> pts[4] = {im.led1, im.led2, im.led3, im.spot};
     return fit_line<S>(std::span<const Vec2<S>>(pts, n));
   };
-  detail::NormalEquations<S> first;
-  for (const AxisImage<S>& im : poses) {
-    auto f = fit_pose(im);
-    if (!f) return f.error();
-    TROCAR_TRY(first.add(f->line, S(1)));
+  if (poses.size() <= kIncisionFitStack) {
+    LineFit<S> fits[kIncisionFitStack];
+    for (std::size_t i = 0; i < poses.size(); ++i) {
+      auto f = fit_pose(poses[i]);
+      if (!f) return f.error();
+      fits[i] = *f;
+    }
+    return estimate_incision_image<S>(std::span<const LineFit<S>>(fits, poses.size()), sigma_px, options);
   }
-  auto x0 = first.solve(options);
-  if (!x0) return x0;
-  detail::NormalEquations<S> second;
-  for (const AxisImage<S>& im : poses) {
-    auto f = fit_pose(im);
-    if (!f) return f.error();
-    TROCAR_TRY(second.add(f->line, S(1) / f->offset_variance_at(x0->point, sigma_px)));
-  }
-  auto r = second.solve(options);
-  if (!r) return r;
-  for (const AxisImage<S>& im : poses) {
-    auto f = fit_pose(im);
-    if (!f) return f.error();
-    const S dist = f->line.signed_distance(r->point);
-    r->chi2 += dist * dist / f->offset_variance_at(x0->point, sigma_px);
-  }
-  r->rms_residual = std::sqrt(r->chi2 / second.W);
-  return r;
+  return detail::incision_from_fits<S>(
+      poses.size(), [&](std::size_t i) noexcept { return fit_pose(poses[i]); }, sigma_px, options);
 }
 
 /// A geometric configuration of Fig. 8: the angle between the optical axis and the tool axis
@@ -477,20 +552,21 @@ template <Scalar S>
 }
 
 /// Fig. 8 as a curve: sigma_d0 (m) at each sigma_p (px) of `sigma_p`, written to `sigma_d0`
-/// (same length). kInvalidArgument for mismatched lengths or a negative sigma_p.
+/// (same length). kInvalidArgument for mismatched lengths or a negative or non-finite sigma_p;
+/// all inputs are checked first, so on any error `sigma_d0` is left unchanged.
 template <Scalar S>
 [[nodiscard]] Status depth_sigma_curve(const Mat3<S>& A, const SensitivityConfig<S>& c,
                                        const LedSpacing<S>& spacing, std::span<const S> sigma_p,
                                        std::span<S> sigma_d0, const DepthOptions<S>& options = {}) noexcept {
   if (sigma_p.size() != sigma_d0.size())
     return fail(Errc::kInvalidArgument, "depth_sigma_curve: length mismatch");
+  // Validate every input before writing any output: on error sigma_d0 is left untouched.
+  for (const S sp : sigma_p)
+    if (!std::isfinite(sp) || sp < S(0))
+      return fail(Errc::kInvalidArgument, "depth_sigma_curve: sigma_p must be finite and >= 0");
   auto s = depth_sensitivity<S>(A, c, spacing, options);
   if (!s) return s.error();
-  for (std::size_t i = 0; i < sigma_p.size(); ++i) {
-    if (!std::isfinite(sigma_p[i]) || sigma_p[i] < S(0))
-      return fail(Errc::kInvalidArgument, "depth_sigma_curve: sigma_p must be finite and >= 0");
-    sigma_d0[i] = *s * sigma_p[i];
-  }
+  for (std::size_t i = 0; i < sigma_p.size(); ++i) sigma_d0[i] = *s * sigma_p[i];
   return ok();
 }
 
