@@ -3,6 +3,7 @@
 // generator is deterministic and has the moments it claims.
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
 #include <limits>
 #include <string_view>
@@ -77,6 +78,51 @@ TEST(SimLaser, OffFromAnotherThread) {
   EXPECT_FALSE(laser.is_firing());
 }
 
+// fire() racing set_interlock(false) / set_fault(true): the beam must never be on while the
+// interlock is open or a fault is set. The interlock thread owns the interlock, so right after it
+// opens it (and until it closes it again) the beam must be off, whatever the firing thread does;
+// every snapshot either thread takes must satisfy firing => closed && !fault.
+TEST(SimLaser, BeamNeverOnWithTheInterlockOpenUnderRacingThreads) {
+  sim::Laser laser;
+  constexpr int kRounds = 4000;
+  std::atomic<bool> done{false};
+  std::atomic<int> bad_snapshots{0};
+  std::thread firing([&] {
+    while (!done.load(std::memory_order_acquire)) {
+      (void)laser.fire();
+      const sim::LaserState s = laser.state();
+      if (s.firing && (!s.interlock_closed || s.fault)) bad_snapshots.fetch_add(1);
+    }
+  });
+  // Start racing only once the firing thread runs (its first fire() succeeds: interlock closed).
+  while (laser.fire_count() == 0) std::this_thread::yield();
+  int on_while_open = 0, on_while_fault = 0;
+  for (int i = 0; i < kRounds; ++i) {
+    if (i % 64 == 0) std::this_thread::yield();  // let the firing thread interleave on one core too
+    laser.set_interlock(false);
+    for (int k = 0; k < 3; ++k) on_while_open += laser.is_firing();  // the firing thread keeps trying
+    laser.set_interlock(true);
+    if (i % 4 == 0) {
+      laser.set_fault(true);
+      on_while_fault += laser.is_firing();
+      laser.set_fault(false);
+    }
+  }
+  done.store(true, std::memory_order_release);
+  firing.join();
+  EXPECT_EQ(on_while_open, 0);
+  EXPECT_EQ(on_while_fault, 0);
+  EXPECT_EQ(bad_snapshots.load(), 0);
+  EXPECT_GT(laser.fire_count(), 1u);  // it fired again after interlock cycles
+  // The state word still works after the storm.
+  laser.set_interlock(true);
+  ASSERT_TRUE(laser.fire());
+  EXPECT_TRUE(laser.state().firing);
+  laser.set_interlock(false);
+  EXPECT_FALSE(laser.state().firing);
+  EXPECT_FALSE(laser.state().interlock_closed);
+}
+
 // ---- Marker strobe -----------------------------------------------------------------------------
 
 TEST(SimMarkerStrobe, GroupsAreLitInAlternateFields) {
@@ -97,13 +143,22 @@ TEST(SimMarkerStrobe, GroupsAreLitInAlternateFields) {
   EXPECT_FALSE(s.lit(hw::MarkerGroup::Leds, Field::Odd));
   EXPECT_TRUE(s.enabled(hw::MarkerGroup::Lasers));
 
-  s.set_lit_field(hw::MarkerGroup::Lasers, Field::Odd);
+  ASSERT_TRUE(s.set_lit_field(hw::MarkerGroup::Lasers, Field::Odd));
   EXPECT_TRUE(s.lit(hw::MarkerGroup::Lasers, Field::Odd));
 
   s.set_fault(true);
   const Status st = s.set_enabled(hw::MarkerGroup::Leds, true);
   EXPECT_EQ(st.code(), Errc::kDeviceError);
   EXPECT_FALSE(s.enabled(hw::MarkerGroup::Leds));  // unchanged by a failed call
+  // Moving a group's field respects the fault too.
+  const Status moved = s.set_lit_field(hw::MarkerGroup::Lasers, Field::Even);
+  EXPECT_EQ(moved.code(), Errc::kDeviceError);
+  EXPECT_EQ(s.lit_field(hw::MarkerGroup::Lasers), Field::Odd);  // unchanged
+  s.set_fault(false);
+  ASSERT_TRUE(s.set_lit_field(hw::MarkerGroup::Lasers, Field::Even));
+  EXPECT_EQ(s.lit_field(hw::MarkerGroup::Lasers), Field::Even);
+  ASSERT_TRUE(s.set_lit_field(hw::MarkerGroup::Lasers, Field::Odd));
+  s.set_fault(true);
 
   sim::MarkerStrobe copy = swapped;  // copyable (the atomics are read)
   EXPECT_EQ(copy.lit_field(hw::MarkerGroup::Lasers), Field::Odd);

@@ -32,6 +32,11 @@ class CopyableAtomic {
   void store(T v) noexcept { v_.store(v, std::memory_order_release); }
   T exchange(T v) noexcept { return v_.exchange(v, std::memory_order_acq_rel); }
   T fetch_add(T d) noexcept { return v_.fetch_add(d, std::memory_order_acq_rel); }
+  /// Compare-and-swap: if the value is `expected`, replace it by `desired` and return true;
+  /// otherwise load the current value into `expected` and return false.
+  bool compare_exchange(T& expected, T desired) noexcept {
+    return v_.compare_exchange_weak(expected, desired, std::memory_order_acq_rel, std::memory_order_acquire);
+  }
 
  private:
   std::atomic<T> v_{};
@@ -39,54 +44,88 @@ class CopyableAtomic {
 
 }  // namespace detail
 
+/// One consistent snapshot of a Laser's state (read in one atomic load).
+struct LaserState {
+  bool firing{false};
+  bool interlock_closed{true};
+  bool fault{false};
+};
+
 /// A simulated laser (pointing or ablation). fire() refuses with Errc::kSafetyStop while the
 /// interlock is open and with Errc::kDeviceError while a fault is injected; opening the interlock
 /// switches the beam off at once. off(), set_interlock() and is_firing() may be called from any
-/// thread. Satisfies hw::Laser.
+/// thread. Firing, interlock and fault live in one atomic state word changed only by
+/// compare-and-swap, so no interleaving of fire() with set_interlock(false) or set_fault(true) can
+/// leave the beam on with the interlock open or a fault set: firing implies interlock closed and
+/// no fault in every state the word ever holds. Satisfies hw::Laser.
 class Laser {
  public:
   /// A laser that is off, with its interlock closed (ready to fire).
   Laser() noexcept = default;
-  explicit Laser(bool interlock_closed) noexcept : interlock_closed_(interlock_closed) {}
+  explicit Laser(bool interlock_closed) noexcept : state_(interlock_closed ? kClosed : std::uint8_t(0)) {}
 
-  /// Switch the beam on; refused while the interlock is open or a fault is injected.
+  /// Switch the beam on; refused while the interlock is open or a fault is injected. The check
+  /// and the switch are one compare-and-swap on the state word.
   Status fire() noexcept {
-    if (!interlock_closed_.load()) return fail(Errc::kSafetyStop, "Laser: interlock open, refusing to fire");
-    if (fault_.load()) return fail(Errc::kDeviceError, "Laser: device fault");
-    if (!firing_.exchange(true)) fire_count_.fetch_add(1);
+    std::uint8_t s = state_.load();
+    for (;;) {
+      if (!(s & kClosed)) return fail(Errc::kSafetyStop, "Laser: interlock open, refusing to fire");
+      if (s & kFault) return fail(Errc::kDeviceError, "Laser: device fault");
+      if (s & kFiring) return ok();  // already on: not a new transition
+      if (state_.compare_exchange(s, static_cast<std::uint8_t>(s | kFiring))) break;
+    }
+    fire_count_.fetch_add(1);
     return ok();
   }
   /// Switch the beam off (always succeeds).
-  void off() noexcept { firing_.store(false); }
-  [[nodiscard]] bool is_firing() const noexcept { return firing_.load(); }
-
-  /// Close (true) or open (false) the interlock; opening it switches the beam off.
-  void set_interlock(bool closed) noexcept {
-    interlock_closed_.store(closed);
-    if (!closed) firing_.store(false);
+  void off() noexcept {
+    update([](std::uint8_t s) { return static_cast<std::uint8_t>(s & ~kFiring); });
   }
-  [[nodiscard]] bool interlock_closed() const noexcept { return interlock_closed_.load(); }
+  [[nodiscard]] bool is_firing() const noexcept { return (state_.load() & kFiring) != 0; }
+
+  /// Close (true) or open (false) the interlock; opening it switches the beam off in the same
+  /// atomic update.
+  void set_interlock(bool closed) noexcept {
+    update([closed](std::uint8_t s) {
+      return static_cast<std::uint8_t>(closed ? (s | kClosed) : (s & ~(kClosed | kFiring)));
+    });
+  }
+  [[nodiscard]] bool interlock_closed() const noexcept { return (state_.load() & kClosed) != 0; }
 
   /// Inject (true) or clear a device fault: while set, fire() fails with kDeviceError and the
-  /// beam is off.
+  /// beam is off (set in the same atomic update).
   void set_fault(bool fault) noexcept {
-    fault_.store(fault);
-    if (fault) firing_.store(false);
+    update([fault](std::uint8_t s) {
+      return static_cast<std::uint8_t>(fault ? ((s | kFault) & ~kFiring) : (s & ~kFault));
+    });
+  }
+  /// Firing, interlock and fault read together (a consistent snapshot).
+  [[nodiscard]] LaserState state() const noexcept {
+    const std::uint8_t s = state_.load();
+    return LaserState{(s & kFiring) != 0, (s & kClosed) != 0, (s & kFault) != 0};
   }
   /// Number of off-to-on transitions so far.
   [[nodiscard]] std::uint64_t fire_count() const noexcept { return fire_count_.load(); }
 
  private:
-  detail::CopyableAtomic<bool> firing_{false};
-  detail::CopyableAtomic<bool> interlock_closed_{true};
-  detail::CopyableAtomic<bool> fault_{false};
+  static constexpr std::uint8_t kFiring = 1, kClosed = 2, kFault = 4;
+
+  template <class F>
+  void update(F next) noexcept {
+    std::uint8_t s = state_.load();
+    while (!state_.compare_exchange(s, next(s))) {
+    }
+  }
+
+  detail::CopyableAtomic<std::uint8_t> state_{kClosed};
   detail::CopyableAtomic<std::uint64_t> fire_count_{0};
 };
 
 /// The marker strobe of Krupa et al.: each group (laser spots, LEDs) is lit in one video field
 /// and dark in the other. By default the lasers are lit in the even field and the LEDs in the odd
 /// one; each group's field can be set independently (both in one field is allowed, to simulate a
-/// mis-wired strobe). set_enabled() may be called from any thread. Satisfies hw::MarkerStrobe.
+/// mis-wired strobe). set_enabled() and set_lit_field() may be called from any thread and both
+/// fail with kDeviceError while a fault is injected. Satisfies hw::MarkerStrobe.
 class MarkerStrobe {
  public:
   /// Lasers lit in `laser_field`, LEDs in the other field, both groups enabled.
@@ -108,9 +147,12 @@ class MarkerStrobe {
     return ok();
   }
 
-  /// Move group g to field f.
-  void set_lit_field(hw::MarkerGroup g, Field f) noexcept {
+  /// Move group g to field f; fails with kDeviceError (and changes nothing) while a fault is
+  /// injected, like set_enabled().
+  Status set_lit_field(hw::MarkerGroup g, Field f) noexcept {
+    if (fault_.load()) return fail(Errc::kDeviceError, "MarkerStrobe: device fault");
     fields_[index(g)].store(static_cast<std::uint8_t>(f));
+    return ok();
   }
 
   /// True when group g shines during field f: enabled and f is its lit field. This is what a
