@@ -187,6 +187,68 @@ TEST(SimMirror, OcclusionAgreesWithABruteForceLineOfSight) {
   EXPECT_GT(seen, 20);
 }
 
+// A camera behind the organ plane sees the back of the lit surface: no spot. Before the
+// back-face check its line of sight met the plane only at the spot, so it was "visible".
+TEST(SimMirror, CameraBehindTheSurfaceDoesNotSeeTheSpot) {
+  auto base = sim::make_default_mirror_rig();  // plane z = 0.05, lit from below (beam along +z)
+  ASSERT_TRUE(base);
+  const Vec3<double> target(0.0, 0.0, 0.05);
+  auto above =
+      sim::PinholeCamera<double>::create(sim::make_intrinsics<double>(640, 480, 0.6),
+                                         sim::look_at<double>(Vec3<double>(0.01, -0.02, 0.1), target));
+  ASSERT_TRUE(above);
+  auto rig =
+      sim::MirrorRig::create(base->mirror(), base->laser_source(), base->organ(), *above, base->camera(1));
+  ASSERT_TRUE(rig);
+  const double qmax = rig->mirror().limits().max_angle;
+  for (double a : {-qmax, 0.0, 0.5 * qmax}) {
+    const sim::MirrorObservation o = rig->truth_at(Vec2<double>(a, -0.3 * a));
+    ASSERT_TRUE(o.hit);
+    const sim::SpotView& v = o.view[0];
+    EXPECT_TRUE(v.in_front);
+    EXPECT_TRUE(v.in_image);
+    EXPECT_FALSE(v.occluded);
+    EXPECT_TRUE(v.back_face);
+    EXPECT_FALSE(v.visible);
+    // The camera below the plane, on the lit side, still sees it.
+    EXPECT_FALSE(o.view[1].back_face);
+    EXPECT_TRUE(o.view[1].visible);
+    EXPECT_GT(o.spot_normal.dot(rig->camera(1).centre_world() - o.spot_world), 0.0);
+  }
+}
+
+// The pixel noise stream does not depend on what the cameras see: a rig whose left camera looks
+// away from the spot gives the right camera exactly the same noisy measurements.
+TEST(SimMirror, NoiseStreamIsIndependentOfVisibility) {
+  sim::MirrorRigOptions opt;
+  opt.pixel_noise = 0.4;
+  opt.seed = 99;
+  auto normal = sim::make_default_mirror_rig(sim::OrganShape::Plane, opt);
+  ASSERT_TRUE(normal);
+  auto away = sim::PinholeCamera<double>::create(
+      sim::make_intrinsics<double>(640, 480, 0.2),
+      sim::look_at<double>(Vec3<double>(-0.019, -0.005, 0.0), Vec3<double>(-0.019, -0.005, -0.05)));
+  ASSERT_TRUE(away);
+  auto blind = sim::MirrorRig::create(normal->mirror(), normal->laser_source(), normal->organ(), *away,
+                                      normal->camera(1), opt);
+  ASSERT_TRUE(blind);
+  int blind_frames = 0;
+  for (int i = 0; i < 200; ++i) {
+    const Vec2<double> qdot(0.02 * std::sin(0.1 * i), 0.02 * std::cos(0.07 * i));
+    ASSERT_TRUE(normal->mirror().command_velocity(qdot));
+    ASSERT_TRUE(blind->mirror().command_velocity(qdot));
+    const sim::MirrorObservation a = normal->observe(), b = blind->observe();
+    ASSERT_TRUE(a.view[0].visible);
+    blind_frames += !b.view[0].visible;
+    ASSERT_TRUE(a.view[1].visible && b.view[1].visible);
+    ASSERT_EQ(a.view[1].measured, b.view[1].measured) << "frame " << i;
+    ASSERT_NE(a.view[1].measured, a.view[1].uv);
+    ASSERT_TRUE(normal->advance_frame());
+    ASSERT_TRUE(blind->advance_frame());
+  }
+  EXPECT_EQ(blind_frames, 200);
+}
+
 TEST(SimMirror, LaserOffHidesTheSpot) {
   auto rig = sim::make_default_mirror_rig();
   ASSERT_TRUE(rig);

@@ -142,10 +142,13 @@ class SteeringMirror {
 
 /// What one camera of the rig sees of the laser spot.
 struct SpotView {
-  bool visible{false};   ///< spot exists, in front of the camera, inside the image, not occluded
+  bool visible{false};   ///< spot lit, in front of the camera, inside the image, not occluded, facing it
   bool in_front{false};  ///< in front of the camera
   bool in_image{false};  ///< projection inside the image
   bool occluded{false};  ///< the organ hides the spot from this camera
+  /// The camera is on the far side of the surface at the spot (normal . (camera - spot) <= 0):
+  /// it looks at the back of the lit surface and cannot see the spot.
+  bool back_face{false};
   Vec2<double> uv{Vec2<double>::Zero()};        ///< exact projection (pixels), when in front
   Vec2<double> measured{Vec2<double>::Zero()};  ///< uv plus the rig's pixel noise, when visible
 };
@@ -223,14 +226,15 @@ class MirrorRig {
   /// Ground truth now, without pixel noise (measured == uv).
   [[nodiscard]] MirrorObservation truth() const noexcept { return compute(); }
 
-  /// Ground truth now, with the pixel noise drawn from the rig's seeded generator in `measured`.
+  /// Ground truth now, with the pixel noise drawn from the rig's seeded generator in `measured`
+  /// (visible views only). Two draws per camera are made on every call, visible or not, so the
+  /// random stream does not depend on the geometry: a camera losing the spot does not change the
+  /// noise of the other camera or of later frames.
   [[nodiscard]] MirrorObservation observe() noexcept {
     MirrorObservation o = compute();
-    if (options_.pixel_noise > 0.0) {
-      for (SpotView& v : o.view) {
-        if (!v.visible) continue;
-        v.measured += Vec2<double>(rng_.normal(), rng_.normal()) * options_.pixel_noise;
-      }
+    for (SpotView& v : o.view) {
+      const Vec2<double> n(rng_.normal(), rng_.normal());
+      if (v.visible) v.measured += n * options_.pixel_noise;
     }
     return o;
   }
@@ -288,7 +292,9 @@ class MirrorRig {
       const double range = to_spot.norm();
       const auto first = organ_.intersect(c, to_spot, time_);
       v.occluded = first && first->t < range - 1e-6 * std::max(1.0, range) - 1e-9;
-      v.visible = o.beam_on && v.in_image && !v.occluded;
+      // Back face: the lit side is the one the surface normal (turned towards the beam) points to.
+      v.back_face = !(o.spot_normal.dot(c - o.spot_world) > 0.0);
+      v.visible = o.beam_on && v.in_image && !v.occluded && !v.back_face;
     }
     return o;
   }
