@@ -239,6 +239,52 @@ TEST(SimRcmRobot, TiltConeIsAHardStop) {
   EXPECT_GT(r.limit_hits(), 0u);
 }
 
+// At the cone's rim only the outward part of (wx, wy) is dropped: a command with a tangential
+// part slides the axis round the rim at the tangential rate. (The stop used to freeze wx and wy
+// altogether, so the azimuth did not move.)
+TEST(SimRcmRobot, TiltConeKeepsTheTangentialMotion) {
+  sim::RcmRobotConfig c;
+  c.max_tilt = 0.4;
+  c.R_trocar_tool = so3::exp<double>(Vec3<double>(0.38, 0.0, 0.0));  // 0.02 rad inside the rim
+  auto robot = sim::RcmRobot::create(c);
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  auto azimuth = [&r] {
+    const Vec3<double> a = r.T_trocar_tool().linear().col(2);
+    return std::atan2(a.y(), a.x());
+  };
+  // wx > 0 tilts the axis further out (towards -y of R_Q); wy moves it along x of R_Q: tangential.
+  const hw::RcmVelocity cmd{0.3, 0.3, 0.0, 0.0};
+  const double az0 = azimuth();
+  int on_rim = 0;
+  double az_prev = az0, slide = 0.0;
+  for (int i = 0; i < 50; ++i) {  // 1 s
+    ASSERT_TRUE(r.send(cmd));
+    ASSERT_LE(r.tilt(), 0.4 + 1e-12);
+    ASSERT_LT(trocar_to_tool_line(r), 1e-9);
+    if (r.hit_limit()) {
+      ++on_rim;
+      EXPECT_NEAR(r.tilt(), 0.4, 1e-12);
+      slide += std::abs(azimuth() - az_prev);
+      // The tangential rate is kept; the outward one is gone.
+      EXPECT_GT(std::abs(r.velocity().wy) + std::abs(r.velocity().wx), 0.2);
+    }
+    az_prev = azimuth();
+  }
+  EXPECT_GT(on_rim, 30);
+  // On the rim the axis moves at the tangential rate ~0.3 rad/s (|d a / dt| = |(wy, -wx)| with the
+  // outward part removed), i.e. its azimuth at ~0.3 / sin(0.4) rad/s.
+  EXPECT_GT(slide, 0.5 * 0.3 / std::sin(0.4) * on_rim * r.period_s());
+  EXPECT_GT(std::abs(azimuth() - az0), 0.3);
+  // A purely outward command on the rim does not move the axis at all.
+  sim::RcmRobot r2 = *sim::RcmRobot::create(c);
+  for (int i = 0; i < 30; ++i) ASSERT_TRUE(r2.send(hw::RcmVelocity{0.3, 0.0, 0.0, 0.0}));
+  const Vec3<double> a_before = r2.tool_axis();
+  ASSERT_TRUE(r2.send(hw::RcmVelocity{0.3, 0.0, 0.0, 0.0}));
+  EXPECT_TRUE(r2.hit_limit());
+  EXPECT_LT((r2.tool_axis() - a_before).norm(), 1e-9);
+}
+
 TEST(SimRcmRobot, BadCommandsBrakeAndStopHaltsAtOnce) {
   auto robot = sim::RcmRobot::create(sim::RcmRobotConfig{});
   ASSERT_TRUE(robot);

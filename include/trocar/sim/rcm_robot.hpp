@@ -49,9 +49,11 @@ struct RcmRobotConfig {
 /// within its bound, braked so that the depth can stop inside [min_depth, max_depth] with the
 /// insertion acceleration, and then followed with each component's rate of change bounded by its
 /// acceleration limit. Two hard stops exist: the depth range (reached only through discretisation
-/// overshoot) and the tilt cone max_tilt; hitting one zeroes the velocity components concerned and
-/// is counted in limit_hits(). Satisfies hw::RcmVelocityRobot. step() and send() are noexcept and
-/// allocation-free.
+/// overshoot), which zeroes vz, and the tilt cone max_tilt, which removes the part of (wx, wy)
+/// that would tilt the axis further out and keeps the tangential part (the tool slides along the
+/// cone's rim, and the axis is put back exactly on the rim); both are counted in limit_hits().
+/// stop() is an emergency brake, not a latch: the next send() is followed again (see stop()).
+/// Satisfies hw::RcmVelocityRobot. step() and send() are noexcept and allocation-free.
 class RcmRobot {
  public:
   /// Checked construction: a positive finite period, positive finite limits, a valid depth range
@@ -116,6 +118,11 @@ class RcmRobot {
   /// Bring the robot to rest at once (an emergency brake: the velocity drops to zero without the
   /// acceleration limit) and clear the command. Thread-safe: the stop is recorded atomically and
   /// applied before the next motion; the accessors report zero velocity from the call on.
+  ///
+  /// Not latched: the stop clears the command and the velocity, and the next send() is followed
+  /// again from rest (ramping up at the acceleration limits). That is what hw::RcmVelocityRobot
+  /// asks for ("brings the robot to rest"); a caller that must keep the robot stopped (a failed
+  /// safety check) stops sending, or sends zero, until it has cleared the cause.
   void stop() noexcept {
     stop_pending_.store(true);
     stops_.fetch_add(1);
@@ -172,12 +179,19 @@ class RcmRobot {
                               0.5 * (v0.roll_rate + v1.roll_rate) * dt);
     Eigen::Quaterniond q = (q_world_tool_ * quaternion_exp(w_tool)).normalized();
     // Tilt cone: the tool axis in R_Q must stay within max_tilt of z_Q.
-    const Vec3<double> axis_trocar = q_world_trocar_.conjugate() * (q * Vec3<double>::UnitZ());
-    if (axis_trocar.z() < cos_max_tilt_) {
-      // Hard stop: keep the orientation's tilt, allow only the roll.
-      q = (q_world_tool_ * quaternion_exp(Vec3<double>(0.0, 0.0, w_tool.z()))).normalized();
-      v1.wx = v1.wy = 0.0;
+    if ((q_world_trocar_.conjugate() * (q * Vec3<double>::UnitZ())).z() < cos_max_tilt_) {
+      // Hard stop on the cone: turn the axis back onto the rim about the normal of the plane of
+      // z_Q and the axis (the azimuth is kept), which drops only the outward part of the motion;
+      // the tangential part is kept and the tool slides along the rim. The reported velocity
+      // loses its outward part likewise.
       hit_limit_ = true;
+      project_out(v1, outward_tilt_direction_tool());
+      // The projection shortens (wx, wy) but can turn it: keep each component within its bound.
+      const double k =
+          std::min(bound_ratio(v1.wx, l.max_angular_rate), bound_ratio(v1.wy, l.max_angular_rate));
+      v1.wx *= k;
+      v1.wy *= k;
+      q = clamp_to_cone(q);
     }
     if (hit_limit_) ++limit_hits_;
     q_world_tool_ = q;
@@ -265,6 +279,43 @@ class RcmRobot {
     const double half = 0.5 * theta;
     const double k = theta < 1e-8 ? 0.5 - theta * theta / 48.0 : std::sin(half) / theta;
     return Eigen::Quaterniond(std::cos(half), k * w.x(), k * w.y(), k * w.z());
+  }
+  /// Unit direction, in R_L (z component zero), in which the tool axis moves when its tilt grows;
+  /// zero at tilt zero (no such direction).
+  [[nodiscard]] Vec3<double> outward_tilt_direction_tool() const noexcept {
+    const Eigen::Quaterniond q_trocar_tool = q_world_trocar_.conjugate() * q_world_tool_;
+    const Vec3<double> a = q_trocar_tool * Vec3<double>::UnitZ();
+    // Gradient of the tilt on the unit sphere: the tangent at a pointing away from z_Q.
+    const Vec3<double> r = a * a.z() - Vec3<double>::UnitZ();
+    const double n = r.norm();
+    if (!(n > 1e-12)) return Vec3<double>::Zero();
+    Vec3<double> r_tool = q_trocar_tool.conjugate() * (r / n);
+    r_tool.z() = 0.0;  // exactly tangent (a is the tool z axis)
+    return r_tool;
+  }
+  /// Removes from (wx, wy), when positive, the part that moves the tool axis along `out` (the
+  /// axis moves as w x e_z = (wy, -wx, 0) in R_L).
+  static void project_out(hw::RcmVelocity& w, const Vec3<double>& out) noexcept {
+    double mx = w.wy, my = -w.wx;
+    const double along = mx * out.x() + my * out.y();
+    if (!(along > 0.0)) return;
+    mx -= along * out.x();
+    my -= along * out.y();
+    w.wy = mx;
+    w.wx = -my;
+  }
+  /// q with its axis turned back onto the cone's rim when it lies outside (world-frame rotation
+  /// about the normal of the plane of z_Q and the axis, so the azimuth is kept).
+  [[nodiscard]] Eigen::Quaterniond clamp_to_cone(const Eigen::Quaterniond& q) const noexcept {
+    const Vec3<double> a = q_world_trocar_.conjugate() * (q * Vec3<double>::UnitZ());
+    if (!(a.z() < cos_max_tilt_)) return q;
+    const double tilt = std::atan2(std::hypot(a.x(), a.y()), a.z());
+    const Vec3<double> k = a.cross(Vec3<double>::UnitZ());
+    const double kn = k.norm();
+    if (!(kn > 1e-12)) return q;
+    const Vec3<double> k_world = q_world_trocar_ * (k / kn);
+    const double back = tilt - config_.max_tilt;
+    return (quaternion_exp(back * k_world) * q).normalized();
   }
   void apply_pending_stop() noexcept {
     if (stop_pending_.exchange(false)) {
