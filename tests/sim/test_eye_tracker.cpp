@@ -243,6 +243,103 @@ TEST(SimEyeTracker, ScriptThenRandomContinues) {
   EXPECT_FALSE(runs_of(slots, GazeEvent::Blink).empty());
 }
 
+// After a large advance() poll() must not walk every slot skipped: the slots older than the
+// buffer (max_backlog) are dropped in one jump, so poll() produces at most max_backlog slots and
+// the first sample it returns is recent. (It used to return the sample at t = 0 first and then
+// work through an hour of slots one by one.)
+TEST(SimEyeTracker, PollAfterALargeAdvanceIsBoundedByTheBacklog) {
+  sim::EyeTrackerConfig cfg;
+  cfg.max_backlog = 30;
+  auto tracker = sim::EyeTracker::create(cfg, 21);
+  ASSERT_TRUE(tracker);
+  sim::EyeTracker& t = *tracker;
+  for (int i = 0; i < 60; ++i) {  // one second of normal use
+    t.advance(1.0 / 60.0);
+    while (t.poll()) {
+    }
+  }
+  const std::uint64_t before = t.slots();
+  t.advance(3600.0);  // an hour without polling
+  const auto first = t.poll();
+  // Slots due: all up to floor(now * 60); the last 30 are kept.
+  const std::uint64_t due = static_cast<std::uint64_t>(std::floor(t.now() * 60.0 + 1e-6)) + 1;
+  EXPECT_EQ(t.skipped_count(), due - 30 - before);
+  int delivered = first ? 1 : 0;
+  double last = first ? first->timestamp_s : 0.0;
+  if (first) {
+    EXPECT_GE(first->timestamp_s, t.now() - 30.0 / 60.0 - 1e-9);
+    EXPECT_LE(first->timestamp_s, t.now() + 1e-9);
+  }
+  while (auto s = t.poll()) {
+    ASSERT_GT(s->timestamp_s, last);
+    last = s->timestamp_s;
+    ++delivered;
+  }
+  EXPECT_LE(delivered, 30);
+  EXPECT_GE(delivered, 20);  // a few may be missing or in a blink / connection loss
+  EXPECT_EQ(t.slots(), due);
+  EXPECT_EQ(t.slots() - t.skipped_count() - before, 30u);  // only the buffered slots were produced
+  // Afterwards the random process carries on normally, one slot per period.
+  int more = 0;
+  for (int i = 0; i < 600; ++i) {
+    t.advance(1.0 / 60.0);
+    while (auto s = t.poll()) {
+      ASSERT_GT(s->timestamp_s, last);
+      ASSERT_TRUE(std::isfinite(s->left.x) && std::isfinite(s->right.y));
+      last = s->timestamp_s;
+      ++more;
+    }
+  }
+  EXPECT_GT(more, 500);
+  EXPECT_EQ(t.skipped_count(), due - 30 - before);  // no more skipping while polled in time
+  // An absurd advance does not overflow the slot index or loop for ever.
+  t.advance(1e300);
+  (void)t.poll();
+  EXPECT_GT(t.skipped_count(), 0u);
+}
+
+// A script is followed through a skip: the segments passed over are consumed, the held point is
+// the script's last one.
+TEST(SimEyeTracker, SkippingThroughAScriptKeepsItsTimeline) {
+  sim::EyeTrackerConfig cfg;
+  cfg.max_backlog = 6;
+  cfg.missing_probability = 0.0;
+  cfg.jitter = 0.0;
+  cfg.vergence_offset = 0.0;
+  const std::vector<sim::GazeSegment> script = {{GazeEvent::Fixation, 1.0, {0.2, 0.2}},
+                                                {GazeEvent::Saccade, 0.1, {0.8, 0.6}},
+                                                {GazeEvent::Fixation, 1.0, {0.8, 0.6}},
+                                                {GazeEvent::Fixation, 1.0, {0.3, 0.9}}};
+  auto tracker = sim::EyeTracker::create(cfg, script, sim::ScriptEnd::Hold, 3);
+  ASSERT_TRUE(tracker);
+  sim::EyeTracker& t = *tracker;
+  t.advance(1.6);  // inside the second fixation
+  const auto s = t.poll();
+  ASSERT_TRUE(s);
+  EXPECT_GE(s->timestamp_s, 1.6 - 6.0 / 60.0 - 1e-9);
+  EXPECT_EQ(t.last_truth().event, GazeEvent::Fixation);
+  EXPECT_NEAR(s->left.x, 0.8, 1e-12);
+  EXPECT_NEAR(s->left.y, 0.6, 1e-12);
+  t.advance(1000.0);  // far past the end of the script: held
+  const auto h = t.poll();
+  ASSERT_TRUE(h);
+  EXPECT_NEAR(h->left.x, 0.3, 1e-12);
+  EXPECT_NEAR(h->left.y, 0.9, 1e-12);
+  EXPECT_EQ(t.current_event(), GazeEvent::Fixation);
+}
+
+// Hold with an empty script has no point to hold: refused at construction (it used to fall back
+// silently to the random process).
+TEST(SimEyeTracker, HoldWithAnEmptyScriptIsAnError) {
+  const auto r = sim::EyeTracker::create(sim::EyeTrackerConfig{}, {}, sim::ScriptEnd::Hold, 1);
+  ASSERT_FALSE(r);
+  EXPECT_EQ(r.code(), Errc::kInvalidArgument);
+  EXPECT_TRUE(sim::EyeTracker::create(sim::EyeTrackerConfig{}, {}, sim::ScriptEnd::Random, 1));
+  sim::EyeTrackerConfig bad;
+  bad.max_backlog = 0;
+  EXPECT_EQ(sim::EyeTracker::create(bad, 1).code(), Errc::kInvalidArgument);
+}
+
 TEST(SimEyeTracker, PollAllocatesNothing) {
   auto tracker = sim::EyeTracker::create(sim::EyeTrackerConfig{}, 12);
   ASSERT_TRUE(tracker);

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <optional>
 #include <utility>
 #include <vector>
@@ -60,7 +61,7 @@ struct GazeSegment {
 
 /// What happens when a script runs out.
 enum class ScriptEnd : std::uint8_t {
-  Hold,    ///< fixate the last point for ever
+  Hold,    ///< fixate the last point for ever (needs a non-empty script)
   Random,  ///< continue with the random process
 };
 
@@ -68,7 +69,12 @@ enum class ScriptEnd : std::uint8_t {
 /// positions in normalised screen coordinates ((0, 0) top-left, (1, 1) bottom-right).
 struct EyeTrackerConfig {
   double rate_hz{60.0};
-  double start_time_s{0.0};      ///< timestamp of the first sample
+  double start_time_s{0.0};  ///< timestamp of the first sample
+  /// Samples the tracker buffers (>= 1): when the clock runs further ahead of the last sample
+  /// taken, poll() discards the older slots in one arithmetic jump (counted in skipped_count(),
+  /// never produced, no ground truth), as a real tracker's buffer overflows. This keeps poll()
+  /// bounded after a large advance().
+  std::uint64_t max_backlog{120};
   Vec2<double> start{0.5, 0.5};  ///< initial gaze point
 
   double jitter{0.003};              ///< per-eye Gaussian noise (standard deviation)
@@ -125,10 +131,14 @@ class EyeTracker {
     return EyeTracker(config, {}, ScriptEnd::Random, seed);
   }
   /// A scripted gaze followed by `end`; jitter and missing samples still come from the seed.
+  /// kInvalidArgument for ScriptEnd::Hold with an empty script (there is no last point to hold).
   [[nodiscard]] static Result<EyeTracker> create(const EyeTrackerConfig& config,
                                                  std::vector<GazeSegment> script, ScriptEnd end,
                                                  std::uint64_t seed) {
     TROCAR_TRY(check(config));
+    if (script.empty() && end == ScriptEnd::Hold)
+      return fail(Errc::kInvalidArgument,
+                  "EyeTracker: ScriptEnd::Hold needs a non-empty script (nothing to hold)");
     for (const GazeSegment& s : script) {
       if (!std::isfinite(s.duration_s) || !(s.duration_s > 0.0))
         return fail(Errc::kInvalidArgument, "EyeTracker: script segment durations must be positive");
@@ -139,8 +149,11 @@ class EyeTracker {
 
   // ---- hw::EyeTracker --------------------------------------------------------------------------
 
-  /// The next delivered sample whose timestamp is not after the clock, or std::nullopt.
+  /// The next delivered sample whose timestamp is not after the clock, or std::nullopt. Slots
+  /// older than the last config.max_backlog due ones are skipped in one jump first, so the work
+  /// is bounded by max_backlog slots and the script's length, whatever the clock did.
   std::optional<hw::GazeSample> poll() noexcept {
+    skip_overflowed_slots();
     while (next_timestamp() <= now_ + 1e-12) {
       GazeSlot s = next_slot();
       if (s.sample) {
@@ -203,6 +216,9 @@ class EyeTracker {
   /// Number of slots produced and of those that were missing.
   [[nodiscard]] std::uint64_t slots() const noexcept { return index_; }
   [[nodiscard]] std::uint64_t missing_count() const noexcept { return missing_; }
+  /// Number of slots poll() discarded because they fell out of the max_backlog buffer (these
+  /// are counted in slots() but were never produced).
+  [[nodiscard]] std::uint64_t skipped_count() const noexcept { return skipped_; }
   /// The event being played now.
   [[nodiscard]] GazeEvent current_event() const noexcept { return seg_.event; }
   [[nodiscard]] const EyeTrackerConfig& config() const noexcept { return config_; }
@@ -228,9 +244,32 @@ class EyeTracker {
     first_ = true;
   }
 
+  /// Jump over the slots that no longer fit in the buffer: index_ moves to the oldest of the last
+  /// max_backlog due slots, and the gaze process is brought to that time segment by segment for a
+  /// script (bounded by its length) and by ending the current random segment there.
+  void skip_overflowed_slots() noexcept {
+    const double due = std::floor((now_ + 1e-12 - config_.start_time_s) * config_.rate_hz);
+    if (!(due >= 0.0)) return;
+    // Slot indices beyond 2^53 are not representable; the clock is then simply too far ahead.
+    const double last = std::min(due, 9.0e15);
+    const double first_kept = last - static_cast<double>(config_.max_backlog) + 1.0;
+    if (!(first_kept > static_cast<double>(index_))) return;
+    const auto target = static_cast<std::uint64_t>(first_kept);
+    skipped_ += target - index_;
+    index_ = target;
+    const double t = next_timestamp();
+    while (script_pos_ < script_.size() && t >= seg_end_ - 1e-12) begin_next_segment();
+    if (t >= seg_end_ - 1e-12) {
+      // Random process (or a finished script): end the current segment at t; the next slot
+      // starts a new one from there, as after any other segment.
+      seg_.end = seg_end_ = t;
+    }
+  }
+
   static Status check(const EyeTrackerConfig& c) {
     if (!std::isfinite(c.rate_hz) || !(c.rate_hz > 0.0))
       return fail(Errc::kInvalidArgument, "EyeTracker: the sample rate must be positive");
+    if (c.max_backlog < 1) return fail(Errc::kInvalidArgument, "EyeTracker: max_backlog must be >= 1");
     if (!std::isfinite(c.start_time_s) || !c.start.allFinite())
       return fail(Errc::kNotFinite, "EyeTracker: non-finite start time or point");
     if (!(c.jitter >= 0.0) || !(c.vergence_offset >= 0.0) || !std::isfinite(c.jitter) ||
@@ -330,8 +369,8 @@ class EyeTracker {
       }
       return;
     }
-    if (!script_.empty() && end_ == ScriptEnd::Hold) {
-      start_segment(GazeEvent::Fixation, 3600.0, point_, point_);
+    if (end_ == ScriptEnd::Hold) {  // the script is non-empty (checked at construction)
+      start_segment(GazeEvent::Fixation, std::numeric_limits<double>::infinity(), point_, point_);
       return;
     }
     const EyeTrackerConfig& c = config_;
@@ -399,6 +438,7 @@ class EyeTracker {
   double now_{0.0};
   std::uint64_t index_{0};
   std::uint64_t missing_{0};
+  std::uint64_t skipped_{0};
   GazeTruth last_truth_{};
 };
 
