@@ -43,6 +43,7 @@ double monte_carlo_sigma_mm(const g::AxisImage<double>& im, const g::LedSpacing<
   std::normal_distribution<double> n(0.0, sigma_p);
   g::DepthOptions<double> opt;
   opt.max_line_distance = 50.0;  // measure the estimator, not the collinearity gate
+  opt.max_spot_line_distance = 50.0;
   double s2 = 0.0;
   int used = 0;
   for (int t = 0; t < trials; ++t) {
