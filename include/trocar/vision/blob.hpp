@@ -25,6 +25,7 @@ struct Blob {
   double response_sum{0.0};            ///< sum of the pixels' filter responses
   Vec2<double> centroid{0.0, 0.0};     ///< response-weighted centre, frame pixels
   std::span<const BlobPixel> pixels{}; ///< the pixels (non-owning)
+  bool snr_passed{false};              ///< the S/N check: at least the detector's min_marker_pixels pixels
 };
 
 }  // namespace trocar::vision

@@ -1,0 +1,284 @@
+// The 5x5 vertical high-pass "blink" filter of Krupa et al. 2003 §III (Fig. 3): separable,
+// vertical [1 -4 6 -4 1] (zero response to constant, linear and quadratic vertical content, maximal
+// at the vertical Nyquist frequency) times horizontal [1 4 6 4 1]; positive response = the row's field is lit.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <type_traits>
+
+#include "trocar/core/image.hpp"
+#include "trocar/core/result.hpp"
+#include "trocar/core/types.hpp"
+
+namespace trocar::vision {
+
+/// A pixel type the blink filter accepts.
+template <class P>
+concept BlinkPixel = std::same_as<std::remove_const_t<P>, std::uint8_t> ||
+                     std::same_as<std::remove_const_t<P>, std::uint16_t>;
+
+/// Vertical taps (rows y-2 .. y+2). Sum 0, first moment 0, second moment 0: a fourth difference.
+inline constexpr std::array<int, 5> kBlinkVertical{1, -4, 6, -4, 1};
+/// Horizontal taps (columns x-2 .. x+2): binomial smoothing, sum 16.
+inline constexpr std::array<int, 5> kBlinkHorizontal{1, 4, 6, 4, 1};
+/// Response at a lit row of a wide flat marker of amplitude 1 (lit rows +1, dark rows 0): 8 * 16.
+inline constexpr int kBlinkLitGain = 128;
+/// Response to a full-amplitude alternation (+1, -1, +1, ...): 16 * 16, the filter's maximum gain.
+inline constexpr int kBlinkNyquistGain = 256;
+/// Standard deviation of the response to white pixel noise of unit standard deviation:
+/// sqrt(sum of squared taps) = sqrt(70) * sqrt(70).
+inline constexpr double kBlinkNoiseGain = 70.0;
+
+/// Accumulator of the filter: int16 suffices for 8-bit pixels (|R| <= 8*255*16 = 32640), int32 for 16-bit.
+template <class P>
+using BlinkAcc = std::conditional_t<sizeof(std::remove_const_t<P>) == 1, std::int16_t, std::int32_t>;
+
+/// Largest possible |response| for the pixel type.
+template <class P>
+inline constexpr std::int64_t kBlinkMaxResponse =
+    std::int64_t{8} * 16 * static_cast<std::int64_t>(std::numeric_limits<std::remove_const_t<P>>::max());
+
+/// Reflect-101 index (…2 1 | 0 1 2 … n-1 | n-2 …); valid for -n < i < 2n-1 and n >= 2.
+[[nodiscard]] constexpr int reflect101(int i, int n) noexcept {
+  if (i < 0) return -i;
+  if (i >= n) return 2 * n - 2 - i;
+  return i;
+}
+
+/// Checks that a frame can be filtered: non-empty, at least 8x8, an even number of rows (two
+/// complete fields), a stride not smaller than a row.
+template <class P>
+[[nodiscard]] Status check_frame(ImageView<const P> img) noexcept {
+  if (img.empty() || img.data() == nullptr) return fail(Errc::kEmptyInput, "blink filter: empty image");
+  if (img.stride_bytes() < static_cast<std::ptrdiff_t>(img.width()) * static_cast<std::ptrdiff_t>(sizeof(P)))
+    return fail(Errc::kInvalidArgument, "blink filter: stride smaller than a row");
+  if (img.width() < 8 || img.height() < 8)
+    return fail(Errc::kInvalidArgument, "blink filter: image smaller than 8x8");
+  if (img.height() % 2 != 0)
+    return fail(Errc::kInvalidArgument, "blink filter: odd number of rows (an interlaced frame has two whole fields)");
+  return ok();
+}
+
+/// Reference implementation: the response at one pixel, borders reflected (reflect-101, which
+/// keeps a row in its own field). Slow; for tests and for sparse evaluation.
+template <class P>
+[[nodiscard]] std::int32_t blink_response_at(ImageView<const P> img, int x, int y) noexcept {
+  std::int32_t r = 0;
+  for (int j = 0; j < 5; ++j) {
+    const auto* row = img.row(reflect101(y + j - 2, img.height()));
+    std::int32_t h = 0;
+    for (int i = 0; i < 5; ++i) h += kBlinkHorizontal[i] * static_cast<std::int32_t>(row[reflect101(x + i - 2, img.width())]);
+    r += kBlinkVertical[j] * h;
+  }
+  return r;
+}
+
+namespace detail {
+
+// The hot loops. They are plain loops over restrict pointers with a fixed operation count per
+// pixel, so GCC and Clang vectorise them for whatever the target offers (SSE2, AVX2, NEON...);
+// the same code is the scalar fallback. blink_rows_avx2() below is the same template compiled
+// for AVX2 and picked at run time on x86-64.
+
+/// v[i] = (r0 + r4) + 6 r2 - 4 (r1 + r3) for i in [0, n): the vertical taps, using their symmetry.
+template <class P, class A>
+[[gnu::always_inline]] inline void vertical_taps(const P* __restrict r0, const P* __restrict r1,
+                                                 const P* __restrict r2, const P* __restrict r3,
+                                                 const P* __restrict r4, A* __restrict v, int n) noexcept {
+  for (int i = 0; i < n; ++i) {
+    const A outer = static_cast<A>(r0[i] + r4[i]);
+    const A inner = static_cast<A>(r1[i] + r3[i]);
+    const A centre = static_cast<A>(r2[i]);
+    v[i] = static_cast<A>(outer + centre * 6 - inner * 4);
+  }
+}
+
+/// r[i] = (v[i] + v[i+4]) + 4 (v[i+1] + v[i+3]) + 6 v[i+2]: the horizontal taps.
+template <class A>
+[[gnu::always_inline]] inline void horizontal_taps(const A* __restrict v, A* __restrict r, int n) noexcept {
+  for (int i = 0; i < n; ++i) {
+    r[i] = static_cast<A>((v[i] + v[i + 4]) + (v[i + 1] + v[i + 3]) * 4 + v[i + 2] * 6);
+  }
+}
+
+/// Largest element of r[0, n).
+template <class A>
+[[gnu::always_inline]] inline A max_of(const A* __restrict r, int n) noexcept {
+  A m = std::numeric_limits<A>::min();
+  for (int i = 0; i < n; ++i) m = r[i] > m ? r[i] : m;
+  return m;
+}
+
+}  // namespace detail
+
+/// Receives the pixels whose response exceeds their field's threshold, in raster order.
+/// `push` returns false when the sink is full (the scan then stops recording).
+template <class S>
+concept BlinkSink = requires(S s, int x, int y, std::int32_t r) {
+  { s.push(x, y, r) } -> std::same_as<bool>;
+};
+
+/// Row workspace of the filter: two accumulator rows of the widest region (allocated once).
+template <class P>
+struct BlinkRowBuffers {
+  using A = BlinkAcc<P>;
+  std::span<A> vertical;  ///< at least width + 4 + 32
+  std::span<A> response;  ///< at least width + 32
+};
+
+namespace detail {
+
+template <class P, class Sink>
+[[gnu::always_inline]] inline bool blink_rows_body(ImageView<const P> img, Rect region, std::int32_t thr_even,
+                                                   std::int32_t thr_odd, BlinkRowBuffers<P> buf,
+                                                   Sink& sink) noexcept {
+  using A = BlinkAcc<P>;
+  const int W = img.width();
+  const int H = img.height();
+  // Columns whose vertical taps are needed: region +- 2, clipped to the image; the rest by reflection.
+  const int c0 = std::max(0, region.x - 2);
+  const int c1 = std::min(W, region.right() + 2);
+  const int n = region.width;
+  A* v = buf.vertical.data();  // v[j] <-> column region.x - 2 + j
+  A* r = buf.response.data();
+  const int off = c0 - (region.x - 2);
+  constexpr int kBlock = 32;
+  for (int y = region.y; y < region.bottom(); ++y) {
+    const P* p0 = img.row(reflect101(y - 2, H));
+    const P* p1 = img.row(reflect101(y - 1, H));
+    const P* p2 = img.row(y);
+    const P* p3 = img.row(reflect101(y + 1, H));
+    const P* p4 = img.row(reflect101(y + 2, H));
+    vertical_taps<P, A>(p0 + c0, p1 + c0, p2 + c0, p3 + c0, p4 + c0, v + off, c1 - c0);
+    // Reflected columns at the image borders.
+    for (int j = 0; j < off; ++j) v[j] = v[reflect101(region.x - 2 + j, W) - (region.x - 2)];
+    for (int j = off + (c1 - c0); j < n + 4; ++j) v[j] = v[reflect101(region.x - 2 + j, W) - (region.x - 2)];
+    horizontal_taps<A>(v, r, n);
+    const std::int32_t t = (y & 1) == 0 ? thr_even : thr_odd;
+    const A ta = static_cast<A>(std::clamp<std::int32_t>(t, std::numeric_limits<A>::min(), std::numeric_limits<A>::max()));
+    for (int b = 0; b < n; b += kBlock) {
+      const int len = std::min(kBlock, n - b);
+      if (max_of<A>(r + b, len) <= ta) continue;
+      for (int i = b; i < b + len; ++i) {
+        if (r[i] > ta) {
+          if (!sink.push(region.x + i, y, static_cast<std::int32_t>(r[i]))) return false;
+        }
+      }
+    }
+  }
+  return true;
+}
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(TROCAR_NO_AVX2_DISPATCH)
+#define TROCAR_BLINK_AVX2_DISPATCH 1
+/// The same loops compiled for AVX2 (used only when the CPU reports AVX2).
+template <class P, class Sink>
+__attribute__((target("avx2"))) bool blink_rows_avx2(ImageView<const P> img, Rect region, std::int32_t thr_even,
+                                                     std::int32_t thr_odd, BlinkRowBuffers<P> buf,
+                                                     Sink& sink) noexcept {
+  return blink_rows_body<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
+}
+inline bool cpu_has_avx2() noexcept {
+  static const bool has = __builtin_cpu_supports("avx2") != 0;
+  return has;
+}
+#endif
+
+template <class P, class Sink>
+bool blink_rows_generic(ImageView<const P> img, Rect region, std::int32_t thr_even, std::int32_t thr_odd,
+                        BlinkRowBuffers<P> buf, Sink& sink) noexcept {
+  return blink_rows_body<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
+}
+
+}  // namespace detail
+
+/// Filters the rows of `region` (frame coordinates, inside `img`) and hands every pixel whose
+/// response exceeds its field's threshold (`thr_even` for even rows, `thr_odd` for odd rows, both
+/// >= 1) to `sink`, in raster order. Only positive responses are reported: a marker lit in a field
+/// shows up on that field's rows. Returns false when the sink refused a pixel (it was full).
+/// `buf` must hold region.width + 36 accumulators in each row. Unchecked; the detector validates.
+template <BlinkPixel P, BlinkSink Sink>
+bool blink_scan(ImageView<const P> img, Rect region, std::int32_t thr_even, std::int32_t thr_odd,
+                BlinkRowBuffers<P> buf, Sink& sink) noexcept {
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  if (detail::cpu_has_avx2()) return detail::blink_rows_avx2<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
+#endif
+  return detail::blink_rows_generic<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
+}
+
+/// The whole response image (for inspection, tests and display); `out` has the frame's size.
+/// Allocation-free; `buf` as for blink_scan() with the frame's width.
+template <BlinkPixel P>
+Status blink_filter(ImageView<const P> img, ImageView<std::int32_t> out, BlinkRowBuffers<P> buf) noexcept {
+  TROCAR_TRY(check_frame(img));
+  if (out.width() != img.width() || out.height() != img.height())
+    return fail(Errc::kInvalidArgument, "blink_filter: output size differs from the input");
+  if (static_cast<int>(buf.vertical.size()) < img.width() + 36 || static_cast<int>(buf.response.size()) < img.width() + 36)
+    return fail(Errc::kInvalidArgument, "blink_filter: row buffers too small");
+  for (int y = 0; y < img.height(); ++y) {
+    struct RowSink {
+      bool push(int, int, std::int32_t) noexcept { return true; }
+    } none;
+    // A threshold above any response: the scan only fills the response row.
+    const std::int32_t never = static_cast<std::int32_t>(std::numeric_limits<BlinkAcc<P>>::max());
+    detail::blink_rows_generic<P, RowSink>(img, Rect{0, y, img.width(), 1}, never, never, buf, none);
+    std::int32_t* o = out.row(y);
+    for (int x = 0; x < img.width(); ++x) o[x] = static_cast<std::int32_t>(buf.response[static_cast<std::size_t>(x)]);
+  }
+  return ok();
+}
+
+/// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the
+/// field spread over the frame (every 2nd column), through a fixed histogram (no allocation).
+/// Returns the standard deviation of the response (pixel noise sigma * kBlinkNoiseGain for white noise).
+template <BlinkPixel P>
+[[nodiscard]] Result<double> estimate_response_noise(ImageView<const P> img, Field field, int rows,
+                                                     BlinkRowBuffers<P> buf) noexcept {
+  TROCAR_TRY(check_frame(img));
+  if (rows < 1) return fail(Errc::kInvalidArgument, "estimate_response_noise: rows must be >= 1");
+  if (static_cast<int>(buf.vertical.size()) < img.width() + 36 || static_cast<int>(buf.response.size()) < img.width() + 36)
+    return fail(Errc::kInvalidArgument, "estimate_response_noise: row buffers too small");
+  constexpr int kBins = 2048;
+  // Bin width 2 (8 bits) or 16 (16 bits): white noise of 1 grey level gives median |R| ~ 47.
+  constexpr std::int32_t kQ = sizeof(P) == 1 ? 2 : 16;
+  std::array<std::uint32_t, kBins> hist{};
+  const int field_rows = img.height() / 2;
+  const int nrows = std::min(rows, field_rows);
+  std::uint32_t total = 0;
+  struct NoSink {
+    bool push(int, int, std::int32_t) noexcept { return true; }
+  } none;
+  const std::int32_t never = static_cast<std::int32_t>(std::numeric_limits<BlinkAcc<P>>::max());
+  for (int k = 0; k < nrows; ++k) {
+    const int fr = static_cast<int>((static_cast<std::int64_t>(2 * k + 1) * field_rows) / (2 * nrows));
+    const int y = 2 * fr + first_row(field);
+    blink_scan<P>(img, Rect{0, y, img.width(), 1}, never, never, buf, none);
+    for (int x = 2; x < img.width() - 2; x += 2) {
+      const std::int32_t a = std::abs(static_cast<std::int32_t>(buf.response[static_cast<std::size_t>(x)])) / kQ;
+      ++hist[static_cast<std::size_t>(std::min(a, kBins - 1))];
+      ++total;
+    }
+  }
+  if (total == 0) return fail(Errc::kInsufficientData, "estimate_response_noise: no samples");
+  const std::uint32_t half = (total + 1) / 2;
+  std::uint32_t acc = 0;
+  int bin = 0;
+  double frac = 0.5;
+  for (; bin < kBins; ++bin) {
+    if (acc + hist[static_cast<std::size_t>(bin)] >= half) {
+      frac = (static_cast<double>(half - acc) - 0.5) / static_cast<double>(hist[static_cast<std::size_t>(bin)]);
+      break;
+    }
+    acc += hist[static_cast<std::size_t>(bin)];
+  }
+  const double median_abs = (static_cast<double>(bin) + std::clamp(frac, 0.0, 1.0)) * static_cast<double>(kQ);
+  return 1.4826 * median_abs;
+}
+
+}  // namespace trocar::vision

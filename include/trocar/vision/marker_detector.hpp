@@ -1,0 +1,642 @@
+// Blinking-marker detector of Krupa et al. 2003 §III: blink filter with per-field thresholds,
+// combing suppression, sparse blob labelling per field, laser-spot centre of mass, the S/N safety
+// check (min pixels per marker), a temporal low-pass on feature coordinates and ROI tracking.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <new>
+#include <span>
+#include <vector>
+
+#include "trocar/core/image.hpp"
+#include "trocar/core/result.hpp"
+#include "trocar/core/types.hpp"
+#include "trocar/vision/blink_filter.hpp"
+#include "trocar/vision/blob.hpp"
+#include "trocar/vision/combing.hpp"
+
+namespace trocar::vision {
+
+/// Parameters of the detector. Response thresholds are in filter units (kBlinkLitGain per grey
+/// level of marker amplitude); 0 means "derive from the frame's noise".
+struct MarkerDetectorConfig {
+  Field laser_field{Field::Even};  ///< field in which the lasers are lit; the LEDs are lit in the other
+  int expected_lasers{4};          ///< laser spots in the pattern (1..8)
+  int expected_leds{3};            ///< LEDs on the instrument (0..8)
+
+  std::int32_t threshold_even{0};  ///< response threshold on even rows (0: automatic)
+  std::int32_t threshold_odd{0};   ///< response threshold on odd rows (0: automatic)
+  double threshold_sigmas{7.0};    ///< automatic threshold = threshold_sigmas * robust sigma of the field's response
+  double min_amplitude{2.0};       ///< the automatic threshold is at least this marker amplitude (grey levels)
+  int noise_rows{16};              ///< rows per field sampled for the noise estimate
+
+  CombingParams combing{};         ///< motion-artifact test (its tolerance is set from the noise when
+  double combing_sigmas{4.0};      ///< combing_sigmas > 0: tolerance = max(combing.tolerance, k * pixel sigma)
+
+  int min_blob_pixels{4};    ///< smaller connected sets are noise and are dropped
+  int min_marker_pixels{8};  ///< the S/N check: a marker with fewer pixels fails it
+  int max_blobs_per_field{16};
+
+  bool use_roi{true};        ///< search only around the last detections while all markers are found
+  int roi_margin{32};        ///< pixels added around each last bounding box
+  int full_frame_every{25};  ///< a full-frame search at least this often (frames)
+
+  double lowpass_alpha{0.6};  ///< temporal low-pass gain on the laser centre (1 = no filtering)
+  int max_candidates{0};      ///< capacity for above-threshold pixels (0: width * height / 16)
+};
+
+/// The laser pattern's centre.
+struct LaserCentre {
+  Vec2<double> uv{0.0, 0.0};           ///< centre of the spot centroids (frame pixels), corrected for hidden spots
+  Vec2<double> uv_filtered{0.0, 0.0};  ///< after the temporal low-pass
+  int spots{0};                        ///< spots that passed the S/N check
+  bool corrected{false};               ///< some spots were hidden and the remembered pattern was used
+};
+
+/// Per-frame statistics.
+struct MarkerStats {
+  std::array<double, 2> sigma{0.0, 0.0};            ///< robust response sigma per field (even, odd)
+  std::array<std::int32_t, 2> threshold{0, 0};      ///< thresholds used per field
+  int candidates{0};                                ///< pixels above threshold
+  int combing_dropped{0};                           ///< of which removed as motion artifacts
+  int blobs_dropped{0};                             ///< connected sets below min_blob_pixels
+  bool full_frame{true};                            ///< searched the full frame (false: ROIs only)
+  bool overflow{false};                             ///< more candidates than capacity (detection unreliable)
+};
+
+/// One frame's detection. Spans point into the detector's workspace: valid until its next frame.
+/// The servo reads the markers only through laser_centre() and leds(), which return
+/// Errc::kSafetyStop when the S/N check failed, so a failed check cannot go unnoticed.
+struct MarkerDetection {
+  std::span<const Blob> lasers;  ///< blobs on the laser field (largest response first), with snr_passed
+  std::span<const Blob> leds;    ///< blobs on the LED field, for the contour stage
+  MarkerStats stats{};
+
+  /// The laser centre for control; kSafetyStop when no spot passed the S/N check or the frame overflowed.
+  [[nodiscard]] Result<LaserCentre> laser_centre() const noexcept {
+    if (stats.overflow) return fail(Errc::kSafetyStop, "markers: candidate overflow, detection unreliable");
+    if (!centre_valid_ || centre_.spots == 0)
+      return fail(Errc::kSafetyStop, "markers: no laser spot passed the S/N check");
+    return centre_;
+  }
+  /// The LED blobs for control; kSafetyStop unless the expected number of LEDs passed the S/N check.
+  [[nodiscard]] Result<std::span<const Blob>> leds_for_servo() const noexcept {
+    if (stats.overflow) return fail(Errc::kSafetyStop, "markers: candidate overflow, detection unreliable");
+    if (led_passed_ < expected_leds_) return fail(Errc::kSafetyStop, "markers: an LED failed the S/N check");
+    return leds.first(static_cast<std::size_t>(led_passed_));
+  }
+  /// The centre without the safety check: for display and logging only.
+  [[nodiscard]] const LaserCentre& laser_centre_unchecked() const noexcept { return centre_; }
+
+ private:
+  template <BlinkPixel>
+  friend class MarkerDetector;
+  LaserCentre centre_{};
+  bool centre_valid_{false};
+  int led_passed_{0};
+  int expected_leds_{0};
+};
+
+/// First-order low-pass on a feature coordinate: y += alpha (x - y); restarts after a loss.
+class FeatureLowPass {
+ public:
+  explicit FeatureLowPass(double alpha = 0.5) noexcept : alpha_(std::clamp(alpha, 1e-3, 1.0)) {}
+  /// Feeds a measurement; returns the filtered value.
+  Vec2<double> update(const Vec2<double>& x) noexcept {
+    if (!valid_ || !y_.allFinite()) {
+      y_ = x;
+      valid_ = true;
+    } else {
+      y_ += alpha_ * (x - y_);
+    }
+    return y_;
+  }
+  void reset() noexcept { valid_ = false; }
+  [[nodiscard]] bool valid() const noexcept { return valid_; }
+  [[nodiscard]] const Vec2<double>& value() const noexcept { return y_; }
+
+ private:
+  double alpha_;
+  Vec2<double> y_{0.0, 0.0};
+  bool valid_{false};
+};
+
+/// Centre of a laser pattern from the visible spot centroids, robust to hidden spots: while all
+/// `expected` spots are seen it remembers each spot's offset from their mean; with some hidden it
+/// matches the visible spots to the remembered ones (nearest predicted position) and averages
+/// (spot - offset), which removes the bias of a plain mean over the visible spots.
+class LaserPattern {
+ public:
+  static constexpr int kMax = 8;
+  /// Returns the centre; `corrected` says the remembered pattern was used.
+  Vec2<double> update(std::span<const Vec2<double>> spots, int expected, bool& corrected) noexcept {
+    corrected = false;
+    const int n = static_cast<int>(std::min<std::size_t>(spots.size(), kMax));
+    Vec2<double> mean = Vec2<double>::Zero();
+    for (int i = 0; i < n; ++i) mean += spots[static_cast<std::size_t>(i)];
+    if (n > 0) mean /= static_cast<double>(n);
+    if (n == expected && n > 0) {
+      for (int i = 0; i < n; ++i) offset_[static_cast<std::size_t>(i)] = spots[static_cast<std::size_t>(i)] - mean;
+      count_ = n;
+      last_ = mean;
+      have_ = true;
+      return mean;
+    }
+    if (!have_ || n == 0 || n > count_) {
+      if (n > 0) last_ = mean;
+      return mean;
+    }
+    // Greedy assignment of the visible spots to remembered ones by predicted position.
+    std::array<bool, kMax> used{};
+    Vec2<double> c = Vec2<double>::Zero();
+    for (int i = 0; i < n; ++i) {
+      const Vec2<double>& p = spots[static_cast<std::size_t>(i)];
+      int best = -1;
+      double best_d = std::numeric_limits<double>::infinity();
+      for (int j = 0; j < count_; ++j) {
+        if (used[static_cast<std::size_t>(j)]) continue;
+        const double d = (p - (last_ + offset_[static_cast<std::size_t>(j)])).squaredNorm();
+        if (d < best_d) {
+          best_d = d;
+          best = j;
+        }
+      }
+      used[static_cast<std::size_t>(best)] = true;
+      c += p - offset_[static_cast<std::size_t>(best)];
+    }
+    c /= static_cast<double>(n);
+    corrected = true;
+    last_ = c;
+    return c;
+  }
+  void reset() noexcept { have_ = false; }
+
+ private:
+  std::array<Vec2<double>, kMax> offset_{};
+  Vec2<double> last_{0.0, 0.0};
+  int count_{0};
+  bool have_{false};
+};
+
+/// The detector. Owns its workspace: the first frame (or a larger one) sizes it, later frames
+/// allocate nothing. detect() is noexcept and returns clear errors for bad input.
+template <BlinkPixel P>
+class MarkerDetector {
+ public:
+  using Pixel = std::remove_const_t<P>;
+
+  /// Checked construction.
+  [[nodiscard]] static Result<MarkerDetector> create(const MarkerDetectorConfig& c) noexcept {
+    TROCAR_TRY(check(c));
+    MarkerDetector d;
+    d.cfg_ = c;
+    d.lowpass_ = FeatureLowPass(c.lowpass_alpha);
+    return d;
+  }
+
+  [[nodiscard]] static Status check(const MarkerDetectorConfig& c) noexcept {
+    if (c.expected_lasers < 1 || c.expected_lasers > LaserPattern::kMax)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: expected_lasers must be in [1, 8]");
+    if (c.expected_leds < 0 || c.expected_leds > 8)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: expected_leds must be in [0, 8]");
+    if (c.threshold_even < 0 || c.threshold_odd < 0)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: thresholds must be >= 0 (0 = automatic)");
+    if (c.threshold_even > kBlinkMaxResponse<Pixel> || c.threshold_odd > kBlinkMaxResponse<Pixel>)
+      return fail(Errc::kOutOfRange, "MarkerDetector: threshold above the largest possible response");
+    if (!(c.threshold_sigmas > 0.0 && c.threshold_sigmas < 1e3))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: threshold_sigmas must be in (0, 1000)");
+    if (!(c.min_amplitude >= 0.0 && c.min_amplitude < 1e5))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: min_amplitude must be in [0, 1e5)");
+    if (c.noise_rows < 1 || c.noise_rows > 4096)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: noise_rows must be in [1, 4096]");
+    if (c.combing.half_width < 0 || c.combing.half_width > 16 || c.combing.max_shift < 0 ||
+        c.combing.max_shift > 64 || c.combing.max_vertical < 0 || c.combing.max_vertical > 3)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: combing half_width [0,16], max_shift [0,64], max_vertical [0,3]");
+    if (!(c.combing.tolerance >= 0.0 && c.combing.tolerance < 1e6) ||
+        !(c.combing.relative_tolerance >= 0.0 && c.combing.relative_tolerance <= 1.0) ||
+        !(c.combing_sigmas >= 0.0 && c.combing_sigmas < 1e3))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: combing tolerances out of range");
+    if (c.min_blob_pixels < 1 || c.min_marker_pixels < 1)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: min_blob_pixels and min_marker_pixels must be >= 1");
+    if (c.max_blobs_per_field < 1 || c.max_blobs_per_field > 1024)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: max_blobs_per_field must be in [1, 1024]");
+    if (c.roi_margin < 0 || c.full_frame_every < 1)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: roi_margin >= 0, full_frame_every >= 1");
+    if (!(c.lowpass_alpha > 0.0 && c.lowpass_alpha <= 1.0))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: lowpass_alpha must be in (0, 1]");
+    if (c.max_candidates < 0) return fail(Errc::kInvalidArgument, "MarkerDetector: max_candidates must be >= 0");
+    return ok();
+  }
+
+  [[nodiscard]] const MarkerDetectorConfig& config() const noexcept { return cfg_; }
+
+  /// Detects the markers in a whole interlaced frame (using ROIs around the last detections when
+  /// enabled, with fall-back to the full frame).
+  [[nodiscard]] Result<MarkerDetection> detect(ImageView<const Pixel> frame) noexcept {
+    TROCAR_TRY(check_frame(frame));
+    TROCAR_TRY(prepare(frame));
+    const bool try_roi = cfg_.use_roi && tracking_ && frames_since_full_ + 1 < cfg_.full_frame_every &&
+                         frame.width() == last_w_ && frame.height() == last_h_;
+    if (try_roi) {
+      build_rois(frame.rect());
+      run(frame, std::span<const Rect>(rois_.data(), n_rois_), /*full=*/false);
+      if (found_all()) {
+        ++frames_since_full_;
+        return finish();
+      }
+    }
+    const Rect all = frame.rect();
+    run(frame, std::span<const Rect>(&all, 1), /*full=*/true);
+    frames_since_full_ = 0;
+    return finish();
+  }
+
+  /// Detects the markers inside `roi` only (frame coordinates; the filter still reads the rows
+  /// around it). kOutOfRange when the region is not inside the frame.
+  [[nodiscard]] Result<MarkerDetection> detect(ImageView<const Pixel> frame, const Rect& roi) noexcept {
+    TROCAR_TRY(check_frame(frame));
+    if (roi.empty()) return fail(Errc::kEmptyInput, "MarkerDetector: empty region of interest");
+    if (!frame.rect().contains(roi)) return fail(Errc::kOutOfRange, "MarkerDetector: region outside the frame");
+    TROCAR_TRY(prepare(frame));
+    run(frame, std::span<const Rect>(&roi, 1), /*full=*/true);
+    return finish();
+  }
+
+  /// Forgets the tracking state (ROIs, low-pass, remembered laser pattern).
+  void reset() noexcept {
+    tracking_ = false;
+    lowpass_.reset();
+    pattern_.reset();
+    frames_since_full_ = 0;
+  }
+
+ private:
+  using A = BlinkAcc<Pixel>;
+
+  struct Sink {
+    BlobPixel* out;
+    int cap;
+    int n;
+    bool push(int x, int y, std::int32_t r) noexcept {
+      if (n >= cap) return false;
+      out[n++] = BlobPixel{x, y, static_cast<float>(r)};
+      return true;
+    }
+  };
+  struct Run {
+    int y, x0, x1, first, count, parent, acc;
+  };
+  struct Acc {
+    double sw, swx, swy;
+    int n, x0, y0, x1, y1;
+    int root;
+  };
+
+  Status prepare(ImageView<const Pixel> frame) noexcept {
+    const std::size_t w = static_cast<std::size_t>(frame.width());
+    const std::size_t cap = cfg_.max_candidates > 0
+                                ? static_cast<std::size_t>(cfg_.max_candidates)
+                                : std::max<std::size_t>(4096, w * static_cast<std::size_t>(frame.height()) / 16);
+    try {
+      if (vbuf_.size() < w + 64) vbuf_.resize(w + 64);
+      if (rbuf_.size() < w + 64) rbuf_.resize(w + 64);
+      if (cand_.size() < cap) {
+        cand_.resize(cap);
+        sorted_.resize(cap);
+        runs_.resize(cap);
+        accs_.resize(cap);
+      }
+      if (blobs_.size() < 2 * static_cast<std::size_t>(cfg_.max_blobs_per_field))
+        blobs_.resize(2 * static_cast<std::size_t>(cfg_.max_blobs_per_field));
+    } catch (...) {
+      return fail(Errc::kInvalidArgument, "MarkerDetector: out of memory for the workspace");
+    }
+    cap_ = static_cast<int>(std::min<std::size_t>(cap, static_cast<std::size_t>(std::numeric_limits<int>::max() / 2)));
+    return ok();
+  }
+
+  BlinkRowBuffers<Pixel> buffers() noexcept { return BlinkRowBuffers<Pixel>{std::span<A>(vbuf_), std::span<A>(rbuf_)}; }
+
+  void estimate_thresholds(ImageView<const Pixel> frame) noexcept {
+    for (int f = 0; f < 2; ++f) {
+      const std::int32_t given = f == 0 ? cfg_.threshold_even : cfg_.threshold_odd;
+      if (given > 0) {
+        thr_[static_cast<std::size_t>(f)] = given;
+        continue;
+      }
+      auto s = estimate_response_noise<Pixel>(frame, static_cast<Field>(f), cfg_.noise_rows, buffers());
+      sigma_[static_cast<std::size_t>(f)] = s ? *s : 0.0;
+      const double t = std::max(cfg_.threshold_sigmas * sigma_[static_cast<std::size_t>(f)],
+                                cfg_.min_amplitude * kBlinkLitGain);
+      thr_[static_cast<std::size_t>(f)] =
+          static_cast<std::int32_t>(std::clamp(std::ceil(t), 1.0, static_cast<double>(kBlinkMaxResponse<Pixel>)));
+    }
+  }
+
+  void run(ImageView<const Pixel> frame, std::span<const Rect> regions, bool full) noexcept {
+    stats_ = MarkerStats{};
+    stats_.full_frame = full;
+    if (full || !have_noise_) {
+      estimate_thresholds(frame);
+      have_noise_ = true;
+    }
+    stats_.sigma = sigma_;
+    stats_.threshold = thr_;
+    // 1. Filter + threshold, sparse candidates.
+    Sink sink{cand_.data(), cap_, 0};
+    region_end_count_ = 0;
+    for (const Rect& r : regions) {
+      if (!blink_scan<Pixel>(frame, r, thr_[0], thr_[1], buffers(), sink)) stats_.overflow = true;
+      region_end_[static_cast<std::size_t>(region_end_count_++)] = sink.n;
+    }
+    stats_.candidates = sink.n;
+    // 2. Combing suppression, compacting in place (raster order kept).
+    CombingParams cp = cfg_.combing;
+    const double pix_sigma = std::max(sigma_[0], sigma_[1]) / kBlinkNoiseGain;
+    if (cfg_.combing_sigmas > 0.0) cp.tolerance = std::max(cp.tolerance, cfg_.combing_sigmas * pix_sigma);
+    int kept = 0;
+    int begin = 0;
+    for (int ri = 0; ri < region_end_count_; ++ri) {
+      const int end = region_end_[static_cast<std::size_t>(ri)];
+      for (int i = begin; i < end; ++i) {
+        const BlobPixel c = cand_[static_cast<std::size_t>(i)];
+        if (!is_combing<const Pixel>(frame, c.x, c.y, cp)) cand_[static_cast<std::size_t>(kept++)] = c;
+      }
+      begin = end;
+      region_end_[static_cast<std::size_t>(ri)] = kept;
+    }
+    stats_.combing_dropped = stats_.candidates - kept;
+    // 3. Sparse labelling and blobs.
+    label(kept);
+    last_w_ = frame.width();
+    last_h_ = frame.height();
+  }
+
+  // Runs of consecutive pixels on a row; a run joins the runs of the same field two rows above
+  // that overlap it (8-connectivity within the field). Union-find over runs.
+  int find(int i) noexcept {
+    while (runs_[static_cast<std::size_t>(i)].parent != i) {
+      Run& r = runs_[static_cast<std::size_t>(i)];
+      r.parent = runs_[static_cast<std::size_t>(r.parent)].parent;
+      i = r.parent;
+    }
+    return i;
+  }
+  void unite(int a, int b) noexcept {
+    a = find(a);
+    b = find(b);
+    if (a == b) return;
+    if (a < b) runs_[static_cast<std::size_t>(b)].parent = a;
+    else runs_[static_cast<std::size_t>(a)].parent = b;
+  }
+
+  void label(int n) noexcept {
+    int nruns = 0;
+    int begin = 0;
+    for (int ri = 0; ri < region_end_count_; ++ri) {
+      const int end = region_end_[static_cast<std::size_t>(ri)];
+      // Per parity: the range of runs of the last row of that parity seen in this region.
+      std::array<int, 2> prev_b{0, 0}, prev_e{0, 0}, prev_y{-10, -10};
+      int row_y = -10, row_b = nruns;
+      for (int i = begin; i < end;) {
+        const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
+        if (c.y != row_y) {
+          if (row_y >= 0) {
+            const std::size_t p = static_cast<std::size_t>(row_y & 1);
+            prev_b[p] = row_b;
+            prev_e[p] = nruns;
+            prev_y[p] = row_y;
+          }
+          row_y = c.y;
+          row_b = nruns;
+        }
+        int j = i + 1;
+        while (j < end && cand_[static_cast<std::size_t>(j)].y == c.y &&
+               cand_[static_cast<std::size_t>(j)].x == cand_[static_cast<std::size_t>(j - 1)].x + 1)
+          ++j;
+        Run run{c.y, c.x, cand_[static_cast<std::size_t>(j - 1)].x, i, j - i, nruns, 0};
+        runs_[static_cast<std::size_t>(nruns)] = run;
+        const std::size_t p = static_cast<std::size_t>(c.y & 1);
+        if (prev_y[p] == c.y - 2) {
+          for (int k = prev_b[p]; k < prev_e[p]; ++k) {
+            const Run& q = runs_[static_cast<std::size_t>(k)];
+            if (q.x1 + 1 < run.x0) continue;
+            if (q.x0 > run.x1 + 1) break;
+            unite(k, nruns);
+          }
+        }
+        ++nruns;
+        i = j;
+      }
+      begin = end;
+    }
+    (void)n;
+    // Accumulate per set. unite() keeps the smaller index as root, so a run's root precedes it.
+    int nacc = 0;
+    for (int k = 0; k < nruns; ++k) {
+      const int root = find(k);
+      Run& r = runs_[static_cast<std::size_t>(k)];
+      if (root == k) {
+        r.acc = nacc;
+        accs_[static_cast<std::size_t>(nacc++)] = Acc{0.0, 0.0, 0.0, 0, r.x0, r.y, r.x1, r.y, -1};
+      } else {
+        r.acc = runs_[static_cast<std::size_t>(root)].acc;
+      }
+      Acc& s = accs_[static_cast<std::size_t>(r.acc)];
+      s.n += r.count;
+      s.x0 = std::min(s.x0, r.x0);
+      s.x1 = std::max(s.x1, r.x1);
+      s.y0 = std::min(s.y0, r.y);
+      s.y1 = std::max(s.y1, r.y);
+      for (int i = r.first; i < r.first + r.count; ++i) {
+        const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
+        const double w = static_cast<double>(c.response);
+        s.sw += w;
+        s.swx += w * c.x;
+        s.swy += w * c.y;
+      }
+    }
+    // Select blobs per field: at least min_blob_pixels, the largest response sums first.
+    stats_.blobs_dropped = 0;
+    int nl = 0, ne = 0;
+    const int laser_parity = first_row(cfg_.laser_field);
+    const int maxb = cfg_.max_blobs_per_field;
+    Blob* las = blobs_.data();
+    Blob* led = blobs_.data() + maxb;
+    std::array<int, 1024> las_acc{}, led_acc{};
+    for (int a = 0; a < nacc; ++a) {
+      const Acc& s = accs_[static_cast<std::size_t>(a)];
+      if (s.n < cfg_.min_blob_pixels || !(s.sw > 0.0)) {
+        ++stats_.blobs_dropped;
+        continue;
+      }
+      Blob b;
+      b.field = static_cast<Field>(s.y0 & 1);
+      b.bbox = Rect{s.x0, s.y0, s.x1 - s.x0 + 1, s.y1 - s.y0 + 1};
+      b.pixel_count = s.n;
+      b.response_sum = s.sw;
+      b.centroid = Vec2<double>(s.swx / s.sw, s.swy / s.sw);
+      b.snr_passed = s.n >= cfg_.min_marker_pixels;
+      const bool is_laser = (s.y0 & 1) == laser_parity;
+      Blob* dst = is_laser ? las : led;
+      int& cnt = is_laser ? nl : ne;
+      auto& ids = is_laser ? las_acc : led_acc;
+      // Insert sorted by response sum (descending), keeping at most maxb.
+      int pos = cnt;
+      while (pos > 0 && dst[pos - 1].response_sum < b.response_sum) --pos;
+      if (pos >= maxb) {
+        ++stats_.blobs_dropped;
+        continue;
+      }
+      if (cnt == maxb) ++stats_.blobs_dropped;  // the last one falls off
+      for (int k = std::min(cnt, maxb - 1); k > pos; --k) {
+        dst[k] = dst[k - 1];
+        ids[static_cast<std::size_t>(k)] = ids[static_cast<std::size_t>(k - 1)];
+      }
+      dst[pos] = b;
+      ids[static_cast<std::size_t>(pos)] = a;
+      cnt = std::min(cnt + 1, maxb);
+    }
+    // Pixel lists: the kept blobs' pixels, blob after blob, into sorted_.
+    int offset = 0;
+    const auto place = [&](Blob* dst, int cnt, const std::array<int, 1024>& ids) {
+      for (int k = 0; k < cnt; ++k) {
+        Acc& s = accs_[static_cast<std::size_t>(ids[static_cast<std::size_t>(k)])];
+        s.root = offset;
+        dst[k].pixels = std::span<const BlobPixel>(sorted_.data() + offset, static_cast<std::size_t>(s.n));
+        offset += s.n;
+      }
+    };
+    place(las, nl, las_acc);
+    place(led, ne, led_acc);
+    for (int k = 0; k < nruns; ++k) {
+      const Run& r = runs_[static_cast<std::size_t>(k)];
+      Acc& s = accs_[static_cast<std::size_t>(r.acc)];
+      if (s.root < 0) continue;
+      for (int i = r.first; i < r.first + r.count; ++i)
+        sorted_[static_cast<std::size_t>(s.root++)] = cand_[static_cast<std::size_t>(i)];
+    }
+    n_las_ = nl;
+    n_led_ = ne;
+  }
+
+  [[nodiscard]] bool found_all() const noexcept {
+    int lp = 0, ep = 0;
+    for (int i = 0; i < n_las_; ++i) lp += blobs_[static_cast<std::size_t>(i)].snr_passed ? 1 : 0;
+    for (int i = 0; i < n_led_; ++i)
+      ep += blobs_[static_cast<std::size_t>(cfg_.max_blobs_per_field + i)].snr_passed ? 1 : 0;
+    return !stats_.overflow && lp >= last_laser_passed_ && ep >= last_led_passed_;
+  }
+
+  void build_rois(const Rect& frame) noexcept {
+    n_rois_ = 0;
+    const auto add = [&](const Rect& b) {
+      const int m = cfg_.roi_margin;
+      Rect r{b.x - m, b.y - m, b.width + 2 * m, b.height + 2 * m};
+      r = r.intersect(frame);
+      if (r.empty() || n_rois_ >= static_cast<int>(rois_.size())) return;
+      rois_[static_cast<std::size_t>(n_rois_++)] = r;
+    };
+    for (int i = 0; i < n_prev_; ++i) add(prev_boxes_[static_cast<std::size_t>(i)]);
+    // Merge overlapping or touching regions so that no pixel is scanned twice.
+    bool merged = true;
+    while (merged) {
+      merged = false;
+      for (int i = 0; i < n_rois_ && !merged; ++i) {
+        for (int j = i + 1; j < n_rois_ && !merged; ++j) {
+          const Rect& a = rois_[static_cast<std::size_t>(i)];
+          const Rect& b = rois_[static_cast<std::size_t>(j)];
+          const Rect g{a.x - 2, a.y - 2, a.width + 4, a.height + 4};
+          if (!g.intersect(b).empty()) {
+            const int x0 = std::min(a.x, b.x), y0 = std::min(a.y, b.y);
+            const int x1 = std::max(a.right(), b.right()), y1 = std::max(a.bottom(), b.bottom());
+            rois_[static_cast<std::size_t>(i)] = Rect{x0, y0, x1 - x0, y1 - y0};
+            rois_[static_cast<std::size_t>(j)] = rois_[static_cast<std::size_t>(n_rois_ - 1)];
+            --n_rois_;
+            merged = true;
+          }
+        }
+      }
+    }
+    // Raster order of regions (by top row) keeps the labelling simple; sort the few regions.
+    std::sort(rois_.begin(), rois_.begin() + n_rois_, [](const Rect& a, const Rect& b) { return a.y < b.y; });
+  }
+
+  Result<MarkerDetection> finish() noexcept {
+    MarkerDetection d;
+    d.lasers = std::span<const Blob>(blobs_.data(), static_cast<std::size_t>(n_las_));
+    d.leds = std::span<const Blob>(blobs_.data() + cfg_.max_blobs_per_field, static_cast<std::size_t>(n_led_));
+    d.stats = stats_;
+    d.expected_leds_ = cfg_.expected_leds;
+    // Laser centre from the spots that passed the S/N check (at most expected_lasers, largest first).
+    std::array<Vec2<double>, LaserPattern::kMax> spots{};
+    int ns = 0;
+    for (const Blob& b : d.lasers) {
+      if (b.snr_passed && ns < cfg_.expected_lasers) spots[static_cast<std::size_t>(ns++)] = b.centroid;
+    }
+    int lp = 0;
+    for (const Blob& b : d.lasers) lp += b.snr_passed ? 1 : 0;
+    int ep = 0;
+    for (const Blob& b : d.leds) ep += b.snr_passed ? 1 : 0;
+    // Passing LEDs first (stable), so leds_for_servo() hands on exactly the passing ones.
+    std::stable_partition(blobs_.begin() + cfg_.max_blobs_per_field,
+                          blobs_.begin() + cfg_.max_blobs_per_field + n_led_,
+                          [](const Blob& b) { return b.snr_passed; });
+    d.led_passed_ = std::min(ep, cfg_.expected_leds > 0 ? cfg_.expected_leds : ep);
+    if (cfg_.expected_leds > 0 && ep > cfg_.expected_leds) d.led_passed_ = cfg_.expected_leds;
+    if (ns > 0) {
+      bool corrected = false;
+      const Vec2<double> c = pattern_.update(std::span<const Vec2<double>>(spots.data(), static_cast<std::size_t>(ns)),
+                                             cfg_.expected_lasers, corrected);
+      d.centre_.uv = c;
+      d.centre_.uv_filtered = lowpass_.update(c);
+      d.centre_.spots = ns;
+      d.centre_.corrected = corrected;
+      d.centre_valid_ = c.allFinite();
+    } else {
+      lowpass_.reset();
+      d.centre_valid_ = false;
+    }
+    // Tracking state for the next frame's ROIs.
+    n_prev_ = 0;
+    for (const Blob& b : d.lasers)
+      if (b.snr_passed && n_prev_ < static_cast<int>(prev_boxes_.size())) prev_boxes_[static_cast<std::size_t>(n_prev_++)] = b.bbox;
+    for (const Blob& b : d.leds)
+      if (b.snr_passed && n_prev_ < static_cast<int>(prev_boxes_.size())) prev_boxes_[static_cast<std::size_t>(n_prev_++)] = b.bbox;
+    last_laser_passed_ = lp;
+    last_led_passed_ = ep;
+    tracking_ = n_prev_ > 0 && !stats_.overflow && lp >= std::min(1, cfg_.expected_lasers);
+    return d;
+  }
+
+  MarkerDetectorConfig cfg_{};
+  std::vector<A> vbuf_, rbuf_;
+  std::vector<BlobPixel> cand_, sorted_;
+  std::vector<Run> runs_;
+  std::vector<Acc> accs_;
+  std::vector<Blob> blobs_;
+  std::array<int, 17> region_end_{};
+  int region_end_count_{0};
+  std::array<Rect, 16> rois_{};
+  int n_rois_{0};
+  std::array<Rect, 16> prev_boxes_{};
+  int n_prev_{0};
+  int cap_{0};
+  int n_las_{0}, n_led_{0};
+  int last_laser_passed_{0}, last_led_passed_{0};
+  int last_w_{0}, last_h_{0};
+  int frames_since_full_{0};
+  bool tracking_{false};
+  bool have_noise_{false};
+  std::array<double, 2> sigma_{0.0, 0.0};
+  std::array<std::int32_t, 2> thr_{1, 1};
+  MarkerStats stats_{};
+  FeatureLowPass lowpass_{0.6};
+  LaserPattern pattern_{};
+};
+
+}  // namespace trocar::vision

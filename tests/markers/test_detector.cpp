@@ -1,0 +1,2 @@
+#include <gtest/gtest.h>
+#include "trocar/vision/marker_detector.hpp"
