@@ -36,7 +36,8 @@ Image<P> render(int w, int h, const SceneFn& even, const SceneFn& odd, double no
 
 /// Smooth background: a few long-wavelength sines (periods >= 40 px), mean `level`.
 inline double background(double x, double y, double level = 90.0) {
-  return level + 12.0 * std::sin(x / 37.0 + 0.3) + 9.0 * std::cos(y / 29.0 - 0.7) + 6.0 * std::sin((x + y) / 23.0);
+  return level + 12.0 * std::sin(x / 37.0 + 0.3) + 9.0 * std::cos(y / 29.0 - 0.7) +
+         6.0 * std::sin((x + y) / 23.0);
 }
 
 /// A soft disc: 1 inside radius r, smooth 1-pixel edge (area-coverage-like ramp).

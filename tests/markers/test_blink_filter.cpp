@@ -93,7 +93,8 @@ TEST(BlinkFilter, GainGrowsWithVerticalFrequencyUpToNyquist) {
     const double omega = std::numbers::pi * k / 8.0;
     Image<std::uint16_t> img(w, h);
     for (int y = 0; y < h; ++y)
-      for (int x = 0; x < w; ++x) img(x, y) = static_cast<std::uint16_t>(std::lround(30000.0 + 20000.0 * std::cos(omega * y)));
+      for (int x = 0; x < w; ++x)
+        img(x, y) = static_cast<std::uint16_t>(std::lround(30000.0 + 20000.0 * std::cos(omega * y)));
     const auto r = full_response(img);
     double peak = 0.0;
     for (int y = 8; y < h - 8; ++y) peak = std::max(peak, std::abs(static_cast<double>(r(8, y))));
@@ -181,14 +182,19 @@ TEST(BlinkFilter, BadInputIsRejected) {
   Bufs<std::uint8_t> b(64);
   Image<std::int32_t> out(16, 16);
   std::vector<std::uint8_t> px(16 * 17, 0);
-  EXPECT_EQ(blink_filter<std::uint8_t>(ImageView<const std::uint8_t>(), out.view(), b.get()).code(), Errc::kEmptyInput);
-  EXPECT_EQ(blink_filter<std::uint8_t>(ImageView<const std::uint8_t>(px.data(), 16, 15), out.view(), b.get()).code(),
+  EXPECT_EQ(blink_filter<std::uint8_t>(ImageView<const std::uint8_t>(), out.view(), b.get()).code(),
+            Errc::kEmptyInput);
+  EXPECT_EQ(blink_filter<std::uint8_t>(ImageView<const std::uint8_t>(px.data(), 16, 15), out.view(), b.get())
+                .code(),
             Errc::kInvalidArgument);
-  EXPECT_EQ(blink_filter<std::uint8_t>(ImageView<const std::uint8_t>(px.data(), 16, 16), out.view(), {}).code(),
-            Errc::kInvalidArgument);
+  EXPECT_EQ(
+      blink_filter<std::uint8_t>(ImageView<const std::uint8_t>(px.data(), 16, 16), out.view(), {}).code(),
+      Errc::kInvalidArgument);
   Image<std::int32_t> wrong(8, 16);
-  EXPECT_EQ(blink_filter<std::uint8_t>(ImageView<const std::uint8_t>(px.data(), 16, 16), wrong.view(), b.get()).code(),
-            Errc::kInvalidArgument);
+  EXPECT_EQ(
+      blink_filter<std::uint8_t>(ImageView<const std::uint8_t>(px.data(), 16, 16), wrong.view(), b.get())
+          .code(),
+      Errc::kInvalidArgument);
   EXPECT_FALSE(ImageView<const std::uint8_t>::create(px.data(), 16, 16, 8));  // stride < row
 }
 

@@ -1,6 +1,7 @@
 // The 5x5 vertical high-pass "blink" filter of Krupa et al. 2003 §III (Fig. 3): separable,
 // vertical [1 -4 6 -4 1] (zero response to constant, linear and quadratic vertical content, maximal
-// at the vertical Nyquist frequency) times horizontal [1 4 6 4 1]; positive response = the row's field is lit.
+// at the vertical Nyquist frequency) times horizontal [1 4 6 4 1]; positive response = the row's field is
+// lit.
 #pragma once
 
 #include <algorithm>
@@ -20,8 +21,8 @@ namespace trocar::vision {
 
 /// A pixel type the blink filter accepts.
 template <class P>
-concept BlinkPixel = std::same_as<std::remove_const_t<P>, std::uint8_t> ||
-                     std::same_as<std::remove_const_t<P>, std::uint16_t>;
+concept BlinkPixel =
+    std::same_as<std::remove_const_t<P>, std::uint8_t> || std::same_as<std::remove_const_t<P>, std::uint16_t>;
 
 /// Vertical taps (rows y-2 .. y+2). Sum 0, first moment 0, second moment 0: a fourth difference.
 inline constexpr std::array<int, 5> kBlinkVertical{1, -4, 6, -4, 1};
@@ -61,7 +62,8 @@ template <class P>
   if (img.width() < 8 || img.height() < 8)
     return fail(Errc::kInvalidArgument, "blink filter: image smaller than 8x8");
   if (img.height() % 2 != 0)
-    return fail(Errc::kInvalidArgument, "blink filter: odd number of rows (an interlaced frame has two whole fields)");
+    return fail(Errc::kInvalidArgument,
+                "blink filter: odd number of rows (an interlaced frame has two whole fields)");
   return ok();
 }
 
@@ -73,7 +75,8 @@ template <class P>
   for (int j = 0; j < 5; ++j) {
     const auto* row = img.row(reflect101(y + j - 2, img.height()));
     std::int32_t h = 0;
-    for (int i = 0; i < 5; ++i) h += kBlinkHorizontal[i] * static_cast<std::int32_t>(row[reflect101(x + i - 2, img.width())]);
+    for (int i = 0; i < 5; ++i)
+      h += kBlinkHorizontal[i] * static_cast<std::int32_t>(row[reflect101(x + i - 2, img.width())]);
     r += kBlinkVertical[j] * h;
   }
   return r;
@@ -161,7 +164,8 @@ template <class P, class Sink>
     for (int j = off + (c1 - c0); j < n + 4; ++j) v[j] = v[reflect101(region.x - 2 + j, W) - (region.x - 2)];
     horizontal_taps<A>(v, r, n);
     const std::int32_t t = (y & 1) == 0 ? thr_even : thr_odd;
-    const A ta = static_cast<A>(std::clamp<std::int32_t>(t, std::numeric_limits<A>::min(), std::numeric_limits<A>::max()));
+    const A ta = static_cast<A>(
+        std::clamp<std::int32_t>(t, std::numeric_limits<A>::min(), std::numeric_limits<A>::max()));
     for (int b = 0; b < n; b += kBlock) {
       const int len = std::min(kBlock, n - b);
       if (max_of<A>(r + b, len) <= ta) continue;
@@ -179,9 +183,9 @@ template <class P, class Sink>
 #define TROCAR_BLINK_AVX2_DISPATCH 1
 /// The same loops compiled for AVX2 (used only when the CPU reports AVX2).
 template <class P, class Sink>
-__attribute__((target("avx2"))) bool blink_rows_avx2(ImageView<const P> img, Rect region, std::int32_t thr_even,
-                                                     std::int32_t thr_odd, BlinkRowBuffers<P> buf,
-                                                     Sink& sink) noexcept {
+__attribute__((target("avx2"))) bool blink_rows_avx2(ImageView<const P> img, Rect region,
+                                                     std::int32_t thr_even, std::int32_t thr_odd,
+                                                     BlinkRowBuffers<P> buf, Sink& sink) noexcept {
   return blink_rows_body<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
 }
 inline bool cpu_has_avx2() noexcept {
@@ -207,7 +211,8 @@ template <BlinkPixel P, BlinkSink Sink>
 bool blink_scan(ImageView<const P> img, Rect region, std::int32_t thr_even, std::int32_t thr_odd,
                 BlinkRowBuffers<P> buf, Sink& sink) noexcept {
 #ifdef TROCAR_BLINK_AVX2_DISPATCH
-  if (detail::cpu_has_avx2()) return detail::blink_rows_avx2<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
+  if (detail::cpu_has_avx2())
+    return detail::blink_rows_avx2<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
 #endif
   return detail::blink_rows_generic<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
 }
@@ -219,7 +224,8 @@ Status blink_filter(ImageView<const P> img, ImageView<std::int32_t> out, BlinkRo
   TROCAR_TRY(check_frame(img));
   if (out.width() != img.width() || out.height() != img.height())
     return fail(Errc::kInvalidArgument, "blink_filter: output size differs from the input");
-  if (static_cast<int>(buf.vertical.size()) < img.width() + 36 || static_cast<int>(buf.response.size()) < img.width() + 36)
+  if (static_cast<int>(buf.vertical.size()) < img.width() + 36 ||
+      static_cast<int>(buf.response.size()) < img.width() + 36)
     return fail(Errc::kInvalidArgument, "blink_filter: row buffers too small");
   for (int y = 0; y < img.height(); ++y) {
     struct RowSink {
@@ -229,7 +235,8 @@ Status blink_filter(ImageView<const P> img, ImageView<std::int32_t> out, BlinkRo
     const std::int32_t never = static_cast<std::int32_t>(std::numeric_limits<BlinkAcc<P>>::max());
     detail::blink_rows_generic<P, RowSink>(img, Rect{0, y, img.width(), 1}, never, never, buf, none);
     std::int32_t* o = out.row(y);
-    for (int x = 0; x < img.width(); ++x) o[x] = static_cast<std::int32_t>(buf.response[static_cast<std::size_t>(x)]);
+    for (int x = 0; x < img.width(); ++x)
+      o[x] = static_cast<std::int32_t>(buf.response[static_cast<std::size_t>(x)]);
   }
   return ok();
 }
@@ -242,7 +249,8 @@ template <BlinkPixel P>
                                                      BlinkRowBuffers<P> buf) noexcept {
   TROCAR_TRY(check_frame(img));
   if (rows < 1) return fail(Errc::kInvalidArgument, "estimate_response_noise: rows must be >= 1");
-  if (static_cast<int>(buf.vertical.size()) < img.width() + 36 || static_cast<int>(buf.response.size()) < img.width() + 36)
+  if (static_cast<int>(buf.vertical.size()) < img.width() + 36 ||
+      static_cast<int>(buf.response.size()) < img.width() + 36)
     return fail(Errc::kInvalidArgument, "estimate_response_noise: row buffers too small");
   constexpr int kBins = 2048;
   // Bin width 2 (8 bits) or 16 (16 bits): white noise of 1 grey level gives median |R| ~ 47.
@@ -260,7 +268,8 @@ template <BlinkPixel P>
     const int y = 2 * fr + first_row(field);
     blink_scan<P>(img, Rect{0, y, img.width(), 1}, never, never, buf, none);
     for (int x = 2; x < img.width() - 2; x += 2) {
-      const std::int32_t a = std::abs(static_cast<std::int32_t>(buf.response[static_cast<std::size_t>(x)])) / kQ;
+      const std::int32_t a =
+          std::abs(static_cast<std::int32_t>(buf.response[static_cast<std::size_t>(x)])) / kQ;
       ++hist[static_cast<std::size_t>(std::min(a, kBins - 1))];
       ++total;
     }
@@ -272,7 +281,8 @@ template <BlinkPixel P>
   double frac = 0.5;
   for (; bin < kBins; ++bin) {
     if (acc + hist[static_cast<std::size_t>(bin)] >= half) {
-      frac = (static_cast<double>(half - acc) - 0.5) / static_cast<double>(hist[static_cast<std::size_t>(bin)]);
+      frac =
+          (static_cast<double>(half - acc) - 0.5) / static_cast<double>(hist[static_cast<std::size_t>(bin)]);
       break;
     }
     acc += hist[static_cast<std::size_t>(bin)];

@@ -19,13 +19,13 @@ struct BlobPixel {
 
 /// A connected set of detected pixels of one field.
 struct Blob {
-  Field field{Field::Even};            ///< the field whose rows the pixels lie on
-  Rect bbox{};                         ///< frame coordinates, inclusive of every pixel
-  int pixel_count{0};                  ///< number of detected pixels
-  double response_sum{0.0};            ///< sum of the pixels' filter responses
-  Vec2<double> centroid{0.0, 0.0};     ///< response-weighted centre, frame pixels
-  std::span<const BlobPixel> pixels{}; ///< the pixels (non-owning)
-  bool snr_passed{false};              ///< the S/N check: at least the detector's min_marker_pixels pixels
+  Field field{Field::Even};             ///< the field whose rows the pixels lie on
+  Rect bbox{};                          ///< frame coordinates, inclusive of every pixel
+  int pixel_count{0};                   ///< number of detected pixels
+  double response_sum{0.0};             ///< sum of the pixels' filter responses
+  Vec2<double> centroid{0.0, 0.0};      ///< response-weighted centre, frame pixels
+  std::span<const BlobPixel> pixels{};  ///< the pixels (non-owning)
+  bool snr_passed{false};               ///< the S/N check: at least the detector's min_marker_pixels pixels
 };
 
 }  // namespace trocar::vision

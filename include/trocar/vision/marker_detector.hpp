@@ -30,12 +30,13 @@ struct MarkerDetectorConfig {
 
   std::int32_t threshold_even{0};  ///< response threshold on even rows (0: automatic)
   std::int32_t threshold_odd{0};   ///< response threshold on odd rows (0: automatic)
-  double threshold_sigmas{7.0};    ///< automatic threshold = threshold_sigmas * robust sigma of the field's response
-  double min_amplitude{2.0};       ///< the automatic threshold is at least this marker amplitude (grey levels)
-  int noise_rows{16};              ///< rows per field sampled for the noise estimate
+  double threshold_sigmas{
+      7.0};  ///< automatic threshold = threshold_sigmas * robust sigma of the field's response
+  double min_amplitude{2.0};  ///< the automatic threshold is at least this marker amplitude (grey levels)
+  int noise_rows{16};         ///< rows per field sampled for the noise estimate
 
-  CombingParams combing{};         ///< motion-artifact test (its tolerance is set from the noise when
-  double combing_sigmas{4.0};      ///< combing_sigmas > 0: tolerance = max(combing.tolerance, k * pixel sigma)
+  CombingParams combing{};     ///< motion-artifact test (its tolerance is set from the noise when
+  double combing_sigmas{4.0};  ///< combing_sigmas > 0: tolerance = max(combing.tolerance, k * pixel sigma)
 
   int min_blob_pixels{4};    ///< smaller connected sets are noise and are dropped
   int min_marker_pixels{8};  ///< the S/N check: a marker with fewer pixels fails it
@@ -51,7 +52,7 @@ struct MarkerDetectorConfig {
 
 /// The laser pattern's centre.
 struct LaserCentre {
-  Vec2<double> uv{0.0, 0.0};           ///< centre of the spot centroids (frame pixels), corrected for hidden spots
+  Vec2<double> uv{0.0, 0.0};  ///< centre of the spot centroids (frame pixels), corrected for hidden spots
   Vec2<double> uv_filtered{0.0, 0.0};  ///< after the temporal low-pass
   int spots{0};                        ///< spots that passed the S/N check
   bool corrected{false};               ///< some spots were hidden and the remembered pattern was used
@@ -59,13 +60,13 @@ struct LaserCentre {
 
 /// Per-frame statistics.
 struct MarkerStats {
-  std::array<double, 2> sigma{0.0, 0.0};            ///< robust response sigma per field (even, odd)
-  std::array<std::int32_t, 2> threshold{0, 0};      ///< thresholds used per field
-  int candidates{0};                                ///< pixels above threshold
-  int combing_dropped{0};                           ///< of which removed as motion artifacts
-  int blobs_dropped{0};                             ///< connected sets below min_blob_pixels
-  bool full_frame{true};                            ///< searched the full frame (false: ROIs only)
-  bool overflow{false};                             ///< more candidates than capacity (detection unreliable)
+  std::array<double, 2> sigma{0.0, 0.0};        ///< robust response sigma per field (even, odd)
+  std::array<std::int32_t, 2> threshold{0, 0};  ///< thresholds used per field
+  int candidates{0};                            ///< pixels above threshold
+  int combing_dropped{0};                       ///< of which removed as motion artifacts
+  int blobs_dropped{0};                         ///< connected sets below min_blob_pixels
+  bool full_frame{true};                        ///< searched the full frame (false: ROIs only)
+  bool overflow{false};                         ///< more candidates than capacity (detection unreliable)
 };
 
 /// One frame's detection. Spans point into the detector's workspace: valid until its next frame.
@@ -140,7 +141,8 @@ class LaserPattern {
     for (int i = 0; i < n; ++i) mean += spots[static_cast<std::size_t>(i)];
     if (n > 0) mean /= static_cast<double>(n);
     if (n == expected && n > 0) {
-      for (int i = 0; i < n; ++i) offset_[static_cast<std::size_t>(i)] = spots[static_cast<std::size_t>(i)] - mean;
+      for (int i = 0; i < n; ++i)
+        offset_[static_cast<std::size_t>(i)] = spots[static_cast<std::size_t>(i)] - mean;
       count_ = n;
       last_ = mean;
       have_ = true;
@@ -215,20 +217,23 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: noise_rows must be in [1, 4096]");
     if (c.combing.half_width < 0 || c.combing.half_width > 16 || c.combing.max_shift < 0 ||
         c.combing.max_shift > 64 || c.combing.max_vertical < 0 || c.combing.max_vertical > 3)
-      return fail(Errc::kInvalidArgument, "MarkerDetector: combing half_width [0,16], max_shift [0,64], max_vertical [0,3]");
+      return fail(Errc::kInvalidArgument,
+                  "MarkerDetector: combing half_width [0,16], max_shift [0,64], max_vertical [0,3]");
     if (!(c.combing.tolerance >= 0.0 && c.combing.tolerance < 1e6) ||
         !(c.combing.relative_tolerance >= 0.0 && c.combing.relative_tolerance <= 1.0) ||
         !(c.combing_sigmas >= 0.0 && c.combing_sigmas < 1e3))
       return fail(Errc::kInvalidArgument, "MarkerDetector: combing tolerances out of range");
     if (c.min_blob_pixels < 1 || c.min_marker_pixels < 1)
-      return fail(Errc::kInvalidArgument, "MarkerDetector: min_blob_pixels and min_marker_pixels must be >= 1");
+      return fail(Errc::kInvalidArgument,
+                  "MarkerDetector: min_blob_pixels and min_marker_pixels must be >= 1");
     if (c.max_blobs_per_field < 1 || c.max_blobs_per_field > 1024)
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_blobs_per_field must be in [1, 1024]");
     if (c.roi_margin < 0 || c.full_frame_every < 1)
       return fail(Errc::kInvalidArgument, "MarkerDetector: roi_margin >= 0, full_frame_every >= 1");
     if (!(c.lowpass_alpha > 0.0 && c.lowpass_alpha <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: lowpass_alpha must be in (0, 1]");
-    if (c.max_candidates < 0) return fail(Errc::kInvalidArgument, "MarkerDetector: max_candidates must be >= 0");
+    if (c.max_candidates < 0)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: max_candidates must be >= 0");
     return ok();
   }
 
@@ -260,7 +265,8 @@ class MarkerDetector {
   [[nodiscard]] Result<MarkerDetection> detect(ImageView<const Pixel> frame, const Rect& roi) noexcept {
     TROCAR_TRY(check_frame(frame));
     if (roi.empty()) return fail(Errc::kEmptyInput, "MarkerDetector: empty region of interest");
-    if (!frame.rect().contains(roi)) return fail(Errc::kOutOfRange, "MarkerDetector: region outside the frame");
+    if (!frame.rect().contains(roi))
+      return fail(Errc::kOutOfRange, "MarkerDetector: region outside the frame");
     TROCAR_TRY(prepare(frame));
     run(frame, std::span<const Rect>(&roi, 1), /*full=*/true);
     return finish();
@@ -277,11 +283,15 @@ class MarkerDetector {
  private:
   using A = BlinkAcc<Pixel>;
 
+  // Keeps the candidates off the 2-pixel frame border, where reflection raises the noise gain
+  // of the filter by a quarter (and a marker is cut anyway).
   struct Sink {
     BlobPixel* out;
     int cap;
     int n;
+    int w, h;
     bool push(int x, int y, std::int32_t r) noexcept {
+      if (x < 2 || y < 2 || x >= w - 2 || y >= h - 2) return true;
       if (n >= cap) return false;
       out[n++] = BlobPixel{x, y, static_cast<float>(r)};
       return true;
@@ -298,9 +308,10 @@ class MarkerDetector {
 
   Status prepare(ImageView<const Pixel> frame) noexcept {
     const std::size_t w = static_cast<std::size_t>(frame.width());
-    const std::size_t cap = cfg_.max_candidates > 0
-                                ? static_cast<std::size_t>(cfg_.max_candidates)
-                                : std::max<std::size_t>(4096, w * static_cast<std::size_t>(frame.height()) / 16);
+    const std::size_t cap =
+        cfg_.max_candidates > 0
+            ? static_cast<std::size_t>(cfg_.max_candidates)
+            : std::max<std::size_t>(4096, w * static_cast<std::size_t>(frame.height()) / 16);
     try {
       if (vbuf_.size() < w + 64) vbuf_.resize(w + 64);
       if (rbuf_.size() < w + 64) rbuf_.resize(w + 64);
@@ -315,11 +326,14 @@ class MarkerDetector {
     } catch (...) {
       return fail(Errc::kInvalidArgument, "MarkerDetector: out of memory for the workspace");
     }
-    cap_ = static_cast<int>(std::min<std::size_t>(cap, static_cast<std::size_t>(std::numeric_limits<int>::max() / 2)));
+    cap_ = static_cast<int>(
+        std::min<std::size_t>(cap, static_cast<std::size_t>(std::numeric_limits<int>::max() / 2)));
     return ok();
   }
 
-  BlinkRowBuffers<Pixel> buffers() noexcept { return BlinkRowBuffers<Pixel>{std::span<A>(vbuf_), std::span<A>(rbuf_)}; }
+  BlinkRowBuffers<Pixel> buffers() noexcept {
+    return BlinkRowBuffers<Pixel>{std::span<A>(vbuf_), std::span<A>(rbuf_)};
+  }
 
   void estimate_thresholds(ImageView<const Pixel> frame) noexcept {
     for (int f = 0; f < 2; ++f) {
@@ -332,8 +346,8 @@ class MarkerDetector {
       sigma_[static_cast<std::size_t>(f)] = s ? *s : 0.0;
       const double t = std::max(cfg_.threshold_sigmas * sigma_[static_cast<std::size_t>(f)],
                                 cfg_.min_amplitude * kBlinkLitGain);
-      thr_[static_cast<std::size_t>(f)] =
-          static_cast<std::int32_t>(std::clamp(std::ceil(t), 1.0, static_cast<double>(kBlinkMaxResponse<Pixel>)));
+      thr_[static_cast<std::size_t>(f)] = static_cast<std::int32_t>(
+          std::clamp(std::ceil(t), 1.0, static_cast<double>(kBlinkMaxResponse<Pixel>)));
     }
   }
 
@@ -347,7 +361,7 @@ class MarkerDetector {
     stats_.sigma = sigma_;
     stats_.threshold = thr_;
     // 1. Filter + threshold, sparse candidates.
-    Sink sink{cand_.data(), cap_, 0};
+    Sink sink{cand_.data(), cap_, 0, frame.width(), frame.height()};
     region_end_count_ = 0;
     for (const Rect& r : regions) {
       if (!blink_scan<Pixel>(frame, r, thr_[0], thr_[1], buffers(), sink)) stats_.overflow = true;
@@ -360,11 +374,12 @@ class MarkerDetector {
     if (cfg_.combing_sigmas > 0.0) cp.tolerance = std::max(cp.tolerance, cfg_.combing_sigmas * pix_sigma);
     int kept = 0;
     int begin = 0;
+    CombingHint hint;
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
       for (int i = begin; i < end; ++i) {
         const BlobPixel c = cand_[static_cast<std::size_t>(i)];
-        if (!is_combing<const Pixel>(frame, c.x, c.y, cp)) cand_[static_cast<std::size_t>(kept++)] = c;
+        if (!is_combing<const Pixel>(frame, c.x, c.y, cp, &hint)) cand_[static_cast<std::size_t>(kept++)] = c;
       }
       begin = end;
       region_end_[static_cast<std::size_t>(ri)] = kept;
@@ -390,8 +405,10 @@ class MarkerDetector {
     a = find(a);
     b = find(b);
     if (a == b) return;
-    if (a < b) runs_[static_cast<std::size_t>(b)].parent = a;
-    else runs_[static_cast<std::size_t>(a)].parent = b;
+    if (a < b)
+      runs_[static_cast<std::size_t>(b)].parent = a;
+    else
+      runs_[static_cast<std::size_t>(a)].parent = b;
   }
 
   void label(int n) noexcept {
@@ -501,6 +518,37 @@ class MarkerDetector {
       ids[static_cast<std::size_t>(pos)] = a;
       cnt = std::min(cnt + 1, maxb);
     }
+    // Laser and LED areas never overlap (§III): where blobs of the two fields overlap, the weaker
+    // one is combing that met the other field's marker light, and it goes.
+    {
+      std::array<bool, 1024> drop_l{}, drop_e{};
+      for (int i = 0; i < nl; ++i)
+        for (int j = 0; j < ne; ++j)
+          if (!Rect{las[i].bbox.x - 2, las[i].bbox.y - 2, las[i].bbox.width + 4, las[i].bbox.height + 4}
+                   .intersect(led[j].bbox)
+                   .empty()) {
+            if (las[i].response_sum < led[j].response_sum)
+              drop_l[static_cast<std::size_t>(i)] = true;
+            else
+              drop_e[static_cast<std::size_t>(j)] = true;
+          }
+      const auto compact = [&](Blob* dst, int& cnt, std::array<int, 1024>& ids,
+                               const std::array<bool, 1024>& drop) {
+        int w = 0;
+        for (int i = 0; i < cnt; ++i) {
+          if (drop[static_cast<std::size_t>(i)]) {
+            ++stats_.blobs_dropped;
+            continue;
+          }
+          dst[w] = dst[i];
+          ids[static_cast<std::size_t>(w)] = ids[static_cast<std::size_t>(i)];
+          ++w;
+        }
+        cnt = w;
+      };
+      compact(las, nl, las_acc, drop_l);
+      compact(led, ne, led_acc, drop_e);
+    }
     // Pixel lists: the kept blobs' pixels, blob after blob, into sorted_.
     int offset = 0;
     const auto place = [&](Blob* dst, int cnt, const std::array<int, 1024>& ids) {
@@ -569,7 +617,8 @@ class MarkerDetector {
   Result<MarkerDetection> finish() noexcept {
     MarkerDetection d;
     d.lasers = std::span<const Blob>(blobs_.data(), static_cast<std::size_t>(n_las_));
-    d.leds = std::span<const Blob>(blobs_.data() + cfg_.max_blobs_per_field, static_cast<std::size_t>(n_led_));
+    d.leds =
+        std::span<const Blob>(blobs_.data() + cfg_.max_blobs_per_field, static_cast<std::size_t>(n_led_));
     d.stats = stats_;
     d.expected_leds_ = cfg_.expected_leds;
     // Laser centre from the spots that passed the S/N check (at most expected_lasers, largest first).
@@ -583,15 +632,22 @@ class MarkerDetector {
     int ep = 0;
     for (const Blob& b : d.leds) ep += b.snr_passed ? 1 : 0;
     // Passing LEDs first (stable), so leds_for_servo() hands on exactly the passing ones.
-    std::stable_partition(blobs_.begin() + cfg_.max_blobs_per_field,
-                          blobs_.begin() + cfg_.max_blobs_per_field + n_led_,
-                          [](const Blob& b) { return b.snr_passed; });
+    {
+      Blob* led = blobs_.data() + cfg_.max_blobs_per_field;
+      int w = 0;
+      for (int i = 0; i < n_led_; ++i)
+        if (led[i].snr_passed) {
+          std::rotate(led + w, led + i, led + i + 1);  // in place, no buffer (unlike stable_partition)
+          ++w;
+        }
+    }
     d.led_passed_ = std::min(ep, cfg_.expected_leds > 0 ? cfg_.expected_leds : ep);
     if (cfg_.expected_leds > 0 && ep > cfg_.expected_leds) d.led_passed_ = cfg_.expected_leds;
     if (ns > 0) {
       bool corrected = false;
-      const Vec2<double> c = pattern_.update(std::span<const Vec2<double>>(spots.data(), static_cast<std::size_t>(ns)),
-                                             cfg_.expected_lasers, corrected);
+      const Vec2<double> c =
+          pattern_.update(std::span<const Vec2<double>>(spots.data(), static_cast<std::size_t>(ns)),
+                          cfg_.expected_lasers, corrected);
       d.centre_.uv = c;
       d.centre_.uv_filtered = lowpass_.update(c);
       d.centre_.spots = ns;
@@ -604,9 +660,11 @@ class MarkerDetector {
     // Tracking state for the next frame's ROIs.
     n_prev_ = 0;
     for (const Blob& b : d.lasers)
-      if (b.snr_passed && n_prev_ < static_cast<int>(prev_boxes_.size())) prev_boxes_[static_cast<std::size_t>(n_prev_++)] = b.bbox;
+      if (b.snr_passed && n_prev_ < static_cast<int>(prev_boxes_.size()))
+        prev_boxes_[static_cast<std::size_t>(n_prev_++)] = b.bbox;
     for (const Blob& b : d.leds)
-      if (b.snr_passed && n_prev_ < static_cast<int>(prev_boxes_.size())) prev_boxes_[static_cast<std::size_t>(n_prev_++)] = b.bbox;
+      if (b.snr_passed && n_prev_ < static_cast<int>(prev_boxes_.size()))
+        prev_boxes_[static_cast<std::size_t>(n_prev_++)] = b.bbox;
     last_laser_passed_ = lp;
     last_led_passed_ = ep;
     tracking_ = n_prev_ > 0 && !stats_.overflow && lp >= std::min(1, cfg_.expected_lasers);
