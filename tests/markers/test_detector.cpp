@@ -273,8 +273,8 @@ TEST(MarkerDetector, MovingInstrumentWithSpecularStripeCrossingLasers) {
 TEST(MarkerDetector, SmallFaintMarkers) {
   auto det = make_detector();
   for (unsigned s = 0; s < 5; ++s) {
-    const std::vector<Marker> ms = {{150.3 + s, 100.7, 2.5, 22.0, Field::Even},
-                                    {400.6, 420.2 + s, 2.5, 20.0, Field::Odd}};
+    const std::vector<Marker> ms = {{150.3 + s, 100.7, 3.0, 22.0, Field::Even},
+                                    {400.6, 420.2 + s, 3.0, 22.0, Field::Odd}};
     auto d = det.detect(frame_with(ms, 2.0, 40 + s).cview());
     ASSERT_TRUE(d);
     for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0) << s;

@@ -39,8 +39,9 @@ struct CombingParams {
 
 namespace detail {
 
-/// Does one resampling (fixed line pair and integer shift dx; horizontal phase on a grid, vertical
-/// phase fitted) explain the pattern a[x+i0 .. x+i1]?
+/// Does one resampling (fixed line pair and integer shift dx; horizontal phase beta on a
+/// quarter-pixel grid, vertical phase alpha by least squares) explain the pattern
+/// a[x+i0 .. x+i1]? Clipped pixels need only lie in the envelope.
 template <class P>
 bool resample_fits(const P* a, const P* b0, const P* b1, int x, int i0, int i1, int dx, int W, int sat,
                    const CombingParams& p) noexcept {
@@ -133,7 +134,7 @@ template <class P>
   const double tol0 = tol_at(av0);
   const int sat =
       p.saturation > 0 ? p.saturation : static_cast<int>(std::numeric_limits<std::remove_const_t<P>>::max());
-  const auto try_combo = [&](int k, int dx) noexcept -> bool {
+  const auto try_combo = [&](int k, int dx, bool own_row_only) noexcept -> bool {
     const int ya = pairs[k][0];
     const int yb = pairs[k][1];
     if (ya < 0 || yb >= H) return false;
@@ -150,13 +151,14 @@ template <class P>
     // side free of the marker's light, while a marker pixel's own (lit) value is in both.
     // Resample also asks the same motion to explain the field's lines y-2 and y+2: combing of
     // a moving surface is consistent over lines, a marker next to a steep highlight is not.
-    const int r_lo = p.test == CombingTest::Resample ? -2 : 0;
-    const int r_hi = p.test == CombingTest::Resample ? 2 : 0;
     for (int side = 0; side < 2; ++side) {
       const int j0 = side == 0 ? i0 : 0;
       const int j1 = side == 0 ? 0 : i1;
+      static constexpr int kRows[3] = {0, -2, 2};
+      const int nrows = p.test == CombingTest::Resample && !own_row_only ? 3 : 1;
       bool match = true;
-      for (int r = r_lo; r <= r_hi && match; r += 2) {
+      for (int q = 0; q < nrows && match; ++q) {
+        const int r = kRows[q];
         if (ya + r < 0 || yb + r >= H || y + r < 0 || y + r >= H) continue;
         const P* ar = img.row(y + r);
         const P* c0 = img.row(ya + r);
@@ -171,20 +173,50 @@ template <class P>
           const int hi = std::max(std::max<int>(c0[xb], c0[xb + 1]), std::max<int>(c1[xb], c1[xb + 1]));
           match = !(av > hi + tol || av < lo - tol);
         }
-        if (match && p.test == CombingTest::Resample)
-          match = detail::resample_fits<std::remove_const_t<P>>(ar, c0, c1, x, j0, j1, dx, W, sat, p);
+      }
+      for (int q = 0; q < nrows && match && p.test == CombingTest::Resample; ++q) {
+        const int r = kRows[q];
+        if (ya + r < 0 || yb + r >= H || y + r < 0 || y + r >= H) continue;
+        match = detail::resample_fits<std::remove_const_t<P>>(img.row(y + r), img.row(ya + r),
+                                                              img.row(yb + r), x, j0, j1, dx, W, sat, p);
       }
       if (match) return true;
     }
     return false;
   };
+  // A pixel that its own row explains without motion is not lit itself (the filter's 5x5 support
+  // spreads a marker's response a little beyond its light): drop it at once.
+  if (try_combo(0, -1, true) || try_combo(0, 0, true)) return true;
+  // Fast rejection (most real marker pixels): brighter or darker than every other-field pixel
+  // the search can reach, by more than the tolerance.
+  if (x - p.max_shift - w >= 0 && x + p.max_shift + w + 1 < W) {
+    const int c0 = std::max(0, x - p.max_shift);
+    const int c1 = std::min(W - 1, x + p.max_shift);
+    int hi = 0, lo = std::numeric_limits<int>::max();
+    for (int yy : {y - 3, y - 1, y + 1, y + 3}) {
+      if (yy < 0 || yy >= H || (npairs == 1 && (yy == y - 3 || yy == y + 3))) continue;
+      const P* b = img.row(yy);
+      int rh = 0, rl = std::numeric_limits<int>::max();
+      for (int c = c0; c <= c1; ++c) {
+        const int v = b[c];
+        rh = v > rh ? v : rh;
+        rl = v < rl ? v : rl;
+      }
+      hi = std::max(hi, rh);
+      lo = std::min(lo, rl);
+    }
+    if (av0 > hi + tol0 || av0 < lo - tol0) return false;
+  }
   // Neighbouring combing pixels share their motion: the last match is tried first.
   if (hint != nullptr && hint->valid && hint->pair < npairs && hint->dx >= -p.max_shift &&
-      hint->dx < p.max_shift && try_combo(hint->pair, hint->dx))
+      hint->dx < p.max_shift && try_combo(hint->pair, hint->dx, false))
     return true;
-  for (int k = 0; k < npairs; ++k) {
-    for (int dx = -p.max_shift; dx < p.max_shift; ++dx) {
-      if (try_combo(k, dx)) {
+  // Small motions first (they are the common ones): shifts -1, 0, -2, 1, -3, 2, ... (the cell
+  // [dx, dx+1] covers the real shifts dx .. dx+1), the pair (y-1, y+1) before the outer ones.
+  for (int step = 0; step < 2 * p.max_shift; ++step) {
+    const int dx = (step & 1) == 0 ? -1 - step / 2 : step / 2;
+    for (int k = 0; k < npairs; ++k) {
+      if (try_combo(k, dx, false)) {
         if (hint != nullptr) *hint = CombingHint{k, dx, true};
         return true;
       }

@@ -374,12 +374,13 @@ class MarkerDetector {
     if (cfg_.combing_sigmas > 0.0) cp.tolerance = std::max(cp.tolerance, cfg_.combing_sigmas * pix_sigma);
     int kept = 0;
     int begin = 0;
-    CombingHint hint;
+    std::array<CombingHint, 2> hint{};  // per field: the two fields' combing has opposite shifts
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
       for (int i = begin; i < end; ++i) {
         const BlobPixel c = cand_[static_cast<std::size_t>(i)];
-        if (!is_combing<const Pixel>(frame, c.x, c.y, cp, &hint)) cand_[static_cast<std::size_t>(kept++)] = c;
+        if (!is_combing<const Pixel>(frame, c.x, c.y, cp, &hint[static_cast<std::size_t>(c.y & 1)]))
+          cand_[static_cast<std::size_t>(kept++)] = c;
       }
       begin = end;
       region_end_[static_cast<std::size_t>(ri)] = kept;

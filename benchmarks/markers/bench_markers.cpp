@@ -1,0 +1,154 @@
+// Speed of the whole marker detection (filter on both fields, combing suppression, blobs,
+// centres) beside the plain OpenCV way (sepFilter2D to 16 bit, compare per field, the same
+// matching, connectedComponentsWithStats) and the memory floor (memcpy of the frame). One thread.
+#include <benchmark/benchmark.h>
+
+#include <cstring>
+#include <map>
+#include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
+#include <utility>
+#include <vector>
+
+#include "patterns.hpp"
+#include "trocar/opencv/markers_opencv.hpp"
+#include "trocar/vision/combing.hpp"
+#include "trocar/vision/marker_detector.hpp"
+
+namespace {
+
+using namespace trocar;
+using namespace trocar::vision;
+
+/// A frame of the given size: smooth background, noise 2, four laser spots (even field), three
+/// LEDs (odd field) and an edge moving 1.5 px between the fields (combing): a short one
+/// (`heavy_motion` false) or one across the whole frame. Scaled with the image width.
+const Image<std::uint8_t>& frame(int w, int h, bool heavy_motion = false) {
+  static std::map<std::pair<int, int>, Image<std::uint8_t>> cache[2];
+  auto it = cache[heavy_motion].find({w, h});
+  if (it != cache[heavy_motion].end()) return it->second;
+  const double s = w / 768.0;
+  struct M {
+    double x, y, r, a;
+    Field f;
+  };
+  const std::vector<M> ms = {
+      {300 * s, 250 * s, 6 * s, 60, Field::Even}, {360 * s, 248 * s, 6 * s, 60, Field::Even},
+      {302 * s, 310 * s, 6 * s, 60, Field::Even}, {362 * s, 308 * s, 6 * s, 60, Field::Even},
+      {480 * s, 330 * s, 4 * s, 90, Field::Odd},  {520 * s, 341 * s, 4 * s, 90, Field::Odd},
+      {560 * s, 352 * s, 4 * s, 90, Field::Odd}};
+  const auto scene = [&](Field f) {
+    return [&, f](double x, double y) {
+      const double shift = f == Field::Odd ? 1.5 : 0.0;
+      const double extent = heavy_motion ? 1.0
+                                         : test::edge(y, 0.0, 100.0 * s, 0.0, 0.0) *
+                                               (1.0 - test::edge(y, 0.0, 160.0 * s, 0.0, 0.0));
+      double v =
+          test::background(x / s, y / s) + 60.0 * extent * test::edge(x - shift, y, 120.0 * s, 0.0, 0.3);
+      for (const M& m : ms)
+        if (m.f == f) v += m.a * test::disc(x, y, m.x, m.y, m.r);
+      return v;
+    };
+  };
+  return cache[heavy_motion]
+      .emplace(std::make_pair(w, h),
+               test::render<std::uint8_t>(w, h, scene(Field::Even), scene(Field::Odd), 2.0, 1))
+      .first->second;
+}
+
+MarkerDetectorConfig bench_config() {
+  MarkerDetectorConfig c;
+  c.use_roi = false;  // the full frame every time: the worst case
+  return c;
+}
+
+void BM_Detect(benchmark::State& st, int w, int h, bool heavy_motion = false) {
+  const auto& img = frame(w, h, heavy_motion);
+  auto det = *MarkerDetector<std::uint8_t>::create(bench_config());
+  auto first = det.detect(img.cview());
+  if (!first || first->lasers.size() < 4) st.SkipWithError("detection failed");
+  for (auto _ : st) {
+    auto d = det.detect(img.cview());
+    benchmark::DoNotOptimize(d);
+  }
+  st.counters["lasers"] = static_cast<double>(first->lasers.size());
+  st.counters["leds"] = static_cast<double>(first->leds.size());
+  st.counters["candidates"] = first->stats.candidates;
+  st.counters["combing"] = first->stats.combing_dropped;
+  st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
+}
+
+void BM_Detect_Roi(benchmark::State& st, int w, int h) {
+  const auto& img = frame(w, h);
+  MarkerDetectorConfig c;
+  c.full_frame_every = 1 << 30;
+  auto det = *MarkerDetector<std::uint8_t>::create(c);
+  (void)det.detect(img.cview());
+  for (auto _ : st) {
+    auto d = det.detect(img.cview());
+    benchmark::DoNotOptimize(d);
+  }
+  st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
+}
+
+void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
+  cv::setNumThreads(1);
+  const auto& img = frame(w, h);
+  const cv::Mat src = cvx::as_mat<std::uint8_t>(img.cview());
+  // The thresholds and the matching are the detector's own, so only the plumbing differs.
+  auto det = *MarkerDetector<std::uint8_t>::create(bench_config());
+  const auto ref = det.detect(img.cview());
+  const std::int32_t thr[2] = {ref->stats.threshold[0], ref->stats.threshold[1]};
+  CombingParams cp = det.config().combing;
+  cp.tolerance = std::max(cp.tolerance, det.config().combing_sigmas * ref->stats.sigma[0] / kBlinkNoiseGain);
+  const cv::Mat kx = (cv::Mat_<float>(1, 5) << 1, 4, 6, 4, 1);
+  const cv::Mat ky = (cv::Mat_<float>(5, 1) << 1, -4, 6, -4, 1);
+  cv::Mat resp, mask[2], labels, stats, centroids;
+  std::vector<cv::Point> pts;
+  int found = 0;
+  for (auto _ : st) {
+    cv::sepFilter2D(src, resp, CV_16S, kx, ky, cv::Point(-1, -1), 0.0, cv::BORDER_REFLECT_101);
+    found = 0;
+    for (int f = 0; f < 2; ++f) {
+      const cv::Mat field(resp.rows / 2, resp.cols, CV_16S, resp.ptr(f), resp.step[0] * 2);
+      cv::compare(field, cv::Scalar(thr[f]), mask[f], cv::CMP_GT);
+      cv::findNonZero(mask[f], pts);
+      for (const cv::Point& p : pts)
+        if (is_combing<const std::uint8_t>(img.cview(), p.x, 2 * p.y + f, cp))
+          mask[f].at<std::uint8_t>(p) = 0;
+      found += cv::connectedComponentsWithStats(mask[f], labels, stats, centroids, 8, CV_32S) - 1;
+    }
+    benchmark::DoNotOptimize(found);
+  }
+  st.counters["components"] = found;
+  st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
+}
+
+void BM_Memcpy(benchmark::State& st, int w, int h) {
+  const auto& img = frame(w, h);
+  std::vector<std::uint8_t> dst(static_cast<std::size_t>(w) * static_cast<std::size_t>(h));
+  for (auto _ : st) {
+    std::memcpy(dst.data(), img.data(), dst.size());
+    benchmark::DoNotOptimize(dst.data());
+    benchmark::ClobberMemory();
+  }
+  st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
+}
+
+}  // namespace
+
+BENCHMARK_CAPTURE(BM_Detect, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect, motion_768x572, 768, 572, true)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect, motion_1920x1080, 1920, 1080, true)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect_Roi, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect_Roi, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect_OpenCV, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect_OpenCV, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect_OpenCV, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Memcpy, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Memcpy, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Memcpy, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
+
+BENCHMARK_MAIN();
