@@ -25,6 +25,8 @@ struct Blob {
   double response_sum{0.0};             ///< sum of the pixels' filter responses
   Vec2<double> centroid{0.0, 0.0};      ///< response-weighted centre, frame pixels
   std::span<const BlobPixel> pixels{};  ///< the pixels (non-owning)
+  Vec2<double> centre{0.0, 0.0};        ///< refined centre (Gaussian fit of a laser spot; else = centroid)
+  double elongation{1.0};               ///< sqrt of the ratio of the principal second moments
   bool snr_passed{false};               ///< the S/N check: at least the detector's min_marker_pixels pixels
 };
 

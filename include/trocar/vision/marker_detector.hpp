@@ -12,6 +12,8 @@
 #include <span>
 #include <vector>
 
+#include <Eigen/Cholesky>
+
 #include "trocar/core/image.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
@@ -38,8 +40,14 @@ struct MarkerDetectorConfig {
   CombingParams combing{};     ///< motion-artifact test (its tolerance is set from the noise when
   double combing_sigmas{4.0};  ///< combing_sigmas > 0: tolerance = max(combing.tolerance, k * pixel sigma)
 
-  int min_blob_pixels{4};    ///< smaller connected sets are noise and are dropped
-  int min_marker_pixels{8};  ///< the S/N check: a marker with fewer pixels fails it
+  int min_blob_pixels{4};      ///< smaller connected sets are noise and are dropped
+  double max_elongation{3.0};  ///< sqrt of the ratio of the blob's principal second moments; longer: combing
+  bool fit_laser_spots{true};
+  bool occlusion_test{false};       ///< (experimental, off: drops real spots too) drop blobs that look like a
+                                    ///< moving object's (dis)occlusion
+  double occlusion_fraction{0.35};  ///< tolerance of that test, as a fraction of the blob's amplitude  ///<
+                                    ///< refine laser centres by a Gaussian fit that skips clipped pixels
+  int min_marker_pixels{8};         ///< the S/N check: a marker with fewer pixels fails it
   int max_blobs_per_field{16};
 
   bool use_roi{true};        ///< search only around the last detections while all markers are found
@@ -65,8 +73,10 @@ struct MarkerStats {
   int candidates{0};                            ///< pixels above threshold
   int combing_dropped{0};                       ///< of which removed as motion artifacts
   int blobs_dropped{0};                         ///< connected sets below min_blob_pixels
-  bool full_frame{true};                        ///< searched the full frame (false: ROIs only)
-  bool overflow{false};                         ///< more candidates than capacity (detection unreliable)
+  int blobs_elongated{0};                       ///< connected sets dropped by the shape test
+  int blobs_occlusion{0};  ///< connected sets dropped as combing at an occlusion boundary
+  bool full_frame{true};   ///< searched the full frame (false: ROIs only)
+  bool overflow{false};    ///< more candidates than capacity (detection unreliable)
 };
 
 /// One frame's detection. Spans point into the detector's workspace: valid until its next frame.
@@ -304,6 +314,7 @@ class MarkerDetector {
     double sw, swx, swy;
     int n, x0, y0, x1, y1;
     int root;
+    double sx, sy, sxx, syy, sxy;  // unweighted moments, for the shape test
   };
 
   Status prepare(ImageView<const Pixel> frame) noexcept {
@@ -388,8 +399,105 @@ class MarkerDetector {
     stats_.combing_dropped = stats_.candidates - kept;
     // 3. Sparse labelling and blobs.
     label(kept);
+    if (cfg_.occlusion_test) drop_occlusion_combing(frame, pix_sigma);
+    if (cfg_.fit_laser_spots) refine_spots(frame, pix_sigma);
     last_w_ = frame.width();
     last_h_ = frame.height();
+  }
+
+  // Combing that no resampling explains: where a moving object uncovers the background, one field
+  // sees the background and the other the object. Such a blob's lit rows continue the far side's
+  // rows (same surface), and its dark rows continue the near side's dark rows (the object); a
+  // marker's lit rows stand out from both sides. Tested per row on bands 2..4 px beside the box.
+  [[nodiscard]] bool occlusion_like(ImageView<const Pixel> frame, const Blob& b) const noexcept {
+    const int W = frame.width(), H = frame.height();
+    const int parity = first_row(b.field);
+    const int xl0 = b.bbox.x - 4, xl1 = b.bbox.x - 2, xr0 = b.bbox.right() + 1, xr1 = b.bbox.right() + 3;
+    if (xl0 < 0 || xr1 >= W) return false;
+    int rows = 0, hits = 0;
+    for (int y = b.bbox.y + (((b.bbox.y & 1) != parity) ? 1 : 0); y < b.bbox.bottom(); y += 2) {
+      if (y < 1 || y + 1 >= H) continue;
+      const Pixel* a = frame.row(y);
+      const Pixel* u = frame.row(y - 1);
+      const Pixel* d = frame.row(y + 1);
+      const auto mean = [](const Pixel* r, int x0, int x1) noexcept {
+        double s = 0.0;
+        for (int x = x0; x <= x1; ++x) s += r[x];
+        return s / (x1 - x0 + 1);
+      };
+      const double ai = mean(a, b.bbox.x, b.bbox.right() - 1), al = mean(a, xl0, xl1), ar = mean(a, xr0, xr1);
+      const double bi = 0.5 * (mean(u, b.bbox.x, b.bbox.right() - 1) + mean(d, b.bbox.x, b.bbox.right() - 1));
+      const double bl = 0.5 * (mean(u, xl0, xl1) + mean(d, xl0, xl1));
+      const double br = 0.5 * (mean(u, xr0, xr1) + mean(d, xr0, xr1));
+      const double m = ai - bi;
+      if (!(m > 0.0)) continue;
+      ++rows;
+      const double k = cfg_.occlusion_fraction * m;
+      const bool object_left = std::abs(bi - bl) < k && std::abs(ai - ar) < k;
+      const bool object_right = std::abs(bi - br) < k && std::abs(ai - al) < k;
+      if (object_left || object_right) ++hits;
+    }
+    return rows >= 2 && hits * 5 >= rows * 3;
+  }
+
+  void drop_occlusion_combing(ImageView<const Pixel> frame, double) noexcept {
+    const auto filter = [&](Blob* arr, int& n) {
+      int w = 0;
+      for (int i = 0; i < n; ++i) {
+        if (occlusion_like(frame, arr[i])) {
+          ++stats_.blobs_occlusion;
+          continue;
+        }
+        arr[w++] = arr[i];
+      }
+      n = w;
+    };
+    filter(blobs_.data(), n_las_);
+    filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
+  }
+
+  // Gaussian fit of each laser spot on the demodulated amplitude m = I(y) - (I(y-1) + I(y+1)) / 2
+  // of its lit rows, skipping clipped pixels (a spot on bright tissue, or cut by a saturated
+  // highlight): ln m = c0 + c1 x + c2 y + c3 (x^2 + y^2), weighted by m^2 (Guo's weighting).
+  void refine_spots(ImageView<const Pixel> frame, double pix_sigma) noexcept {
+    const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
+    const double floor_m = std::max(2.0, 3.0 * pix_sigma);
+    for (int k = 0; k < n_las_; ++k) {
+      Blob& b = blobs_[static_cast<std::size_t>(k)];
+      const Rect r = Rect{b.bbox.x - 4, b.bbox.y - 4, b.bbox.width + 8, b.bbox.height + 8}.intersect(
+          Rect{0, 1, frame.width(), frame.height() - 2});
+      if (r.empty()) continue;
+      Eigen::Matrix4d N = Eigen::Matrix4d::Zero();
+      Eigen::Vector4d rhs = Eigen::Vector4d::Zero();
+      int used = 0;
+      const int parity = first_row(b.field);
+      for (int y = r.y + (((r.y & 1) != parity) ? 1 : 0); y < r.bottom(); y += 2) {
+        const Pixel* up = frame.row(y - 1);
+        const Pixel* row = frame.row(y);
+        const Pixel* dn = frame.row(y + 1);
+        const double yy = y - b.centroid.y();
+        for (int x = r.x; x < r.right(); ++x) {
+          const int a = row[x], u = up[x], d = dn[x];
+          if (a >= sat || u >= sat || d >= sat) continue;
+          const double m = a - 0.5 * (u + d);
+          if (m <= floor_m) continue;
+          const double xx = x - b.centroid.x();
+          const Eigen::Vector4d f(1.0, xx, yy, xx * xx + yy * yy);
+          const double w = m * m;
+          N.noalias() += w * f * f.transpose();
+          rhs += w * std::log(m) * f;
+          ++used;
+        }
+      }
+      if (used < 8) continue;
+      const Eigen::Vector4d c = N.ldlt().solve(rhs);
+      if (!c.allFinite() || !(c(3) < 0.0)) continue;
+      const double sigma2 = -0.5 / c(3);
+      const Vec2<double> d(-0.5 * c(1) / c(3), -0.5 * c(2) / c(3));
+      const double size = std::max(b.bbox.width, b.bbox.height);
+      if (!(sigma2 > 0.09 && sigma2 < size * size) || !(d.norm() < 0.5 * size + 2.0)) continue;
+      b.centre = b.centroid + d;
+    }
   }
 
   // Runs of consecutive pixels on a row; a run joins the runs of the same field two rows above
@@ -460,7 +568,8 @@ class MarkerDetector {
       Run& r = runs_[static_cast<std::size_t>(k)];
       if (root == k) {
         r.acc = nacc;
-        accs_[static_cast<std::size_t>(nacc++)] = Acc{0.0, 0.0, 0.0, 0, r.x0, r.y, r.x1, r.y, -1};
+        accs_[static_cast<std::size_t>(nacc++)] =
+            Acc{0.0, 0.0, 0.0, 0, r.x0, r.y, r.x1, r.y, -1, 0.0, 0.0, 0.0, 0.0, 0.0};
       } else {
         r.acc = runs_[static_cast<std::size_t>(root)].acc;
       }
@@ -476,6 +585,11 @@ class MarkerDetector {
         s.sw += w;
         s.swx += w * c.x;
         s.swy += w * c.y;
+        s.sx += c.x;
+        s.sy += c.y;
+        s.sxx += static_cast<double>(c.x) * c.x;
+        s.syy += static_cast<double>(c.y) * c.y;
+        s.sxy += static_cast<double>(c.x) * c.y;
       }
     }
     // Select blobs per field: at least min_blob_pixels, the largest response sums first.
@@ -498,7 +612,26 @@ class MarkerDetector {
       b.pixel_count = s.n;
       b.response_sum = s.sw;
       b.centroid = Vec2<double>(s.swx / s.sw, s.swy / s.sw);
+      b.centre = b.centroid;
       b.snr_passed = s.n >= cfg_.min_marker_pixels;
+      // Shape: markers are round (spots, discs, moderately foreshortened LEDs); combing along a
+      // moving edge, even when it survives the matching (disocclusion), is long and thin.
+      {
+        const double inv = 1.0 / s.n;
+        const double mx = s.sx * inv, my = s.sy * inv;
+        // The field samples every other row: add the row quantisation of the continuous shape.
+        const double cxx = s.sxx * inv - mx * mx + 1.0 / 12.0;
+        const double cyy = s.syy * inv - my * my + 4.0 / 12.0;
+        const double cxy = s.sxy * inv - mx * my;
+        const double tr = cxx + cyy, det = cxx * cyy - cxy * cxy;
+        const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
+        const double l1 = 0.5 * tr + disc, l2 = std::max(1e-9, 0.5 * tr - disc);
+        b.elongation = std::sqrt(l1 / l2);
+        if (s.n >= cfg_.min_marker_pixels && b.elongation > cfg_.max_elongation) {
+          ++stats_.blobs_elongated;
+          continue;
+        }
+      }
       const bool is_laser = (s.y0 & 1) == laser_parity;
       Blob* dst = is_laser ? las : led;
       int& cnt = is_laser ? nl : ne;
@@ -578,7 +711,9 @@ class MarkerDetector {
     for (int i = 0; i < n_las_; ++i) lp += blobs_[static_cast<std::size_t>(i)].snr_passed ? 1 : 0;
     for (int i = 0; i < n_led_; ++i)
       ep += blobs_[static_cast<std::size_t>(cfg_.max_blobs_per_field + i)].snr_passed ? 1 : 0;
-    return !stats_.overflow && lp >= last_laser_passed_ && ep >= last_led_passed_;
+    // Anything missing (fewer than last frame, or fewer than expected): search the whole frame.
+    return !stats_.overflow && lp >= last_laser_passed_ && ep >= last_led_passed_ &&
+           lp >= cfg_.expected_lasers && ep >= cfg_.expected_leds;
   }
 
   void build_rois(const Rect& frame) noexcept {
@@ -626,7 +761,7 @@ class MarkerDetector {
     std::array<Vec2<double>, LaserPattern::kMax> spots{};
     int ns = 0;
     for (const Blob& b : d.lasers) {
-      if (b.snr_passed && ns < cfg_.expected_lasers) spots[static_cast<std::size_t>(ns++)] = b.centroid;
+      if (b.snr_passed && ns < cfg_.expected_lasers) spots[static_cast<std::size_t>(ns++)] = b.centre;
     }
     int lp = 0;
     for (const Blob& b : d.lasers) lp += b.snr_passed ? 1 : 0;

@@ -1,0 +1,177 @@
+// Quality evaluation of the marker detector on the interlaced endoscope simulator: frames with
+// breathing, camera motion, the centre highlight, speckles, marker-less instruments and noise;
+// recall of visible markers, false markers and centroid errors per category.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <vector>
+
+#include "trocar/sim/endoscope.hpp"
+#include "trocar/vision/marker_detector.hpp"
+
+namespace trocar::test {
+
+/// Figures of one category (lasers or LEDs) over a run.
+struct CategoryQuality {
+  int visible{0};              ///< visible truth markers
+  int found{0};                ///< of which a passing blob lies within the gate
+  int false_markers{0};        ///< passing blobs near no drawn truth marker
+  std::vector<double> errors;  ///< centroid errors of the found ones, px
+  [[nodiscard]] double recall() const { return visible > 0 ? static_cast<double>(found) / visible : 1.0; }
+  [[nodiscard]] double quantile(double q) const {
+    if (errors.empty()) return 0.0;
+    std::vector<double> e = errors;
+    const auto k = static_cast<std::size_t>(q * static_cast<double>(e.size() - 1));
+    std::nth_element(e.begin(), e.begin() + static_cast<std::ptrdiff_t>(k), e.end());
+    return e[k];
+  }
+};
+
+struct SimQuality {
+  std::array<CategoryQuality, 2> cat{};  ///< lasers, LEDs
+  int frames{0};
+  int safety_stops{0};  ///< frames whose laser_centre() returned kSafetyStop
+  int frames_with_visible_laser{0};
+  std::vector<double> centre_errors;  ///< |centre - truth mean of visible spots| when all 4 are visible
+};
+
+/// A scenario of the evaluation.
+struct SimScenario {
+  const char* name{""};
+  double camera_wobble_rad{0.0};  ///< amplitude of a 0.7 Hz camera rotation
+  bool instrument{false};         ///< a marker-less instrument sweeping across
+  double noise{2.0};
+  double laser_peak{130.0};
+  double led_peak{140.0};
+};
+
+/// Renders `frames` frames of the default PAL scene (seed) under `sc` and scores the detector.
+inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64_t seed,
+                                  vision::MarkerDetectorConfig cfg = {}) {
+  SimQuality q;
+  sim::EndoscopeConfig ec;
+  ec.noise_sigma = sc.noise;
+  ec.lasers.peak = sc.laser_peak;
+  ec.leds.peak = sc.led_peak;
+  auto scene = sim::EndoscopeScene::make_default(seed, ec);
+  if (!scene) return q;
+  const Pose3<double> T0 = scene->camera().T_world_cam();
+  if (sc.camera_wobble_rad > 0.0) {
+    const double a = sc.camera_wobble_rad;
+    scene->set_camera_trajectory([T0, a](double t) {
+      Pose3<double> T = T0;
+      T.linear() =
+          T0.linear() *
+          (Eigen::AngleAxisd(a * std::sin(2 * std::numbers::pi * 0.7 * t), Vec3<double>::UnitY()) *
+           Eigen::AngleAxisd(0.6 * a * std::cos(2 * std::numbers::pi * 0.45 * t), Vec3<double>::UnitX()))
+              .toRotationMatrix();
+      return T;
+    });
+  }
+  if (sc.instrument) {
+    sim::Cylinder c;
+    c.tip = Vec3<double>(-0.03, 0.012, 0.1);
+    c.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
+    c.velocity = Vec3<double>(0.05, -0.004, 0.0);
+    scene->set_instruments({c});
+  }
+  const auto& K = scene->camera().intrinsics();
+  Image<std::uint8_t> img(K.width, K.height);
+  auto det = vision::MarkerDetector<std::uint8_t>::create(cfg);
+  if (!det) return q;
+  for (int f = 0; f < frames; ++f) {
+    // An instrument sweeps across every 1.6 s (it restarts from the left).
+    const double t = 0.04 * f;
+    if (sc.instrument) {
+      auto ins = scene->instruments();
+      const double phase = std::fmod(t, 1.6);
+      ins[0].tip =
+          Vec3<double>(-0.045 + 0.0 * phase, 0.012, 0.1) - phase * ins[0].velocity + phase * ins[0].velocity;
+      ins[0].tip = Vec3<double>(-0.045, 0.012, 0.1) - t * ins[0].velocity + phase * ins[0].velocity;
+      scene->set_instruments(ins);
+    }
+    sim::FrameTruth truth;
+    if (!scene->render(t, img.view(), &truth)) continue;
+    auto d = det->detect(img.cview());
+    if (!d) continue;
+    ++q.frames;
+    const auto score = [&](std::span<const vision::Blob> blobs, const auto& markers, CategoryQuality& cq) {
+      std::vector<bool> used(blobs.size(), false);
+      for (const auto& m : markers) {
+        if (!m.visible) continue;
+        ++cq.visible;
+        const double gate = std::max(3.0, 1.5 * m.radius_px);
+        double best = gate;
+        int bi = -1;
+        for (std::size_t i = 0; i < blobs.size(); ++i) {
+          if (!blobs[i].snr_passed) continue;
+          const double e = (blobs[i].centre - m.uv).norm();
+          if (e < best) {
+            best = e;
+            bi = static_cast<int>(i);
+          }
+        }
+        if (bi < 0 && std::getenv("TROCAR_EVAL_VERBOSE")) {
+          double nb = 1e9;
+          int nn = 0;
+          for (const auto& b : blobs)
+            if ((b.centre - m.uv).norm() < nb) {
+              nb = (b.centre - m.uv).norm();
+              nn = b.pixel_count;
+            }
+          std::printf("missed (%.1f,%.1f) r %.1f nearest blob %.1f px away, %d px\n", m.uv.x(), m.uv.y(),
+                      m.radius_px, nb, nn);
+        }
+        if (bi >= 0) {
+          if (std::getenv("TROCAR_EVAL_VERBOSE"))
+            std::printf("true  n=%d el=%.2f bbox %dx%d\n", blobs[static_cast<std::size_t>(bi)].pixel_count,
+                        blobs[static_cast<std::size_t>(bi)].elongation,
+                        blobs[static_cast<std::size_t>(bi)].bbox.width,
+                        blobs[static_cast<std::size_t>(bi)].bbox.height);
+          ++cq.found;
+          used[static_cast<std::size_t>(bi)] = true;
+          cq.errors.push_back(best);
+        }
+      }
+      for (std::size_t i = 0; i < blobs.size(); ++i) {
+        if (!blobs[i].snr_passed || used[i]) continue;
+        // A passing blob is false unless it lies on a drawn (perhaps partly covered) marker.
+        bool on_drawn = false;
+        for (const auto& m : markers)
+          if (m.drawn && (blobs[i].centre - m.uv).norm() < std::max(4.0, 3.0 * m.radius_px)) on_drawn = true;
+        if (!on_drawn) {
+          ++cq.false_markers;
+          if (std::getenv("TROCAR_EVAL_VERBOSE"))
+            std::printf("false f%d (%.1f,%.1f) n=%d el=%.2f bbox %dx%d\n", static_cast<int>(blobs[i].field),
+                        blobs[i].centre.x(), blobs[i].centre.y(), blobs[i].pixel_count, blobs[i].elongation,
+                        blobs[i].bbox.width, blobs[i].bbox.height);
+        }
+      }
+    };
+    score(d->lasers, truth.lasers, q.cat[0]);
+    score(d->leds, truth.leds, q.cat[1]);
+    if (truth.visible_lasers > 0) ++q.frames_with_visible_laser;
+    auto c = d->laser_centre();
+    if (!c) {
+      ++q.safety_stops;
+    } else if (truth.visible_lasers == 4) {
+      q.centre_errors.push_back((c->uv - truth.laser_centre_uv).norm());
+    }
+  }
+  return q;
+}
+
+inline void print_quality(const char* name, const SimQuality& q) {
+  const char* names[2] = {"lasers", "LEDs"};
+  for (int k = 0; k < 2; ++k) {
+    const auto& c = q.cat[static_cast<std::size_t>(k)];
+    std::printf("| %s | %s | %d | %.2f %% | %d | %.3f | %.3f |\n", name, names[k], c.visible,
+                100.0 * c.recall(), c.false_markers, c.quantile(0.5), c.quantile(0.95));
+  }
+}
+
+}  // namespace trocar::test
