@@ -32,7 +32,7 @@ struct CategoryQuality {
 };
 
 struct SimQuality {
-  std::array<CategoryQuality, 2> cat{};  ///< lasers, LEDs
+  std::array<CategoryQuality, 3> cat{};  ///< lasers, LEDs, lasers whose centre pixel is saturated
   int frames{0};
   int safety_stops{0};  ///< frames whose laser_centre() returned kSafetyStop
   int frames_with_visible_laser{0};
@@ -99,10 +99,18 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
     auto d = det->detect(img.cview());
     if (!d) continue;
     ++q.frames;
-    const auto score = [&](std::span<const vision::Blob> blobs, const auto& markers, CategoryQuality& cq) {
+    const auto saturated_at = [&](const Vec2<double>& uv, Field f) {
+      int x = static_cast<int>(std::lround(uv.x())), y = static_cast<int>(std::lround(uv.y()));
+      if ((y & 1) != first_row(f)) ++y;
+      if (x < 0 || y < 0 || x >= img.width() || y >= img.height()) return false;
+      return img(x, y) >= 255;
+    };
+    const auto score = [&](std::span<const vision::Blob> blobs, const auto& markers,
+                           CategoryQuality& cq_clear, CategoryQuality& cq_sat) {
       std::vector<bool> used(blobs.size(), false);
       for (const auto& m : markers) {
         if (!m.visible) continue;
+        CategoryQuality& cq = saturated_at(m.uv, m.field) ? cq_sat : cq_clear;
         ++cq.visible;
         const double gate = std::max(3.0, 1.5 * m.radius_px);
         double best = gate;
@@ -137,6 +145,7 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
           cq.errors.push_back(best);
         }
       }
+      CategoryQuality& cq = cq_clear;
       for (std::size_t i = 0; i < blobs.size(); ++i) {
         if (!blobs[i].snr_passed || used[i]) continue;
         // A passing blob is false unless it lies on a drawn (perhaps partly covered) marker.
@@ -152,8 +161,8 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
         }
       }
     };
-    score(d->lasers, truth.lasers, q.cat[0]);
-    score(d->leds, truth.leds, q.cat[1]);
+    score(d->lasers, truth.lasers, q.cat[0], q.cat[2]);
+    score(d->leds, truth.leds, q.cat[1], q.cat[2]);
     if (truth.visible_lasers > 0) ++q.frames_with_visible_laser;
     auto c = d->laser_centre();
     if (!c) {
@@ -166,8 +175,8 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
 }
 
 inline void print_quality(const char* name, const SimQuality& q) {
-  const char* names[2] = {"lasers", "LEDs"};
-  for (int k = 0; k < 2; ++k) {
+  const char* names[3] = {"lasers", "LEDs", "markers centred in saturation"};
+  for (int k = 0; k < 3; ++k) {
     const auto& c = q.cat[static_cast<std::size_t>(k)];
     std::printf("| %s | %s | %d | %.2f %% | %d | %.3f | %.3f |\n", name, names[k], c.visible,
                 100.0 * c.recall(), c.false_markers, c.quantile(0.5), c.quantile(0.95));

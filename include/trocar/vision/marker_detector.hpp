@@ -495,7 +495,7 @@ class MarkerDetector {
       const double sigma2 = -0.5 / c(3);
       const Vec2<double> d(-0.5 * c(1) / c(3), -0.5 * c(2) / c(3));
       const double size = std::max(b.bbox.width, b.bbox.height);
-      if (!(sigma2 > 0.09 && sigma2 < size * size) || !(d.norm() < 0.5 * size + 2.0)) continue;
+      if (!(sigma2 > 0.09 && sigma2 < size * size) || !(d.norm() < size + 2.0)) continue;
       b.centre = b.centroid + d;
     }
   }

@@ -14,8 +14,8 @@
 namespace trocar::vision {
 
 /// Removes the blobs from `frame` in place: within each blob's bounding box grown by `margin`
-/// pixels (the faint fringe below the threshold blinks too), every row of the blob's field is
-/// replaced by the mean of the other field's rows above and below. Allocation-free.
+/// pixels plus half its size (the faint fringe below the threshold blinks too), every row of the blob's field
+/// is replaced by the mean of the other field's rows above and below. Allocation-free.
 template <BlinkPixel P>
 Status remove_markers(ImageView<P> frame, std::span<const Blob> blobs, int margin = 2) noexcept {
   TROCAR_TRY(check_frame(ImageView<const P>(frame)));
@@ -24,9 +24,10 @@ Status remove_markers(ImageView<P> frame, std::span<const Blob> blobs, int margi
   const int W = frame.width();
   const int H = frame.height();
   for (const Blob& b : blobs) {
+    // Diffuse spots reach beyond their detected pixels: grow by half the box as well.
+    const int g = margin + std::max(b.bbox.width, b.bbox.height) / 2;
     const Rect r =
-        Rect{b.bbox.x - margin, b.bbox.y - 2 * margin, b.bbox.width + 2 * margin, b.bbox.height + 4 * margin}
-            .intersect(frame.rect());
+        Rect{b.bbox.x - g, b.bbox.y - g, b.bbox.width + 2 * g, b.bbox.height + 2 * g}.intersect(frame.rect());
     if (r.empty()) continue;
     const int parity = first_row(b.field);
     int y = r.y + (((r.y & 1) != parity) ? 1 : 0);

@@ -1,0 +1,163 @@
+// The marker detector on the simulator's interlaced endoscope frames: the quality goal over 1000
+// frames (breathing, camera motion, highlight, speckles, noise), per category; accuracy without
+// noise; a marker-less instrument sweeping across; hidden spots; the S/N stop; display removal.
+#include <gtest/gtest.h>
+
+#include <cstdio>
+
+#include "sim_eval.hpp"
+#include "trocar/sim/endoscope.hpp"
+#include "trocar/vision/marker_detector.hpp"
+#include "trocar/vision/marker_removal.hpp"
+
+namespace {
+
+using namespace trocar;
+
+#ifdef TROCAR_MARKERS_SANITIZED
+constexpr int kQualityFrames = 150;  // the same loop, shorter under the sanitizers
+constexpr int kSideFrames = 40;
+#else
+constexpr int kQualityFrames = 1000;
+constexpr int kSideFrames = 200;
+#endif
+
+double max_error(const test::CategoryQuality& c) {
+  return c.quantile(1.0);
+}
+
+TEST(MarkersOnSim, QualityGoalOnBreathingMovingFrames) {
+  const test::SimScenario sc{"breathing + camera motion", 0.01, false};
+  const auto q = test::evaluate_on_sim(sc, kQualityFrames, 7);
+  ASSERT_EQ(q.frames, kQualityFrames);
+  std::printf("| scenario | category | visible | recall | false markers | median err px | p95 err px |\n");
+  test::print_quality(sc.name, q);
+  for (int k = 0; k < 2; ++k) {
+    const auto& c = q.cat[static_cast<std::size_t>(k)];
+    EXPECT_GE(c.recall(), 0.995) << k;
+    EXPECT_LE(c.false_markers * 1000, q.frames) << k;  // at most 1 per 1000 frames
+    EXPECT_LE(c.quantile(0.5), 0.3) << k;
+  }
+  EXPECT_EQ(q.cat[2].false_markers, 0);
+  EXPECT_GE(q.cat[2].recall(), 0.85);  // spots centred in the saturated highlight: only a rim shows
+  EXPECT_EQ(q.safety_stops, 0);
+  ASSERT_FALSE(q.centre_errors.empty());
+  test::CategoryQuality centre;
+  centre.errors = q.centre_errors;
+  EXPECT_LT(centre.quantile(0.5), 0.3);
+}
+
+TEST(MarkersOnSim, WithinHalfAPixelWithoutNoiseAndOnePixelWithNoise) {
+  const auto clean = test::evaluate_on_sim({"noiseless", 0.01, false, 0.0}, kSideFrames / 2, 9);
+  const auto noisy = test::evaluate_on_sim({"noise 2", 0.01, false, 2.0}, kSideFrames / 2, 9);
+  for (int k = 0; k < 2; ++k) {
+    EXPECT_EQ(clean.cat[static_cast<std::size_t>(k)].recall(), 1.0);
+    EXPECT_LT(max_error(clean.cat[static_cast<std::size_t>(k)]), 0.5) << k;
+    EXPECT_LT(max_error(noisy.cat[static_cast<std::size_t>(k)]), 1.0) << k;
+  }
+}
+
+TEST(MarkersOnSim, MarkerlessInstrumentSweepingAcross) {
+  const test::SimScenario sc{"instrument", 0.0, true};
+  const auto q = test::evaluate_on_sim(sc, kSideFrames, 5);
+  test::print_quality(sc.name, q);
+  // Spots are found and accurate; the instrument's edges leave (dis)occlusion combing that no
+  // resampling of the other field explains: false markers per frame are reported, not bounded here
+  // (docs/markers.md, "not done").
+  EXPECT_GE(q.cat[0].recall(), 0.95);
+  EXPECT_GE(q.cat[1].recall(), 0.99);
+  EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
+  EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
+}
+
+TEST(MarkersOnSim, HiddenSpotsKeepThePatternCentre) {
+  auto scene = sim::EndoscopeScene::make_default(21);
+  ASSERT_TRUE(scene);
+  const auto& K = scene->camera().intrinsics();
+  Image<std::uint8_t> img(K.width, K.height);
+  auto det = vision::MarkerDetector<std::uint8_t>::create({});
+  ASSERT_TRUE(det);
+  double worst = 0.0;
+  for (int f = 0; f < 12; ++f) {
+    const double t = 0.04 * f;
+    sim::FrameTruth all;
+    scene->mutable_config().lasers.enabled = {true, true, true, true};
+    ASSERT_TRUE(scene->render(t, img.view(), &all));
+    ASSERT_TRUE(det->detect(img.cview()));
+    if (all.visible_lasers != 4) continue;
+    // The same instant with 1..3 beams off.
+    const int hidden = 1 + f % 3;
+    std::array<bool, 4> en{true, true, true, true};
+    for (int k = 0; k < hidden; ++k) en[static_cast<std::size_t>((f + k) % 4)] = false;
+    scene->mutable_config().lasers.enabled = en;
+    sim::FrameTruth some;
+    ASSERT_TRUE(scene->render(t + 1e-6, img.view(), &some));
+    auto d = det->detect(img.cview());
+    ASSERT_TRUE(d);
+    auto c = d->laser_centre();
+    ASSERT_TRUE(c);
+    EXPECT_EQ(c->spots, 4 - hidden);
+    EXPECT_TRUE(c->corrected);
+    worst = std::max(worst, (c->uv - all.laser_centre_uv).norm());
+  }
+  EXPECT_LT(worst, 1.0);
+}
+
+TEST(MarkersOnSim, NoMarkersStopsTheServo) {
+  sim::EndoscopeConfig ec;
+  ec.lasers_on = false;
+  ec.leds_on = false;
+  auto scene = sim::EndoscopeScene::make_default(3, ec);
+  ASSERT_TRUE(scene);
+  const auto& K = scene->camera().intrinsics();
+  Image<std::uint8_t> img(K.width, K.height);
+  auto det = vision::MarkerDetector<std::uint8_t>::create({});
+  ASSERT_TRUE(det);
+  for (int f = 0; f < 10; ++f) {
+    ASSERT_TRUE(scene->render(0.04 * f, img.view()));
+    auto d = det->detect(img.cview());
+    ASSERT_TRUE(d);
+    EXPECT_EQ(d->laser_centre().code(), Errc::kSafetyStop);
+    EXPECT_EQ(d->leds_for_servo().code(), Errc::kSafetyStop);
+  }
+}
+
+TEST(MarkersOnSim, RemovalLeavesNoNyquistEnergyAtTheMarkers) {
+  auto scene = sim::EndoscopeScene::make_default(4);
+  ASSERT_TRUE(scene);
+  const auto& K = scene->camera().intrinsics();
+  Image<std::uint8_t> img(K.width, K.height);
+  sim::FrameTruth truth;
+  ASSERT_TRUE(scene->render(0.3, img.view(), &truth));
+  auto det = vision::MarkerDetector<std::uint8_t>::create({});
+  ASSERT_TRUE(det);
+  auto d = det->detect(img.cview());
+  ASSERT_TRUE(d);
+  const std::int32_t thr = std::min(d->stats.threshold[0], d->stats.threshold[1]);
+  ASSERT_TRUE(vision::remove_markers<std::uint8_t>(img.view(), d->lasers));
+  ASSERT_TRUE(vision::remove_markers<std::uint8_t>(img.view(), d->leds));
+  int checked = 0;
+  const auto check = [&](const sim::MarkerTruth& m) {
+    if (!m.visible) return;
+    const int r = static_cast<int>(std::ceil(m.radius_px));
+    std::int32_t peak = 0;
+    for (int y = std::max(2, static_cast<int>(m.uv.y()) - r);
+         y <= std::min(K.height - 3, static_cast<int>(m.uv.y()) + r); ++y)
+      for (int x = std::max(2, static_cast<int>(m.uv.x()) - r);
+           x <= std::min(K.width - 3, static_cast<int>(m.uv.x()) + r); ++x) {
+        // Clipping makes a static kink with a 4th-difference response: skip windows that touch it.
+        bool clipped = false;
+        for (int j = -2; j <= 2; ++j)
+          for (int i = -2; i <= 2; ++i) clipped = clipped || img(x + i, y + j) == 255;
+        if (!clipped)
+          peak = std::max(peak, std::abs(vision::blink_response_at<std::uint8_t>(img.cview(), x, y)));
+      }
+    EXPECT_LT(peak, thr) << m.uv.transpose();
+    ++checked;
+  };
+  for (const auto& m : truth.lasers) check(m);
+  for (const auto& m : truth.leds) check(m);
+  EXPECT_GE(checked, 5);
+}
+
+}  // namespace
