@@ -2,3 +2,28 @@ trocar_add_test(test_markers LABELS markers SOURCES test_blink_filter.cpp test_d
 if(TROCAR_SANITIZE)
   target_compile_definitions(test_markers PRIVATE TROCAR_MARKERS_SANITIZED=1)
 endif()
+
+# libFuzzer target for the detector (fuzz/): built directly when the compiler is Clang, else
+# compiled by a separate clang++ inside a CTest script when clang++ exists. A short run either way.
+if(NOT TROCAR_SANITIZE)
+  get_target_property(_eigen_inc Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
+  list(GET _eigen_inc 0 _eigen_inc)
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "Clang")
+    add_executable(fuzz_markers ${PROJECT_SOURCE_DIR}/fuzz/fuzz_markers.cpp)
+    target_compile_options(fuzz_markers PRIVATE -fsanitize=fuzzer,address,undefined)
+    target_link_options(fuzz_markers PRIVATE -fsanitize=fuzzer,address,undefined)
+    target_link_libraries(fuzz_markers PRIVATE trocar)
+    add_test(NAME markers_fuzz COMMAND fuzz_markers -runs=6000 -max_len=4096 -seed=1)
+  else()
+    find_program(TROCAR_CLANGXX NAMES clang++ clang++-18 clang++-17 clang++-16 clang++-15 clang++-14)
+    if(TROCAR_CLANGXX)
+      add_test(NAME markers_fuzz
+               COMMAND ${CMAKE_COMMAND} -DCLANGXX=${TROCAR_CLANGXX} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
+                       -DEIGEN_DIR=${_eigen_inc} -DWORK_DIR=${CMAKE_CURRENT_BINARY_DIR} -DRUNS=6000
+                       -P ${PROJECT_SOURCE_DIR}/fuzz/run_fuzz.cmake)
+    endif()
+  endif()
+  if(TEST markers_fuzz)
+    set_tests_properties(markers_fuzz PROPERTIES LABELS "markers" TIMEOUT 600)
+  endif()
+endif()
