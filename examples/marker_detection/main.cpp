@@ -16,11 +16,11 @@ int main() {
     std::fprintf(stderr, "scene: %s\n", scene.error().message);
     return 1;
   }
-  // A marker-less instrument crossing the view and a small camera rotation: real combing.
+  // A marker-less instrument moving across the view: real combing at its edges.
   sim::Cylinder tool;
   tool.tip = Vec3<double>(-0.012, 0.01, 0.1);
   tool.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
-  tool.velocity = Vec3<double>(0.05, -0.004, 0.0);
+  tool.velocity = Vec3<double>(0.012, -0.001, 0.0);  // ~2 px per field
   scene->set_instruments({tool});
   const auto& K = scene->camera().intrinsics();
   cv::Mat frame(K.height, K.width, CV_8UC1);
