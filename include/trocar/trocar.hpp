@@ -20,3 +20,8 @@
 #include "trocar/sim/organ.hpp"
 #include "trocar/sim/random.hpp"
 #include "trocar/sim/rcm_robot.hpp"
+#include "trocar/vision/blink_filter.hpp"
+#include "trocar/vision/blob.hpp"
+#include "trocar/vision/combing.hpp"
+#include "trocar/vision/marker_detector.hpp"
+#include "trocar/vision/marker_removal.hpp"

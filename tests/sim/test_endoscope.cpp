@@ -233,6 +233,26 @@ TEST(SimScene, SpotCentroidsMatchTheProjectedPointsWithoutNoise) {
   EXPECT_GE(checked, 16);
 }
 
+TEST(SimScene, SpotsOnTheHighlightAreFlaggedSaturated) {
+  // Aim the tool at the image centre, where the endoscope light saturates the tissue.
+  EndoscopeConfig c;
+  c.noise_sigma = 0.0;
+  c.lasers.divergence = 0.0;
+  c.lasers.radius = 0.0005;  // spots close together around the axis
+  auto scene = EndoscopeScene::make_default(19, c);
+  ASSERT_TRUE(scene);
+  const Vec3<double> centre = scene->organ().intersect(Vec3<double>::Zero(), Vec3<double>::UnitZ())->point;
+  scene->set_tool_from_trocar(Vec3<double>(0.08, -0.055, 0.035), centre, 0.1, 0.2);
+  Image<std::uint8_t> img(768, 572);
+  sim::FrameTruth tr;
+  ASSERT_TRUE(scene->render(0.0, img.view(), &tr));
+  for (const auto& m : tr.lasers) EXPECT_TRUE(m.saturated_centre) << m.uv.transpose();
+  auto normal = EndoscopeScene::make_default(20, c);
+  ASSERT_TRUE(normal);
+  ASSERT_TRUE(normal->render(0.0, img.view(), &tr));
+  for (const auto& m : tr.leds) EXPECT_FALSE(m.saturated_centre);
+}
+
 TEST(SimScene, MarkersAreDrawnOnlyInTheirField) {
   for (Field laser_field : {Field::Even, Field::Odd}) {
     EndoscopeConfig c;

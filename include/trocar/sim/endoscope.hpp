@@ -89,8 +89,9 @@ struct MarkerTruth {
   Vec3<double> p_axis{Vec3<double>::Zero()};   ///< LEDs: the point of the tool axis under the LED
   Vec2<double> uv{Vec2<double>::Zero()};       ///< projection of p_world (= centre of the drawn spot)
   double radius_px{0.0};                       ///< 1-sigma radius (lasers) or disc radius (LEDs), pixels
-  bool drawn{false};    ///< its light reached the image (enabled, in front, not hidden)
-  bool visible{false};  ///< drawn and its centre not covered by an instrument
+  bool drawn{false};             ///< its light reached the image (enabled, in front, not hidden)
+  bool visible{false};           ///< drawn and its centre not covered by an instrument
+  bool saturated_centre{false};  ///< drawn onto an already saturated background (highlight, speckle)
 };
 
 /// Ground truth of one rendered frame.
@@ -461,6 +462,16 @@ class EndoscopeScene {
     return hit && hit->t < dist - 1e-4;
   }
 
+  // True when the pixel of this field nearest to uv is already saturated before the marker is drawn.
+  static bool background_saturated(ImageView<std::uint8_t> out, const Vec2<double>& uv, int row0,
+                                   int row_step) noexcept {
+    const int x = static_cast<int>(std::lround(uv.x()));
+    int y = static_cast<int>(std::lround(uv.y()));
+    y += ((y - row0) % row_step + row_step) % row_step;
+    if (x < 0 || x >= out.width() || y < 0 || y >= out.height()) return false;
+    return out(x, y) == 255;
+  }
+
   static void add_saturating(std::uint8_t& px, int add) noexcept {
     const int v = px + add;
     px = static_cast<std::uint8_t>(v > 255 ? 255 : v);
@@ -490,6 +501,7 @@ class EndoscopeScene {
       if (!config_.lasers_on || !L.enabled[static_cast<std::size_t>(k)] || organ_occludes(hit->point, tf))
         continue;
       if (!camera_.in_image(*uv, -3.0 * m.radius_px)) continue;
+      m.saturated_centre = background_saturated(out, m.uv, row0, row_step);
       draw_gaussian(out, m.uv, m.radius_px, L.peak, row0, row_step);
       m.drawn = camera_.in_image(*uv);
       // Instruments (and the tool's own shaft) are drawn over the spots afterwards.
@@ -679,6 +691,7 @@ class EndoscopeScene {
       const bool facing = normal.dot(camera_.centre_world() - c) > 0.0;
       if (!config_.leds_on || !facing || organ_occludes(c, tf) || !camera_.in_image(*uv, -m.radius_px))
         continue;
+      m.saturated_centre = background_saturated(out, *uv, row0, row_step);
       draw_disc(out, *uv, a1, a2, L.peak, row0, row_step, c_cam.z());
       m.drawn = camera_.in_image(*uv);
       m.visible = m.drawn && !covered(*uv, c_cam.z(), true);
