@@ -4,9 +4,13 @@
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 cd "$ROOT"
 ensure_packages
-DEMO=depth_sensitivity
-build_preset release "$DEMO"
+# Until the closed-loop demo exists: marker detection on a simulated interlaced frame, then the
+# cross-ratio depth sensitivity study (Krupa et al. Fig. 8).
+DEMOS=(marker_detection depth_sensitivity)
+build_preset release "${DEMOS[@]}"
 mkdir -p build/demo
 cd build/demo
-"$ROOT/build/release/examples/$DEMO/$DEMO"
+for demo in "${DEMOS[@]}"; do
+  "$ROOT/build/release/examples/$demo/$demo"
+done
 echo "trocar: demo output in $ROOT/build/demo"
