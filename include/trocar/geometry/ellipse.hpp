@@ -1,0 +1,528 @@
+// Ellipse fitting to 2-D points: the direct least-squares fit in Halir and Flusser's numerically
+// stable form (with centring and scaling) and a geometric, orthogonal-distance refinement (LM)
+// that reports the RMS residual and the parameters' covariance (Krupa et al. 2003, Sec. III, Fig. 6).
+#pragma once
+
+#include <Eigen/Cholesky>
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+#include <span>
+
+#include "trocar/core/result.hpp"
+#include "trocar/core/types.hpp"
+
+namespace trocar::geometry {
+
+/// An ellipse with its fit quality. Parameters are (cx, cy, a, b, angle): centre, semi-major axis
+/// a >= semi-minor axis b > 0, and the angle of the major axis from the u axis, in (-pi/2, pi/2].
+template <Scalar S>
+struct Ellipse {
+  Vec2<S> center{Vec2<S>::Zero()};  ///< centre, pixels
+  S a{0};                           ///< semi-major axis, pixels
+  S b{0};                           ///< semi-minor axis, pixels
+  S angle{0};                       ///< major-axis direction, radians, (-pi/2, pi/2]
+  /// Implicit conic (A, B, C, D, E, F): A u^2 + B uv + C v^2 + D u + E v + F = 0, unit norm, A + C > 0.
+  Eigen::Matrix<S, 6, 1> conic{Eigen::Matrix<S, 6, 1>::Zero()};
+  S rms_residual{0};  ///< RMS orthogonal distance of the points to the ellipse, pixels
+  /// Covariance of (cx, cy, a, b, angle) from the residual-based noise estimate and the
+  /// orthogonal-distance Jacobian, sigma^2 (J^T J)^-1. The angle's variance is capped at
+  /// pi^2 / 12 (uniform angle) for circles, where it is undetermined.
+  Eigen::Matrix<S, 5, 5> covariance{Eigen::Matrix<S, 5, 5>::Zero()};
+  int point_count{0};  ///< number of points fitted
+  int iterations{0};   ///< Levenberg-Marquardt iterations (0 for the direct fit)
+
+  /// Minor/major semi-axis ratio b / a in (0, 1] (the roll feature of Krupa et al. Sec. IV).
+  [[nodiscard]] S axis_ratio() const noexcept { return b / a; }
+  /// Standard deviation of the centre along its worst direction (sqrt of the largest eigenvalue).
+  [[nodiscard]] S center_sigma() const noexcept {
+    const Mat2<S> c = covariance.template topLeftCorner<2, 2>();
+    const S tr = c(0, 0) + c(1, 1);
+    const S det = c(0, 0) * c(1, 1) - c(0, 1) * c(1, 0);
+    const S disc = std::sqrt(std::max(S(0), tr * tr / S(4) - det));
+    return std::sqrt(std::max(S(0), tr / S(2) + disc));
+  }
+  /// The point at eccentric anomaly t: center + R(angle) (a cos t, b sin t).
+  [[nodiscard]] Vec2<S> point(S t) const noexcept {
+    const S c = std::cos(angle), s = std::sin(angle);
+    const S x = a * std::cos(t), y = b * std::sin(t);
+    return center + Vec2<S>(c * x - s * y, s * x + c * y);
+  }
+};
+
+/// Fit method.
+enum class EllipseMethod {
+  kDirect,     ///< Fitzgibbon's ellipse-specific algebraic fit, Halir-Flusser form (fast, biased)
+  kGeometric,  ///< orthogonal-distance (maximum-likelihood) refinement of the direct fit
+};
+
+/// Options of fit_ellipse().
+template <Scalar S>
+struct EllipseFitOptions {
+  EllipseMethod method{EllipseMethod::kGeometric};
+  /// Fill rms_residual and covariance for the direct fit too (one orthogonal-distance pass).
+  bool direct_quality{true};
+  int max_iterations{60};  ///< Levenberg-Marquardt iteration limit
+  /// Relative step size (of the semi-major axis, and radians) at which the refinement stops.
+  S step_tolerance{std::is_same_v<S, float> ? S(1e-5) : S(1e-10)};
+  /// The ellipse counts as not determined (Errc::kInsufficientData) when the centre's standard
+  /// deviation exceeds this fraction of the semi-major axis. Set to infinity to disable.
+  S max_center_sigma_ratio{S(0.5)};
+  /// Also not determined when the semi-major axis exceeds this multiple of the points' spread
+  /// (their RMS distance from the centroid; about 0.1 a for a 20-degree arc).
+  S max_axis_to_spread{S(50)};
+};
+
+namespace detail {
+
+/// Foot point on the ellipse u^2/a^2 + v^2/b^2 = 1 (a >= b > 0) of (u, v), in the ellipse frame.
+/// Returns the signed distance (positive outside), the foot point and the unit outward normal.
+template <Scalar S>
+struct FootPoint {
+  S distance;
+  Vec2<S> foot;
+  Vec2<S> normal;
+};
+
+template <Scalar S>
+inline FootPoint<S> foot_point(S a, S b, S u, S v) noexcept {
+  const S x = std::abs(u), y = std::abs(v);
+  const S a2 = a * a, b2 = b * b;
+  S xi, eta;
+  if (y == S(0)) {
+    // On the major axis: the foot is the vertex, or (inside, near the centre) off the axis.
+    if (a * x >= a2 - b2) {
+      xi = a;
+      eta = S(0);
+    } else {
+      xi = a2 * x / (a2 - b2);
+      eta = b * std::sqrt(std::max(S(0), S(1) - (xi / a) * (xi / a)));
+    }
+  } else {
+    // Lagrange multiplier tau, through s = tau + b^2 > 0 (accurate when the foot point is far
+    // from the minor vertex): f(s) = (a x/(a^2-b^2+s))^2 + (b y/s)^2 - 1 = 0 is convex and
+    // decreasing on s > 0, with its root in [b y, sqrt(a^2x^2 + b^2y^2)]. Safeguarded Newton.
+    const S ax = a * x, by = b * y, d2 = a2 - b2;
+    S lo = by;
+    S hi = std::sqrt(ax * ax + by * by);
+    S sv = std::clamp(b2, lo, hi);
+    const S tol = std::numeric_limits<S>::epsilon() * S(4);
+    for (int it = 0; it < 64; ++it) {
+      const S ia = S(1) / (d2 + sv), ib = S(1) / sv;
+      const S p = ax * ia, q = by * ib;
+      const S f = p * p + q * q - S(1);
+      if (f > S(0))
+        lo = sv;
+      else
+        hi = sv;
+      if (f == S(0)) break;
+      const S df = -S(2) * (p * p * ia + q * q * ib);
+      S next = sv - f / df;
+      if (!(next > lo && next < hi)) next = S(0.5) * (lo + hi);
+      const S step = std::abs(next - sv);
+      sv = next;
+      if (step <= tol * sv || hi - lo <= tol * sv) break;
+    }
+
+    xi = a2 * x / (d2 + sv);
+    eta = b2 * y / sv;
+  }
+  const S su = u < S(0) ? S(-1) : S(1), sv = v < S(0) ? S(-1) : S(1);
+  FootPoint<S> r;
+  r.foot = Vec2<S>(su * xi, sv * eta);
+  Vec2<S> g(su * xi / a2, sv * eta / b2);
+  const S gn = g.norm();
+  r.normal = gn > S(0) ? Vec2<S>(g / gn) : Vec2<S>(S(1), S(0));
+  r.distance = (Vec2<S>(u, v) - r.foot).dot(r.normal);
+  return r;
+}
+
+/// Sum of squared orthogonal distances, J^T J and J^T d for parameters (cx, cy, a, b, angle).
+template <Scalar S>
+struct GeometricEval {
+  S cost{0};
+  Eigen::Matrix<S, 5, 5> jtj{Eigen::Matrix<S, 5, 5>::Zero()};
+  Eigen::Matrix<S, 5, 1> jtd{Eigen::Matrix<S, 5, 1>::Zero()};
+};
+
+template <Scalar S>
+inline GeometricEval<S> evaluate(std::span<const Vec2<S>> pts, const Eigen::Matrix<S, 5, 1>& th) noexcept {
+  GeometricEval<S> ev;
+  const S c = std::cos(th[4]), s = std::sin(th[4]);
+  for (const Vec2<S>& p : pts) {
+    const S dx = p.x() - th[0], dy = p.y() - th[1];
+    const S u = c * dx + s * dy, v = -s * dx + c * dy;  // R^T (p - centre)
+    const FootPoint<S> fp = foot_point(th[2], th[3], u, v);
+    const S nu = fp.normal.x(), nv = fp.normal.y();
+    Eigen::Matrix<S, 5, 1> row;
+    row[0] = -(c * nu - s * nv);
+    row[1] = -(s * nu + c * nv);
+    row[2] = -nu * fp.foot.x() / th[2];
+    row[3] = -nv * fp.foot.y() / th[3];
+    row[4] = nu * fp.foot.y() - nv * fp.foot.x();
+    ev.cost += fp.distance * fp.distance;
+    ev.jtj.template selfadjointView<Eigen::Lower>().rankUpdate(row);
+    ev.jtd += row * fp.distance;
+  }
+  ev.jtj = ev.jtj.template selfadjointView<Eigen::Lower>();
+  return ev;
+}
+
+/// Wrap the angle into (-pi/2, pi/2].
+template <Scalar S>
+inline S wrap_half_turn(S t) noexcept {
+  const S pi = std::numbers::pi_v<S>;
+  t = std::remainder(t, pi);  // [-pi/2, pi/2]
+  if (t <= -pi / S(2)) t += pi;
+  return t;
+}
+
+/// Make a >= b by swapping and turning the angle, then wrap the angle.
+template <Scalar S>
+inline void canonicalize(Eigen::Matrix<S, 5, 1>& th) noexcept {
+  if (th[3] > th[2]) {
+    std::swap(th[2], th[3]);
+    th[4] += std::numbers::pi_v<S> / S(2);
+  }
+  th[4] = wrap_half_turn(th[4]);
+}
+
+/// Ellipse parameters of a conic (A..F); false when it is not a real ellipse.
+template <Scalar S>
+inline bool conic_to_parameters(const Eigen::Matrix<S, 6, 1>& k, Eigen::Matrix<S, 5, 1>& th) noexcept {
+  const S A = k[0], B = k[1], C = k[2], D = k[3], E = k[4], F = k[5];
+  const S det = S(4) * A * C - B * B;
+  if (!(det > S(0))) return false;
+  const S cx = (B * E - S(2) * C * D) / det;
+  const S cy = (B * D - S(2) * A * E) / det;
+  const S fc = F + S(0.5) * (D * cx + E * cy);  // conic value at the centre
+  // Eigenvalues of [[A, B/2], [B/2, C]].
+  const S mean = S(0.5) * (A + C);
+  const S rad = std::hypot(S(0.5) * (A - C), S(0.5) * B);
+  const S l_small = mean - rad, l_big = mean + rad;  // |l| small -> major axis when A + C > 0
+  S sa2, sb2;
+  if (mean > S(0)) {
+    sa2 = -fc / l_small;
+    sb2 = -fc / l_big;
+  } else {
+    sa2 = -fc / l_big;
+    sb2 = -fc / l_small;
+  }
+  if (!(sa2 > S(0)) || !(sb2 > S(0)) || !std::isfinite(sa2) || !std::isfinite(sb2)) return false;
+  // The major axis is the eigenvector of the eigenvalue of smaller magnitude.
+  const S lm = mean > S(0) ? l_small : l_big;
+  // (A - lm) x + (B/2) y = 0  ->  direction (B/2, lm - A) or (lm - C, B/2).
+  Vec2<S> d1(S(0.5) * B, lm - A), d2(lm - C, S(0.5) * B);
+  const Vec2<S> dir = d1.squaredNorm() >= d2.squaredNorm() ? d1 : d2;
+  const S ang = dir.squaredNorm() > S(0) ? std::atan2(dir.y(), dir.x()) : S(0);
+  th << cx, cy, std::sqrt(sa2), std::sqrt(sb2), ang;
+  canonicalize(th);
+  return std::isfinite(cx) && std::isfinite(cy);
+}
+
+/// The unit-norm conic of parameters th, with A + C > 0.
+template <Scalar S>
+inline Eigen::Matrix<S, 6, 1> parameters_to_conic(const Eigen::Matrix<S, 5, 1>& th) noexcept {
+  const S c = std::cos(th[4]), s = std::sin(th[4]);
+  const S ia2 = S(1) / (th[2] * th[2]), ib2 = S(1) / (th[3] * th[3]);
+  const S A = c * c * ia2 + s * s * ib2;
+  const S B = S(2) * c * s * (ia2 - ib2);
+  const S C = s * s * ia2 + c * c * ib2;
+  const S x0 = th[0], y0 = th[1];
+  const S D = -(S(2) * A * x0 + B * y0);
+  const S E = -(B * x0 + S(2) * C * y0);
+  const S F = A * x0 * x0 + B * x0 * y0 + C * y0 * y0 - S(1);
+  Eigen::Matrix<S, 6, 1> k;
+  k << A, B, C, D, E, F;
+  return k / k.norm();
+}
+
+template <Scalar S>
+inline Ellipse<S> make_ellipse(const Eigen::Matrix<S, 5, 1>& th, int n) noexcept {
+  Ellipse<S> e;
+  e.center = Vec2<S>(th[0], th[1]);
+  e.a = th[2];
+  e.b = th[3];
+  e.angle = th[4];
+  e.conic = parameters_to_conic(th);
+  e.point_count = n;
+  return e;
+}
+
+/// Fill rms_residual and covariance from an evaluation at the final parameters; reports whether
+/// the ellipse is determined.
+template <Scalar S>
+inline Status fill_quality(Ellipse<S>& e, const GeometricEval<S>& ev, const EllipseFitOptions<S>& opt,
+                           S spread) noexcept {
+  if (e.a > opt.max_axis_to_spread * spread)
+    return fail(Errc::kInsufficientData,
+                "fit_ellipse: the arc does not determine the ellipse (run-away axis)");
+  const int n = e.point_count;
+  e.rms_residual = std::sqrt(ev.cost / S(n));
+  const S sigma2 = n > 5 ? ev.cost / S(n - 5) : S(0);
+  // Scale the columns so that the inverse is well conditioned whatever the units.
+  Eigen::Matrix<S, 5, 1> scale;
+  for (int i = 0; i < 5; ++i) scale[i] = ev.jtj(i, i) > S(0) ? S(1) / std::sqrt(ev.jtj(i, i)) : S(0);
+  const S angle_cap = std::numbers::pi_v<S> * std::numbers::pi_v<S> / S(12);
+  Eigen::Matrix<S, 5, 5> cov = Eigen::Matrix<S, 5, 5>::Zero();
+  const S eps = std::numeric_limits<S>::epsilon();
+  const bool angle_known = ev.jtj(4, 4) > S(1e4) * eps * (ev.jtj(2, 2) + ev.jtj(3, 3)) * e.a * e.a;
+  if (angle_known) {
+    const Eigen::Matrix<S, 5, 5> h = scale.asDiagonal() * ev.jtj * scale.asDiagonal();
+    Eigen::LDLT<Eigen::Matrix<S, 5, 5>> ldlt(h);
+    if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > S(100) * eps))
+      return fail(Errc::kInsufficientData,
+                  "fit_ellipse: the points do not determine the ellipse (singular J^T J)");
+    cov = scale.asDiagonal() * ldlt.solve(Eigen::Matrix<S, 5, 5>::Identity()) * scale.asDiagonal();
+  } else {
+    // A circle: the angle is free; invert the (centre, axes) block alone.
+    const Eigen::Matrix<S, 4, 1> s4 = scale.template head<4>();
+    const Eigen::Matrix<S, 4, 4> h =
+        s4.asDiagonal() * ev.jtj.template topLeftCorner<4, 4>() * s4.asDiagonal();
+    Eigen::LDLT<Eigen::Matrix<S, 4, 4>> ldlt(h);
+    if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > S(100) * eps))
+      return fail(Errc::kInsufficientData,
+                  "fit_ellipse: the points do not determine the ellipse (singular J^T J)");
+    cov.template topLeftCorner<4, 4>() =
+        s4.asDiagonal() * ldlt.solve(Eigen::Matrix<S, 4, 4>::Identity()) * s4.asDiagonal();
+  }
+  cov *= sigma2;
+  if (!angle_known || cov(4, 4) > angle_cap) cov(4, 4) = angle_cap;
+  e.covariance = cov;
+  if (!e.covariance.allFinite() || !std::isfinite(e.rms_residual))
+    return fail(Errc::kNotFinite, "fit_ellipse: non-finite covariance");
+  if (e.center_sigma() > opt.max_center_sigma_ratio * e.a)
+    return fail(Errc::kInsufficientData,
+                "fit_ellipse: the arc does not determine the ellipse (centre uncertainty)");
+  return ok();
+}
+
+/// Normalisation of a point set: centroid and scale (RMS coordinate spread).
+template <Scalar S>
+struct Normalization {
+  Vec2<S> mean;
+  S scale;
+};
+
+}  // namespace detail
+
+namespace detail {
+/// The direct fit's parameters (cx, cy, a, b, angle) and the RMS distance of the points from
+/// their centroid (their spread).
+template <Scalar S>
+inline Status direct_fit(std::span<const Vec2<S>> pts, Eigen::Matrix<S, 5, 1>& th, S& spread) noexcept {
+  const int n = static_cast<int>(pts.size());
+  if (n < 5) return fail(Errc::kInsufficientData, "fit_ellipse: fewer than 5 points");
+  // Pass 1: centroid and spread, about the first point for accuracy.
+  const Vec2<S> p0 = pts[0];
+  S sx = 0, sy = 0, sxx = 0, syy = 0;
+  for (const Vec2<S>& p : pts) {
+    const S x = p.x() - p0.x(), y = p.y() - p0.y();
+    sx += x;
+    sy += y;
+    sxx += x * x;
+    syy += y * y;
+  }
+  if (!std::isfinite(sx + sy + sxx + syy)) return fail(Errc::kNotFinite, "fit_ellipse: non-finite point");
+  const S inv_n = S(1) / S(n);
+  const S mx = sx * inv_n, my = sy * inv_n;
+  const S var = std::max(S(0), (sxx * inv_n - mx * mx) + (syy * inv_n - my * my));
+  const S eps = std::numeric_limits<S>::epsilon();
+  const S mag = std::max({std::abs(p0.x()), std::abs(p0.y()), S(1)});
+  if (!(std::sqrt(var) > S(16) * eps * mag)) return fail(Errc::kDegenerate, "fit_ellipse: coincident points");
+  const Vec2<S> mean(p0.x() + mx, p0.y() + my);
+  const S scale = std::sqrt(var / S(2));
+  const S inv_s = S(1) / scale;
+
+  // Pass 2: moments of the normalised points up to degree 4.
+  S m40 = 0, m31 = 0, m22 = 0, m13 = 0, m04 = 0, m30 = 0, m21 = 0, m12 = 0, m03 = 0, m20 = 0, m11 = 0,
+    m02 = 0, m10 = 0, m01 = 0;
+  for (const Vec2<S>& p : pts) {
+    const S x = (p.x() - mean.x()) * inv_s, y = (p.y() - mean.y()) * inv_s;
+    const S xx = x * x, xy = x * y, yy = y * y;
+    m40 += xx * xx;
+    m31 += xx * xy;
+    m22 += xx * yy;
+    m13 += xy * yy;
+    m04 += yy * yy;
+    m30 += xx * x;
+    m21 += xx * y;
+    m12 += x * yy;
+    m03 += yy * y;
+    m20 += xx;
+    m11 += xy;
+    m02 += yy;
+    m10 += x;
+    m01 += y;
+  }
+  // Collinear: the 2x2 scatter of the normalised points is (nearly) rank one.
+  {
+    const S tr = m20 + m02, det = m20 * m02 - m11 * m11;
+    const S lmin = S(0.5) * tr - std::sqrt(std::max(S(0), S(0.25) * tr * tr - det));
+    if (!(lmin > S(1e3) * eps * tr)) return fail(Errc::kDegenerate, "fit_ellipse: collinear points");
+  }
+  Mat3<S> s1, s2, s3;
+  s1 << m40, m31, m22, m31, m22, m13, m22, m13, m04;
+  s2 << m30, m21, m20, m21, m12, m11, m12, m03, m02;
+  s3 << m20, m11, m10, m11, m02, m01, m10, m01, S(n);
+  Eigen::LDLT<Mat3<S>> s3f(s3);
+  if (s3f.info() != Eigen::Success || !(s3f.vectorD().minCoeff() > S(1e3) * eps * S(n)))
+    return fail(Errc::kDegenerate, "fit_ellipse: collinear points");
+  const Mat3<S> t = -s3f.solve(s2.transpose());
+  Mat3<S> red = s1 + s2 * t;  // reduced scatter matrix (symmetric, PSD)
+  red = (S(0.5) * (red + red.transpose())).eval();
+  {
+    Eigen::SelfAdjointEigenSolver<Mat3<S>> es;
+    es.computeDirect(red, Eigen::EigenvaluesOnly);
+    const Vec3<S> ev = es.eigenvalues();
+    if (!(ev[1] > S(1e2) * eps * std::max(ev[2], S(1))))
+      return fail(Errc::kDegenerate, "fit_ellipse: fewer than 5 distinct points (conic not unique)");
+  }
+  // C1^-1 * red with C1 = [[0, 0, 2], [0, -1, 0], [2, 0, 0]].
+  Mat3<S> m;
+  m.row(0) = S(0.5) * red.row(2);
+  m.row(1) = -red.row(1);
+  m.row(2) = S(0.5) * red.row(0);
+  Eigen::EigenSolver<Mat3<S>> es(m, true);
+  if (es.info() != Eigen::Success) return fail(Errc::kDegenerate, "fit_ellipse: eigen decomposition failed");
+  int best = -1;
+  S best_cond = 0;
+  Vec3<S> a1 = Vec3<S>::Zero();
+  for (int i = 0; i < 3; ++i) {
+    const Vec3<S> v = es.eigenvectors().col(i).real();
+    const S nv = v.squaredNorm();
+    if (!(nv > S(0))) continue;
+    const S cond = (S(4) * v[0] * v[2] - v[1] * v[1]) / nv;
+    if (cond > best_cond) {
+      best_cond = cond;
+      best = i;
+      a1 = v;
+    }
+  }
+  if (best < 0 || !(best_cond > S(1e2) * eps))
+    return fail(Errc::kDegenerate, "fit_ellipse: no ellipse solution");
+  Eigen::Matrix<S, 6, 1> k;
+  k.template head<3>() = a1;
+  k.template tail<3>() = t * a1;
+  if (!conic_to_parameters(k, th)) return fail(Errc::kDegenerate, "fit_ellipse: no ellipse solution");
+  th[0] = mean.x() + scale * th[0];
+  th[1] = mean.y() + scale * th[1];
+  th[2] *= scale;
+  th[3] *= scale;
+  if (!th.allFinite()) return fail(Errc::kNotFinite, "fit_ellipse: non-finite result");
+  spread = std::sqrt(var);
+  return ok();
+}
+}  // namespace detail
+
+/// The direct (ellipse-specific algebraic) fit of Fitzgibbon, Pilu and Fisher in the numerically
+/// stable form of Halir and Flusser, on centred and scaled coordinates.
+/// Errors: fewer than 5 points (kInsufficientData), non-finite input (kNotFinite), coincident or
+/// collinear points or fewer than 5 distinct conic constraints (kDegenerate), no ellipse solution
+/// (kDegenerate). With `quality` the RMS orthogonal residual and the covariance are filled in and
+/// an undetermined ellipse returns kInsufficientData; without, both stay zero. No allocation.
+template <Scalar S>
+[[nodiscard]] Result<Ellipse<S>> fit_ellipse_direct(std::span<const Vec2<S>> pts,
+                                                    const EllipseFitOptions<S>& opt = {},
+                                                    bool quality = true) noexcept {
+  Eigen::Matrix<S, 5, 1> th;
+  S spread = 0;
+  TROCAR_TRY(detail::direct_fit(pts, th, spread));
+  Ellipse<S> e = detail::make_ellipse(th, static_cast<int>(pts.size()));
+  if (quality) {
+    const detail::GeometricEval<S> ev = detail::evaluate(pts, th);
+    TROCAR_TRY(detail::fill_quality(e, ev, opt, spread));
+  }
+  return e;
+}
+
+/// Geometric (orthogonal-distance, maximum-likelihood under isotropic Gaussian noise) fit:
+/// Levenberg-Marquardt on (cx, cy, a, b, angle) from the direct fit. The distance Jacobian uses
+/// the exact foot points, d(dist)/d(theta) = -n^T d(x_e)/d(theta). Errors as fit_ellipse_direct,
+/// plus kInsufficientData when the points do not determine the ellipse (the covariance says the
+/// centre is uncertain by more than `max_center_sigma_ratio` semi-major axes, or the fit runs
+/// away to an ever longer ellipse). No allocation.
+template <Scalar S>
+[[nodiscard]] Result<Ellipse<S>> fit_ellipse_geometric(std::span<const Vec2<S>> pts,
+                                                       const EllipseFitOptions<S>& opt = {}) noexcept {
+  const int n = static_cast<int>(pts.size());
+  Eigen::Matrix<S, 5, 1> th;
+  S spread = 0;  // to detect a run-away towards an infinitely long ellipse
+  TROCAR_TRY(detail::direct_fit(pts, th, spread));
+  detail::GeometricEval<S> ev = detail::evaluate(pts, th);
+  // Gauss-Newton steps first (lambda = 0): the direct fit starts close, and damping would freeze
+  // the ill-conditioned directions of short arcs. Marquardt damping only after a failed step.
+  S lambda = S(0);
+  int it = 0;
+  bool done = false;
+  for (; it < opt.max_iterations && !done; ++it) {
+    bool accepted = false;
+    for (int tries = 0; tries < 16; ++tries) {
+      // Solve on the diagonally scaled system, so that units (pixels, radians) do not matter.
+      Eigen::Matrix<S, 5, 1> sc;
+      for (int i = 0; i < 5; ++i) sc[i] = ev.jtj(i, i) > S(0) ? S(1) / std::sqrt(ev.jtj(i, i)) : S(1);
+      Eigen::Matrix<S, 5, 5> h = sc.asDiagonal() * ev.jtj * sc.asDiagonal();
+      h.diagonal().array() += lambda;
+      Eigen::LDLT<Eigen::Matrix<S, 5, 5>> ldlt(h);
+      const Eigen::Matrix<S, 5, 1> step = -(sc.asDiagonal() * ldlt.solve(sc.asDiagonal() * ev.jtd)).eval();
+      // Predicted decrease of the cost; when it is below rounding, the minimum is reached.
+      const S predicted = -step.dot(ev.jtd);
+      if (step.allFinite() && predicted <= S(16) * std::numeric_limits<S>::epsilon() * ev.cost) {
+        accepted = true;
+        done = true;
+        break;
+      }
+      Eigen::Matrix<S, 5, 1> cand = th + step;
+      if (!step.allFinite() || !(cand[2] > S(0)) || !(cand[3] > S(0))) {
+        lambda = std::max(lambda * S(10), S(1e-6));
+        continue;
+      }
+      detail::canonicalize(cand);
+      const detail::GeometricEval<S> ev2 = detail::evaluate(pts, cand);
+      if (ev2.cost <= ev.cost) {
+        const S rel = std::max(step.template head<4>().cwiseAbs().maxCoeff() / th[2], std::abs(step[4]));
+        const bool tiny_gain = ev.cost - ev2.cost <= S(4) * std::numeric_limits<S>::epsilon() * ev.cost;
+        const bool undamped = lambda == S(0);
+        th = cand;
+        ev = ev2;
+        lambda = lambda < S(1e-5) ? S(0) : lambda * S(0.1);
+        accepted = true;
+        if ((rel <= opt.step_tolerance && undamped) || tiny_gain) done = true;
+        break;
+      }
+      lambda = std::max(lambda * S(10), S(1e-6));
+    }
+    if (!accepted) done = true;  // no step lowers the cost: a minimum to working precision
+    if (th[2] > opt.max_axis_to_spread * spread)
+      return fail(Errc::kInsufficientData,
+                  "fit_ellipse: the arc does not determine the ellipse (run-away axis)");
+  }
+  if (!th.allFinite()) return fail(Errc::kNotFinite, "fit_ellipse: non-finite result");
+  Ellipse<S> e = detail::make_ellipse(th, n);
+  e.iterations = it;
+  TROCAR_TRY(detail::fill_quality(e, ev, opt, spread));
+  return e;
+}
+
+/// Fit an ellipse with the method of `opt` (geometric by default). See fit_ellipse_direct() and
+/// fit_ellipse_geometric() for the errors. Results do not depend on the order of the points
+/// (up to rounding of the sums).
+template <Scalar S>
+[[nodiscard]] Result<Ellipse<S>> fit_ellipse(std::span<const Vec2<S>> pts,
+                                             const EllipseFitOptions<S>& opt = {}) noexcept {
+  if (opt.method == EllipseMethod::kDirect) return fit_ellipse_direct(pts, opt, opt.direct_quality);
+  return fit_ellipse_geometric(pts, opt);
+}
+
+/// Signed orthogonal distance of `p` to the ellipse (positive outside).
+template <Scalar S>
+[[nodiscard]] S orthogonal_distance(const Ellipse<S>& e, const Vec2<S>& p) noexcept {
+  const S c = std::cos(e.angle), s = std::sin(e.angle);
+  const Vec2<S> d = p - e.center;
+  return detail::foot_point(e.a, e.b, c * d.x() + s * d.y(), -s * d.x() + c * d.y()).distance;
+}
+
+}  // namespace trocar::geometry

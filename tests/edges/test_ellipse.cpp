@@ -1,0 +1,392 @@
+#include <gtest/gtest.h>
+
+#include <Eigen/LU>
+#include <algorithm>
+#include <cstdio>
+#include <limits>
+#include <numbers>
+#include <opencv2/imgproc.hpp>
+#include <random>
+#include <trocar/geometry/ellipse.hpp>
+#include <vector>
+
+#include "alloc_counter.hpp"
+#include "render.hpp"
+
+#ifndef TROCAR_EDGES_TRIALS
+#define TROCAR_EDGES_TRIALS 500
+#endif
+
+namespace {
+
+using trocar::Errc;
+using trocar::Vec2;
+using trocar::geometry::Ellipse;
+using trocar::geometry::EllipseFitOptions;
+using trocar::geometry::EllipseMethod;
+using trocar::geometry::fit_ellipse;
+using trocar::geometry::fit_ellipse_direct;
+using trocar::geometry::fit_ellipse_geometric;
+namespace tt = trocar::test;
+
+constexpr int kTrials = TROCAR_EDGES_TRIALS;
+
+double median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
+// The angle difference of two axes (modulo pi).
+double axis_angle_error(double a, double b) {
+  const double d = std::remainder(a - b, std::numbers::pi);
+  return std::abs(d);
+}
+
+// Kanatani-Cramer-Rao bound of the centre: sigma^2 (J^T J)^-1 with J the Jacobian of the
+// orthogonal distances of the true points w.r.t. (cx, cy, a, b, angle), derived here from the
+// parametric form x(t) = c + R (a cos t, b sin t) and the unit normal at x(t).
+Eigen::Matrix2d kcr_center(const Ellipse<double>& e, const std::vector<double>& ts, double sigma) {
+  Eigen::Matrix<double, 5, 5> fisher = Eigen::Matrix<double, 5, 5>::Zero();
+  const double c = std::cos(e.angle), s = std::sin(e.angle);
+  Eigen::Matrix2d r;
+  r << c, -s, s, c;
+  Eigen::Matrix2d dr;
+  dr << -s, -c, c, -s;
+  for (const double t : ts) {
+    const Eigen::Vector2d n = (r * Eigen::Vector2d(std::cos(t) / e.a, std::sin(t) / e.b)).normalized();
+    Eigen::Matrix<double, 2, 5> dx;
+    dx.block<2, 2>(0, 0).setIdentity();
+    dx.col(2) = r * Eigen::Vector2d(std::cos(t), 0.0);
+    dx.col(3) = r * Eigen::Vector2d(0.0, std::sin(t));
+    dx.col(4) = dr * Eigen::Vector2d(e.a * std::cos(t), e.b * std::sin(t));
+    const Eigen::Matrix<double, 1, 5> row = n.transpose() * dx;
+    fisher += row.transpose() * row;
+  }
+  const Eigen::Matrix<double, 5, 5> cov = sigma * sigma * fisher.fullPivLu().inverse();
+  return cov.topLeftCorner<2, 2>();
+}
+
+std::vector<cv::Point2f> to_cv(const std::vector<Vec2<double>>& p) {
+  std::vector<cv::Point2f> out;
+  for (const auto& q : p) out.emplace_back(static_cast<float>(q.x()), static_cast<float>(q.y()));
+  return out;
+}
+
+double cv_center_error(const cv::RotatedRect& r, const Ellipse<double>& truth) {
+  const double e = std::hypot(r.center.x - truth.center.x(), r.center.y - truth.center.y());
+  return std::isfinite(e) ? e : 1e300;
+}
+
+TEST(EllipseFit, NoiseFreeArcsOfTwentyDegreesOrMoreAreExact) {
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> start(0.0, 2 * std::numbers::pi);
+  for (const double arc : {20.0, 30.0, 45.0, 90.0, 180.0, 270.0, 360.0}) {
+    double worst = 0.0;
+    for (int trial = 0; trial < 60; ++trial) {
+      const Ellipse<double> truth = tt::random_ellipse(rng);
+      const auto pts = tt::arc_points(truth, arc, 30, start(rng), 0.0, rng);
+      auto fit = fit_ellipse<double>(pts);
+      ASSERT_TRUE(fit) << "arc " << arc << ": " << fit.error().message;
+      worst = std::max({worst, (fit->center - truth.center).norm(), std::abs(fit->a - truth.a),
+                        std::abs(fit->b - truth.b)});
+      if (truth.a - truth.b > 0.5) {
+        EXPECT_LT(axis_angle_error(fit->angle, truth.angle), 1e-7);
+      }
+      EXPECT_LT(fit->rms_residual, 1e-9);
+    }
+    EXPECT_LT(worst, 1e-6) << "arc " << arc;
+  }
+}
+
+TEST(EllipseFit, DirectFitIsExactOnNoiseFreeFullArcsAndMatchesOpenCV) {
+  std::mt19937 rng(12);
+  for (int trial = 0; trial < 50; ++trial) {
+    const Ellipse<double> truth = tt::random_ellipse(rng);
+    const auto pts = tt::arc_points(truth, 360.0, 40, 0.3, 0.0, rng);
+    auto fit = fit_ellipse_direct<double>(pts);
+    ASSERT_TRUE(fit);
+    EXPECT_LT((fit->center - truth.center).norm(), 1e-8);
+    EXPECT_NEAR(fit->a, truth.a, 1e-8);
+    EXPECT_NEAR(fit->b, truth.b, 1e-8);
+    // Cross-check: OpenCV's direct fit agrees to within its own (float, unnormalised) accuracy,
+    // which is much coarser: it misses noise-free ellipses by up to a few tenths of a pixel.
+    const cv::RotatedRect r = cv::fitEllipseDirect(to_cv(pts));
+    EXPECT_LT(cv_center_error(r, truth), 0.5);
+    EXPECT_NEAR(std::max(r.size.width, r.size.height) / 2.0, fit->a, 0.5);
+    // The conic is consistent with the parameters: every point satisfies it.
+    for (const auto& p : pts) {
+      const auto& k = fit->conic;
+      const double v = k[0] * p.x() * p.x() + k[1] * p.x() * p.y() + k[2] * p.y() * p.y() + k[3] * p.x() +
+                       k[4] * p.y() + k[5];
+      const double g =
+          std::hypot(2 * k[0] * p.x() + k[1] * p.y() + k[3], k[1] * p.x() + 2 * k[2] * p.y() + k[4]);
+      EXPECT_LT(std::abs(v) / g, 1e-8);
+    }
+  }
+}
+
+struct Stats {
+  double kcr_ratio;  // sqrt(mean(err^2 / tr KCR))
+  double med_geo, med_direct, med_cv, med_ams, med_cvdirect;
+  int errors;        // estimator failures (any error with the gate off)
+  int undetermined;  // trials the default options report as not determined
+  double covered;    // fraction of fits whose covariance covers the truth (99.9 % region)
+};
+
+Stats run_setting(double arc, double sigma, int n_points, int trials, std::uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> start(0.0, 2 * std::numbers::pi);
+  std::vector<double> geo, direct, cvf, ams, cvd;
+  double ratio_sum = 0.0;
+  int errors = 0, undetermined = 0, covered = 0;
+  std::vector<double> ts;
+  for (int trial = 0; trial < trials; ++trial) {
+    const Ellipse<double> truth = tt::random_ellipse(rng);
+    const auto pts = tt::arc_points(truth, arc, n_points, start(rng), sigma, rng, &ts);
+    // The estimator itself, with the "not determined" gate off, so that every trial counts.
+    EllipseFitOptions<double> ungated;
+    ungated.max_center_sigma_ratio = std::numeric_limits<double>::infinity();
+    ungated.max_axis_to_spread = std::numeric_limits<double>::infinity();
+    auto fit = fit_ellipse<double>(pts, ungated);
+    if (!fit) {
+      ++errors;
+      continue;
+    }
+    const double e = (fit->center - truth.center).norm();
+    geo.push_back(e);
+    // The bound is compared on the fits the default options accept as determined: where the
+    // centre is uncertain by more than half an axis the first-order bound does not apply.
+    if (fit_ellipse<double>(pts).has_value()) {
+      const Eigen::Vector2d dc = fit->center - truth.center;
+      covered += dc.dot(fit->covariance.topLeftCorner<2, 2>().ldlt().solve(dc)) < 13.8;
+      ratio_sum += e * e / kcr_center(truth, ts, sigma).trace();
+    } else {
+      ++undetermined;
+    }
+    auto d = fit_ellipse_direct<double>(pts, {}, false);
+    direct.push_back(d ? (d->center - truth.center).norm() : 1e300);
+    const auto cvp = to_cv(pts);
+    cvf.push_back(cv_center_error(cv::fitEllipse(cvp), truth));
+    ams.push_back(cv_center_error(cv::fitEllipseAMS(cvp), truth));
+    cvd.push_back(cv_center_error(cv::fitEllipseDirect(cvp), truth));
+  }
+  const double ok_trials = std::max<double>(1.0, double(geo.size()) - undetermined);
+  return {std::sqrt(ratio_sum / ok_trials),
+          median(geo),
+          median(direct),
+          median(cvf),
+          median(ams),
+          median(cvd),
+          errors,
+          undetermined,
+          double(covered) / ok_trials};
+}
+
+TEST(EllipseFit, GeometricFitReachesTheKcrBoundAndBeatsOpenCV) {
+  std::printf(
+      "| arc | sigma px | err/KCR | median geometric | median direct | fitEllipse | AMS | Direct (cv) | "
+      "covered | not determined |\n");
+  std::uint32_t seed = 100;
+  for (const double arc : {360.0, 180.0}) {
+    for (const double sigma : {0.1, 0.5, 1.0}) {
+      const Stats s = run_setting(arc, sigma, 50, kTrials, seed++);
+      std::printf("| %.0f | %.1f | %.3f | %.4f | %.4f | %.4f | %.4f | %.4f | %.3f | %d |\n", arc, sigma,
+                  s.kcr_ratio, s.med_geo, s.med_direct, s.med_cv, s.med_ams, s.med_cvdirect, s.covered,
+                  s.undetermined);
+      EXPECT_EQ(s.errors, 0) << "arc " << arc << " sigma " << sigma;
+      // Full arcs are always determined; on half arcs a few elongated ellipses cut across the
+      // minor axis are not (their centre is uncertain by more than half the major axis).
+      EXPECT_LE(s.undetermined, arc >= 360.0 ? 0 : kTrials / 50) << "arc " << arc << " sigma " << sigma;
+      EXPECT_GT(s.covered, 0.95) << "arc " << arc << " sigma " << sigma;
+      if (kTrials >= 300) {  // the 10 % window needs enough trials to be a fair test
+        EXPECT_GT(s.kcr_ratio, 0.9) << "arc " << arc << " sigma " << sigma;
+        EXPECT_LT(s.kcr_ratio, 1.1) << "arc " << arc << " sigma " << sigma;
+      }
+      EXPECT_LE(s.med_geo, std::min({s.med_cv, s.med_ams, s.med_cvdirect}))
+          << "arc " << arc << " sigma " << sigma;
+    }
+  }
+}
+
+}  // namespace
+
+namespace {
+
+TEST(EllipseFit, ShortNoisyArcsNeverReturnAbsurdEllipsesSilently) {
+  std::printf(
+      "| arc | sigma px | errors (not determined) | |err| > 3a: geometric | fitEllipse | AMS | Direct (cv) | "
+      "covered (Mahalanobis^2 < 13.8) |\n");
+  std::mt19937 rng(300);
+  std::uniform_real_distribution<double> start(0.0, 2 * std::numbers::pi);
+  for (const double arc : {90.0, 45.0}) {
+    for (const double sigma : {0.5, 1.0}) {
+      int errors = 0, absurd = 0, absurd_cv = 0, absurd_ams = 0, absurd_cvd = 0, covered = 0, ok = 0;
+      for (int trial = 0; trial < kTrials; ++trial) {
+        const Ellipse<double> truth = tt::random_ellipse(rng);
+        const auto pts = tt::arc_points(truth, arc, 50, start(rng), sigma, rng);
+        const auto cvp = to_cv(pts);
+        absurd_cv += cv_center_error(cv::fitEllipse(cvp), truth) > 3 * truth.a;
+        absurd_ams += cv_center_error(cv::fitEllipseAMS(cvp), truth) > 3 * truth.a;
+        absurd_cvd += cv_center_error(cv::fitEllipseDirect(cvp), truth) > 3 * truth.a;
+        auto fit = fit_ellipse<double>(pts);
+        if (!fit) {
+          EXPECT_TRUE(fit.code() == Errc::kInsufficientData || fit.code() == Errc::kDegenerate)
+              << fit.error().message;
+          ++errors;
+          continue;
+        }
+        ++ok;
+        const Eigen::Vector2d d = fit->center - truth.center;
+        const double m2 = d.dot(fit->covariance.topLeftCorner<2, 2>().ldlt().solve(d));
+        covered += m2 < 13.8;  // chi^2, 2 dof, 99.9 %
+        // A returned ellipse far from the truth must say so through its covariance.
+        if (d.norm() > 3 * truth.a) {
+          ++absurd;
+          EXPECT_GT(3 * fit->center_sigma(), d.norm()) << "absurd ellipse with a confident covariance";
+        }
+      }
+      std::printf("| %.0f | %.1f | %d / %d | %d | %d | %d | %d | %d / %d |\n", arc, sigma, errors, kTrials,
+                  absurd, absurd_cv, absurd_ams, absurd_cvd, covered, ok);
+      EXPECT_EQ(absurd, 0);
+    }
+  }
+}
+
+}  // namespace
+
+namespace {
+
+TEST(EllipseFit, DegenerateSetsReturnTheirErrors) {
+  using P = std::vector<Vec2<double>>;
+  const P four = {{0, 0}, {1, 0}, {0, 1}, {1, 1}};
+  for (const auto m : {EllipseMethod::kDirect, EllipseMethod::kGeometric}) {
+    EllipseFitOptions<double> o;
+    o.method = m;
+    EXPECT_EQ(fit_ellipse<double>(four, o).code(), Errc::kInsufficientData);
+    EXPECT_EQ(fit_ellipse<double>(P{}, o).code(), Errc::kInsufficientData);
+    P line, same, repeated, nan;
+    for (int i = 0; i < 20; ++i) {
+      line.emplace_back(3.0 + 2.0 * i, -1.0 + 0.5 * i);
+      same.emplace_back(7.25, -3.5);
+      repeated.push_back(four[static_cast<std::size_t>(i % 4)] * 10.0);
+      nan.emplace_back(std::cos(0.3 * i), std::sin(0.3 * i));
+    }
+    nan[5].x() = std::numeric_limits<double>::quiet_NaN();
+    EXPECT_EQ(fit_ellipse<double>(line, o).code(), Errc::kDegenerate);
+    EXPECT_EQ(fit_ellipse<double>(same, o).code(), Errc::kDegenerate);
+    EXPECT_EQ(fit_ellipse<double>(repeated, o).code(), Errc::kDegenerate);
+    EXPECT_EQ(fit_ellipse<double>(nan, o).code(), Errc::kNotFinite);
+    // Nearly collinear: a 1e-9 px wobble on a 100 px line.
+    P wobble;
+    for (int i = 0; i < 30; ++i) wobble.emplace_back(i * 3.3, 1e-9 * ((i * 7) % 3));
+    EXPECT_FALSE(fit_ellipse<double>(wobble, o).has_value());
+    // Two parallel lines (a degenerate conic, no ellipse through them).
+    P lines;
+    for (int i = 0; i < 20; ++i) lines.emplace_back(i, (i % 2) ? 5.0 : -5.0);
+    EXPECT_FALSE(fit_ellipse<double>(lines, o).has_value());
+  }
+}
+
+TEST(EllipseFit, PermutingThePointsChangesNothing) {
+  std::mt19937 rng(21);
+  for (int trial = 0; trial < 20; ++trial) {
+    const Ellipse<double> truth = tt::random_ellipse(rng);
+    auto pts = tt::arc_points(truth, trial % 2 ? 360.0 : 140.0, 60, 0.7 * trial, 0.5, rng);
+    const auto ref = fit_ellipse<double>(pts);
+    const auto ref_d = fit_ellipse_direct<double>(pts);
+    ASSERT_TRUE(ref && ref_d);
+    for (int k = 0; k < 5; ++k) {
+      if (k == 0)
+        std::reverse(pts.begin(), pts.end());
+      else
+        std::shuffle(pts.begin(), pts.end(), rng);
+      const auto f = fit_ellipse<double>(pts);
+      const auto d = fit_ellipse_direct<double>(pts);
+      ASSERT_TRUE(f && d);
+      const double tol = 1e-9 * truth.a;
+      EXPECT_LT((f->center - ref->center).norm(), tol);
+      EXPECT_NEAR(f->a, ref->a, tol);
+      EXPECT_NEAR(f->b, ref->b, tol);
+      EXPECT_LT(axis_angle_error(f->angle, ref->angle), 1e-9);
+      EXPECT_LT((d->center - ref_d->center).norm(), tol);
+      EXPECT_NEAR(f->rms_residual, ref->rms_residual, 1e-9);
+      EXPECT_LT((f->covariance - ref->covariance).norm(), 1e-9 * ref->covariance.norm());
+    }
+  }
+}
+
+TEST(EllipseFit, CirclesHaveAFreeAngleButADeterminedCentre) {
+  std::mt19937 rng(22);
+  Ellipse<double> circle;
+  circle.center = Vec2<double>(40.0, -12.0);
+  circle.a = circle.b = 17.0;
+  const auto exact = tt::arc_points(circle, 360.0, 40, 0.0, 0.0, rng);
+  auto f = fit_ellipse<double>(exact);
+  ASSERT_TRUE(f) << f.error().message;
+  EXPECT_LT((f->center - circle.center).norm(), 1e-9);
+  EXPECT_NEAR(f->a, 17.0, 1e-9);
+  EXPECT_NEAR(f->axis_ratio(), 1.0, 1e-9);
+  const auto noisy = tt::arc_points(circle, 360.0, 40, 0.0, 0.3, rng);
+  f = fit_ellipse<double>(noisy);
+  ASSERT_TRUE(f);
+  EXPECT_TRUE(f->covariance.allFinite());
+  EXPECT_LE(f->covariance(4, 4), std::numbers::pi * std::numbers::pi / 12 + 1e-12);
+  EXPECT_LT(f->center_sigma(), 0.3);
+}
+
+TEST(EllipseFit, FloatScalarWorks) {
+  std::mt19937 rng(23);
+  const Ellipse<double> truth = tt::random_ellipse(rng, 20.0, 60.0);
+  const auto pts = tt::arc_points(truth, 360.0, 100, 0.1, 0.1, rng);
+  std::vector<Vec2<float>> pf;
+  for (const auto& p : pts) pf.push_back(p.cast<float>());
+  auto f = fit_ellipse<float>(pf);
+  ASSERT_TRUE(f) << f.error().message;
+  EXPECT_LT((f->center.cast<double>() - truth.center).norm(), 0.1);
+  EXPECT_NEAR(f->a, truth.a, 0.1);
+  EXPECT_NEAR(f->b, truth.b, 0.1);
+  EXPECT_NEAR(f->rms_residual, 0.1, 0.03);
+}
+
+TEST(EllipseFit, AllocatesNothing) {
+  std::mt19937 rng(24);
+  const auto pts = tt::arc_points(tt::random_ellipse(rng), 250.0, 200, 0.0, 0.3, rng);
+  trocar::test::AllocationCounter counter;
+  auto g = fit_ellipse<double>(pts);
+  auto d = fit_ellipse_direct<double>(pts);
+  EXPECT_EQ(counter.count(), 0u);
+  EXPECT_TRUE(g && d);
+}
+
+TEST(EllipseFit, OrthogonalDistanceIsExact) {
+  Ellipse<double> e;
+  e.center = Vec2<double>(3.0, 4.0);
+  e.a = 10.0;
+  e.b = 4.0;
+  e.angle = 0.4;
+  const double c = std::cos(e.angle), s = std::sin(e.angle);
+  auto world = [&](double u, double v) {
+    return Vec2<double>(e.center.x() + c * u - s * v, e.center.y() + s * u + c * v);
+  };
+  EXPECT_NEAR(trocar::geometry::orthogonal_distance(e, world(13.0, 0.0)), 3.0, 1e-12);  // beyond the vertex
+  EXPECT_NEAR(trocar::geometry::orthogonal_distance(e, world(0.0, -6.0)), 2.0,
+              1e-12);  // beyond the co-vertex
+  EXPECT_NEAR(trocar::geometry::orthogonal_distance(e, world(0.0, 0.0)), -4.0, 1e-12);  // the centre
+  {
+    // Inside, on the major axis: the foot point leaves the axis (xi = a^2 x / (a^2 - b^2)).
+    const double xi = 100.0 * 2.0 / 84.0, eta = 4.0 * std::sqrt(1.0 - xi * xi / 100.0);
+    EXPECT_NEAR(trocar::geometry::orthogonal_distance(e, world(2.0, 0.0)), -std::hypot(xi - 2.0, eta), 1e-12);
+  }
+  // Points pushed along the normal by a known amount.
+  for (double t = 0.05; t < 6.3; t += 0.37) {
+    const Vec2<double> p = e.point(t);
+    const Vec2<double> n = Vec2<double>(c * std::cos(t) / e.a - s * std::sin(t) / e.b,
+                                        s * std::cos(t) / e.a + c * std::sin(t) / e.b)
+                               .normalized();
+    for (const double d : {-1.5, -0.2, 0.0, 0.7, 5.0})
+      EXPECT_NEAR(trocar::geometry::orthogonal_distance(e, Vec2<double>(p + d * n)), d, 1e-10);
+  }
+}
+
+}  // namespace
