@@ -1,0 +1,227 @@
+// The LED stage (Krupa et al. 2003, Sec. III, Fig. 6): from the marker detector's LED blobs and the
+// high-pass filtered LED field to three fitted ellipses p1, p2, p3 ordered along the tool axis, with
+// a collinearity residual, and the roll feature (minor/major semi-axis ratio, Sec. IV).
+#pragma once
+
+#include <Eigen/Core>
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <optional>
+#include <span>
+#include <vector>
+
+#include "trocar/core/image.hpp"
+#include "trocar/core/result.hpp"
+#include "trocar/core/types.hpp"
+#include "trocar/geometry/ellipse.hpp"
+#include "trocar/vision/blob.hpp"
+#include "trocar/vision/edges.hpp"
+
+namespace trocar::vision {
+
+/// The roll feature: the minor/major semi-axis ratio of the LED ellipses and its standard deviation.
+template <Scalar S>
+struct RollFeature {
+  S ratio{0};  ///< inverse-variance weighted mean of b / a, in (0, 1]
+  S sigma{0};  ///< its standard deviation from the ellipses' covariances (first order)
+};
+
+/// The roll feature of a set of ellipses (Krupa et al. Sec. IV: the slow roll servo regulates it).
+/// kEmptyInput for no ellipse. Ellipses without covariance weigh equally.
+template <Scalar S>
+[[nodiscard]] Result<RollFeature<S>> roll_feature(std::span<const geometry::Ellipse<S>> ellipses) noexcept {
+  if (ellipses.empty()) return fail(Errc::kEmptyInput, "roll_feature: no ellipse");
+  S wsum = 0, rsum = 0, plain = 0;
+  bool all_have_cov = true;
+  for (const auto& e : ellipses) {
+    if (!(e.a > S(0)) || !(e.b > S(0)))
+      return fail(Errc::kInvalidArgument, "roll_feature: non-positive semi-axis");
+    const S r = e.b / e.a;
+    // d(b/a) = db / a - b da / a^2.
+    const S ga = -e.b / (e.a * e.a), gb = S(1) / e.a;
+    const S var =
+        ga * ga * e.covariance(2, 2) + gb * gb * e.covariance(3, 3) + S(2) * ga * gb * e.covariance(2, 3);
+    plain += r;
+    if (!(var > S(0))) {
+      all_have_cov = false;
+      continue;
+    }
+    wsum += S(1) / var;
+    rsum += r / var;
+  }
+  RollFeature<S> f;
+  if (all_have_cov && wsum > S(0)) {
+    f.ratio = rsum / wsum;
+    f.sigma = std::sqrt(S(1) / wsum);
+  } else {
+    f.ratio = plain / S(ellipses.size());
+    f.sigma = S(0);
+  }
+  return f;
+}
+
+/// Parameters of LedStage::process().
+struct LedStageConfig {
+  EdgeConfig edges{};  ///< edge detection on each LED's region of interest
+  int roi_margin{4};   ///< frame pixels added around each blob's bounding box
+  /// The S/N safety test of Sec. III: fewer detected pixels in an LED returns Errc::kSafetyStop.
+  int min_pixels{8};
+  int min_contour_points{10};                 ///< a shorter longest contour chain returns Errc::kNotVisible
+  geometry::EllipseFitOptions<double> fit{};  ///< ellipse fit (geometric by default)
+  /// Largest allowed RMS distance of the three centres from their line, as a fraction of the
+  /// p1-p3 distance; beyond it Errc::kDegenerate (the three ellipses are not one tool's LEDs).
+  double max_collinearity_ratio{0.05};
+  /// Direction (frame pixels) from p1 towards p3, e.g. the previous frame's axis. Without it the
+  /// axis points right (or down when vertical): p1 is the leftmost (or topmost) LED.
+  std::optional<Vec2<double>> axis_hint{};
+};
+
+/// Three LED ellipses ordered along the tool axis.
+struct LedEllipses {
+  std::array<geometry::Ellipse<double>, 3> leds{};  ///< p1, p2, p3 = leds[i].center, frame pixels
+  std::array<int, 3> blob_index{};                  ///< index of each LED's blob in the input span
+  Vec2<double> axis{1.0, 0.0};                      ///< unit direction p1 -> p3 (least-squares line)
+  double collinearity_rms{0};                       ///< RMS distance of p1, p2, p3 from their line, pixels
+  double collinearity_ratio{0};                     ///< collinearity_rms / |p3 - p1|
+  RollFeature<double> roll{};                       ///< minor/major semi-axis ratio (Sec. IV)
+};
+
+/// From the detector's LED blobs to three ellipses. The image is the detector's high-pass filter
+/// response restricted to the LED field: row k of `led_field` is frame row 2k + f, column x is
+/// frame column x (as ImageView::field() gives it). Blob coordinates are frame coordinates.
+/// Each blob's bounding box (plus a margin) is a region of interest; its longest merged contour,
+/// mapped to frame coordinates, is fitted by an ellipse. Allocation-free after the first frame
+/// (or after reserve()).
+class LedStage {
+ public:
+  /// Warm-up for regions of interest up to `roi_width` x `roi_field_rows` and contours of up to
+  /// `max_points` points.
+  void reserve(int roi_width, int roi_field_rows, int max_points) {
+    edges_.reserve(roi_width, roi_field_rows);
+    for (auto& c : contours_) c.reserve(static_cast<std::size_t>(max_points));
+  }
+
+  /// Errors: fewer than 3 blobs (kNotVisible), a blob of another field (kInvalidArgument), an LED
+  /// below min_pixels (kSafetyStop), no usable contour (kNotVisible), an ellipse fit error (its
+  /// code), coincident or non-collinear centres (kDegenerate).
+  [[nodiscard]] Result<LedEllipses> process(ImageView<const float> led_field, Field field,
+                                            std::span<const Blob> blobs,
+                                            const LedStageConfig& cfg = {}) noexcept {
+    if (led_field.empty()) return fail(Errc::kEmptyInput, "LedStage: empty LED field image");
+    if (blobs.size() < 3) return fail(Errc::kNotVisible, "LedStage: fewer than 3 LED blobs");
+    // The three largest blobs are the LEDs.
+    std::array<int, 3> pick{-1, -1, -1};
+    for (int i = 0; i < static_cast<int>(blobs.size()); ++i) {
+      if (blobs[static_cast<std::size_t>(i)].field != field)
+        return fail(Errc::kInvalidArgument, "LedStage: a blob of the other field");
+      int pos = 3;
+      while (pos > 0 &&
+             (pick[static_cast<std::size_t>(pos - 1)] < 0 ||
+              blobs[static_cast<std::size_t>(pick[static_cast<std::size_t>(pos - 1)])].pixel_count <
+                  blobs[static_cast<std::size_t>(i)].pixel_count))
+        --pos;
+      if (pos < 3) {
+        for (int k = 2; k > pos; --k)
+          pick[static_cast<std::size_t>(k)] = pick[static_cast<std::size_t>(k - 1)];
+        pick[static_cast<std::size_t>(pos)] = i;
+      }
+    }
+    std::array<geometry::Ellipse<double>, 3> fits{};
+    for (int k = 0; k < 3; ++k) {
+      const Blob& b = blobs[static_cast<std::size_t>(pick[static_cast<std::size_t>(k)])];
+      if (b.pixel_count < cfg.min_pixels)
+        return fail(Errc::kSafetyStop,
+                    "LedStage: an LED has fewer detected pixels than min_pixels (S/N test)");
+      auto fit = fit_blob(led_field, field, b, cfg, contours_[static_cast<std::size_t>(k)]);
+      if (!fit) return fit.error();
+      fits[static_cast<std::size_t>(k)] = *fit;
+    }
+    // Least-squares line through the centres.
+    Vec2<double> mean = Vec2<double>::Zero();
+    for (const auto& e : fits) mean += e.center;
+    mean /= 3.0;
+    Mat2<double> scatter = Mat2<double>::Zero();
+    for (const auto& e : fits) scatter += (e.center - mean) * (e.center - mean).transpose();
+    const double tr = scatter.trace(), det = scatter.determinant();
+    const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
+    const double lmax = 0.5 * tr + disc, lmin = std::max(0.0, 0.5 * tr - disc);
+    if (!(lmax > 1e-12)) return fail(Errc::kDegenerate, "LedStage: the LED centres coincide");
+    Vec2<double> dir(scatter(0, 1), lmax - scatter(0, 0));
+    if (dir.squaredNorm() < 1e-24) dir = Vec2<double>(lmax - scatter(1, 1), scatter(0, 1));
+    dir.normalize();
+    if (cfg.axis_hint) {
+      if (dir.dot(*cfg.axis_hint) < 0.0) dir = -dir;
+    } else if (std::abs(dir.x()) >= std::abs(dir.y()) ? dir.x() < 0.0 : dir.y() < 0.0) {
+      dir = -dir;
+    }
+    std::array<int, 3> order{0, 1, 2};
+    std::array<double, 3> proj{};
+    for (int k = 0; k < 3; ++k)
+      proj[static_cast<std::size_t>(k)] = (fits[static_cast<std::size_t>(k)].center - mean).dot(dir);
+    std::sort(order.begin(), order.end(), [&](int i, int j) {
+      return proj[static_cast<std::size_t>(i)] < proj[static_cast<std::size_t>(j)];
+    });
+    LedEllipses out;
+    for (int k = 0; k < 3; ++k) {
+      out.leds[static_cast<std::size_t>(k)] =
+          fits[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])];
+      out.blob_index[static_cast<std::size_t>(k)] =
+          pick[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])];
+    }
+    out.axis = dir;
+    out.collinearity_rms = std::sqrt(lmin / 3.0);
+    const double span13 = (out.leds[2].center - out.leds[0].center).norm();
+    if (!(span13 > 0.0)) return fail(Errc::kDegenerate, "LedStage: the LED centres coincide");
+    out.collinearity_ratio = out.collinearity_rms / span13;
+    if (out.collinearity_ratio > cfg.max_collinearity_ratio)
+      return fail(Errc::kDegenerate, "LedStage: the three LED centres are not collinear");
+    auto roll = roll_feature<double>(out.leds);
+    if (!roll) return roll.error();
+    out.roll = *roll;
+    return out;
+  }
+
+  /// Contour points (frame coordinates) fitted for the k-th picked blob of the last process() call,
+  /// in the order of the blobs picked (not of p1..p3); for display and tests.
+  [[nodiscard]] std::span<const Vec2<double>> contour(int k) const noexcept {
+    return contours_[static_cast<std::size_t>(std::clamp(k, 0, 2))];
+  }
+
+  /// The ellipse of one blob: edges on its region of interest, longest merged chain, fit.
+  [[nodiscard]] Result<geometry::Ellipse<double>> fit_blob(ImageView<const float> led_field, Field field,
+                                                           const Blob& b, const LedStageConfig& cfg,
+                                                           std::vector<Vec2<double>>& pts) noexcept {
+    const int f = first_row(field);
+    const int m = std::max(cfg.roi_margin, 0);
+    const int x0 = std::max(b.bbox.x - m, 0);
+    const int x1 = std::min(b.bbox.right() + m, led_field.width());
+    // Field rows k whose frame row 2k + f lies in [y - m, bottom + m).
+    const int fy0 = b.bbox.y - m - f;
+    const int k0 = std::max(fy0 <= 0 ? 0 : (fy0 + 1) / 2, 0);
+    const int k1 = std::min((b.bbox.bottom() + m - f + 1) / 2, led_field.height());
+    if (x1 - x0 < 3 || k1 - k0 < 3)
+      return fail(Errc::kNotVisible, "LedStage: LED region of interest too small");
+    auto roi = led_field.roi(Rect{x0, k0, x1 - x0, k1 - k0});
+    if (!roi) return roi.error();
+    TROCAR_TRY(edges_.detect(*roi, cfg.edges));
+    const int best = edges_.longest_chain();
+    if (best < 0 || edges_.chains()[static_cast<std::size_t>(best)].size() < cfg.min_contour_points)
+      return fail(Errc::kNotVisible, "LedStage: no LED contour long enough");
+    pts.clear();
+    for (const EdgePoint& p : edges_.chain_points(edges_.chains()[static_cast<std::size_t>(best)]))
+      pts.emplace_back(static_cast<double>(x0) + static_cast<double>(p.x),
+                       2.0 * (static_cast<double>(k0) + static_cast<double>(p.y)) + static_cast<double>(f));
+    return geometry::fit_ellipse<double>(pts, cfg.fit);
+  }
+
+  /// The edge detector (its chains and edge map describe the last region processed).
+  [[nodiscard]] const EdgeDetector& edges() const noexcept { return edges_; }
+
+ private:
+  EdgeDetector edges_;
+  std::array<std::vector<Vec2<double>>, 3> contours_{};
+};
+
+}  // namespace trocar::vision
