@@ -152,22 +152,36 @@ template <Scalar S>
 inline GeometricEval<S> evaluate(std::span<const Vec2<S>> pts, const Eigen::Matrix<S, 5, 1>& th) noexcept {
   GeometricEval<S> ev;
   const S c = std::cos(th[4]), s = std::sin(th[4]);
+  const S ia = S(1) / th[2], ib = S(1) / th[3];
+  // The 15 distinct entries of J^T J, accumulated in scalars (faster than a 5x5 rank update).
+  S h[15] = {};
+  S g[5] = {};
+  S cost = 0;
   for (const Vec2<S>& p : pts) {
     const S dx = p.x() - th[0], dy = p.y() - th[1];
     const S u = c * dx + s * dy, v = -s * dx + c * dy;  // R^T (p - centre)
     const FootPoint<S> fp = foot_point(th[2], th[3], u, v);
     const S nu = fp.normal.x(), nv = fp.normal.y();
-    Eigen::Matrix<S, 5, 1> row;
-    row[0] = -(c * nu - s * nv);
-    row[1] = -(s * nu + c * nv);
-    row[2] = -nu * fp.foot.x() / th[2];
-    row[3] = -nv * fp.foot.y() / th[3];
-    row[4] = nu * fp.foot.y() - nv * fp.foot.x();
-    ev.cost += fp.distance * fp.distance;
-    ev.jtj.template selfadjointView<Eigen::Lower>().rankUpdate(row);
-    ev.jtd += row * fp.distance;
+    const S r[5] = {-(c * nu - s * nv), -(s * nu + c * nv), -nu * fp.foot.x() * ia, -nv * fp.foot.y() * ib,
+                    nu * fp.foot.y() - nv * fp.foot.x()};
+    const S d = fp.distance;
+    cost += d * d;
+    int k = 0;
+    for (int i = 0; i < 5; ++i) {
+      g[i] += r[i] * d;
+      for (int j = i; j < 5; ++j) h[k++] += r[i] * r[j];
+    }
   }
-  ev.jtj = ev.jtj.template selfadjointView<Eigen::Lower>();
+  ev.cost = cost;
+  int k = 0;
+  for (int i = 0; i < 5; ++i) {
+    ev.jtd[i] = g[i];
+    for (int j = i; j < 5; ++j) {
+      ev.jtj(i, j) = h[k];
+      ev.jtj(j, i) = h[k];
+      ++k;
+    }
+  }
   return ev;
 }
 
