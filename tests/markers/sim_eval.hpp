@@ -58,7 +58,10 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
   ec.lasers.peak = sc.laser_peak;
   ec.leds.peak = sc.led_peak;
   auto scene = sim::EndoscopeScene::make_default(seed, ec);
-  if (!scene) return q;
+  if (!scene) {
+    std::printf("scene failed: %s\n", scene.error().message);
+    return q;
+  }
   const Pose3<double> T0 = scene->camera().T_world_cam();
   if (sc.camera_wobble_rad > 0.0) {
     const double a = sc.camera_wobble_rad;
@@ -95,9 +98,17 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
       scene->set_instruments(ins);
     }
     sim::FrameTruth truth;
-    if (!scene->render(t, img.view(), &truth)) continue;
+    if (auto st = scene->render(t, img.view(), &truth); !st) {
+      std::printf("render failed: %s\n", st.error().message);
+      continue;
+    }
     auto d = det->detect(img.cview());
-    if (!d) continue;
+    if (!d) {
+      std::printf("detect failed: %s\n", d.error().message);
+      continue;
+    }
+    // With temporal confirmation the first frame passes nothing (documented latency): not scored.
+    if (f == 0 && cfg.confirm_radius > 0.0) continue;
     ++q.frames;
     const auto saturated_at = [&](const Vec2<double>& uv, Field f) {
       int x = static_cast<int>(std::lround(uv.x())), y = static_cast<int>(std::lround(uv.y()));
@@ -131,8 +142,8 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
               nb = (b.centre - m.uv).norm();
               nn = b.pixel_count;
             }
-          std::printf("missed (%.1f,%.1f) r %.1f nearest blob %.1f px away, %d px\n", m.uv.x(), m.uv.y(),
-                      m.radius_px, nb, nn);
+          std::printf("f%d missed (%.1f,%.1f) r %.1f nearest blob %.1f px away, %d px\n", f, m.uv.x(),
+                      m.uv.y(), m.radius_px, nb, nn);
         }
         if (bi >= 0) {
           if (std::getenv("TROCAR_EVAL_VERBOSE"))

@@ -70,6 +70,45 @@ TEST(MarkersOnSim, MarkerlessInstrumentSweepingAcross) {
   EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
 }
 
+TEST(MarkersOnSim, MarkerlessInstrumentWithTemporalConfirmation) {
+  // Confirmation (a blob passes only near a blob of the previous frame or a remembered marker)
+  // removes the disocclusion blobs along the fast instrument's edges; the first frame is not scored.
+  const test::SimScenario sc{"instrument, confirmed", 0.0, true};
+  vision::MarkerDetectorConfig cfg;
+  cfg.confirm_radius = 4.0;
+  const auto q = test::evaluate_on_sim(sc, kSideFrames, 5, cfg);
+  test::print_quality(sc.name, q);
+  EXPECT_EQ(q.frames, kSideFrames - 1);
+  for (int k = 0; k < 3; ++k)
+    EXPECT_LE(q.cat[static_cast<std::size_t>(k)].false_markers * 1000, q.frames) << k;
+  EXPECT_GE(q.cat[0].recall(), 0.95);  // spots merged with combing at the edge are lost (not done)
+  EXPECT_GE(q.cat[1].recall(), 0.995);
+  EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
+  EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
+  ASSERT_FALSE(q.centre_errors.empty());
+  test::CategoryQuality centre;
+  centre.errors = q.centre_errors;
+  std::printf("laser centre with the instrument: median %.3f p95 %.3f max %.3f px\n", centre.quantile(0.5),
+              centre.quantile(0.95), centre.quantile(1.0));
+  EXPECT_LT(centre.quantile(0.5), 0.3);
+  EXPECT_LT(centre.quantile(1.0), 10.0);
+}
+
+TEST(MarkersOnSim, QualityGoalWithTemporalConfirmation) {
+  const test::SimScenario sc{"breathing + camera motion, confirmed", 0.01, false};
+  vision::MarkerDetectorConfig cfg;
+  cfg.confirm_radius = 4.0;
+  const auto q = test::evaluate_on_sim(sc, kQualityFrames / 3, 7, cfg);  // a third: the CI budget
+  test::print_quality(sc.name, q);
+  for (int k = 0; k < 2; ++k) {
+    const auto& c = q.cat[static_cast<std::size_t>(k)];
+    EXPECT_GE(c.recall(), 0.995) << k;
+    EXPECT_LE(c.false_markers * 1000, q.frames) << k;
+    EXPECT_LE(c.quantile(0.5), 0.3) << k;
+  }
+  EXPECT_EQ(q.safety_stops, 0);
+}
+
 TEST(MarkersOnSim, HiddenSpotsKeepThePatternCentre) {
   auto scene = sim::EndoscopeScene::make_default(21);
   ASSERT_TRUE(scene);

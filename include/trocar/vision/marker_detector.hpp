@@ -48,6 +48,16 @@ struct MarkerDetectorConfig {
   double occlusion_fraction{0.35};  ///< tolerance of that test, as a fraction of the blob's amplitude  ///<
                                     ///< refine laser centres by a Gaussian fit that skips clipped pixels
   int min_marker_pixels{8};         ///< the S/N check: a marker with fewer pixels fails it
+  /// Temporal confirmation (0: off). A blob passes only if a blob of the same field (any size
+  /// >= min_blob_pixels) lay within this many pixels of its centre in the previous frame: markers
+  /// move 1-2 px per frame, (dis)occlusion combing along a fast instrument's edge moves with the
+  /// edge. Costs one frame of latency after reset() (the first frame passes nothing) and when a
+  /// marker appears.
+  double confirm_radius{0.0};
+  /// With confirmation: a marker that passed stays remembered this many frames after it was last
+  /// seen, and a blob near a remembered marker (within 2 confirm_radius) is confirmed at once, so a
+  /// marker uncovered again after an occlusion is not delayed.
+  int confirm_memory{25};
   int max_blobs_per_field{16};
 
   bool use_roi{true};        ///< search only around the last detections while all markers are found
@@ -74,9 +84,10 @@ struct MarkerStats {
   int combing_dropped{0};                       ///< of which removed as motion artifacts
   int blobs_dropped{0};                         ///< connected sets below min_blob_pixels
   int blobs_elongated{0};                       ///< connected sets dropped by the shape test
-  int blobs_occlusion{0};  ///< connected sets dropped as combing at an occlusion boundary
-  bool full_frame{true};   ///< searched the full frame (false: ROIs only)
-  bool overflow{false};    ///< more candidates than capacity (detection unreliable)
+  int blobs_occlusion{0};    ///< connected sets dropped as combing at an occlusion boundary
+  int blobs_unconfirmed{0};  ///< blobs failed because nothing lay near them in the previous frame
+  bool full_frame{true};     ///< searched the full frame (false: ROIs only)
+  bool overflow{false};      ///< more candidates than capacity (detection unreliable)
 };
 
 /// One frame's detection. Spans point into the detector's workspace: valid until its next frame.
@@ -242,6 +253,10 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: roi_margin >= 0, full_frame_every >= 1");
     if (!(c.lowpass_alpha > 0.0 && c.lowpass_alpha <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: lowpass_alpha must be in (0, 1]");
+    if (!(c.confirm_radius >= 0.0 && c.confirm_radius < 1e4) || c.confirm_memory < 0 ||
+        c.confirm_memory > 100000)
+      return fail(Errc::kInvalidArgument,
+                  "MarkerDetector: confirm_radius must be in [0, 1e4), confirm_memory in [0, 1e5]");
     if (c.max_candidates < 0)
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_candidates must be >= 0");
     return ok();
@@ -288,6 +303,8 @@ class MarkerDetector {
     lowpass_.reset();
     pattern_.reset();
     frames_since_full_ = 0;
+    n_hist_ = {0, 0};
+    n_mem_ = {0, 0};
   }
 
  private:
@@ -401,6 +418,7 @@ class MarkerDetector {
     label(kept);
     if (cfg_.occlusion_test) drop_occlusion_combing(frame, pix_sigma);
     if (cfg_.fit_laser_spots) refine_spots(frame, pix_sigma);
+    if (cfg_.confirm_radius > 0.0) confirm_blobs();
     last_w_ = frame.width();
     last_h_ = frame.height();
   }
@@ -454,6 +472,34 @@ class MarkerDetector {
     };
     filter(blobs_.data(), n_las_);
     filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
+  }
+
+  // Temporal confirmation: a blob fails unless the previous frame had a blob of its field nearby.
+  void confirm_blobs() noexcept {
+    const double r2 = cfg_.confirm_radius * cfg_.confirm_radius;
+    const auto confirm = [&](Blob* arr, int n) {
+      for (int i = 0; i < n; ++i) {
+        Blob& b = arr[i];
+        const std::size_t f = static_cast<std::size_t>(first_row(b.field));
+        bool near = false;
+        for (int k = 0; k < n_hist_[f] && !near; ++k) {
+          const Point& p = hist_[f][static_cast<std::size_t>(k)];
+          const double dx = p.x - b.centre.x(), dy = p.y - b.centre.y();
+          near = dx * dx + dy * dy <= r2;
+        }
+        for (int k = 0; k < n_mem_[f] && !near; ++k) {
+          const Memory& p = mem_[f][static_cast<std::size_t>(k)];
+          const double dx = p.x - b.centre.x(), dy = p.y - b.centre.y();
+          near = dx * dx + dy * dy <= 4.0 * r2;
+        }
+        if (!near && b.snr_passed) {
+          b.snr_passed = false;
+          ++stats_.blobs_unconfirmed;
+        }
+      }
+    };
+    confirm(blobs_.data(), n_las_);
+    confirm(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
   }
 
   // Gaussian fit of each laser spot on the demodulated amplitude m = I(y) - (I(y-1) + I(y+1)) / 2
@@ -751,6 +797,51 @@ class MarkerDetector {
   }
 
   Result<MarkerDetection> finish() noexcept {
+    // History for the next frame's confirmation: every kept blob, passing or not.
+    n_hist_ = {0, 0};
+    const auto remember = [&](const Blob* arr, int n) {
+      for (int i = 0; i < n; ++i) {
+        const std::size_t f = static_cast<std::size_t>(first_row(arr[i].field));
+        if (n_hist_[f] < kHist)
+          hist_[f][static_cast<std::size_t>(n_hist_[f]++)] = Point{arr[i].centre.x(), arr[i].centre.y()};
+      }
+    };
+    remember(blobs_.data(), n_las_);
+    remember(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
+    // Memory of passing markers: refreshed where seen, aged elsewhere, forgotten after confirm_memory.
+    if (cfg_.confirm_radius > 0.0) {
+      const double r2 = cfg_.confirm_radius * cfg_.confirm_radius;
+      for (std::size_t f = 0; f < 2; ++f)
+        for (int k = 0; k < n_mem_[f]; ++k) ++mem_[f][static_cast<std::size_t>(k)].age;
+      const auto refresh = [&](const Blob* arr, int n) {
+        for (int i = 0; i < n; ++i) {
+          if (!arr[i].snr_passed) continue;
+          const std::size_t f = static_cast<std::size_t>(first_row(arr[i].field));
+          const double qx = arr[i].centre.x(), qy = arr[i].centre.y();
+          int best = -1;
+          double best_d = 4.0 * r2;
+          for (int k = 0; k < n_mem_[f]; ++k) {
+            const Memory& p = mem_[f][static_cast<std::size_t>(k)];
+            const double d2 = (p.x - qx) * (p.x - qx) + (p.y - qy) * (p.y - qy);
+            if (d2 <= best_d) {
+              best_d = d2;
+              best = k;
+            }
+          }
+          if (best < 0 && n_mem_[f] < kHist) best = n_mem_[f]++;
+          if (best >= 0) mem_[f][static_cast<std::size_t>(best)] = Memory{qx, qy, 0};
+        }
+      };
+      refresh(blobs_.data(), n_las_);
+      refresh(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
+      for (std::size_t f = 0; f < 2; ++f) {
+        int w = 0;
+        for (int k = 0; k < n_mem_[f]; ++k)
+          if (mem_[f][static_cast<std::size_t>(k)].age <= cfg_.confirm_memory)
+            mem_[f][static_cast<std::size_t>(w++)] = mem_[f][static_cast<std::size_t>(k)];
+        n_mem_[f] = w;
+      }
+    }
     MarkerDetection d;
     d.lasers = std::span<const Blob>(blobs_.data(), static_cast<std::size_t>(n_las_));
     d.leds =
@@ -831,6 +922,18 @@ class MarkerDetector {
   MarkerStats stats_{};
   FeatureLowPass lowpass_{0.6};
   LaserPattern pattern_{};
+  static constexpr int kHist = 64;
+  struct Point {
+    double x, y;
+  };
+  std::array<std::array<Point, kHist>, 2> hist_{};
+  std::array<int, 2> n_hist_{0, 0};
+  struct Memory {
+    double x, y;
+    int age;
+  };
+  std::array<std::array<Memory, kHist>, 2> mem_{};
+  std::array<int, 2> n_mem_{0, 0};
 };
 
 }  // namespace trocar::vision
