@@ -56,15 +56,16 @@ const Image<std::uint8_t>& frame(int w, int h, bool heavy_motion = false) {
       .first->second;
 }
 
-MarkerDetectorConfig bench_config() {
+MarkerDetectorConfig bench_config(bool screen = true) {
   MarkerDetectorConfig c;
   c.use_roi = false;  // the full frame every time: the worst case
+  c.screen_rows = screen;
   return c;
 }
 
-void BM_Detect(benchmark::State& st, int w, int h, bool heavy_motion = false) {
+void BM_Detect(benchmark::State& st, int w, int h, bool heavy_motion = false, bool screen = true) {
   const auto& img = frame(w, h, heavy_motion);
-  auto det = *MarkerDetector<std::uint8_t>::create(bench_config());
+  auto det = *MarkerDetector<std::uint8_t>::create(bench_config(screen));
   auto first = det.detect(img.cview());
   if (!first || first->lasers.size() < 4) st.SkipWithError("detection failed");
   for (auto _ : st) {
@@ -142,6 +143,9 @@ BENCHMARK_CAPTURE(BM_Detect, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecon
 BENCHMARK_CAPTURE(BM_Detect, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect, motion_768x572, 768, 572, true)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect, motion_1920x1080, 1920, 1080, true)->Unit(benchmark::kMicrosecond);
+// The exact path (every row filtered): screen_rows off.
+BENCHMARK_CAPTURE(BM_Detect, exact_768x572, 768, 572, false, false)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect, exact_1920x1080, 1920, 1080, false, false)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_Roi, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_Roi, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);

@@ -109,6 +109,48 @@ TEST(MarkersOnSim, QualityGoalWithTemporalConfirmation) {
   EXPECT_EQ(q.safety_stops, 0);
 }
 
+TEST(MarkersOnSim, ScreenedRowsGiveTheExactPathsMarkers) {
+  // The screened filter (default) against the exact one (every row) on frames with breathing and a
+  // fast instrument: the same passing blobs with the same centres.
+  sim::EndoscopeConfig ec;
+  auto scene = sim::EndoscopeScene::make_default(11, ec);
+  ASSERT_TRUE(scene);
+  sim::Cylinder c;
+  c.tip = Vec3<double>(-0.045, 0.012, 0.1);
+  c.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
+  c.velocity = Vec3<double>(0.05, -0.004, 0.0);
+  scene->set_instruments({c});
+  const auto& K = scene->camera().intrinsics();
+  Image<std::uint8_t> img(K.width, K.height);
+  vision::MarkerDetectorConfig exact_cfg;
+  exact_cfg.screen_rows = false;
+  auto fast = vision::MarkerDetector<std::uint8_t>::create({});
+  auto exact = vision::MarkerDetector<std::uint8_t>::create(exact_cfg);
+  ASSERT_TRUE(fast && exact);
+  int compared = 0, missing = 0;
+  for (int f = 0; f < kSideFrames / 4; ++f) {
+    ASSERT_TRUE(scene->render(0.04 * f, img.view()));
+    auto a = fast->detect(img.cview());
+    auto b = exact->detect(img.cview());
+    ASSERT_TRUE(a && b);
+    EXPECT_LE(a->stats.candidates, b->stats.candidates);
+    for (const auto* list : {&b->lasers, &b->leds}) {
+      const auto& other = list == &b->lasers ? a->lasers : a->leds;
+      for (const auto& m : *list) {
+        if (!m.snr_passed) continue;
+        bool same = false;
+        for (const auto& n : other)
+          if (n.snr_passed && (n.centre - m.centre).norm() < 1e-6 && n.pixel_count == m.pixel_count)
+            same = true;
+        ++compared;
+        missing += same ? 0 : 1;
+      }
+    }
+  }
+  EXPECT_GT(compared, 5 * (kSideFrames / 4));
+  EXPECT_EQ(missing, 0);
+}
+
 TEST(MarkersOnSim, HiddenSpotsKeepThePatternCentre) {
   auto scene = sim::EndoscopeScene::make_default(21);
   ASSERT_TRUE(scene);

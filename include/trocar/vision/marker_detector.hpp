@@ -66,6 +66,12 @@ struct MarkerDetectorConfig {
 
   double lowpass_alpha{0.6};  ///< temporal low-pass gain on the laser centre (1 = no filtering)
   int max_candidates{0};      ///< capacity for above-threshold pixels (0: width * height / 16)
+  /// Screening: filter fully only the rows y with (y / 2) even (one row of each field in four),
+  /// and the other rows only within 64 px of a 32-px block that held a candidate on the field's
+  /// rows y +- 2. A passing marker spans at least two rows of its field (a one-row blob is dropped
+  /// by the shape test), so it is always seen; candidates farther than that from a screened hit
+  /// (an isolated noise pixel, or combing confined to one row) are not looked for.
+  bool screen_rows{true};
 };
 
 /// The laser pattern's centre.
@@ -343,6 +349,9 @@ class MarkerDetector {
     try {
       if (vbuf_.size() < w + 64) vbuf_.resize(w + 64);
       if (rbuf_.size() < w + 64) rbuf_.resize(w + 64);
+      const std::size_t masks =
+          static_cast<std::size_t>(frame.height()) * ((w + kScreenBlock - 1) / kScreenBlock);
+      if (mask_.size() < masks) mask_.resize(masks);
       if (cand_.size() < cap) {
         cand_.resize(cap);
         sorted_.resize(cap);
@@ -392,7 +401,9 @@ class MarkerDetector {
     Sink sink{cand_.data(), cap_, 0, frame.width(), frame.height()};
     region_end_count_ = 0;
     for (const Rect& r : regions) {
-      if (!blink_scan<Pixel>(frame, r, thr_[0], thr_[1], buffers(), sink)) stats_.overflow = true;
+      const bool ok = cfg_.screen_rows ? screened_scan(frame, r, sink)
+                                       : blink_scan<Pixel>(frame, r, thr_[0], thr_[1], buffers(), sink);
+      if (!ok) stats_.overflow = true;
       region_end_[static_cast<std::size_t>(region_end_count_++)] = sink.n;
     }
     stats_.candidates = sink.n;
@@ -472,6 +483,58 @@ class MarkerDetector {
     };
     filter(blobs_.data(), n_las_);
     filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
+  }
+
+  // Screening (config screen_rows): pass A filters the screened rows and marks their 32-px blocks
+  // holding a candidate; pass B, in raster order, filters each row only on its active blocks
+  // (screened rows: their own; the others: the neighbours' in the field, dilated by two blocks).
+  static constexpr int kScreenBlock = 32;
+  static bool screened(int y) noexcept { return ((y >> 1) & 1) == 0; }
+  bool screened_scan(ImageView<const Pixel> frame, const Rect& region, Sink& sink) noexcept {
+    const int nb = (region.width + kScreenBlock - 1) / kScreenBlock;
+    std::uint8_t* mask = mask_.data();
+    const auto row_mask = [&](int y) noexcept { return mask + static_cast<std::size_t>(y - region.y) * nb; };
+    struct MaskSink {
+      std::uint8_t* m;
+      int x0;
+      bool push(int x, int, std::int32_t) noexcept {
+        m[(x - x0) / kScreenBlock] = 1;
+        return true;
+      }
+    };
+    for (int y = region.y; y < region.bottom(); ++y) {
+      if (!screened(y)) continue;
+      std::uint8_t* m = row_mask(y);
+      std::fill(m, m + nb, std::uint8_t{0});
+      MaskSink ms{m, region.x};
+      blink_scan<Pixel>(frame, Rect{region.x, y, region.width, 1}, thr_[0], thr_[1], buffers(), ms);
+    }
+    for (int y = region.y; y < region.bottom(); ++y) {
+      const bool inner = y - 2 >= region.y && y + 2 < region.bottom();
+      const auto active = [&](int b) noexcept {
+        if (screened(y)) return row_mask(y)[b] != 0;
+        if (!inner) return true;
+        const std::uint8_t* up = row_mask(y - 2);
+        const std::uint8_t* dn = row_mask(y + 2);
+        for (int k = std::max(0, b - 2); k <= std::min(nb - 1, b + 2); ++k)
+          if (up[k] != 0 || dn[k] != 0) return true;
+        return false;
+      };
+      for (int b = 0; b < nb;) {
+        if (!active(b)) {
+          ++b;
+          continue;
+        }
+        int e = b + 1;
+        while (e < nb && active(e)) ++e;
+        const int x0 = region.x + b * kScreenBlock;
+        const int x1 = std::min(region.right(), region.x + e * kScreenBlock);
+        if (!blink_scan<Pixel>(frame, Rect{x0, y, x1 - x0, 1}, thr_[0], thr_[1], buffers(), sink))
+          return false;
+        b = e;
+      }
+    }
+    return true;
   }
 
   // Temporal confirmation: a blob fails unless the previous frame had a blob of its field nearby.
@@ -900,6 +963,7 @@ class MarkerDetector {
 
   MarkerDetectorConfig cfg_{};
   std::vector<A> vbuf_, rbuf_;
+  std::vector<std::uint8_t> mask_;
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
   std::vector<Acc> accs_;
