@@ -70,6 +70,87 @@ TEST(MarkersOnSim, MarkerlessInstrumentSweepingAcross) {
   EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
 }
 
+TEST(MarkersOnSim, MarkerlessInstrumentWithTemporalConfirmation) {
+  // Confirmation (a blob passes only near a blob of the previous frame or a remembered marker)
+  // removes the disocclusion blobs along the fast instrument's edges; the first frame is not scored.
+  const test::SimScenario sc{"instrument, confirmed", 0.0, true};
+  vision::MarkerDetectorConfig cfg;
+  cfg.confirm_radius = 4.0;
+  const auto q = test::evaluate_on_sim(sc, kSideFrames, 5, cfg);
+  test::print_quality(sc.name, q);
+  EXPECT_EQ(q.frames, kSideFrames - 1);
+  for (int k = 0; k < 3; ++k)
+    EXPECT_LE(q.cat[static_cast<std::size_t>(k)].false_markers * 1000, q.frames) << k;
+  EXPECT_GE(q.cat[0].recall(), 0.95);  // spots merged with combing at the edge are lost (not done)
+  EXPECT_GE(q.cat[1].recall(), 0.995);
+  EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
+  EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
+  ASSERT_FALSE(q.centre_errors.empty());
+  test::CategoryQuality centre;
+  centre.errors = q.centre_errors;
+  std::printf("laser centre with the instrument: median %.3f p95 %.3f max %.3f px\n", centre.quantile(0.5),
+              centre.quantile(0.95), centre.quantile(1.0));
+  EXPECT_LT(centre.quantile(0.5), 0.3);
+  EXPECT_LT(centre.quantile(1.0), 10.0);
+}
+
+TEST(MarkersOnSim, QualityGoalWithTemporalConfirmation) {
+  const test::SimScenario sc{"breathing + camera motion, confirmed", 0.01, false};
+  vision::MarkerDetectorConfig cfg;
+  cfg.confirm_radius = 4.0;
+  const auto q = test::evaluate_on_sim(sc, kQualityFrames / 3, 7, cfg);  // a third: the CI budget
+  test::print_quality(sc.name, q);
+  for (int k = 0; k < 2; ++k) {
+    const auto& c = q.cat[static_cast<std::size_t>(k)];
+    EXPECT_GE(c.recall(), 0.995) << k;
+    EXPECT_LE(c.false_markers * 1000, q.frames) << k;
+    EXPECT_LE(c.quantile(0.5), 0.3) << k;
+  }
+  EXPECT_EQ(q.safety_stops, 0);
+}
+
+TEST(MarkersOnSim, ScreenedRowsGiveTheExactPathsMarkers) {
+  // The screened filter (default) against the exact one (every row) on frames with breathing and a
+  // fast instrument: the same passing blobs with the same centres.
+  sim::EndoscopeConfig ec;
+  auto scene = sim::EndoscopeScene::make_default(11, ec);
+  ASSERT_TRUE(scene);
+  sim::Cylinder c;
+  c.tip = Vec3<double>(-0.045, 0.012, 0.1);
+  c.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
+  c.velocity = Vec3<double>(0.05, -0.004, 0.0);
+  scene->set_instruments({c});
+  const auto& K = scene->camera().intrinsics();
+  Image<std::uint8_t> img(K.width, K.height);
+  vision::MarkerDetectorConfig exact_cfg;
+  exact_cfg.screen_rows = false;
+  auto fast = vision::MarkerDetector<std::uint8_t>::create({});
+  auto exact = vision::MarkerDetector<std::uint8_t>::create(exact_cfg);
+  ASSERT_TRUE(fast && exact);
+  int compared = 0, missing = 0;
+  for (int f = 0; f < kSideFrames / 4; ++f) {
+    ASSERT_TRUE(scene->render(0.04 * f, img.view()));
+    auto a = fast->detect(img.cview());
+    auto b = exact->detect(img.cview());
+    ASSERT_TRUE(a && b);
+    EXPECT_LE(a->stats.candidates, b->stats.candidates);
+    for (const auto* list : {&b->lasers, &b->leds}) {
+      const auto& other = list == &b->lasers ? a->lasers : a->leds;
+      for (const auto& m : *list) {
+        if (!m.snr_passed) continue;
+        bool same = false;
+        for (const auto& n : other)
+          if (n.snr_passed && (n.centre - m.centre).norm() < 1e-6 && n.pixel_count == m.pixel_count)
+            same = true;
+        ++compared;
+        missing += same ? 0 : 1;
+      }
+    }
+  }
+  EXPECT_GT(compared, 5 * (kSideFrames / 4));
+  EXPECT_EQ(missing, 0);
+}
+
 TEST(MarkersOnSim, HiddenSpotsKeepThePatternCentre) {
   auto scene = sim::EndoscopeScene::make_default(21);
   ASSERT_TRUE(scene);

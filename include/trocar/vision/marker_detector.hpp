@@ -48,6 +48,16 @@ struct MarkerDetectorConfig {
   double occlusion_fraction{0.35};  ///< tolerance of that test, as a fraction of the blob's amplitude  ///<
                                     ///< refine laser centres by a Gaussian fit that skips clipped pixels
   int min_marker_pixels{8};         ///< the S/N check: a marker with fewer pixels fails it
+  /// Temporal confirmation (0: off). A blob passes only if a blob of the same field (any size
+  /// >= min_blob_pixels) lay within this many pixels of its centre in the previous frame: markers
+  /// move 1-2 px per frame, (dis)occlusion combing along a fast instrument's edge moves with the
+  /// edge. Costs one frame of latency after reset() (the first frame passes nothing) and when a
+  /// marker appears.
+  double confirm_radius{0.0};
+  /// With confirmation: a marker that passed stays remembered this many frames after it was last
+  /// seen, and a blob near a remembered marker (within 2 confirm_radius) is confirmed at once, so a
+  /// marker uncovered again after an occlusion is not delayed.
+  int confirm_memory{25};
   int max_blobs_per_field{16};
 
   bool use_roi{true};        ///< search only around the last detections while all markers are found
@@ -56,6 +66,12 @@ struct MarkerDetectorConfig {
 
   double lowpass_alpha{0.6};  ///< temporal low-pass gain on the laser centre (1 = no filtering)
   int max_candidates{0};      ///< capacity for above-threshold pixels (0: width * height / 16)
+  /// Screening: filter fully only the rows y with (y / 2) even (one row of each field in four),
+  /// and the other rows only within 64 px of a 32-px block that held a candidate on the field's
+  /// rows y +- 2. A passing marker spans at least two rows of its field (a one-row blob is dropped
+  /// by the shape test), so it is always seen; candidates farther than that from a screened hit
+  /// (an isolated noise pixel, or combing confined to one row) are not looked for.
+  bool screen_rows{true};
 };
 
 /// The laser pattern's centre.
@@ -74,9 +90,10 @@ struct MarkerStats {
   int combing_dropped{0};                       ///< of which removed as motion artifacts
   int blobs_dropped{0};                         ///< connected sets below min_blob_pixels
   int blobs_elongated{0};                       ///< connected sets dropped by the shape test
-  int blobs_occlusion{0};  ///< connected sets dropped as combing at an occlusion boundary
-  bool full_frame{true};   ///< searched the full frame (false: ROIs only)
-  bool overflow{false};    ///< more candidates than capacity (detection unreliable)
+  int blobs_occlusion{0};    ///< connected sets dropped as combing at an occlusion boundary
+  int blobs_unconfirmed{0};  ///< blobs failed because nothing lay near them in the previous frame
+  bool full_frame{true};     ///< searched the full frame (false: ROIs only)
+  bool overflow{false};      ///< more candidates than capacity (detection unreliable)
 };
 
 /// One frame's detection. Spans point into the detector's workspace: valid until its next frame.
@@ -242,6 +259,10 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: roi_margin >= 0, full_frame_every >= 1");
     if (!(c.lowpass_alpha > 0.0 && c.lowpass_alpha <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: lowpass_alpha must be in (0, 1]");
+    if (!(c.confirm_radius >= 0.0 && c.confirm_radius < 1e4) || c.confirm_memory < 0 ||
+        c.confirm_memory > 100000)
+      return fail(Errc::kInvalidArgument,
+                  "MarkerDetector: confirm_radius must be in [0, 1e4), confirm_memory in [0, 1e5]");
     if (c.max_candidates < 0)
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_candidates must be >= 0");
     return ok();
@@ -288,6 +309,8 @@ class MarkerDetector {
     lowpass_.reset();
     pattern_.reset();
     frames_since_full_ = 0;
+    n_hist_ = {0, 0};
+    n_mem_ = {0, 0};
   }
 
  private:
@@ -326,6 +349,9 @@ class MarkerDetector {
     try {
       if (vbuf_.size() < w + 64) vbuf_.resize(w + 64);
       if (rbuf_.size() < w + 64) rbuf_.resize(w + 64);
+      const std::size_t masks =
+          static_cast<std::size_t>(frame.height()) * ((w + kScreenBlock - 1) / kScreenBlock);
+      if (mask_.size() < masks) mask_.resize(masks);
       if (cand_.size() < cap) {
         cand_.resize(cap);
         sorted_.resize(cap);
@@ -375,7 +401,9 @@ class MarkerDetector {
     Sink sink{cand_.data(), cap_, 0, frame.width(), frame.height()};
     region_end_count_ = 0;
     for (const Rect& r : regions) {
-      if (!blink_scan<Pixel>(frame, r, thr_[0], thr_[1], buffers(), sink)) stats_.overflow = true;
+      const bool ok = cfg_.screen_rows ? screened_scan(frame, r, sink)
+                                       : blink_scan<Pixel>(frame, r, thr_[0], thr_[1], buffers(), sink);
+      if (!ok) stats_.overflow = true;
       region_end_[static_cast<std::size_t>(region_end_count_++)] = sink.n;
     }
     stats_.candidates = sink.n;
@@ -401,6 +429,7 @@ class MarkerDetector {
     label(kept);
     if (cfg_.occlusion_test) drop_occlusion_combing(frame, pix_sigma);
     if (cfg_.fit_laser_spots) refine_spots(frame, pix_sigma);
+    if (cfg_.confirm_radius > 0.0) confirm_blobs();
     last_w_ = frame.width();
     last_h_ = frame.height();
   }
@@ -454,6 +483,86 @@ class MarkerDetector {
     };
     filter(blobs_.data(), n_las_);
     filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
+  }
+
+  // Screening (config screen_rows): pass A filters the screened rows and marks their 32-px blocks
+  // holding a candidate; pass B, in raster order, filters each row only on its active blocks
+  // (screened rows: their own; the others: the neighbours' in the field, dilated by two blocks).
+  static constexpr int kScreenBlock = 32;
+  static bool screened(int y) noexcept { return ((y >> 1) & 1) == 0; }
+  bool screened_scan(ImageView<const Pixel> frame, const Rect& region, Sink& sink) noexcept {
+    const int nb = (region.width + kScreenBlock - 1) / kScreenBlock;
+    std::uint8_t* mask = mask_.data();
+    const auto row_mask = [&](int y) noexcept { return mask + static_cast<std::size_t>(y - region.y) * nb; };
+    struct MaskSink {
+      std::uint8_t* m;
+      int x0;
+      bool push(int x, int, std::int32_t) noexcept {
+        m[(x - x0) / kScreenBlock] = 1;
+        return true;
+      }
+    };
+    for (int y = region.y; y < region.bottom(); ++y) {
+      if (!screened(y)) continue;
+      std::uint8_t* m = row_mask(y);
+      std::fill(m, m + nb, std::uint8_t{0});
+      MaskSink ms{m, region.x};
+      blink_scan<Pixel>(frame, Rect{region.x, y, region.width, 1}, thr_[0], thr_[1], buffers(), ms);
+    }
+    for (int y = region.y; y < region.bottom(); ++y) {
+      const bool inner = y - 2 >= region.y && y + 2 < region.bottom();
+      const auto active = [&](int b) noexcept {
+        if (screened(y)) return row_mask(y)[b] != 0;
+        if (!inner) return true;
+        const std::uint8_t* up = row_mask(y - 2);
+        const std::uint8_t* dn = row_mask(y + 2);
+        for (int k = std::max(0, b - 2); k <= std::min(nb - 1, b + 2); ++k)
+          if (up[k] != 0 || dn[k] != 0) return true;
+        return false;
+      };
+      for (int b = 0; b < nb;) {
+        if (!active(b)) {
+          ++b;
+          continue;
+        }
+        int e = b + 1;
+        while (e < nb && active(e)) ++e;
+        const int x0 = region.x + b * kScreenBlock;
+        const int x1 = std::min(region.right(), region.x + e * kScreenBlock);
+        if (!blink_scan<Pixel>(frame, Rect{x0, y, x1 - x0, 1}, thr_[0], thr_[1], buffers(), sink))
+          return false;
+        b = e;
+      }
+    }
+    return true;
+  }
+
+  // Temporal confirmation: a blob fails unless the previous frame had a blob of its field nearby.
+  void confirm_blobs() noexcept {
+    const double r2 = cfg_.confirm_radius * cfg_.confirm_radius;
+    const auto confirm = [&](Blob* arr, int n) {
+      for (int i = 0; i < n; ++i) {
+        Blob& b = arr[i];
+        const std::size_t f = static_cast<std::size_t>(first_row(b.field));
+        bool near = false;
+        for (int k = 0; k < n_hist_[f] && !near; ++k) {
+          const Point& p = hist_[f][static_cast<std::size_t>(k)];
+          const double dx = p.x - b.centre.x(), dy = p.y - b.centre.y();
+          near = dx * dx + dy * dy <= r2;
+        }
+        for (int k = 0; k < n_mem_[f] && !near; ++k) {
+          const Memory& p = mem_[f][static_cast<std::size_t>(k)];
+          const double dx = p.x - b.centre.x(), dy = p.y - b.centre.y();
+          near = dx * dx + dy * dy <= 4.0 * r2;
+        }
+        if (!near && b.snr_passed) {
+          b.snr_passed = false;
+          ++stats_.blobs_unconfirmed;
+        }
+      }
+    };
+    confirm(blobs_.data(), n_las_);
+    confirm(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
   }
 
   // Gaussian fit of each laser spot on the demodulated amplitude m = I(y) - (I(y-1) + I(y+1)) / 2
@@ -751,6 +860,51 @@ class MarkerDetector {
   }
 
   Result<MarkerDetection> finish() noexcept {
+    // History for the next frame's confirmation: every kept blob, passing or not.
+    n_hist_ = {0, 0};
+    const auto remember = [&](const Blob* arr, int n) {
+      for (int i = 0; i < n; ++i) {
+        const std::size_t f = static_cast<std::size_t>(first_row(arr[i].field));
+        if (n_hist_[f] < kHist)
+          hist_[f][static_cast<std::size_t>(n_hist_[f]++)] = Point{arr[i].centre.x(), arr[i].centre.y()};
+      }
+    };
+    remember(blobs_.data(), n_las_);
+    remember(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
+    // Memory of passing markers: refreshed where seen, aged elsewhere, forgotten after confirm_memory.
+    if (cfg_.confirm_radius > 0.0) {
+      const double r2 = cfg_.confirm_radius * cfg_.confirm_radius;
+      for (std::size_t f = 0; f < 2; ++f)
+        for (int k = 0; k < n_mem_[f]; ++k) ++mem_[f][static_cast<std::size_t>(k)].age;
+      const auto refresh = [&](const Blob* arr, int n) {
+        for (int i = 0; i < n; ++i) {
+          if (!arr[i].snr_passed) continue;
+          const std::size_t f = static_cast<std::size_t>(first_row(arr[i].field));
+          const double qx = arr[i].centre.x(), qy = arr[i].centre.y();
+          int best = -1;
+          double best_d = 4.0 * r2;
+          for (int k = 0; k < n_mem_[f]; ++k) {
+            const Memory& p = mem_[f][static_cast<std::size_t>(k)];
+            const double d2 = (p.x - qx) * (p.x - qx) + (p.y - qy) * (p.y - qy);
+            if (d2 <= best_d) {
+              best_d = d2;
+              best = k;
+            }
+          }
+          if (best < 0 && n_mem_[f] < kHist) best = n_mem_[f]++;
+          if (best >= 0) mem_[f][static_cast<std::size_t>(best)] = Memory{qx, qy, 0};
+        }
+      };
+      refresh(blobs_.data(), n_las_);
+      refresh(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
+      for (std::size_t f = 0; f < 2; ++f) {
+        int w = 0;
+        for (int k = 0; k < n_mem_[f]; ++k)
+          if (mem_[f][static_cast<std::size_t>(k)].age <= cfg_.confirm_memory)
+            mem_[f][static_cast<std::size_t>(w++)] = mem_[f][static_cast<std::size_t>(k)];
+        n_mem_[f] = w;
+      }
+    }
     MarkerDetection d;
     d.lasers = std::span<const Blob>(blobs_.data(), static_cast<std::size_t>(n_las_));
     d.leds =
@@ -809,6 +963,7 @@ class MarkerDetector {
 
   MarkerDetectorConfig cfg_{};
   std::vector<A> vbuf_, rbuf_;
+  std::vector<std::uint8_t> mask_;
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
   std::vector<Acc> accs_;
@@ -831,6 +986,18 @@ class MarkerDetector {
   MarkerStats stats_{};
   FeatureLowPass lowpass_{0.6};
   LaserPattern pattern_{};
+  static constexpr int kHist = 64;
+  struct Point {
+    double x, y;
+  };
+  std::array<std::array<Point, kHist>, 2> hist_{};
+  std::array<int, 2> n_hist_{0, 0};
+  struct Memory {
+    double x, y;
+    int age;
+  };
+  std::array<std::array<Memory, kHist>, 2> mem_{};
+  std::array<int, 2> n_mem_{0, 0};
 };
 
 }  // namespace trocar::vision
