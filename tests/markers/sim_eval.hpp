@@ -8,6 +8,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
 #include <vector>
 
 #include "trocar/sim/endoscope.hpp"
@@ -21,7 +22,10 @@ struct CategoryQuality {
   int found{0};                ///< of which a passing blob lies within the gate
   int false_markers{0};        ///< passing blobs near no drawn truth marker
   std::vector<double> errors;  ///< centroid errors of the found ones, px
-  [[nodiscard]] double recall() const { return visible > 0 ? static_cast<double>(found) / visible : 1.0; }
+  /// NaN when nothing was visible, so that a test cannot pass on an empty category.
+  [[nodiscard]] double recall() const {
+    return visible > 0 ? static_cast<double>(found) / visible : std::numeric_limits<double>::quiet_NaN();
+  }
   [[nodiscard]] double quantile(double q) const {
     if (errors.empty()) return 0.0;
     std::vector<double> e = errors;
