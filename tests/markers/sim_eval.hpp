@@ -26,8 +26,9 @@ struct CategoryQuality {
   [[nodiscard]] double recall() const {
     return visible > 0 ? static_cast<double>(found) / visible : std::numeric_limits<double>::quiet_NaN();
   }
+  /// +inf when nothing was found, so that an error bound cannot pass without detections.
   [[nodiscard]] double quantile(double q) const {
-    if (errors.empty()) return 0.0;
+    if (errors.empty()) return std::numeric_limits<double>::infinity();
     std::vector<double> e = errors;
     const auto k = static_cast<std::size_t>(q * static_cast<double>(e.size() - 1));
     std::nth_element(e.begin(), e.begin() + static_cast<std::ptrdiff_t>(k), e.end());
@@ -131,7 +132,7 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
         double best = gate;
         int bi = -1;
         for (std::size_t i = 0; i < blobs.size(); ++i) {
-          if (!blobs[i].snr_passed) continue;
+          if (!blobs[i].snr_passed || used[i]) continue;  // one blob explains one marker
           const double e = (blobs[i].centre - m.uv).norm();
           if (e < best) {
             best = e;
@@ -160,9 +161,10 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
           cq.errors.push_back(best);
         }
       }
-      CategoryQuality& cq = cq_clear;
       for (std::size_t i = 0; i < blobs.size(); ++i) {
         if (!blobs[i].snr_passed || used[i]) continue;
+        // The category of a false blob: whether its own centre pixel is saturated.
+        CategoryQuality& cq = saturated_at(blobs[i].centre, blobs[i].field) ? cq_sat : cq_clear;
         // A passing blob is false unless it lies on a drawn (perhaps partly covered) marker.
         bool on_drawn = false;
         for (const auto& m : markers)

@@ -53,6 +53,7 @@ TEST(MarkersOnSim, WithinHalfAPixelWithoutNoiseAndOnePixelWithNoise) {
   for (int k = 0; k < 2; ++k) {
     EXPECT_EQ(clean.cat[static_cast<std::size_t>(k)].recall(), 1.0);
     EXPECT_LT(max_error(clean.cat[static_cast<std::size_t>(k)]), 0.5) << k;
+    EXPECT_GE(noisy.cat[static_cast<std::size_t>(k)].recall(), 0.99) << k;
     EXPECT_LT(max_error(noisy.cat[static_cast<std::size_t>(k)]), 1.0) << k;
   }
 }
@@ -159,6 +160,7 @@ TEST(MarkersOnSim, HiddenSpotsKeepThePatternCentre) {
   auto det = vision::MarkerDetector<std::uint8_t>::create({});
   ASSERT_TRUE(det);
   double worst = 0.0;
+  int evaluated = 0;
   for (int f = 0; f < 12; ++f) {
     const double t = 0.04 * f;
     sim::FrameTruth all;
@@ -180,7 +182,9 @@ TEST(MarkersOnSim, HiddenSpotsKeepThePatternCentre) {
     EXPECT_EQ(c->spots, 4 - hidden);
     EXPECT_TRUE(c->corrected);
     worst = std::max(worst, (c->uv - all.laser_centre_uv).norm());
+    ++evaluated;
   }
+  EXPECT_GT(evaluated, 0);
   EXPECT_LT(worst, 1.0);
 }
 
