@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <limits>
 #include <vector>
 
 #include "alloc_counter.hpp"
@@ -413,6 +414,19 @@ TEST(MarkerDetector, BadInputGivesClearErrors) {
   c = {};
   c.combing.max_shift = 1000;
   EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
+  c = {};
+  c.roi_margin = 1 << 30;  // b.width + 2 * margin would overflow
+  EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
+  c = {};
+  c.max_elongation = 0.5;
+  EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
+  c.max_elongation = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
+  c = {};
+  c.occlusion_fraction = 1.5;
+  EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
+  c.occlusion_fraction = -0.1;
+  EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
 
   auto det = make_detector();
   EXPECT_EQ(det.detect(ImageView<const std::uint8_t>()).code(), Errc::kEmptyInput);
@@ -425,6 +439,23 @@ TEST(MarkerDetector, BadInputGivesClearErrors) {
   EXPECT_TRUE(det.detect(ok_view, Rect{8, 8, 16, 16}));
   Image<std::uint8_t> small(64, 64, 0);
   EXPECT_EQ(remove_markers<std::uint8_t>(small.view(), {}, -1).code(), Errc::kInvalidArgument);
+}
+
+TEST(LaserPattern, NonFiniteSpotsAreDroppedNotIndexed) {
+  LaserPattern p;
+  bool corrected = false;
+  const std::vector<Vec2<double>> all{{10, 10}, {30, 10}, {30, 30}, {10, 30}};
+  p.update(all, 4, corrected);
+  // Three spots, one of them NaN: the two finite ones are matched to the remembered pattern.
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const std::vector<Vec2<double>> some{{11, 10}, {nan, nan}, {31, 30}};
+  const Vec2<double> c = p.update(some, 4, corrected);
+  EXPECT_TRUE(corrected);
+  EXPECT_TRUE(c.allFinite());
+  EXPECT_NEAR(c.x(), 21.0, 1e-9);
+  EXPECT_NEAR(c.y(), 20.0, 1e-9);
+  const std::vector<Vec2<double>> none{{nan, 1.0}};
+  EXPECT_TRUE(p.update(none, 4, corrected).allFinite());
 }
 
 }  // namespace

@@ -163,13 +163,17 @@ class LaserPattern {
   /// Returns the centre; `corrected` says the remembered pattern was used.
   Vec2<double> update(std::span<const Vec2<double>> spots, int expected, bool& corrected) noexcept {
     corrected = false;
-    const int n = static_cast<int>(std::min<std::size_t>(spots.size(), kMax));
+    // Non-finite spots are dropped: a NaN distance would leave a spot unassigned.
+    std::array<Vec2<double>, kMax> pts{};
+    int n = 0;
+    for (std::size_t i = 0; i < spots.size() && n < kMax; ++i)
+      if (spots[i].allFinite()) pts[static_cast<std::size_t>(n++)] = spots[i];
     Vec2<double> mean = Vec2<double>::Zero();
-    for (int i = 0; i < n; ++i) mean += spots[static_cast<std::size_t>(i)];
+    for (int i = 0; i < n; ++i) mean += pts[static_cast<std::size_t>(i)];
     if (n > 0) mean /= static_cast<double>(n);
     if (n == expected && n > 0) {
       for (int i = 0; i < n; ++i)
-        offset_[static_cast<std::size_t>(i)] = spots[static_cast<std::size_t>(i)] - mean;
+        offset_[static_cast<std::size_t>(i)] = pts[static_cast<std::size_t>(i)] - mean;
       count_ = n;
       last_ = mean;
       have_ = true;
@@ -182,8 +186,9 @@ class LaserPattern {
     // Greedy assignment of the visible spots to remembered ones by predicted position.
     std::array<bool, kMax> used{};
     Vec2<double> c = Vec2<double>::Zero();
+    int assigned = 0;
     for (int i = 0; i < n; ++i) {
-      const Vec2<double>& p = spots[static_cast<std::size_t>(i)];
+      const Vec2<double>& p = pts[static_cast<std::size_t>(i)];
       int best = -1;
       double best_d = std::numeric_limits<double>::infinity();
       for (int j = 0; j < count_; ++j) {
@@ -194,10 +199,16 @@ class LaserPattern {
           best = j;
         }
       }
+      if (best < 0) continue;  // no remembered spot left (cannot happen with finite spots)
       used[static_cast<std::size_t>(best)] = true;
       c += p - offset_[static_cast<std::size_t>(best)];
+      ++assigned;
     }
-    c /= static_cast<double>(n);
+    if (assigned == 0) {
+      last_ = mean;
+      return mean;
+    }
+    c /= static_cast<double>(assigned);
     corrected = true;
     last_ = c;
     return c;
@@ -255,8 +266,12 @@ class MarkerDetector {
                   "MarkerDetector: min_blob_pixels and min_marker_pixels must be >= 1");
     if (c.max_blobs_per_field < 1 || c.max_blobs_per_field > 1024)
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_blobs_per_field must be in [1, 1024]");
-    if (c.roi_margin < 0 || c.full_frame_every < 1)
-      return fail(Errc::kInvalidArgument, "MarkerDetector: roi_margin >= 0, full_frame_every >= 1");
+    if (c.roi_margin < 0 || c.roi_margin > 4096 || c.full_frame_every < 1)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: roi_margin in [0, 4096], full_frame_every >= 1");
+    if (!(c.max_elongation >= 1.0 && c.max_elongation < 1e6))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: max_elongation must be finite and >= 1");
+    if (!(c.occlusion_fraction >= 0.0 && c.occlusion_fraction <= 1.0))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: occlusion_fraction must be in [0, 1]");
     if (!(c.lowpass_alpha > 0.0 && c.lowpass_alpha <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: lowpass_alpha must be in (0, 1]");
     if (!(c.confirm_radius >= 0.0 && c.confirm_radius < 1e4) || c.confirm_memory < 0 ||
@@ -361,7 +376,8 @@ class MarkerDetector {
       if (blobs_.size() < 2 * static_cast<std::size_t>(cfg_.max_blobs_per_field))
         blobs_.resize(2 * static_cast<std::size_t>(cfg_.max_blobs_per_field));
     } catch (...) {
-      return fail(Errc::kInvalidArgument, "MarkerDetector: out of memory for the workspace");
+      // No dedicated code for allocation failure: reported as a device (host memory) error.
+      return fail(Errc::kDeviceError, "MarkerDetector: out of memory for the workspace");
     }
     cap_ = static_cast<int>(
         std::min<std::size_t>(cap, static_cast<std::size_t>(std::numeric_limits<int>::max() / 2)));
