@@ -110,9 +110,12 @@ TEST(MarkersOnSim, QualityGoalWithTemporalConfirmation) {
   EXPECT_EQ(q.safety_stops, 0);
 }
 
-TEST(MarkersOnSim, ScreenedRowsGiveTheExactPathsMarkers) {
+class ScreenedRows : public ::testing::TestWithParam<int> {};
+
+TEST_P(ScreenedRows, GiveTheExactPathsMarkers) {
   // The screened filter (default) against the exact one (every row) on frames with breathing and a
-  // fast instrument: the same passing blobs with the same centres.
+  // fast instrument: the same passing blobs with the same centres, also with min_marker_pixels
+  // small enough that one-row blobs would pass the size test.
   sim::EndoscopeConfig ec;
   auto scene = sim::EndoscopeScene::make_default(11, ec);
   ASSERT_TRUE(scene);
@@ -123,9 +126,11 @@ TEST(MarkersOnSim, ScreenedRowsGiveTheExactPathsMarkers) {
   scene->set_instruments({c});
   const auto& K = scene->camera().intrinsics();
   Image<std::uint8_t> img(K.width, K.height);
-  vision::MarkerDetectorConfig exact_cfg;
+  vision::MarkerDetectorConfig fast_cfg;
+  fast_cfg.min_marker_pixels = GetParam();
+  vision::MarkerDetectorConfig exact_cfg = fast_cfg;
   exact_cfg.screen_rows = false;
-  auto fast = vision::MarkerDetector<std::uint8_t>::create({});
+  auto fast = vision::MarkerDetector<std::uint8_t>::create(fast_cfg);
   auto exact = vision::MarkerDetector<std::uint8_t>::create(exact_cfg);
   ASSERT_TRUE(fast && exact);
   int compared = 0, missing = 0;
@@ -151,6 +156,8 @@ TEST(MarkersOnSim, ScreenedRowsGiveTheExactPathsMarkers) {
   EXPECT_GT(compared, 5 * (kSideFrames / 4));
   EXPECT_EQ(missing, 0);
 }
+
+INSTANTIATE_TEST_SUITE_P(MarkersOnSim, ScreenedRows, ::testing::Values(8, 1));
 
 TEST(MarkersOnSim, HiddenSpotsKeepThePatternCentre) {
   auto scene = sim::EndoscopeScene::make_default(21);

@@ -68,9 +68,9 @@ struct MarkerDetectorConfig {
   int max_candidates{0};      ///< capacity for above-threshold pixels (0: width * height / 16)
   /// Screening: filter fully only the rows y with (y / 2) even (one row of each field in four),
   /// and the other rows only within 64 px of a 32-px block that held a candidate on the field's
-  /// rows y +- 2. A passing marker spans at least two rows of its field (a one-row blob is dropped
-  /// by the shape test), so it is always seen; candidates farther than that from a screened hit
-  /// (an isolated noise pixel, or combing confined to one row) are not looked for.
+  /// rows y +- 2. A passing marker spans at least two rows of its field (a blob on one row of its
+  /// field always fails the S/N check), so it is always seen; candidates farther than that from a screened
+  /// hit (an isolated noise pixel, or combing confined to one row) are not looked for.
   bool screen_rows{true};
 };
 
@@ -738,7 +738,9 @@ class MarkerDetector {
       b.response_sum = s.sw;
       b.centroid = Vec2<double>(s.swx / s.sw, s.swy / s.sw);
       b.centre = b.centroid;
-      b.snr_passed = s.n >= cfg_.min_marker_pixels;
+      // A blob on a single row of its field always fails: the screened path (screen_rows) only
+      // guarantees to see blobs spanning two rows of their field, and must pass the same blobs.
+      b.snr_passed = s.n >= cfg_.min_marker_pixels && s.y1 > s.y0;
       // Shape: markers are round (spots, discs, moderately foreshortened LEDs); combing along a
       // moving edge, even when it survives the matching (disocclusion), is long and thin.
       {
