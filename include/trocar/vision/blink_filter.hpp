@@ -53,12 +53,14 @@ inline constexpr std::int64_t kBlinkMaxResponse =
 }
 
 /// Checks that a frame can be filtered: non-empty, at least 8x8, an even number of rows (two
-/// complete fields), a stride not smaller than a row.
+/// complete fields), a stride not smaller than a row and a whole number of pixels.
 template <class P>
 [[nodiscard]] Status check_frame(ImageView<const P> img) noexcept {
   if (img.empty() || img.data() == nullptr) return fail(Errc::kEmptyInput, "blink filter: empty image");
   if (img.stride_bytes() < static_cast<std::ptrdiff_t>(img.width()) * static_cast<std::ptrdiff_t>(sizeof(P)))
     return fail(Errc::kInvalidArgument, "blink filter: stride smaller than a row");
+  if (img.stride_bytes() % static_cast<std::ptrdiff_t>(sizeof(P)) != 0)
+    return fail(Errc::kInvalidArgument, "blink filter: stride not a multiple of the pixel size");
   if (img.width() < 8 || img.height() < 8)
     return fail(Errc::kInvalidArgument, "blink filter: image smaller than 8x8");
   if (img.height() % 2 != 0)
