@@ -441,6 +441,21 @@ TEST(MarkerDetector, BadInputGivesClearErrors) {
   EXPECT_EQ(remove_markers<std::uint8_t>(small.view(), {}, -1).code(), Errc::kInvalidArgument);
 }
 
+// NOT DONE (docs/markers.md): within max_shift of a side border a shift that moves the pattern
+// out of the image counts as a match, so every candidate there is dropped as combing. Requiring
+// half_width + 1 compared pixels fixes this test but lets real combing at the borders through
+// (CombingFromMotionIsSuppressed, NoMarkersMeansNothingFound... fail): disabled until solved.
+TEST(MarkerDetector, DISABLED_MarkersNearTheSideBordersAreFound) {
+  const std::vector<Marker> ms{{5.0, 200.0, 4.0, 90.0, Field::Even},
+                               {762.0, 300.0, 4.0, 90.0, Field::Even},
+                               {6.0, 420.0, 4.0, 90.0, Field::Odd}};
+  const auto img = frame_with(ms, 1.0, 31);
+  auto det = make_detector();
+  auto d = det.detect(img.cview());
+  ASSERT_TRUE(d);
+  for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0) << m.x << "," << m.y;
+}
+
 TEST(LaserPattern, NonFiniteSpotsAreDroppedNotIndexed) {
   LaserPattern p;
   bool corrected = false;
