@@ -154,6 +154,35 @@ TEST(LedStage, AllocatesNothingAfterTheFirstFrame) {
   EXPECT_EQ(counter.count(), 0u);
 }
 
+TEST(LedStage, FixedWorkspaceTakesLargerLedsWithinItsCapAndRejectsBeyond) {
+  const auto small = tool_leds(Vec2<double>(310.0, 210.0), Vec2<double>(0.8, 0.6), 42.0, 11.0, 8.0);
+  const auto large = tool_leds(Vec2<double>(250.0, 200.0), Vec2<double>(0.8, 0.6), 70.0, 22.0, 16.0);
+  auto s_scene = make_scene(Field::Odd, small, 1.0, 47);
+  auto l_scene = make_scene(Field::Odd, large, 1.0, 48);
+  // A cap that holds the large LEDs: warm up on the small ones, then the large ones allocate nothing.
+  LedStage roomy(96, 48, 1000);
+  ASSERT_TRUE(roomy.process(s_scene.field_img.cview(), Field::Odd, s_scene.blobs.blobs));
+  {
+    trocar::test::AllocationCounter counter;
+    auto r = roomy.process(l_scene.field_img.cview(), Field::Odd, l_scene.blobs.blobs);
+    EXPECT_EQ(counter.count(), 0u);
+    ASSERT_TRUE(r) << r.error().message;
+    EXPECT_LT((r->leds[0].center - large[0].center).norm(), 0.3);
+  }
+  // A cap that holds only the small LEDs: the large ones are rejected, still without allocating.
+  LedStage tight(40, 24, 1000);
+  ASSERT_TRUE(tight.process(s_scene.field_img.cview(), Field::Odd, s_scene.blobs.blobs));
+  LedStage few_points(96, 48, 20);
+  {
+    trocar::test::AllocationCounter counter;
+    EXPECT_EQ(tight.process(l_scene.field_img.cview(), Field::Odd, l_scene.blobs.blobs).code(),
+              Errc::kOutOfRange);
+    EXPECT_EQ(few_points.process(l_scene.field_img.cview(), Field::Odd, l_scene.blobs.blobs).code(),
+              Errc::kOutOfRange);
+    EXPECT_EQ(counter.count(), 0u);
+  }
+}
+
 TEST(RollFeature, WeighsByCovarianceAndRejectsEmptyInput) {
   EXPECT_EQ(trocar::vision::roll_feature<double>({}).code(), Errc::kEmptyInput);
   std::vector<Ellipse<double>> es(2);

@@ -55,33 +55,21 @@ class EdgeDetector {
   /// Labels of edge_map().
   static constexpr std::uint8_t kNone = 0, kWeak = 1, kStrong = 2, kEdge = 3;
 
-  /// Reserve the workspace for views of up to `width` x `height` pixels (warm-up).
+  /// Fix the workspace for views of up to `width` x `height` pixels (warm-up). After it, detect()
+  /// never allocates: a larger view returns Errc::kOutOfRange instead of growing the workspace.
   void reserve(int width, int height) {
-    const std::size_t n =
-        static_cast<std::size_t>(std::max(width, 0)) * static_cast<std::size_t>(std::max(height, 0));
-    if (n <= capacity_) return;
-    capacity_ = n;
-    gx_.reserve(n);
-    gy_.reserve(n);
-    mag_.reserve(n);
-    label_.reserve(n);
-    index_.reserve(n);
-    stack_.reserve(n);
-    points_.reserve(n);
-    scratch_.reserve(n);
-    walk_a_.reserve(n);
-    walk_b_.reserve(n);
-    chains_.reserve(n);
-    chains_scratch_.reserve(n);
-    ends_.reserve(2 * n);
-    favorite_.reserve(2 * n);
-    link_.reserve(2 * n);
-    visited_.reserve(n);
+    grow(static_cast<std::size_t>(std::max(width, 0)) * static_cast<std::size_t>(std::max(height, 0)));
+    fixed_ = true;
   }
 
+  /// Pixel capacity of the workspace, and whether reserve() fixed it.
+  [[nodiscard]] std::size_t capacity() const noexcept { return capacity_; }
+  [[nodiscard]] bool fixed() const noexcept { return fixed_; }
+
   /// Run the whole pipeline on `img`. Errors: empty view (kEmptyInput), a view smaller than 3x3
-  /// (kInsufficientData), non-finite pixels (kNotFinite), bad thresholds (kInvalidArgument).
-  /// Allocates only when the view is larger than any seen (or reserved) before.
+  /// (kInsufficientData), non-finite pixels or gradients (kNotFinite), bad thresholds
+  /// (kInvalidArgument), a view larger than the reserve()d workspace or out of memory (kOutOfRange).
+  /// Without reserve(), the workspace grows to the largest view seen (allocating only then).
   Status detect(ImageView<const float> img, const EdgeConfig& cfg = {}) noexcept {
     if (img.empty()) return fail(Errc::kEmptyInput, "EdgeDetector: empty view");
     if (img.width() < 3 || img.height() < 3)
@@ -89,7 +77,24 @@ class EdgeDetector {
     if (!(cfg.low >= 0.0f) || !(cfg.high >= cfg.low) || cfg.min_chain_points < 1 ||
         !(cfg.merge_max_gap >= 0.0f))
       return fail(Errc::kInvalidArgument, "EdgeDetector: thresholds must satisfy 0 <= low <= high");
-    reserve(img.width(), img.height());
+    const std::size_t need = static_cast<std::size_t>(img.width()) * static_cast<std::size_t>(img.height());
+    if (need > capacity_) {
+      if (fixed_) return fail(Errc::kOutOfRange, "EdgeDetector: view larger than the reserved workspace");
+      try {
+        grow(need);
+      } catch (...) {
+        return fail(Errc::kOutOfRange, "EdgeDetector: out of memory growing the workspace");
+      }
+    }
+    return run(img, cfg);
+  }
+
+  /// All edge points, chain by chain.
+  [[nodiscard]] std::span<const EdgePoint> points() const noexcept { return points_; }
+
+ private:
+  /// The pipeline on a view that fits the workspace (nothing below allocates).
+  Status run(ImageView<const float> img, const EdgeConfig& cfg) noexcept {
     w_ = img.width();
     h_ = img.height();
     points_.clear();
@@ -116,8 +121,7 @@ class EdgeDetector {
     return ok();
   }
 
-  /// All edge points, chain by chain.
-  [[nodiscard]] std::span<const EdgePoint> points() const noexcept { return points_; }
+ public:
   /// The chains (indices into points()), in the order found.
   [[nodiscard]] std::span<const EdgeChain> chains() const noexcept { return chains_; }
   /// The points of one chain.
@@ -147,6 +151,10 @@ class EdgeDetector {
   bool merge_round(const EdgeConfig& cfg) noexcept {
     const int nc = static_cast<int>(chains_.size());
     if (nc == 0) return false;
+    // Never grow here: the workspace (grown by detect() or set_chains()) holds every merge.
+    if (static_cast<std::size_t>(2 * nc) > ends_.capacity() || points_.size() > scratch_.capacity() ||
+        static_cast<std::size_t>(nc) > chains_scratch_.capacity())
+      return false;
     ends_.resize(static_cast<std::size_t>(2 * nc));
     favorite_.resize(static_cast<std::size_t>(2 * nc));
     link_.resize(static_cast<std::size_t>(2 * nc));
@@ -260,13 +268,35 @@ class EdgeDetector {
   }
 
   /// Replace the chains by the given ones (for tests of merge_round and for callers that track
-  /// edges themselves). Allocates when larger than the reserved workspace.
+  /// edges themselves). Allocates (growing the workspace) when larger than it.
   void set_chains(std::span<const EdgePoint> pts, std::span<const EdgeChain> chains) {
+    grow(std::max(pts.size(), chains.size()));
     points_.assign(pts.begin(), pts.end());
     chains_.assign(chains.begin(), chains.end());
   }
 
  private:
+  void grow(std::size_t n) {
+    if (n <= capacity_) return;
+    capacity_ = n;
+    gx_.reserve(n);
+    gy_.reserve(n);
+    mag_.reserve(n);
+    label_.reserve(n);
+    index_.reserve(n);
+    stack_.reserve(n);
+    points_.reserve(n);
+    scratch_.reserve(n);
+    walk_a_.reserve(n);
+    walk_b_.reserve(n);
+    chains_.reserve(n);
+    chains_scratch_.reserve(n);
+    ends_.reserve(2 * n);
+    favorite_.reserve(2 * n);
+    link_.reserve(2 * n);
+    visited_.reserve(n);
+  }
+
   struct End {
     float x, y, tx, ty;
     bool valid;
@@ -454,6 +484,7 @@ class EdgeDetector {
   int w_{0};
   int h_{0};
   std::size_t capacity_{0};
+  bool fixed_{false};
   std::vector<float> gx_, gy_, mag_;
   std::vector<std::uint8_t> label_;
   std::vector<std::uint8_t> index_;

@@ -96,11 +96,20 @@ struct LedEllipses {
 /// (or after reserve()).
 class LedStage {
  public:
-  /// Warm-up for regions of interest up to `roi_width` x `roi_field_rows` and contours of up to
-  /// `max_points` points.
+  /// Grows its workspace on demand (allocating only for an LED larger than any before).
+  LedStage() = default;
+  /// Fixed workspace, see reserve().
+  LedStage(int roi_width, int roi_field_rows, int max_points) {
+    reserve(roi_width, roi_field_rows, max_points);
+  }
+
+  /// Warm-up that fixes the workspace: regions of interest up to `roi_width` x `roi_field_rows`
+  /// and contours of up to `max_points` points. After it process() never allocates; a larger LED
+  /// returns Errc::kOutOfRange.
   void reserve(int roi_width, int roi_field_rows, int max_points) {
     edges_.reserve(roi_width, roi_field_rows);
-    for (auto& c : contours_) c.reserve(static_cast<std::size_t>(max_points));
+    for (auto& c : contours_) c.reserve(static_cast<std::size_t>(std::max(max_points, 0)));
+    fixed_ = true;
   }
 
   /// Errors: fewer than 3 blobs (kNotVisible), a blob of another field (kInvalidArgument), an LED
@@ -209,8 +218,17 @@ class LedStage {
     const int best = edges_.longest_chain();
     if (best < 0 || edges_.chains()[static_cast<std::size_t>(best)].size() < cfg.min_contour_points)
       return fail(Errc::kNotVisible, "LedStage: no LED contour long enough");
+    const auto chain = edges_.chain_points(edges_.chains()[static_cast<std::size_t>(best)]);
+    if (chain.size() > pts.capacity()) {
+      if (fixed_) return fail(Errc::kOutOfRange, "LedStage: LED contour longer than the reserved max_points");
+      try {
+        pts.reserve(chain.size());
+      } catch (...) {
+        return fail(Errc::kOutOfRange, "LedStage: out of memory for the LED contour");
+      }
+    }
     pts.clear();
-    for (const EdgePoint& p : edges_.chain_points(edges_.chains()[static_cast<std::size_t>(best)]))
+    for (const EdgePoint& p : chain)
       pts.emplace_back(static_cast<double>(x0) + static_cast<double>(p.x),
                        2.0 * (static_cast<double>(k0) + static_cast<double>(p.y)) + static_cast<double>(f));
     return geometry::fit_ellipse<double>(pts, cfg.fit);
@@ -222,6 +240,7 @@ class LedStage {
  private:
   EdgeDetector edges_;
   std::array<std::vector<Vec2<double>>, 3> contours_{};
+  bool fixed_{false};
 };
 
 }  // namespace trocar::vision
