@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <opencv2/imgproc.hpp>
 #include <random>
@@ -338,3 +339,23 @@ TEST(Edges, BadInputReturnsErrors) {
 }
 
 }  // namespace
+
+TEST(EdgeDetector, HugeFinitePixelsGiveFiniteEdgesOrNotFinite) {
+  // Values near FLT_MAX: the Sobel differences overflow to inf, or gx * gx would in float.
+  const float big = std::numeric_limits<float>::max();
+  trocar::Image<float> img(16, 16, 0.0f);
+  for (int y = 0; y < 16; ++y)
+    for (int x = 8; x < 16; ++x) img.view().row(y)[x] = big;
+  trocar::vision::EdgeDetector det;
+  EXPECT_EQ(det.detect(img.cview()).code(), trocar::Errc::kNotFinite);
+  // Large but not overflowing differences: gx * gx overflows float, the magnitude does not.
+  for (int y = 0; y < 16; ++y)
+    for (int x = 8; x < 16; ++x) img.view().row(y)[x] = 1e30f;
+  ASSERT_TRUE(det.detect(img.cview()));
+  ASSERT_FALSE(det.points().empty());
+  for (const auto& p : det.points()) {
+    EXPECT_TRUE(std::isfinite(p.x) && std::isfinite(p.y) && std::isfinite(p.nx) && std::isfinite(p.ny));
+    EXPECT_TRUE(std::isfinite(p.magnitude));
+    EXPECT_NEAR(p.x, 7.5f, 0.6f);
+  }
+}

@@ -99,7 +99,7 @@ class EdgeDetector {
     h_ = img.height();
     points_.clear();
     chains_.clear();
-    if (!gradient(img)) return fail(Errc::kNotFinite, "EdgeDetector: non-finite pixel");
+    if (!gradient(img)) return fail(Errc::kNotFinite, "EdgeDetector: non-finite pixel or gradient");
     float low = cfg.low, high = cfg.high;
     if (cfg.relative) {
       const float mx = *std::max_element(mag_.begin(), mag_.end());
@@ -306,6 +306,7 @@ class EdgeDetector {
     return static_cast<std::size_t>(y) * static_cast<std::size_t>(w_) + static_cast<std::size_t>(x);
   }
 
+  static constexpr float kMaxMag = std::numeric_limits<float>::max();
   bool gradient(ImageView<const float> img) noexcept {
     const std::size_t n = static_cast<std::size_t>(w_) * static_cast<std::size_t>(h_);
     gx_.assign(n, 0.0f);
@@ -330,7 +331,10 @@ class EdgeDetector {
         const std::size_t i = at(x, y);
         gx_[i] = gx;
         gy_[i] = gy;
-        mag_[i] = std::sqrt(gx * gx + gy * gy);
+        // In double: gx * gx overflows float for pixel values near FLT_MAX.
+        const double m = std::sqrt(static_cast<double>(gx) * gx + static_cast<double>(gy) * gy);
+        if (!std::isfinite(gx) || !std::isfinite(gy) || !(m <= static_cast<double>(kMaxMag))) return false;
+        mag_[i] = static_cast<float>(m);
       }
     }
     return true;
