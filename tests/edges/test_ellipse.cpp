@@ -390,3 +390,27 @@ TEST(EllipseFit, OrthogonalDistanceIsExact) {
 }
 
 }  // namespace
+
+TEST(FitEllipse, FivePointsGiveNoQuality) {
+  // Five points determine the conic exactly: no residual degree of freedom, so no covariance.
+  trocar::geometry::Ellipse<double> truth;
+  truth.center = trocar::Vec2<double>(3.0, -2.0);
+  truth.a = 10.0;
+  truth.b = 6.0;
+  truth.angle = 0.3;
+  std::vector<trocar::Vec2<double>> pts;
+  for (int i = 0; i < 5; ++i) pts.push_back(truth.point(0.2 + 1.2 * i));
+  EXPECT_EQ(trocar::geometry::fit_ellipse<double>(pts).code(), trocar::Errc::kInsufficientData);
+  trocar::geometry::EllipseFitOptions<double> direct;
+  direct.method = trocar::geometry::EllipseMethod::kDirect;
+  EXPECT_EQ(trocar::geometry::fit_ellipse<double>(pts, direct).code(), trocar::Errc::kInsufficientData);
+  // Without quality the direct fit still gives the ellipse (its covariance stays zero).
+  direct.direct_quality = false;
+  auto fit = trocar::geometry::fit_ellipse<double>(pts, direct);
+  ASSERT_TRUE(fit) << fit.error().message;
+  EXPECT_NEAR(fit->a, 10.0, 1e-6);
+  EXPECT_NEAR((fit->center - truth.center).norm(), 0.0, 1e-6);
+  // A sixth point gives one degree of freedom and a quality.
+  pts.push_back(truth.point(6.1));
+  EXPECT_TRUE(trocar::geometry::fit_ellipse<double>(pts));
+}

@@ -197,6 +197,9 @@ TEST(RollFeature, WeighsByCovarianceAndRejectsEmptyInput) {
   EXPECT_GT(f->ratio, 0.5);
   EXPECT_LT(f->ratio, 0.52);
   EXPECT_GT(f->sigma, 0.0);
+  // An ellipse without covariance: the uncertainty is unknown, not zero.
+  es[1].covariance.setZero();
+  EXPECT_EQ(trocar::vision::roll_feature<double>(es).code(), Errc::kInsufficientData);
 }
 
 }  // namespace

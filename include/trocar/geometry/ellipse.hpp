@@ -275,8 +275,13 @@ inline Status fill_quality(Ellipse<S>& e, const GeometricEval<S>& ev, const Elli
     return fail(Errc::kInsufficientData,
                 "fit_ellipse: the arc does not determine the ellipse (run-away axis)");
   const int n = e.point_count;
+  // Five points leave no residual degree of freedom: the noise, hence the covariance, is unknown
+  // (sigma^2 = 0 would report a perfectly certain ellipse).
+  if (n <= 5)
+    return fail(Errc::kInsufficientData,
+                "fit_ellipse: quality needs more than 5 points (no residual degree of freedom)");
   e.rms_residual = std::sqrt(ev.cost / S(n));
-  const S sigma2 = n > 5 ? ev.cost / S(n - 5) : S(0);
+  const S sigma2 = ev.cost / S(n - 5);
   // Scale the columns so that the inverse is well conditioned whatever the units.
   Eigen::Matrix<S, 5, 1> scale;
   for (int i = 0; i < 5; ++i) scale[i] = ev.jtj(i, i) > S(0) ? S(1) / std::sqrt(ev.jtj(i, i)) : S(0);

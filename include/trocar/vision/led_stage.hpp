@@ -25,15 +25,16 @@ namespace trocar::vision {
 template <Scalar S>
 struct RollFeature {
   S ratio{0};  ///< inverse-variance weighted mean of b / a, in (0, 1]
-  S sigma{0};  ///< its standard deviation from the ellipses' covariances (first order)
+  S sigma{0};  ///< its standard deviation from the ellipses' covariances (first order), > 0
 };
 
 /// The roll feature of a set of ellipses (Krupa et al. Sec. IV: the slow roll servo regulates it).
-/// kEmptyInput for no ellipse. Ellipses without covariance weigh equally.
+/// kEmptyInput for no ellipse, kInsufficientData when an ellipse has no covariance (fitted without
+/// quality or from 5 points: its uncertainty is unknown).
 template <Scalar S>
 [[nodiscard]] Result<RollFeature<S>> roll_feature(std::span<const geometry::Ellipse<S>> ellipses) noexcept {
   if (ellipses.empty()) return fail(Errc::kEmptyInput, "roll_feature: no ellipse");
-  S wsum = 0, rsum = 0, plain = 0;
+  S wsum = 0, rsum = 0;
   bool all_have_cov = true;
   for (const auto& e : ellipses) {
     if (!(e.a > S(0)) || !(e.b > S(0)))
@@ -43,7 +44,6 @@ template <Scalar S>
     const S ga = -e.b / (e.a * e.a), gb = S(1) / e.a;
     const S var =
         ga * ga * e.covariance(2, 2) + gb * gb * e.covariance(3, 3) + S(2) * ga * gb * e.covariance(2, 3);
-    plain += r;
     if (!(var > S(0))) {
       all_have_cov = false;
       continue;
@@ -51,14 +51,12 @@ template <Scalar S>
     wsum += S(1) / var;
     rsum += r / var;
   }
+  // Without every covariance the uncertainty is unknown: never report it as zero.
+  if (!all_have_cov || !(wsum > S(0)))
+    return fail(Errc::kInsufficientData, "roll_feature: an ellipse has no covariance (sigma unknown)");
   RollFeature<S> f;
-  if (all_have_cov && wsum > S(0)) {
-    f.ratio = rsum / wsum;
-    f.sigma = std::sqrt(S(1) / wsum);
-  } else {
-    f.ratio = plain / S(ellipses.size());
-    f.sigma = S(0);
-  }
+  f.ratio = rsum / wsum;
+  f.sigma = std::sqrt(S(1) / wsum);
   return f;
 }
 
