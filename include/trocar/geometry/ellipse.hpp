@@ -411,6 +411,9 @@ inline Status direct_fit(std::span<const Vec2<S>> pts, Eigen::Matrix<S, 5, 1>& t
   S best_cond = 0;
   Vec3<S> a1 = Vec3<S>::Zero();
   for (int i = 0; i < 3; ++i) {
+    // Only real eigenpairs: the real part of a complex eigenvector is no solution.
+    const auto lam = es.eigenvalues()[i];
+    if (std::abs(lam.imag()) > S(16) * eps * std::abs(lam)) continue;
     const Vec3<S> v = es.eigenvectors().col(i).real();
     const S nv = v.squaredNorm();
     if (!(nv > S(0))) continue;
