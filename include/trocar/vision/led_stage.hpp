@@ -25,15 +25,16 @@ namespace trocar::vision {
 template <Scalar S>
 struct RollFeature {
   S ratio{0};  ///< inverse-variance weighted mean of b / a, in (0, 1]
-  S sigma{0};  ///< its standard deviation from the ellipses' covariances (first order)
+  S sigma{0};  ///< its standard deviation from the ellipses' covariances (first order), > 0
 };
 
 /// The roll feature of a set of ellipses (Krupa et al. Sec. IV: the slow roll servo regulates it).
-/// kEmptyInput for no ellipse. Ellipses without covariance weigh equally.
+/// kEmptyInput for no ellipse, kInsufficientData when an ellipse has no covariance (fitted without
+/// quality or from 5 points: its uncertainty is unknown).
 template <Scalar S>
 [[nodiscard]] Result<RollFeature<S>> roll_feature(std::span<const geometry::Ellipse<S>> ellipses) noexcept {
   if (ellipses.empty()) return fail(Errc::kEmptyInput, "roll_feature: no ellipse");
-  S wsum = 0, rsum = 0, plain = 0;
+  S wsum = 0, rsum = 0;
   bool all_have_cov = true;
   for (const auto& e : ellipses) {
     if (!(e.a > S(0)) || !(e.b > S(0)))
@@ -43,7 +44,6 @@ template <Scalar S>
     const S ga = -e.b / (e.a * e.a), gb = S(1) / e.a;
     const S var =
         ga * ga * e.covariance(2, 2) + gb * gb * e.covariance(3, 3) + S(2) * ga * gb * e.covariance(2, 3);
-    plain += r;
     if (!(var > S(0))) {
       all_have_cov = false;
       continue;
@@ -51,14 +51,12 @@ template <Scalar S>
     wsum += S(1) / var;
     rsum += r / var;
   }
+  // Without every covariance the uncertainty is unknown: never report it as zero.
+  if (!all_have_cov || !(wsum > S(0)))
+    return fail(Errc::kInsufficientData, "roll_feature: an ellipse has no covariance (sigma unknown)");
   RollFeature<S> f;
-  if (all_have_cov && wsum > S(0)) {
-    f.ratio = rsum / wsum;
-    f.sigma = std::sqrt(S(1) / wsum);
-  } else {
-    f.ratio = plain / S(ellipses.size());
-    f.sigma = S(0);
-  }
+  f.ratio = rsum / wsum;
+  f.sigma = std::sqrt(S(1) / wsum);
   return f;
 }
 
@@ -96,11 +94,20 @@ struct LedEllipses {
 /// (or after reserve()).
 class LedStage {
  public:
-  /// Warm-up for regions of interest up to `roi_width` x `roi_field_rows` and contours of up to
-  /// `max_points` points.
+  /// Grows its workspace on demand (allocating only for an LED larger than any before).
+  LedStage() = default;
+  /// Fixed workspace, see reserve().
+  LedStage(int roi_width, int roi_field_rows, int max_points) {
+    reserve(roi_width, roi_field_rows, max_points);
+  }
+
+  /// Warm-up that fixes the workspace: regions of interest up to `roi_width` x `roi_field_rows`
+  /// and contours of up to `max_points` points. After it process() never allocates; a larger LED
+  /// returns Errc::kOutOfRange.
   void reserve(int roi_width, int roi_field_rows, int max_points) {
     edges_.reserve(roi_width, roi_field_rows);
-    for (auto& c : contours_) c.reserve(static_cast<std::size_t>(max_points));
+    for (auto& c : contours_) c.reserve(static_cast<std::size_t>(std::max(max_points, 0)));
+    fixed_ = true;
   }
 
   /// Errors: fewer than 3 blobs (kNotVisible), a blob of another field (kInvalidArgument), an LED
@@ -209,8 +216,17 @@ class LedStage {
     const int best = edges_.longest_chain();
     if (best < 0 || edges_.chains()[static_cast<std::size_t>(best)].size() < cfg.min_contour_points)
       return fail(Errc::kNotVisible, "LedStage: no LED contour long enough");
+    const auto chain = edges_.chain_points(edges_.chains()[static_cast<std::size_t>(best)]);
+    if (chain.size() > pts.capacity()) {
+      if (fixed_) return fail(Errc::kOutOfRange, "LedStage: LED contour longer than the reserved max_points");
+      try {
+        pts.reserve(chain.size());
+      } catch (...) {
+        return fail(Errc::kOutOfRange, "LedStage: out of memory for the LED contour");
+      }
+    }
     pts.clear();
-    for (const EdgePoint& p : edges_.chain_points(edges_.chains()[static_cast<std::size_t>(best)]))
+    for (const EdgePoint& p : chain)
       pts.emplace_back(static_cast<double>(x0) + static_cast<double>(p.x),
                        2.0 * (static_cast<double>(k0) + static_cast<double>(p.y)) + static_cast<double>(f));
     return geometry::fit_ellipse<double>(pts, cfg.fit);
@@ -222,6 +238,7 @@ class LedStage {
  private:
   EdgeDetector edges_;
   std::array<std::vector<Vec2<double>>, 3> contours_{};
+  bool fixed_{false};
 };
 
 }  // namespace trocar::vision
