@@ -198,8 +198,11 @@ TEST(BlinkFilter, BadInputIsRejected) {
   EXPECT_FALSE(ImageView<const std::uint8_t>::create(px.data(), 16, 16, 8));  // stride < row
   // 16-bit rows whose stride is an odd number of bytes would be read misaligned.
   std::vector<std::uint16_t> px16(20 * 16, 0);
+  EXPECT_FALSE(ImageView<const std::uint16_t>::create(px16.data(), 16, 16, 33));
+#ifdef NDEBUG  // the unchecked constructor asserts on such a stride when assertions are on
   const ImageView<const std::uint16_t> odd(px16.data(), 16, 16, 33);
   EXPECT_EQ(check_frame<std::uint16_t>(odd).code(), Errc::kInvalidArgument);
+#endif
   EXPECT_TRUE(check_frame<std::uint16_t>(ImageView<const std::uint16_t>(px16.data(), 16, 16, 40)));
 }
 
