@@ -2,13 +2,13 @@
 // and Ceres refinements (*_ceres.hpp) are included separately, with their CMake components.
 #pragma once
 
+#include "trocar/control/interaction.hpp"
 #include "trocar/core/hw_types.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/ring_buffer.hpp"
 #include "trocar/core/types.hpp"
-#include "trocar/control/interaction.hpp"
 #include "trocar/geometry/cross_ratio.hpp"
 #include "trocar/geometry/ellipse.hpp"
 #include "trocar/geometry/line.hpp"
