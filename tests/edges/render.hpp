@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <initializer_list>
 #include <numbers>
 #include <random>
 #include <vector>
@@ -15,6 +16,16 @@
 #include <trocar/vision/blob.hpp>
 
 namespace trocar::test {
+
+/// The ellipse with centre (cx, cy), semi-axes a and b and major-axis angle `angle` (radians).
+inline geometry::Ellipse<double> ellipse(double cx, double cy, double a, double b, double angle) {
+  geometry::Ellipse<double> e;
+  e.center = Vec2<double>(cx, cy);
+  e.a = a;
+  e.b = b;
+  e.angle = angle;
+  return e;
+}
 
 /// A random ellipse: semi-axes in [amin, amax] (a >= b), centre in [0, 200]^2, any angle.
 inline geometry::Ellipse<double> random_ellipse(std::mt19937& rng, double amin = 5.0, double amax = 60.0) {
@@ -82,6 +93,25 @@ inline void add_noise(Image<float>& img, double sigma, std::mt19937& rng) {
   std::normal_distribution<double> noise(0.0, sigma);
   for (int y = 0; y < img.height(); ++y)
     for (int x = 0; x < img.width(); ++x) img(x, y) += static_cast<float>(noise(rng));
+}
+
+/// One filled ellipse of a synthetic image and its amplitude.
+struct Shape {
+  geometry::Ellipse<double> ellipse;
+  float amp{1.0f};
+};
+
+/// A w x h image, zero but for the given anti-aliased ellipses (rendered in order), plus Gaussian
+/// noise of standard deviation `sigma` from std::mt19937(seed) (no noise, no draw, for sigma 0).
+inline Image<float> ellipse_image(int w, int h, std::initializer_list<Shape> shapes, double sigma = 0.0,
+                                  std::uint32_t seed = 0) {
+  Image<float> img(w, h, 0.0f);
+  for (const Shape& s : shapes) render_ellipse(img, s.ellipse, s.amp);
+  if (sigma > 0.0) {
+    std::mt19937 rng(seed);
+    add_noise(img, sigma, rng);
+  }
+  return img;
 }
 
 /// Connected components (8-connected) of pixels above `threshold` in a field image whose row k is

@@ -4,7 +4,6 @@
 #include <limits>
 #include <numbers>
 #include <opencv2/imgproc.hpp>
-#include <random>
 #include <trocar/geometry/ellipse.hpp>
 #include <trocar/vision/edges.hpp>
 #include <vector>
@@ -23,15 +22,6 @@ using trocar::vision::EdgeConfig;
 using trocar::vision::EdgeDetector;
 using trocar::vision::EdgePoint;
 namespace tt = trocar::test;
-
-Ellipse<double> disc(double cx, double cy, double a, double b, double angle) {
-  Ellipse<double> e;
-  e.center = Vec2<double>(cx, cy);
-  e.a = a;
-  e.b = b;
-  e.angle = angle;
-  return e;
-}
 
 // The test's own quantised gradient direction (Sobel), for the one-pixel-width check; false when
 // the direction is within 3 degrees of a sector boundary (where rounding may pick either sector).
@@ -52,11 +42,10 @@ bool direction(const Image<float>& img, int x, int y, int& dx, int& dy) {
 }
 
 TEST(Edges, NonMaximaSuppressionLeavesOnePixelWideEdges) {
-  std::mt19937 rng(31);
-  Image<float> img(120, 100, 0.0f);
-  tt::render_ellipse(img, disc(40.3, 45.7, 22.0, 13.0, 0.4), 1.0f);
-  tt::render_ellipse(img, disc(88.6, 50.2, 15.0, 15.0, 0.0), 0.7f);
-  tt::add_noise(img, 0.01, rng);
+  const Image<float> img = tt::ellipse_image(
+      120, 100,
+      {{tt::ellipse(40.3, 45.7, 22.0, 13.0, 0.4), 1.0f}, {tt::ellipse(88.6, 50.2, 15.0, 15.0, 0.0), 0.7f}},
+      0.01, 31);
   EdgeDetector det;
   ASSERT_TRUE(det.detect(img.cview()));
   const auto map = det.edge_map();
@@ -117,11 +106,8 @@ TEST(Edges, HysteresisKeepsWeakEdgesOnlyWhereTheyTouchStrongOnes) {
 }
 
 TEST(Edges, ChainsAreOrderedSubPixelContours) {
-  std::mt19937 rng(32);
-  const Ellipse<double> truth = disc(50.37, 41.81, 24.0, 16.0, -0.6);
-  Image<float> img(100, 90, 0.0f);
-  tt::render_ellipse(img, truth, 1.0f);
-  tt::add_noise(img, 0.005, rng);
+  const Ellipse<double> truth = tt::ellipse(50.37, 41.81, 24.0, 16.0, -0.6);
+  const Image<float> img = tt::ellipse_image(100, 90, {{truth, 1.0f}}, 0.005, 32);
   EdgeDetector det;
   ASSERT_TRUE(det.detect(img.cview()));
   ASSERT_EQ(det.chains().size(), 1u);
@@ -158,10 +144,9 @@ TEST(Edges, ChainsAreOrderedSubPixelContours) {
 TEST(Edges, MergingJoinsTheHalvesOfABrokenContourAndNotUnrelatedChains) {
   // Real contours: a disc and a small unrelated disc; the big contour is then cut twice (gaps of
   // 3 points, about 3 px) into two halves, as an occlusion or a weak stretch would.
-  const Ellipse<double> e = disc(45.2, 48.6, 26.0, 20.0, 0.3);
-  Image<float> img(110, 100, 0.0f);
-  tt::render_ellipse(img, e, 1.0f);
-  tt::render_ellipse(img, disc(88.0, 22.0, 8.0, 8.0, 0.0), 1.0f);
+  const Ellipse<double> e = tt::ellipse(45.2, 48.6, 26.0, 20.0, 0.3);
+  const Image<float> img =
+      tt::ellipse_image(110, 100, {{e, 1.0f}, {tt::ellipse(88.0, 22.0, 8.0, 8.0, 0.0), 1.0f}});
   EdgeDetector det;
   ASSERT_TRUE(det.detect(img.cview()));
   ASSERT_EQ(det.chains().size(), 2u);
@@ -252,11 +237,10 @@ TEST(Edges, MutualFavoritePairingNeedsBothEndsToAgree) {
 }
 
 TEST(Edges, AgreesWithOpenCVCanny) {
-  std::mt19937 rng(33);
-  Image<float> img(120, 100, 0.0f);
-  tt::render_ellipse(img, disc(50.3, 48.2, 30.0, 18.0, 0.7), 200.0f);
-  tt::render_ellipse(img, disc(100.0, 30.0, 10.0, 9.0, 0.0), 150.0f);
-  tt::add_noise(img, 1.0, rng);
+  Image<float> img = tt::ellipse_image(120, 100,
+                                       {{tt::ellipse(50.3, 48.2, 30.0, 18.0, 0.7), 200.0f},
+                                        {tt::ellipse(100.0, 30.0, 10.0, 9.0, 0.0), 150.0f}},
+                                       1.0, 33);
   cv::Mat src(img.height(), img.width(), CV_32F, img.data());
   cv::Mat dx, dy, canny;
   cv::Sobel(src, dx, CV_16S, 1, 0, 3);
@@ -297,10 +281,8 @@ TEST(Edges, AgreesWithOpenCVCanny) {
 }
 
 TEST(Edges, WorksOnRegionsOfInterestAndAllocatesNothingAfterWarmUp) {
-  std::mt19937 rng(34);
-  Image<float> img(200, 150, 0.0f);
-  tt::render_ellipse(img, disc(120.4, 70.2, 20.0, 12.0, 0.2), 1.0f);
-  tt::add_noise(img, 0.01, rng);
+  const Image<float> img =
+      tt::ellipse_image(200, 150, {{tt::ellipse(120.4, 70.2, 20.0, 12.0, 0.2), 1.0f}}, 0.01, 34);
   auto roi = img.cview().roi(trocar::Rect{90, 50, 70, 45});
   ASSERT_TRUE(roi);
   EdgeDetector det;
@@ -315,8 +297,8 @@ TEST(Edges, WorksOnRegionsOfInterestAndAllocatesNothingAfterWarmUp) {
   ASSERT_GE(det.longest_chain(), 0);
   // Positions are in ROI coordinates.
   for (const auto& p : det.chain_points(det.chains()[static_cast<std::size_t>(det.longest_chain())])) {
-    const double d =
-        trocar::geometry::orthogonal_distance(disc(30.4, 20.2, 20.0, 12.0, 0.2), Vec2<double>(p.x, p.y));
+    const double d = trocar::geometry::orthogonal_distance(tt::ellipse(30.4, 20.2, 20.0, 12.0, 0.2),
+                                                           Vec2<double>(p.x, p.y));
     EXPECT_LT(std::abs(d), 0.5);
   }
 }

@@ -318,9 +318,7 @@ TEST(EllipseFit, PermutingThePointsChangesNothing) {
 
 TEST(EllipseFit, CirclesHaveAFreeAngleButADeterminedCentre) {
   std::mt19937 rng(22);
-  Ellipse<double> circle;
-  circle.center = Vec2<double>(40.0, -12.0);
-  circle.a = circle.b = 17.0;
+  const Ellipse<double> circle = tt::ellipse(40.0, -12.0, 17.0, 17.0, 0.0);
   const auto exact = tt::arc_points(circle, 360.0, 40, 0.0, 0.0, rng);
   auto f = fit_ellipse<double>(exact);
   ASSERT_TRUE(f) << f.error().message;
@@ -360,11 +358,7 @@ TEST(EllipseFit, AllocatesNothing) {
 }
 
 TEST(EllipseFit, OrthogonalDistanceIsExact) {
-  Ellipse<double> e;
-  e.center = Vec2<double>(3.0, 4.0);
-  e.a = 10.0;
-  e.b = 4.0;
-  e.angle = 0.4;
+  const Ellipse<double> e = tt::ellipse(3.0, 4.0, 10.0, 4.0, 0.4);
   const double c = std::cos(e.angle), s = std::sin(e.angle);
   auto world = [&](double u, double v) {
     return Vec2<double>(e.center.x() + c * u - s * v, e.center.y() + s * u + c * v);
@@ -393,11 +387,7 @@ TEST(EllipseFit, OrthogonalDistanceIsExact) {
 
 TEST(FitEllipse, FivePointsGiveNoQuality) {
   // Five points determine the conic exactly: no residual degree of freedom, so no covariance.
-  trocar::geometry::Ellipse<double> truth;
-  truth.center = trocar::Vec2<double>(3.0, -2.0);
-  truth.a = 10.0;
-  truth.b = 6.0;
-  truth.angle = 0.3;
+  const trocar::geometry::Ellipse<double> truth = tt::ellipse(3.0, -2.0, 10.0, 6.0, 0.3);
   std::vector<trocar::Vec2<double>> pts;
   for (int i = 0; i < 5; ++i) pts.push_back(truth.point(0.2 + 1.2 * i));
   EXPECT_EQ(trocar::geometry::fit_ellipse<double>(pts).code(), trocar::Errc::kInsufficientData);

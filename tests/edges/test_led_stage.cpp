@@ -22,15 +22,6 @@ namespace tt = trocar::test;
 
 constexpr int kPalWidth = 768, kPalFieldRows = 288;
 
-Ellipse<double> led(double cx, double cy, double a, double b, double angle) {
-  Ellipse<double> e;
-  e.center = Vec2<double>(cx, cy);
-  e.a = a;
-  e.b = b;
-  e.angle = angle;
-  return e;
-}
-
 // Three LEDs along a line in frame coordinates, rendered into one field of a PAL frame.
 struct Scene {
   std::vector<Ellipse<double>> leds;
@@ -55,7 +46,7 @@ std::vector<Ellipse<double>> tool_leds(Vec2<double> p1, Vec2<double> dir, double
   std::vector<Ellipse<double>> out;
   for (int k = 0; k < 3; ++k) {
     const Vec2<double> c = p1 + k * spacing * dir.normalized();
-    out.push_back(led(c.x(), c.y(), a, b, ang));
+    out.push_back(tt::ellipse(c.x(), c.y(), a, b, ang));
   }
   return out;
 }
@@ -135,7 +126,7 @@ TEST(LedStage, ErrorsForMissingSmallOrMisplacedLeds) {
   EXPECT_EQ(stage.process(flat.cview(), Field::Odd, blobs).code(), Errc::kNotVisible);
   // More than three blobs: the three largest are the LEDs.
   auto with_spot = leds;
-  with_spot.push_back(led(600.0, 400.0, 3.0, 3.0, 0.0));
+  with_spot.push_back(tt::ellipse(600.0, 400.0, 3.0, 3.0, 0.0));
   auto scene3 = make_scene(Field::Odd, with_spot, 1.0, 45);
   ASSERT_EQ(scene3.blobs.blobs.size(), 4u);
   auto r = stage.process(scene3.field_img.cview(), Field::Odd, scene3.blobs.blobs);
