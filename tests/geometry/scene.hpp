@@ -4,12 +4,15 @@
 // geometry code.
 #pragma once
 
+#include <cstddef>
+#include <limits>
 #include <optional>
 #include <random>
 #include <trocar/core/lie.hpp>
 #include <trocar/geometry/cross_ratio.hpp>
 #include <trocar/sim/camera.hpp>
 #include <trocar/sim/organ.hpp>
+#include <vector>
 
 namespace trocar::test {
 
@@ -85,6 +88,22 @@ inline ToolScene random_scene(std::mt19937& rng, double min_gap_px = 4.0) {
       continue;
     return s;
   }
+}
+
+/// The images of the tool of `s` pivoted about its incision point to aim at random organ points
+/// (x and y uniform in [-reach, reach], z = 0), keeping the poses visible with `margin` pixels:
+/// `want` of them, or fewer when `tries` aims run out first. Two draws from `rng` per aim.
+inline std::vector<geometry::AxisImage<double>> pivoted_images(const ToolScene& s, std::mt19937& rng,
+                                                               double reach, double margin, std::size_t want,
+                                                               int tries = std::numeric_limits<int>::max()) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::vector<geometry::AxisImage<double>> out;
+  ToolScene moved = s;
+  for (int k = 0; k < tries && out.size() < want; ++k) {
+    moved.aim(Vec3<double>(reach * u(rng), reach * u(rng), 0.0));
+    if (moved.visible(margin)) out.push_back(moved.image());
+  }
+  return out;
 }
 
 }  // namespace trocar::test

@@ -19,6 +19,7 @@ using trocar::Mat3;
 using trocar::Vec2;
 using trocar::Vec3;
 namespace g = trocar::geometry;
+using trocar::test::pivoted_images;
 using trocar::test::random_scene;
 using trocar::test::ToolScene;
 
@@ -326,17 +327,12 @@ TEST(Depth, BadInputsReturnTheirErrors) {
 // The image lines of the tool axis over several poses about O_Q meet at o_q; eq. 3-4 then give d2.
 TEST(Insertion, FromTheIntersectionOfToolAxisImages) {
   std::mt19937 rng(31);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
   double worst = 0.0;
   int done = 0;
   while (done < 100) {
     ToolScene s = random_scene(rng, 8.0);
     std::vector<g::Line2<double>> lines;
-    ToolScene moved = s;
-    for (int k = 0; k < 4 && lines.size() < 3; ++k) {
-      moved.aim(Vec3<double>(0.03 * u(rng), 0.03 * u(rng), 0.0));
-      if (!moved.visible()) continue;
-      const auto im = moved.image();
+    for (const auto& im : pivoted_images(s, rng, 0.03, 10.0, 3, 4)) {
       const Vec2<double> pts[3] = {im.led1, im.led2, im.led3};
       const auto f = g::fit_line<double>(std::span<const Vec2<double>>(pts, 3));
       ASSERT_TRUE(f);
@@ -532,16 +528,10 @@ namespace {
 // (mean squared Mahalanobis distance 2 for a 2-D point), and d2 follows from it.
 TEST(IncisionImage, CovarianceExplainsTheNoiseAndGivesD2) {
   std::mt19937 rng(61);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
   int scenes = 0;
   while (scenes < 3) {
     ToolScene s = random_scene(rng, 15.0);
-    std::vector<g::AxisImage<double>> clean;
-    ToolScene moved = s;
-    for (int k = 0; k < 20 && clean.size() < 4; ++k) {
-      moved.aim(Vec3<double>(0.04 * u(rng), 0.04 * u(rng), 0.0));
-      if (moved.visible(20.0)) clean.push_back(moved.image());
-    }
+    const std::vector<g::AxisImage<double>> clean = pivoted_images(s, rng, 0.04, 20.0, 4, 20);
     const Vec3<double> h = s.camera.A() * (s.camera.T_cam_world() * s.oq);
     const Vec2<double> truth(h.x() / h.z(), h.y() / h.z());
     if (clean.size() < 4 || !g::estimate_incision_image<double>(clean, 0.5)) continue;
@@ -591,14 +581,10 @@ namespace {
 TEST(IncisionImage, FitsOnceAndAgreesWithCallerFitsForAnyNumberOfPoses) {
   std::mt19937 rng(62);
   trocar::sim::Rng noise(62);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
   ToolScene s = random_scene(rng, 15.0);
   std::vector<g::AxisImage<double>> poses;
-  ToolScene moved = s;
-  while (poses.size() < g::kIncisionFitStack + 8) {
-    moved.aim(Vec3<double>(0.04 * u(rng), 0.04 * u(rng), 0.0));
-    if (moved.visible(20.0)) poses.push_back(add_noise(moved.image(), noise, 0.5));
-  }
+  for (const auto& im : pivoted_images(s, rng, 0.04, 20.0, g::kIncisionFitStack + 8))
+    poses.push_back(add_noise(im, noise, 0.5));
   for (std::size_t count : {std::size_t(4), g::kIncisionFitStack, g::kIncisionFitStack + 8}) {
     const std::span<const g::AxisImage<double>> some(poses.data(), count);
     std::vector<g::LineFit<double>> fits;
@@ -626,7 +612,6 @@ TEST(IncisionImage, FitsOnceAndAgreesWithCallerFitsForAnyNumberOfPoses) {
 // Every entry point also works in float, to float accuracy.
 TEST(FloatPaths, InsertionIncisionImageAndUncertainty) {
   std::mt19937 rng(71);
-  std::uniform_real_distribution<double> u(-1.0, 1.0);
   auto to_f = [](const g::AxisImage<double>& im) {
     return g::AxisImage<float>{im.spot.cast<float>(), im.led1.cast<float>(), im.led2.cast<float>(),
                                im.led3.cast<float>()};
@@ -634,11 +619,7 @@ TEST(FloatPaths, InsertionIncisionImageAndUncertainty) {
   ToolScene s = random_scene(rng, 15.0);
   const auto spf = *g::LedSpacing<float>::create(float(s.p1p2), float(s.p1p3));
   std::vector<g::AxisImage<float>> poses = {to_f(s.image())};
-  ToolScene moved = s;
-  while (poses.size() < 3) {
-    moved.aim(Vec3<double>(0.04 * u(rng), 0.04 * u(rng), 0.0));
-    if (moved.visible(20.0)) poses.push_back(to_f(moved.image()));
-  }
+  for (const auto& im : pivoted_images(s, rng, 0.04, 20.0, 2)) poses.push_back(to_f(im));
   const auto oq = g::estimate_incision_image<float>(poses, 0.5f);
   ASSERT_TRUE(oq) << oq.error().message;
   const auto im = poses[0];
