@@ -9,6 +9,7 @@
 #include <vector>
 
 #include "alloc_counter.hpp"
+#include "devices.hpp"
 
 namespace {
 
@@ -190,10 +191,7 @@ TEST(SimEyeTracker, PollFollowsTheClockAndSkipsMissingSamples) {
 }
 
 TEST(SimEyeTracker, ScriptIsPlayedThenHeld) {
-  sim::EyeTrackerConfig cfg;
-  cfg.missing_probability = 0.0;
-  cfg.jitter = 0.0;
-  cfg.vergence_offset = 0.0;
+  const sim::EyeTrackerConfig cfg = test::exact_tracker_config();
   const std::vector<sim::GazeSegment> script = {
       {GazeEvent::Fixation, 1.0, {0.5, 0.5}},  // centre hold
       {GazeEvent::Blink, 0.15, {0.0, 0.0}},    // target ignored
@@ -301,11 +299,8 @@ TEST(SimEyeTracker, PollAfterALargeAdvanceIsBoundedByTheBacklog) {
 // A script is followed through a skip: the segments passed over are consumed, the held point is
 // the script's last one.
 TEST(SimEyeTracker, SkippingThroughAScriptKeepsItsTimeline) {
-  sim::EyeTrackerConfig cfg;
+  sim::EyeTrackerConfig cfg = test::exact_tracker_config();
   cfg.max_backlog = 6;
-  cfg.missing_probability = 0.0;
-  cfg.jitter = 0.0;
-  cfg.vergence_offset = 0.0;
   const std::vector<sim::GazeSegment> script = {{GazeEvent::Fixation, 1.0, {0.2, 0.2}},
                                                 {GazeEvent::Saccade, 0.1, {0.8, 0.6}},
                                                 {GazeEvent::Fixation, 1.0, {0.8, 0.6}},

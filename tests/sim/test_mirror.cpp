@@ -10,6 +10,7 @@
 #include <trocar/sim/random.hpp>
 
 #include "alloc_counter.hpp"
+#include "devices.hpp"
 
 namespace {
 
@@ -23,7 +24,7 @@ TEST(SimMirror, ReflectionLawAtEveryJointPosition) {
   const Vec3<double> d = rig->laser_direction();
   sim::Rng rng(5);
   for (int i = 0; i < 2000; ++i) {
-    const Vec2<double> q(rng.uniform(-qmax, qmax), rng.uniform(-qmax, qmax));
+    const Vec2<double> q = test::random_in_square(rng, qmax);
     const Vec3<double> n = m.T_world_mirror().linear() * sim::SteeringMirror::normal_mirror(q);
     ASSERT_NEAR(n.norm(), 1.0, 1e-14);
     const sim::MirrorObservation o = rig->truth_at(q);
@@ -68,7 +69,7 @@ TEST(SimMirror, JointAndRateLimitsHold) {
   Vec2<double> prev = m.joint_positions();
   for (int i = 0; i < 5000; ++i) {
     if (i % 10 == 0) {
-      ASSERT_TRUE(m.command_velocity(Vec2<double>(rng.uniform(-3, 3), rng.uniform(-3, 3)) * l.max_rate));
+      ASSERT_TRUE(m.command_velocity(test::random_in_square(rng, 3.0) * l.max_rate));
     }
     ASSERT_TRUE(m.step(dt));
     const Vec2<double> q = m.joint_positions();
@@ -99,7 +100,7 @@ TEST(SimMirror, SpotLiesOnBeamAndOrganAndProjectsAsTheCameraMatrixSays) {
     sim::Rng rng(21);
     int visible = 0;
     for (int i = 0; i < 300; ++i) {
-      const Vec2<double> q(rng.uniform(-qmax, qmax), rng.uniform(-qmax, qmax));
+      const Vec2<double> q = test::random_in_square(rng, qmax);
       const sim::MirrorObservation o = rig->truth_at(q);
       ASSERT_TRUE(o.hit);
       // On the beam, at distance d (eq. 6: P = d z).
@@ -220,9 +221,7 @@ TEST(SimMirror, CameraBehindTheSurfaceDoesNotSeeTheSpot) {
 // The pixel noise stream does not depend on what the cameras see: a rig whose left camera looks
 // away from the spot gives the right camera exactly the same noisy measurements.
 TEST(SimMirror, NoiseStreamIsIndependentOfVisibility) {
-  sim::MirrorRigOptions opt;
-  opt.pixel_noise = 0.4;
-  opt.seed = 99;
+  const sim::MirrorRigOptions opt = test::noisy_rig_options(0.4, 99);
   auto normal = sim::make_default_mirror_rig(sim::OrganShape::Plane, opt);
   ASSERT_TRUE(normal);
   auto away = sim::PinholeCamera<double>::create(
@@ -262,13 +261,9 @@ TEST(SimMirror, LaserOffHidesTheSpot) {
 }
 
 TEST(SimMirror, PixelNoiseIsSeededWithTheConfiguredSpread) {
-  sim::MirrorRigOptions opt;
-  opt.pixel_noise = 0.5;
-  opt.seed = 77;
-  auto a = sim::make_default_mirror_rig(sim::OrganShape::Plane, opt);
-  auto b = sim::make_default_mirror_rig(sim::OrganShape::Plane, opt);
-  opt.seed = 78;
-  auto c = sim::make_default_mirror_rig(sim::OrganShape::Plane, opt);
+  auto a = sim::make_default_mirror_rig(sim::OrganShape::Plane, test::noisy_rig_options(0.5, 77));
+  auto b = sim::make_default_mirror_rig(sim::OrganShape::Plane, test::noisy_rig_options(0.5, 77));
+  auto c = sim::make_default_mirror_rig(sim::OrganShape::Plane, test::noisy_rig_options(0.5, 78));
   ASSERT_TRUE(a && b && c);
   double sum2 = 0.0;
   int n = 0;
@@ -314,10 +309,7 @@ TEST(SimMirror, BreathingMovesTheSpotWithItsPeriod) {
 TEST(SimMirror, ClosedLoopSteersTheSpotToATargetPixel) {
   // A law in the spirit of Tamadazte et al. eq. 21 (exponential decay of the image error), with a
   // finite-difference joint-to-pixel Jacobian in camera 0, run on noisy measurements at 25 fps.
-  sim::MirrorRigOptions opt;
-  opt.pixel_noise = 0.2;
-  opt.seed = 5;
-  auto rig = sim::make_default_mirror_rig(sim::OrganShape::Hills, opt);
+  auto rig = sim::make_default_mirror_rig(sim::OrganShape::Hills, test::noisy_rig_options(0.2, 5));
   ASSERT_TRUE(rig);
   const double h = 1e-5;
   Mat2<double> J;
@@ -339,9 +331,7 @@ TEST(SimMirror, ClosedLoopSteersTheSpotToATargetPixel) {
 }
 
 TEST(SimMirror, ClosedLoopCycleAllocatesNothing) {
-  sim::MirrorRigOptions opt;
-  opt.pixel_noise = 0.2;
-  auto rig = sim::make_default_mirror_rig(sim::OrganShape::Hills, opt);
+  auto rig = sim::make_default_mirror_rig(sim::OrganShape::Hills, test::noisy_rig_options(0.2, 1));
   ASSERT_TRUE(rig);
   double sink = 0.0;
   test::AllocationCounter counter;

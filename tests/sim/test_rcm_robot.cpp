@@ -13,6 +13,7 @@
 #include <trocar/sim/rcm_robot.hpp>
 
 #include "alloc_counter.hpp"
+#include "devices.hpp"
 
 namespace {
 
@@ -48,8 +49,7 @@ TEST(SimRcmRobot, ToolPassesThroughTheTrocarInEveryState) {
   for (int i = 0; i < 20000; ++i) {
     // Hold each random command for a few cycles, up to twice the limits.
     if (i % 5 == 0) {
-      hw::RcmVelocity v{rng.uniform(-2, 2) * l.max_angular_rate, rng.uniform(-2, 2) * l.max_angular_rate,
-                        rng.uniform(-2, 2) * l.max_insertion_speed, rng.uniform(-2, 2) * l.max_roll_rate};
+      hw::RcmVelocity v = test::random_rcm_command(rng, l, 2.0);
       if (rng.bernoulli(0.01)) {
         v.wy = std::numeric_limits<double>::quiet_NaN();
         ++nan_commands;
@@ -94,9 +94,7 @@ TEST(SimRcmRobot, VelocityAndAccelerationLimitsHold) {
   int checked = 0, saturated = 0;
   for (int i = 0; i < 10000; ++i) {
     if (i % 7 == 0) {
-      const hw::RcmVelocity v{
-          rng.uniform(-3, 3) * l.max_angular_rate, rng.uniform(-3, 3) * l.max_angular_rate,
-          rng.uniform(-3, 3) * l.max_insertion_speed, rng.uniform(-3, 3) * l.max_roll_rate};
+      const hw::RcmVelocity v = test::random_rcm_command(rng, l, 3.0);
       ASSERT_TRUE(r.send(v));
     } else {
       ASSERT_TRUE(r.send(r.command()));
