@@ -6,12 +6,18 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <span>
 #include <type_traits>
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(TROCAR_NO_AVX2_DISPATCH)
+#include <immintrin.h>
+#endif
 
 #include "trocar/core/image.hpp"
 #include "trocar/core/result.hpp"
@@ -217,6 +223,218 @@ bool blink_scan(ImageView<const P> img, Rect region, std::int32_t thr_even, std:
     return detail::blink_rows_avx2<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
 #endif
   return detail::blink_rows_generic<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
+}
+
+/// Screening level of blink_screen_rows() for a response threshold `thr`: floor(thr / 128),
+/// at most the pixel type's maximum.
+template <BlinkPixel P>
+[[nodiscard]] constexpr std::int32_t blink_screen_level(std::int32_t thr) noexcept {
+  const std::int32_t t = thr < 0 ? 0 : thr / kBlinkLitGain;
+  const std::int32_t top = static_cast<std::int32_t>(std::numeric_limits<std::remove_const_t<P>>::max());
+  return t < top ? t : top;
+}
+
+namespace detail {
+
+/// The screening test per column, in the pixel type (8-bit lanes for uint8): with rounding-up
+/// averages a3 = avg(avg(avg(r0, r4), r2), r2) >= (r0 + r4 + 6 r2) / 8 and mc = avg(r1, r3) <=
+/// (r1 + r3) / 2 + 1/2, the vertical response V = (r0 + r4) + 6 r2 - 4 (r1 + r3) satisfies
+/// V / 8 <= a3 - mc + 1/2. So V > 8 * level implies a3 >= mc + level (integers), and the test
+/// "hit = a3 >= min(max, mc + level)" never misses such a column.
+template <class P>
+[[gnu::always_inline]] inline void screen_taps(const P* __restrict r0, const P* __restrict r1,
+                                               const P* __restrict r2, const P* __restrict r3,
+                                               const P* __restrict r4, P level, P* __restrict hit,
+                                               int n) noexcept {
+  constexpr P kTop = std::numeric_limits<P>::max();
+  const P room = static_cast<P>(kTop - level);
+  for (int i = 0; i < n; ++i) {
+    const P a1 = static_cast<P>((unsigned{r0[i]} + r4[i] + 1u) >> 1);
+    const P a2 = static_cast<P>((unsigned{a1} + r2[i] + 1u) >> 1);
+    const P a3 = static_cast<P>((unsigned{a2} + r2[i] + 1u) >> 1);
+    const P mc = static_cast<P>((unsigned{r1[i]} + r3[i] + 1u) >> 1);
+    const P s = mc > room ? kTop : static_cast<P>(mc + level);
+    hit[i] = static_cast<P>(a3 >= s ? 1 : 0);
+  }
+}
+
+/// The columns of `m` (bit i = column c + i) whose vertical response V exceeds `vthr` (exact,
+/// scalar; only for the few columns the bound let through).
+template <class P>
+[[gnu::always_inline]] inline std::uint32_t screen_refine(const P* const* q, int c, std::uint32_t m,
+                                                          std::int32_t vthr) noexcept {
+  std::uint32_t out = 0;
+  while (m != 0) {
+    const int i = std::countr_zero(m);
+    m &= m - 1;
+    const int x = c + i;
+    const std::int32_t v =
+        (std::int32_t{q[0][x]} + q[4][x]) + 6 * std::int32_t{q[2][x]} - 4 * (std::int32_t{q[1][x]} + q[3][x]);
+    if (v > vthr) out |= std::uint32_t{1} << i;
+  }
+  return out;
+}
+
+/// Columns of [c, c + 32) (all inside the image) whose vertical response V exceeds `vthr`, as a
+/// mask (bit i = column c + i): the bound of screen_taps() on all of them, the exact V on its hits.
+template <class P>
+[[gnu::always_inline]] inline std::uint32_t screen_chunk(const P* const* q, int c, P level,
+                                                         std::int32_t vthr) noexcept {
+  alignas(64) P hit[32];
+  screen_taps<P>(q[0] + c, q[1] + c, q[2] + c, q[3] + c, q[4] + c, level, hit, 32);
+  std::uint64_t w[sizeof(hit) / 8];
+  std::memcpy(w, hit, sizeof(hit));
+  std::uint64_t any = 0;
+  for (std::size_t i = 0; i < sizeof(hit) / 8; ++i) any |= w[i];
+  if (any == 0) return 0;
+  std::uint32_t m = 0;
+  for (int i = 0; i < 32; ++i) m |= std::uint32_t{hit[i] != 0} << i;
+  return screen_refine<P>(q, c, m, vthr);
+}
+
+/// The same for a chunk that reaches past the image: columns outside [0, W) are zero (no hit).
+template <class P>
+[[gnu::noinline]] inline std::uint32_t screen_chunk_padded(const P* const* q, int c, int W, P level,
+                                                           std::int32_t vthr) noexcept {
+  alignas(64) P pad[5][32];
+  for (int k = 0; k < 5; ++k)
+    for (int i = 0; i < 32; ++i) {
+      const int x = c + i;
+      pad[k][i] = x >= 0 && x < W ? q[k][x] : P{0};
+    }
+  const P* const rows[5] = {pad[0], pad[1], pad[2], pad[3], pad[4]};
+  return screen_chunk<P>(rows, 0, level, vthr);
+}
+
+/// Row pointers y-2 .. y+3 (reflect-101 at the top and bottom): the vertical taps of row y are
+/// q[0..4], those of row y+1 are q[1..5].
+template <class P>
+struct ScreenRows {
+  const P* q[6];
+  ScreenRows(ImageView<const P> img, int y) noexcept
+      : q{img.row(reflect101(y - 2, img.height())),
+          img.row(reflect101(y - 1, img.height())),
+          img.row(y),
+          img.row(reflect101(y + 1, img.height())),
+          img.row(reflect101(y + 2, img.height())),
+          img.row(reflect101(y + 3, img.height()))} {}
+};
+
+// The loop over a row pair (written out in each variant, so that the AVX2 one inlines its
+// chunks), in batches of 64 blocks: h[r][k] is the hit mask of row y + r on the chunk of block
+// b0 - 1 + k. A response at column x uses the vertical taps at x-2 .. x+2 (reflected at the side
+// borders onto columns of the same range), so block b is marked when its chunk, or the two
+// columns on either side of it, hold a hit. Chunks (and the last block) may reach past the
+// region: more marks, never fewer.
+#define TROCAR_SCREEN_PAIR_LOOP(CHUNK0, CHUNK1)                                                        \
+  constexpr int kChunk = 32;                                                                           \
+  const int W = img.width();                                                                           \
+  const ScreenRows<P> rs(img, y);                                                                      \
+  const P* const* q0 = rs.q;                                                                           \
+  const P* const* q1 = rs.q + 1;                                                                       \
+  const int nb = (width + kChunk - 1) / kChunk;                                                        \
+  for (int b0 = 0; b0 < nb; b0 += 64) {                                                                \
+    const int nbb = nb - b0 < 64 ? nb - b0 : 64;                                                       \
+    std::uint32_t h[2][66];                                                                            \
+    /* Chunks k in [k_lo, k_hi) lie inside the image; the others are padded or empty. */               \
+    const int cbase = x0 + (b0 - 1) * kChunk;                                                          \
+    int k_lo = cbase >= 0 ? 0 : (-cbase + kChunk - 1) / kChunk;                                        \
+    int k_hi = W - kChunk - cbase >= 0 ? (W - kChunk - cbase) / kChunk + 1 : 0;                        \
+    k_lo = k_lo < nbb + 2 ? k_lo : nbb + 2;                                                            \
+    k_hi = k_hi < nbb + 2 ? k_hi : nbb + 2;                                                            \
+    k_hi = k_hi > k_lo ? k_hi : k_lo;                                                                  \
+    for (int k = 0; k < nbb + 2; ++k) {                                                                \
+      if (k == k_lo) {                                                                                 \
+        for (; k < k_hi; ++k) {                                                                        \
+          const int c = cbase + k * kChunk;                                                            \
+          h[0][k] = CHUNK0;                                                                            \
+          h[1][k] = CHUNK1;                                                                            \
+        }                                                                                              \
+        if (k == nbb + 2) break;                                                                       \
+      }                                                                                                \
+      const int c = cbase + k * kChunk;                                                                \
+      if (c + kChunk <= 0 || c >= W) {                                                                 \
+        h[0][k] = h[1][k] = 0u;                                                                        \
+      } else {                                                                                         \
+        h[0][k] = screen_chunk_padded<P>(q0, c, W, level0, vthr0);                                     \
+        h[1][k] = screen_chunk_padded<P>(q1, c, W, level1, vthr1);                                     \
+      }                                                                                                \
+    }                                                                                                  \
+    for (int r = 0; r < 2; ++r) {                                                                      \
+      const std::uint32_t* hr = h[r];                                                                  \
+      std::uint64_t m = 0;                                                                             \
+      for (int k = 0; k < nbb; ++k)                                                                    \
+        if (hr[k + 1] != 0 || (hr[k] >> 30) != 0 || (hr[k + 2] & 3u) != 0) m |= std::uint64_t{1} << k; \
+      (r == 0 ? marks0 : marks1)[b0 >> 6] = m;                                                         \
+    }                                                                                                  \
+  }
+
+template <class P>
+void screen_pair_generic(ImageView<const P> img, int y, int x0, int width, P level0, P level1,
+                         std::int32_t vthr0, std::int32_t vthr1, std::uint64_t* marks0,
+                         std::uint64_t* marks1) noexcept {
+  TROCAR_SCREEN_PAIR_LOOP((screen_chunk<P>(q0, c, level0, vthr0)), (screen_chunk<P>(q1, c, level1, vthr1)))
+}
+
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+/// The uint8 chunk in AVX2: 32 columns per vector, the arithmetic of screen_taps().
+__attribute__((target("avx2"), always_inline)) inline std::uint32_t screen_chunk_avx2(
+    const std::uint8_t* const* q, int c, __m256i level, std::int32_t vthr) noexcept {
+  const __m256i r0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[0] + c));
+  const __m256i r1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[1] + c));
+  const __m256i r2 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[2] + c));
+  const __m256i r3 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[3] + c));
+  const __m256i r4 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[4] + c));
+  const __m256i a3 = _mm256_avg_epu8(_mm256_avg_epu8(_mm256_avg_epu8(r0, r4), r2), r2);
+  const __m256i s = _mm256_adds_epu8(_mm256_avg_epu8(r1, r3), level);  // min(255, mc + level)
+  const auto m =
+      static_cast<std::uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi8(_mm256_max_epu8(a3, s), a3)));
+  return m == 0 ? 0u : screen_refine<std::uint8_t>(q, c, m, vthr);
+}
+
+template <class P>
+__attribute__((target("avx2"))) void screen_pair_avx2(ImageView<const P> img, int y, int x0, int width,
+                                                      P level0, P level1, std::int32_t vthr0,
+                                                      std::int32_t vthr1, std::uint64_t* marks0,
+                                                      std::uint64_t* marks1) noexcept {
+  if constexpr (std::is_same_v<P, std::uint8_t>) {
+    const __m256i lv0 = _mm256_set1_epi8(static_cast<char>(level0));
+    const __m256i lv1 = _mm256_set1_epi8(static_cast<char>(level1));
+    TROCAR_SCREEN_PAIR_LOOP((screen_chunk_avx2(q0, c, lv0, vthr0)), (screen_chunk_avx2(q1, c, lv1, vthr1)))
+  } else {
+    TROCAR_SCREEN_PAIR_LOOP((screen_chunk<P>(q0, c, level0, vthr0)), (screen_chunk<P>(q1, c, level1, vthr1)))
+  }
+}
+#endif
+#undef TROCAR_SCREEN_PAIR_LOOP
+
+}  // namespace detail
+
+/// Screening bound of the filter on the rows y and y + 1 (y + 1 < height), far cheaper than the
+/// filter: sets bit b of `marks0` (row y) and `marks1` (row y + 1) (words of 64 bits,
+/// ceil(ceil(width / 32) / 64) of each, all written) for every 32-column block b of the columns
+/// [x0, x0 + width) that may hold a pixel whose response exceeds the row's threshold (`thr0`,
+/// `thr1`), and never leaves such a block unmarked. Why: the horizontal taps are positive and sum
+/// to 16, so R(x) > thr needs V(x') > thr / 16 at some x' in [x-2, x+2], V the vertical response;
+/// the test (detail::screen_taps) bounds V / 8 from above with averages in the pixel type against
+/// blink_screen_level(thr). The two rows share five of their six input rows. Noise and
+/// horizontal texture mark some blocks (the bound ignores the horizontal smoothing): filter the
+/// marked blocks exactly (blink_scan) to get the candidates. Unchecked (the frame must have passed
+/// check_frame; the columns lie inside it).
+template <BlinkPixel P>
+void blink_screen_rows(ImageView<const P> img, int y, int x0, int width, std::int32_t thr0, std::int32_t thr1,
+                       std::uint64_t* marks0, std::uint64_t* marks1) noexcept {
+  using Q = std::remove_const_t<P>;
+  const Q l0 = static_cast<Q>(blink_screen_level<Q>(thr0));
+  const Q l1 = static_cast<Q>(blink_screen_level<Q>(thr1));
+  const std::int32_t v0 = thr0 < 0 ? 0 : thr0 / 16, v1 = thr1 < 0 ? 0 : thr1 / 16;
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  if (detail::cpu_has_avx2()) {
+    detail::screen_pair_avx2<Q>(ImageView<const Q>(img), y, x0, width, l0, l1, v0, v1, marks0, marks1);
+    return;
+  }
+#endif
+  detail::screen_pair_generic<Q>(ImageView<const Q>(img), y, x0, width, l0, l1, v0, v1, marks0, marks1);
 }
 
 /// The whole response image (for inspection, tests and display); `out` has the frame's size.

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -364,8 +365,8 @@ class MarkerDetector {
     try {
       if (vbuf_.size() < w + 64) vbuf_.resize(w + 64);
       if (rbuf_.size() < w + 64) rbuf_.resize(w + 64);
-      const std::size_t masks =
-          static_cast<std::size_t>(frame.height()) * ((w + kScreenBlock - 1) / kScreenBlock);
+      const std::size_t masks = (static_cast<std::size_t>(frame.height()) + 3) *
+                                static_cast<std::size_t>(screen_words(frame.width()));
       if (mask_.size() < masks) mask_.resize(masks);
       if (cand_.size() < cap) {
         cand_.resize(cap);
@@ -501,54 +502,99 @@ class MarkerDetector {
     filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
   }
 
-  // Screening (config screen_rows): pass A filters the screened rows and marks their 32-px blocks
-  // holding a candidate; pass B, in raster order, filters each row only on its active blocks
-  // (screened rows: their own; the others: the neighbours' in the field, dilated by two blocks).
+  // Screening (config screen_rows). Pass A, on the screened rows (pairs 4k, 4k+1): the cheap
+  // bound blink_screen_rows() marks the 32-px blocks that may hold a candidate, the exact filter
+  // on those blocks marks the blocks that do (the same marks as the exact filter on the whole row).
+  // Pass B, in raster order, filters each row only on its active blocks (screened rows: their
+  // own marks; the others: the marks of the field's rows y +- 2, dilated by two blocks). Marks are
+  // bit sets, 64 blocks a word.
   static constexpr int kScreenBlock = 32;
   static bool screened(int y) noexcept { return ((y >> 1) & 1) == 0; }
+  static int screen_words(int width) noexcept {
+    return ((width + kScreenBlock - 1) / kScreenBlock + 63) / 64;
+  }
+
+  // Calls f(b, e) for each run [b, e) of set bits among the first nb bits of `bits`; stops when f returns
+  // false.
+  template <class F>
+  static bool for_each_run(const std::uint64_t* bits, int nb, F&& f) noexcept {
+    const int nw = (nb + 63) / 64;
+    int b = 0;
+    while (b < nb) {
+      int k = b >> 6;
+      std::uint64_t w = bits[k] & (~std::uint64_t{0} << (b & 63));
+      while (w == 0) {
+        if (++k >= nw) return true;
+        w = bits[k];
+      }
+      b = k * 64 + std::countr_zero(w);
+      if (b >= nb) return true;
+      w = ~bits[k] & (~std::uint64_t{0} << (b & 63));
+      while (w == 0 && k + 1 < nw) w = ~bits[++k];
+      const int e = std::min(nb, w == 0 ? nw * 64 : k * 64 + std::countr_zero(w));
+      if (!f(b, e)) return false;
+      b = e;
+    }
+    return true;
+  }
+
   bool screened_scan(ImageView<const Pixel> frame, const Rect& region, Sink& sink) noexcept {
     const int nb = (region.width + kScreenBlock - 1) / kScreenBlock;
-    std::uint8_t* mask = mask_.data();
-    const auto row_mask = [&](int y) noexcept { return mask + static_cast<std::size_t>(y - region.y) * nb; };
+    const int nw = screen_words(region.width);
+    std::uint64_t* mask = mask_.data();  // region.height rows of nw words
+    std::uint64_t* bound = mask + static_cast<std::size_t>(region.height) * nw;  // 2 rows
+    std::uint64_t* act = bound + 2 * static_cast<std::size_t>(nw);               // 1 row
+    const auto row_mask = [&](int y) noexcept { return mask + static_cast<std::size_t>(y - region.y) * nw; };
+    const auto scan_blocks = [&](int y, int b, int e, auto& out) noexcept {
+      const int x0 = region.x + b * kScreenBlock;
+      const int x1 = std::min(region.right(), region.x + e * kScreenBlock);
+      return blink_scan<Pixel>(frame, Rect{x0, y, x1 - x0, 1}, thr_[0], thr_[1], buffers(), out);
+    };
     struct MaskSink {
-      std::uint8_t* m;
+      std::uint64_t* m;
       int x0;
       bool push(int x, int, std::int32_t) noexcept {
-        m[(x - x0) / kScreenBlock] = 1;
+        const int b = (x - x0) / kScreenBlock;
+        m[b >> 6] |= std::uint64_t{1} << (b & 63);
         return true;
       }
     };
-    for (int y = region.y; y < region.bottom(); ++y) {
-      if (!screened(y)) continue;
-      std::uint8_t* m = row_mask(y);
-      std::fill(m, m + nb, std::uint8_t{0});
-      MaskSink ms{m, region.x};
-      blink_scan<Pixel>(frame, Rect{region.x, y, region.width, 1}, thr_[0], thr_[1], buffers(), ms);
+    // Pass A. Row 4k is even, 4k + 1 odd; 4k + 1 < height (even) always.
+    for (int p = region.y & ~3; p < region.bottom(); p += 4) {
+      if (p + 1 < region.y) continue;
+      blink_screen_rows<Pixel>(frame, p, region.x, region.width, thr_[0], thr_[1], bound, bound + nw);
+      for (int r = 0; r < 2; ++r) {
+        const int y = p + r;
+        if (y < region.y || y >= region.bottom()) continue;
+        std::uint64_t* m = row_mask(y);
+        std::fill(m, m + nw, std::uint64_t{0});
+        MaskSink ms{m, region.x};
+        for_each_run(bound + static_cast<std::size_t>(r) * nw, nb,
+                     [&](int b, int e) noexcept { return scan_blocks(y, b, e, ms); });
+      }
     }
+    // Pass B.
     for (int y = region.y; y < region.bottom(); ++y) {
       const bool inner = y - 2 >= region.y && y + 2 < region.bottom();
-      const auto active = [&](int b) noexcept {
-        if (screened(y)) return row_mask(y)[b] != 0;
-        if (!inner) return true;
-        const std::uint8_t* up = row_mask(y - 2);
-        const std::uint8_t* dn = row_mask(y + 2);
-        for (int k = std::max(0, b - 2); k <= std::min(nb - 1, b + 2); ++k)
-          if (up[k] != 0 || dn[k] != 0) return true;
-        return false;
-      };
-      for (int b = 0; b < nb;) {
-        if (!active(b)) {
-          ++b;
-          continue;
-        }
-        int e = b + 1;
-        while (e < nb && active(e)) ++e;
-        const int x0 = region.x + b * kScreenBlock;
-        const int x1 = std::min(region.right(), region.x + e * kScreenBlock);
-        if (!blink_scan<Pixel>(frame, Rect{x0, y, x1 - x0, 1}, thr_[0], thr_[1], buffers(), sink))
+      if (!screened(y) && !inner) {
+        if (!blink_scan<Pixel>(frame, Rect{region.x, y, region.width, 1}, thr_[0], thr_[1], buffers(), sink))
           return false;
-        b = e;
+        continue;
       }
+      const std::uint64_t* a = row_mask(y);
+      if (!screened(y)) {
+        const std::uint64_t* up = row_mask(y - 2);
+        const std::uint64_t* dn = row_mask(y + 2);
+        for (int k = 0; k < nw; ++k) {
+          const std::uint64_t m = up[k] | dn[k];
+          const std::uint64_t lo = k > 0 ? up[k - 1] | dn[k - 1] : 0;
+          const std::uint64_t hi = k + 1 < nw ? up[k + 1] | dn[k + 1] : 0;
+          act[k] = m | m << 1 | m << 2 | m >> 1 | m >> 2 | lo >> 63 | lo >> 62 | hi << 63 | hi << 62;
+        }
+        a = act;
+      }
+      if (!for_each_run(a, nb, [&](int b, int e) noexcept { return scan_blocks(y, b, e, sink); }))
+        return false;
     }
     return true;
   }
@@ -981,7 +1027,7 @@ class MarkerDetector {
 
   MarkerDetectorConfig cfg_{};
   std::vector<A> vbuf_, rbuf_;
-  std::vector<std::uint8_t> mask_;
+  std::vector<std::uint64_t> mask_;  // screening marks (screened_scan)
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
   std::vector<Acc> accs_;
