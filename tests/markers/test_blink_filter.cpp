@@ -1,14 +1,19 @@
 // Response properties of the 5x5 blink filter (Krupa et al. 2003 §III) and of its fast scan.
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <cstdint>
+#include <functional>
 #include <numbers>
 #include <random>
 #include <vector>
 
 #include "patterns.hpp"
+#include "trocar/sim/endoscope.hpp"
 #include "trocar/vision/blink_filter.hpp"
+#include "trocar/vision/combing.hpp"
+#include "trocar/vision/marker_detector.hpp"
 
 namespace {
 
@@ -204,6 +209,239 @@ TEST(BlinkFilter, BadInputIsRejected) {
   EXPECT_EQ(check_frame<std::uint16_t>(odd).code(), Errc::kInvalidArgument);
 #endif
   EXPECT_TRUE(check_frame<std::uint16_t>(ImageView<const std::uint16_t>(px16.data(), 16, 16, 40)));
+}
+
+// --- Speed paths: the screening bound and the combing prefilter must change no result. ---
+
+/// Reference of blink_screen_rows(): block b is marked iff a column of [x0 + 32b - 2, x0 + 32b + 34)
+/// inside the image has a vertical response above floor(thr / 16).
+template <class P>
+bool screen_reference(const Image<P>& img, int y, int x0, int b, std::int32_t thr) {
+  for (int x = std::max(0, x0 + 32 * b - 2); x < std::min(img.width(), x0 + 32 * b + 34); ++x) {
+    std::int32_t v = 0;
+    for (int j = 0; j < 5; ++j)
+      v += kBlinkVertical[j] * static_cast<std::int32_t>(img(x, reflect101(y + j - 2, img.height())));
+    if (v > thr / 16) return true;
+  }
+  return false;
+}
+
+template <class P>
+void check_screen(const Image<P>& img, std::int32_t thr0, std::int32_t thr1, int x0, int width,
+                  int& exact_marks) {
+  const int nb = (width + 31) / 32, nw = (nb + 63) / 64;
+  std::vector<std::uint64_t> m0(static_cast<std::size_t>(nw)), m1(m0), g0(m0), g1(m0);
+  Bufs<P> bufs(img.width());
+  const auto bit = [](const std::vector<std::uint64_t>& m, int b) {
+    return (m[static_cast<std::size_t>(b >> 6)] >> (b & 63)) & 1u;
+  };
+  for (int y = 0; y + 1 < img.height(); y += 2) {
+    blink_screen_rows<P>(img.cview(), y, x0, width, thr0, thr1, m0.data(), m1.data());
+    detail::screen_pair_generic<P>(img.cview(), y, x0, width, static_cast<P>(blink_screen_level<P>(thr0)),
+                                   static_cast<P>(blink_screen_level<P>(thr1)), thr0 / 16, thr1 / 16,
+                                   g0.data(), g1.data());
+    for (int r = 0; r < 2; ++r) {
+      const auto& m = r == 0 ? m0 : m1;
+      const auto& g = r == 0 ? g0 : g1;
+      const std::int32_t thr = r == 0 ? thr0 : thr1;
+      // The exact filter's candidates of the row, as block marks.
+      struct Marks {
+        std::vector<bool> b;
+        int x0;
+        bool push(int x, int, std::int32_t) {
+          b[static_cast<std::size_t>((x - x0) / 32)] = true;
+          return true;
+        }
+      } exact{std::vector<bool>(static_cast<std::size_t>(nb)), x0};
+      ASSERT_TRUE(blink_scan<P>(img.cview(), Rect{x0, y + r, width, 1}, thr, thr, bufs.get(), exact));
+      for (int b = 0; b < nb; ++b) {
+        ASSERT_EQ(bit(m, b), bit(g, b)) << "dispatched and generic differ at row " << y + r << " block " << b;
+        ASSERT_EQ(bit(m, b) != 0, screen_reference(img, y + r, x0, b, thr))
+            << "row " << y + r << " block " << b;
+        if (exact.b[static_cast<std::size_t>(b)]) {
+          ASSERT_TRUE(bit(m, b)) << "a block with a candidate is unmarked: row " << y + r << " block " << b;
+          ++exact_marks;
+        }
+      }
+      for (int k = 0; k < nw; ++k) {
+        const int valid = std::min(64, nb - 64 * k);
+        if (valid < 64) {
+          ASSERT_EQ(m[static_cast<std::size_t>(k)] >> valid, 0u) << "bits past the last block";
+        }
+      }
+    }
+  }
+}
+
+TEST(BlinkScreen, MarksEveryBlockThatHoldsACandidate) {
+  std::mt19937 rng(21);
+  int exact_marks = 0;
+  for (int it = 0; it < 150; ++it) {
+    const int w = 8 + static_cast<int>(rng() % 230), h = 8 + 2 * static_cast<int>(rng() % 16);
+    Image<std::uint8_t> a(w, h);
+    Image<std::uint16_t> b(w, h);
+    const int kind = static_cast<int>(rng() % 4);
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x) {
+        int v = 0;
+        switch (kind) {
+          case 0:
+            v = static_cast<int>(rng() % 256);
+            break;  // white
+          case 1:
+            v = ((y & 1) != 0 ? 200 : 10) + static_cast<int>(rng() % 50);
+            break;  // combing-like
+          case 2:
+            v = rng() % 40 == 0 ? 255 : 100 + static_cast<int>(rng() % 5);
+            break;  // sparse spikes
+          default:
+            v = std::clamp(static_cast<int>(120 + 60 * std::sin(0.3 * x) * ((y & 1) ? 1 : -1)), 0, 255);
+        }
+        a(x, y) = static_cast<std::uint8_t>(std::min(v, 255));
+        b(x, y) =
+            static_cast<std::uint16_t>(std::min(v, 255) * 257 - static_cast<int>(rng() % 200) * (v > 0));
+      }
+    const std::int32_t thr = 1 + static_cast<std::int32_t>(rng() % 20000);
+    const int x0 = static_cast<int>(rng() % static_cast<unsigned>(w / 2));
+    const int width = 1 + static_cast<int>(rng() % static_cast<unsigned>(w - x0));
+    check_screen(a, thr, thr / 3 + 1, x0, width, exact_marks);
+    check_screen(b, thr * 200, thr * 37 + 5, x0, width, exact_marks);
+    if (HasFatalFailure()) return;
+  }
+  EXPECT_GT(exact_marks, 500);  // the check is not vacuous
+}
+
+/// A scene with motion between the fields: a bright box and a slanted bar moving by (dx, dy), a
+/// clipped specular stripe, and some markers (even field lasers, odd field LEDs).
+std::function<double(double, double)> moving_scene(Field f, double dx, double dy) {
+  return [=](double x, double y) {
+    const double sx = f == Field::Odd ? dx : 0.0, sy = f == Field::Odd ? dy : 0.0;
+    const double u = x - sx, v = y - sy;
+    double val = test::background(x, y);
+    val += 110.0 * test::edge(u, v, 60.0, 0.0, 0.0) * (1.0 - test::edge(u, v, 150.0, 0.0, 0.0)) *
+           test::edge(u, v, 0.0, 30.0, std::numbers::pi / 2) *
+           (1.0 - test::edge(u, v, 0.0, 120.0, std::numbers::pi / 2));
+    val += 90.0 * test::edge(u, v, 250.0, 80.0, 0.6) * (1.0 - test::edge(u, v, 280.0, 80.0, 0.6));
+    val += 400.0 * test::spot(u, v, 190.0 + 0.2 * (v - 90.0), 90.0, 5.0) *
+           test::edge(u, v, 0.0, 40.0, std::numbers::pi / 2) *
+           (1.0 - test::edge(u, v, 0.0, 140.0, std::numbers::pi / 2));
+    if (f == Field::Even) {
+      val += 70.0 * test::disc(x, y, 110.3, 170.6, 6.0) + 60.0 * test::disc(x, y, 40.8, 60.2, 5.0);
+    } else {
+      val += 90.0 * test::disc(x, y, 300.2, 150.4, 4.0) + 90.0 * test::disc(x, y, 200.7, 180.1, 4.0);
+    }
+    return val;
+  };
+}
+
+TEST(CombingPrefilter, WindowRejectionMeansNotCombing) {
+  // The property the detector's prefilter relies on, checked on is_combing() itself: a pixel
+  // brighter or darker (by more than its tolerance) than every pixel of the other-field lines
+  // y +- 1 (and y +- 3) within max_shift columns is never combing.
+  int rejected = 0;
+  unsigned seed = 3;
+  for (const auto& [dx, dy] :
+       {std::pair{2.5, 0.0}, std::pair{-6.0, 1.0}, std::pair{9.0, -3.0}, std::pair{1.0, 2.0}}) {
+    const auto img = test::render<std::uint8_t>(320, 200, moving_scene(Field::Even, dx, dy),
+                                                moving_scene(Field::Odd, dx, dy), 2.0, seed++);
+    for (CombingTest t : {CombingTest::Envelope, CombingTest::Resample}) {
+      for (int mv : {1, 3}) {
+        CombingParams p;
+        p.test = t;
+        p.max_vertical = mv;
+        p.tolerance = 6.0;
+        const int S = p.max_shift, w = p.half_width;
+        for (int y = 2; y < img.height() - 2; ++y)
+          for (int x = S + w; x <= img.width() - S - w - 2; ++x) {
+            int hi = 0, lo = 1 << 30;
+            for (int yy : {y - 3, y - 1, y + 1, y + 3}) {
+              if (yy < 0 || yy >= img.height() || (mv < 2 && (yy == y - 3 || yy == y + 3))) continue;
+              for (int c = x - S; c <= x + S; ++c) {
+                hi = std::max<int>(hi, img(c, yy));
+                lo = std::min<int>(lo, img(c, yy));
+              }
+            }
+            const int av = img(x, y);
+            const double tol = p.tolerance + p.relative_tolerance * av;
+            if (!(av > hi + tol || av < lo - tol)) continue;
+            ++rejected;
+            CombingHint hint{};
+            ASSERT_FALSE(is_combing<const std::uint8_t>(img.cview(), x, y, p, &hint)) << x << "," << y;
+          }
+      }
+    }
+  }
+  EXPECT_GT(rejected, 1000);
+}
+
+void expect_same_detection(const MarkerDetection& a, const MarkerDetection& b) {
+  EXPECT_EQ(a.stats.candidates, b.stats.candidates);
+  EXPECT_EQ(a.stats.combing_dropped, b.stats.combing_dropped);
+  EXPECT_EQ(a.stats.blobs_dropped, b.stats.blobs_dropped);
+  EXPECT_EQ(a.stats.blobs_elongated, b.stats.blobs_elongated);
+  EXPECT_EQ(a.stats.threshold, b.stats.threshold);
+  for (int k = 0; k < 2; ++k) {
+    const auto& x = k == 0 ? a.lasers : a.leds;
+    const auto& y = k == 0 ? b.lasers : b.leds;
+    ASSERT_EQ(x.size(), y.size());
+    for (std::size_t i = 0; i < x.size(); ++i) {
+      EXPECT_EQ(x[i].pixel_count, y[i].pixel_count);
+      EXPECT_EQ(x[i].snr_passed, y[i].snr_passed);
+      EXPECT_EQ(x[i].centre, y[i].centre);
+      EXPECT_EQ(x[i].bbox, y[i].bbox);
+      ASSERT_EQ(x[i].pixels.size(), y[i].pixels.size());
+      for (std::size_t j = 0; j < x[i].pixels.size(); ++j) {
+        EXPECT_EQ(x[i].pixels[j].x, y[i].pixels[j].x);
+        EXPECT_EQ(x[i].pixels[j].y, y[i].pixels[j].y);
+      }
+    }
+  }
+}
+
+TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
+  int combing = 0, candidates = 0;
+  const auto compare = [&](MarkerDetectorConfig c, const Image<std::uint8_t>& img) {
+    c.use_roi = false;
+    MarkerDetectorConfig off = c;
+    off.combing_prefilter = false;
+    auto da = MarkerDetector<std::uint8_t>::create(c), db = MarkerDetector<std::uint8_t>::create(off);
+    ASSERT_TRUE(da && db);
+    const auto a = da->detect(img.cview());
+    const auto b = db->detect(img.cview());
+    ASSERT_TRUE(a && b);
+    expect_same_detection(*a, *b);
+    combing += a->stats.combing_dropped;
+    candidates += a->stats.candidates;
+  };
+  unsigned seed = 40;
+  for (const auto& [dx, dy] :
+       {std::pair{2.5, 0.0}, std::pair{-6.0, 1.0}, std::pair{9.0, -3.0}, std::pair{0.0, 0.0}}) {
+    const auto img = test::render<std::uint8_t>(320, 200, moving_scene(Field::Even, dx, dy),
+                                                moving_scene(Field::Odd, dx, dy), 2.0, seed++);
+    for (CombingTest t : {CombingTest::Envelope, CombingTest::Resample})
+      for (int mv : {1, 3}) {
+        MarkerDetectorConfig c;
+        c.combing.test = t;
+        c.combing.max_vertical = mv;
+        compare(c, img);
+      }
+  }
+  // Simulator frames with breathing and a fast marker-less instrument.
+  auto scene = sim::EndoscopeScene::make_default(11, sim::EndoscopeConfig{});
+  ASSERT_TRUE(scene);
+  sim::Cylinder cyl;
+  cyl.tip = Vec3<double>(-0.045, 0.012, 0.1);
+  cyl.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
+  cyl.velocity = Vec3<double>(0.05, -0.004, 0.0);
+  scene->set_instruments({cyl});
+  const auto& K = scene->camera().intrinsics();
+  Image<std::uint8_t> img(K.width, K.height);
+  for (int f = 0; f < 12; ++f) {
+    ASSERT_TRUE(scene->render(0.08 * f, img.view()));
+    compare(MarkerDetectorConfig{}, img);
+  }
+  EXPECT_GT(combing, 1000);               // the scenes hold combing for the test to mix up
+  EXPECT_GT(candidates - combing, 1000);  // and marker pixels, which the prefilter decides
 }
 
 }  // namespace

@@ -73,6 +73,11 @@ struct MarkerDetectorConfig {
   /// field always fails the S/N check), so it is always seen; candidates farther than that from a screened
   /// hit (an isolated noise pixel, or combing confined to one row) are not looked for.
   bool screen_rows{true};
+  /// Decide the combing test's window rejection (a pixel brighter or darker than every other-field
+  /// pixel any tested motion reaches: not combing) for whole runs of candidates at once, by a
+  /// sliding max/min, and ask is_combing() only for the others. Same result, less time (most
+  /// candidates are marker pixels, which that rejection decides).
+  bool combing_prefilter{true};
 };
 
 /// The laser pattern's centre.
@@ -368,6 +373,8 @@ class MarkerDetector {
       const std::size_t masks = (static_cast<std::size_t>(frame.height()) + 3) *
                                 static_cast<std::size_t>(screen_words(frame.width()));
       if (mask_.size() < masks) mask_.resize(masks);
+      if (rej_.size() < w + 1) rej_.resize(w + 1);
+      if (win_.size() < 6 * (w + 2 * 64 + 1)) win_.resize(6 * (w + 2 * 64 + 1));
       if (cand_.size() < cap) {
         cand_.resize(cap);
         sorted_.resize(cap);
@@ -431,12 +438,29 @@ class MarkerDetector {
     int kept = 0;
     int begin = 0;
     std::array<CombingHint, 2> hint{};  // per field: the two fields' combing has opposite shifts
+    const bool prefilter =
+        cfg_.combing_prefilter && (cp.test == CombingTest::Envelope || cp.test == CombingTest::Resample);
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
-      for (int i = begin; i < end; ++i) {
-        const BlobPixel c = cand_[static_cast<std::size_t>(i)];
-        if (!is_combing<const Pixel>(frame, c.x, c.y, cp, &hint[static_cast<std::size_t>(c.y & 1)]))
-          cand_[static_cast<std::size_t>(kept++)] = c;
+      for (int i = begin; i < end;) {
+        // A run of consecutive candidates on a row; the window rejection for all of it at once.
+        int j = i + 1;
+        const int y = cand_[static_cast<std::size_t>(i)].y, xa = cand_[static_cast<std::size_t>(i)].x;
+        while (j < end && cand_[static_cast<std::size_t>(j)].y == y &&
+               cand_[static_cast<std::size_t>(j)].x == cand_[static_cast<std::size_t>(j - 1)].x + 1)
+          ++j;
+        std::uint8_t* rej = rej_.data();
+        if (prefilter)
+          combing_window(frame, cp, y, xa, xa + (j - i) - 1, rej);
+        else
+          std::fill(rej, rej + (j - i), std::uint8_t{0});
+        for (int k = i; k < j; ++k) {
+          const BlobPixel c = cand_[static_cast<std::size_t>(k)];
+          if (rej[k - i] != 0 ||
+              !is_combing<const Pixel>(frame, c.x, c.y, cp, &hint[static_cast<std::size_t>(c.y & 1)]))
+            cand_[static_cast<std::size_t>(kept++)] = c;
+        }
+        i = j;
       }
       begin = end;
       region_end_[static_cast<std::size_t>(ri)] = kept;
@@ -500,6 +524,72 @@ class MarkerDetector {
     };
     filter(blobs_.data(), n_las_);
     filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
+  }
+
+  // The window rejection of is_combing() (Envelope, Resample) for a whole run of candidates
+  // [xa, xb] on row y, in a few operations per pixel: rej[x - xa] = 1 where the pixel is brighter
+  // or darker, by more than its tolerance, than every pixel of the other-field lines (y +- 1, and
+  // y +- 3 when max_vertical >= 2) within max_shift columns. is_combing() returns false for such a
+  // pixel: each match it tries (own-row zero-motion tests, the hint, the search) first requires
+  // the centre pixel inside the envelope of a 2x2 cell of those lines and columns. Only pixels at
+  // least max_shift + half_width from the side borders (where is_combing() applies the same
+  // rejection) are decided here; the others get 0 and are asked. Sliding max/min by blocks of
+  // 2 max_shift + 1 (van Herk / Gil-Werman).
+  void combing_window(ImageView<const Pixel> frame, const CombingParams& p, int y, int xa, int xb,
+                      std::uint8_t* rej) noexcept {
+    const int W = frame.width(), H = frame.height();
+    const int S = p.max_shift, w = p.half_width;
+    std::fill(rej, rej + (xb - xa + 1), std::uint8_t{0});
+    const int lo_x = std::max(xa, S + w), hi_x = std::min(xb, W - S - w - 2);
+    if (lo_x > hi_x) return;
+    const Pixel* rows[4];
+    int nr = 0;
+    for (int yy : {y - 3, y - 1, y + 1, y + 3}) {
+      if (yy < 0 || yy >= H || (p.max_vertical < 2 && (yy == y - 3 || yy == y + 3))) continue;
+      rows[nr++] = frame.row(yy);
+    }
+    if (nr == 0) return;
+    const int c0 = lo_x - S, n = hi_x - lo_x + 1 + 2 * S, K = 2 * S + 1;
+    int* chi = win_.data();
+    int* clo = chi + n;
+    int* gmax = clo + n;
+    int* hmax = gmax + n;
+    int* gmin = hmax + n;
+    int* hmin = gmin + n;
+    for (int j = 0; j < n; ++j) {
+      int hi = rows[0][c0 + j], lo = hi;
+      for (int r = 1; r < nr; ++r) {
+        const int v = rows[r][c0 + j];
+        hi = v > hi ? v : hi;
+        lo = v < lo ? v : lo;
+      }
+      chi[j] = hi;
+      clo[j] = lo;
+    }
+    for (int b = 0; b < n; b += K) {
+      const int e = std::min(n, b + K);
+      gmax[b] = chi[b];
+      gmin[b] = clo[b];
+      for (int j = b + 1; j < e; ++j) {
+        gmax[j] = std::max(gmax[j - 1], chi[j]);
+        gmin[j] = std::min(gmin[j - 1], clo[j]);
+      }
+      hmax[e - 1] = chi[e - 1];
+      hmin[e - 1] = clo[e - 1];
+      for (int j = e - 2; j >= b; --j) {
+        hmax[j] = std::max(hmax[j + 1], chi[j]);
+        hmin[j] = std::min(hmin[j + 1], clo[j]);
+      }
+    }
+    const Pixel* a = frame.row(y);
+    for (int x = lo_x; x <= hi_x; ++x) {
+      const int i = x - lo_x;  // window [i, i + 2S] of the column arrays
+      const int hi = std::max(hmax[i], gmax[i + 2 * S]);
+      const int lo = std::min(hmin[i], gmin[i + 2 * S]);
+      const int av0 = a[x];
+      const double tol0 = p.tolerance + p.relative_tolerance * static_cast<double>(av0);
+      rej[x - xa] = (av0 > hi + tol0 || av0 < lo - tol0) ? 1 : 0;
+    }
   }
 
   // Screening (config screen_rows). Pass A, on the screened rows (pairs 4k, 4k+1): the cheap
@@ -1028,6 +1118,8 @@ class MarkerDetector {
   MarkerDetectorConfig cfg_{};
   std::vector<A> vbuf_, rbuf_;
   std::vector<std::uint64_t> mask_;  // screening marks (screened_scan)
+  std::vector<std::uint8_t> rej_;    // combing window rejections of a run (combing_window)
+  std::vector<int> win_;             // its column max/min arrays
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
   std::vector<Acc> accs_;
