@@ -56,16 +56,18 @@ const Image<std::uint8_t>& frame(int w, int h, bool heavy_motion = false) {
       .first->second;
 }
 
-MarkerDetectorConfig bench_config(bool screen = true) {
+MarkerDetectorConfig bench_config(bool screen = true, int noise_every = 1) {
   MarkerDetectorConfig c;
   c.use_roi = false;  // the full frame every time: the worst case
   c.screen_rows = screen;
+  c.noise_every = noise_every;
   return c;
 }
 
-void BM_Detect(benchmark::State& st, int w, int h, bool heavy_motion = false, bool screen = true) {
+void BM_Detect(benchmark::State& st, int w, int h, bool heavy_motion = false, bool screen = true,
+               int noise_every = 1) {
   const auto& img = frame(w, h, heavy_motion);
-  auto det = *MarkerDetector<std::uint8_t>::create(bench_config(screen));
+  auto det = *MarkerDetector<std::uint8_t>::create(bench_config(screen, noise_every));
   auto first = det.detect(img.cview());
   if (!first || first->lasers.size() < 4) st.SkipWithError("detection failed");
   for (auto _ : st) {
@@ -146,6 +148,8 @@ BENCHMARK_CAPTURE(BM_Detect, motion_1920x1080, 1920, 1080, true)->Unit(benchmark
 // The exact path (every row filtered): screen_rows off.
 BENCHMARK_CAPTURE(BM_Detect, exact_768x572, 768, 572, false, false)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect, exact_1920x1080, 1920, 1080, false, false)->Unit(benchmark::kMicrosecond);
+// The noise estimate on every 8th frame only (noise_every = 8).
+BENCHMARK_CAPTURE(BM_Detect, noise8_1920x1080, 1920, 1080, false, true, 8)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_Roi, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_Roi, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);

@@ -444,4 +444,39 @@ TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
   EXPECT_GT(candidates - combing, 1000);  // and marker pixels, which the prefilter decides
 }
 
+TEST(NoiseEvery, ThresholdsAreReestimatedOnlyEveryNthFullFrame) {
+  // Frames whose noise level changes: with noise_every = 3 the thresholds follow on frames 0, 3, 6
+  // (equal to a fresh detector's there) and stay put in between; with 1 they follow every frame.
+  MarkerDetectorConfig c;
+  c.use_roi = false;
+  c.noise_every = 3;
+  auto every3 = MarkerDetector<std::uint8_t>::create(c);
+  c.noise_every = 1;
+  auto every1 = MarkerDetector<std::uint8_t>::create(c);
+  ASSERT_TRUE(every3 && every1);
+  std::array<std::int32_t, 2> held{};
+  for (int f = 0; f < 8; ++f) {
+    const double noise = 1.0 + 0.7 * f;
+    const auto img = test::render<std::uint8_t>(
+        256, 128, [](double x, double y) { return test::background(x, y); },
+        [](double x, double y) { return test::background(x, y); }, noise, 60 + static_cast<unsigned>(f));
+    auto fresh = MarkerDetector<std::uint8_t>::create(c);
+    ASSERT_TRUE(fresh);
+    const auto ref = fresh->detect(img.cview());
+    const auto a = every3->detect(img.cview());
+    const auto b = every1->detect(img.cview());
+    ASSERT_TRUE(ref && a && b);
+    EXPECT_EQ(b->stats.threshold, ref->stats.threshold);
+    if (f % 3 == 0) {
+      EXPECT_EQ(a->stats.threshold, ref->stats.threshold) << f;
+      held = a->stats.threshold;
+    } else {
+      EXPECT_EQ(a->stats.threshold, held) << f;
+    }
+  }
+  EXPECT_GT(held[0], 0);
+  c.noise_every = 0;
+  EXPECT_FALSE(MarkerDetector<std::uint8_t>::create(c));
+}
+
 }  // namespace

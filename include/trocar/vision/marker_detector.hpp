@@ -37,6 +37,11 @@ struct MarkerDetectorConfig {
       7.0};  ///< automatic threshold = threshold_sigmas * robust sigma of the field's response
   double min_amplitude{2.0};  ///< the automatic threshold is at least this marker amplitude (grey levels)
   int noise_rows{16};         ///< rows per field sampled for the noise estimate
+  /// Estimate the noise (automatic thresholds) on every noise_every-th full-frame search only
+  /// (always on the first frame and after a change of frame size); the frames in between keep the
+  /// last thresholds and report the last sigma. 1 (default): every full frame, as before. The
+  /// estimate costs about 32 filtered rows; video whose noise level changes slowly can use 8-25.
+  int noise_every{1};
 
   CombingParams combing{};     ///< motion-artifact test (its tolerance is set from the noise when
   double combing_sigmas{4.0};  ///< combing_sigmas > 0: tolerance = max(combing.tolerance, k * pixel sigma)
@@ -286,6 +291,8 @@ class MarkerDetector {
                   "MarkerDetector: confirm_radius must be in [0, 1e4), confirm_memory in [0, 1e5]");
     if (c.max_candidates < 0)
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_candidates must be >= 0");
+    if (c.noise_every < 1 || c.noise_every > 100000)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: noise_every must be in [1, 100000]");
     return ok();
   }
 
@@ -415,9 +422,15 @@ class MarkerDetector {
   void run(ImageView<const Pixel> frame, std::span<const Rect> regions, bool full) noexcept {
     stats_ = MarkerStats{};
     stats_.full_frame = full;
-    if (full || !have_noise_) {
+    // The noise estimate: on every noise_every-th full-frame search (and on the first frame, and
+    // when the frame size changes); in between the last thresholds are kept.
+    const bool resized = frame.width() != noise_w_ || frame.height() != noise_h_;
+    if (!have_noise_ || resized || (full && ++full_since_noise_ >= cfg_.noise_every)) {
       estimate_thresholds(frame);
       have_noise_ = true;
+      full_since_noise_ = 0;
+      noise_w_ = frame.width();
+      noise_h_ = frame.height();
     }
     stats_.sigma = sigma_;
     stats_.threshold = thr_;
@@ -1137,6 +1150,7 @@ class MarkerDetector {
   int frames_since_full_{0};
   bool tracking_{false};
   bool have_noise_{false};
+  int full_since_noise_{0}, noise_w_{0}, noise_h_{0};  // noise_every bookkeeping
   std::array<double, 2> sigma_{0.0, 0.0};
   std::array<std::int32_t, 2> thr_{1, 1};
   MarkerStats stats_{};
