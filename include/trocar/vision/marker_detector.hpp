@@ -79,9 +79,9 @@ struct MarkerDetectorConfig {
   /// hit (an isolated noise pixel, or combing confined to one row) are not looked for.
   bool screen_rows{true};
   /// Decide the combing test's window rejection (a pixel brighter or darker than every other-field
-  /// pixel any tested motion reaches: not combing) for whole runs of candidates at once, by a
-  /// sliding max/min, and ask is_combing() only for the others. Same result, less time (most
-  /// candidates are marker pixels, which that rejection decides).
+  /// pixel any tested motion reaches: not combing) for runs of candidates at once (16 pixels
+  /// against the max/min of their windows together), and ask is_combing() only for the others. Same result,
+  /// less time (most candidates are marker pixels, which that rejection decides).
   bool combing_prefilter{true};
 };
 
@@ -381,7 +381,6 @@ class MarkerDetector {
                                 static_cast<std::size_t>(screen_words(frame.width()));
       if (mask_.size() < masks) mask_.resize(masks);
       if (rej_.size() < w + 1) rej_.resize(w + 1);
-      if (win_.size() < 6 * (w + 2 * 64 + 1)) win_.resize(6 * (w + 2 * 64 + 1));
       if (cand_.size() < cap) {
         cand_.resize(cap);
         sorted_.resize(cap);
@@ -539,15 +538,16 @@ class MarkerDetector {
     filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
   }
 
-  // The window rejection of is_combing() (Envelope, Resample) for a whole run of candidates
-  // [xa, xb] on row y, in a few operations per pixel: rej[x - xa] = 1 where the pixel is brighter
-  // or darker, by more than its tolerance, than every pixel of the other-field lines (y +- 1, and
-  // y +- 3 when max_vertical >= 2) within max_shift columns. is_combing() returns false for such a
-  // pixel: each match it tries (own-row zero-motion tests, the hint, the search) first requires
-  // the centre pixel inside the envelope of a 2x2 cell of those lines and columns. Only pixels at
-  // least max_shift + half_width from the side borders (where is_combing() applies the same
-  // rejection) are decided here; the others get 0 and are asked. Sliding max/min by blocks of
-  // 2 max_shift + 1 (van Herk / Gil-Werman).
+  // The window rejection of is_combing() (Envelope, Resample) for a run of candidates [xa, xb]
+  // on row y: rej[x - xa] = 1 where the pixel is brighter or darker, by more than its tolerance,
+  // than every pixel of the other-field lines (y +- 1, and y +- 3 when max_vertical >= 2) within
+  // max_shift columns. is_combing() returns false for such a pixel: each match it tries (own-row
+  // zero-motion tests, the hint, the search) first requires the centre pixel inside the envelope
+  // of a 2x2 cell of those lines and columns. Only pixels at least max_shift + half_width from the
+  // side borders (where is_combing() applies the same rejection) are decided here; the others get
+  // 0 and are asked. The run is cut into segments of 16 pixels and each segment tested against
+  // the max/min over its pixels' windows together (a superset of each pixel's window: a pixel it
+  // rejects, its own window rejects; a few it does not reject are asked instead).
   void combing_window(ImageView<const Pixel> frame, const CombingParams& p, int y, int xa, int xb,
                       std::uint8_t* rej) noexcept {
     const int W = frame.width(), H = frame.height();
@@ -562,46 +562,26 @@ class MarkerDetector {
       rows[nr++] = frame.row(yy);
     }
     if (nr == 0) return;
-    const int c0 = lo_x - S, n = hi_x - lo_x + 1 + 2 * S, K = 2 * S + 1;
-    int* chi = win_.data();
-    int* clo = chi + n;
-    int* gmax = clo + n;
-    int* hmax = gmax + n;
-    int* gmin = hmax + n;
-    int* hmin = gmin + n;
-    for (int j = 0; j < n; ++j) {
-      int hi = rows[0][c0 + j], lo = hi;
-      for (int r = 1; r < nr; ++r) {
-        const int v = rows[r][c0 + j];
-        hi = v > hi ? v : hi;
-        lo = v < lo ? v : lo;
-      }
-      chi[j] = hi;
-      clo[j] = lo;
-    }
-    for (int b = 0; b < n; b += K) {
-      const int e = std::min(n, b + K);
-      gmax[b] = chi[b];
-      gmin[b] = clo[b];
-      for (int j = b + 1; j < e; ++j) {
-        gmax[j] = std::max(gmax[j - 1], chi[j]);
-        gmin[j] = std::min(gmin[j - 1], clo[j]);
-      }
-      hmax[e - 1] = chi[e - 1];
-      hmin[e - 1] = clo[e - 1];
-      for (int j = e - 2; j >= b; --j) {
-        hmax[j] = std::max(hmax[j + 1], chi[j]);
-        hmin[j] = std::min(hmin[j + 1], clo[j]);
-      }
-    }
+    constexpr int kSeg = 16;
     const Pixel* a = frame.row(y);
-    for (int x = lo_x; x <= hi_x; ++x) {
-      const int i = x - lo_x;  // window [i, i + 2S] of the column arrays
-      const int hi = std::max(hmax[i], gmax[i + 2 * S]);
-      const int lo = std::min(hmin[i], gmin[i + 2 * S]);
-      const int av0 = a[x];
-      const double tol0 = p.tolerance + p.relative_tolerance * static_cast<double>(av0);
-      rej[x - xa] = (av0 > hi + tol0 || av0 < lo - tol0) ? 1 : 0;
+    for (int s0 = lo_x; s0 <= hi_x; s0 += kSeg) {
+      const int s1 = std::min(hi_x, s0 + kSeg - 1);
+      int hi = 0, lo = std::numeric_limits<int>::max();
+      for (int r = 0; r < nr; ++r) {
+        const Pixel* b = rows[r];
+        Pixel rh = 0, rl = std::numeric_limits<Pixel>::max();
+        for (int c = s0 - S; c <= s1 + S; ++c) {
+          rh = b[c] > rh ? b[c] : rh;
+          rl = b[c] < rl ? b[c] : rl;
+        }
+        hi = std::max<int>(hi, rh);
+        lo = std::min<int>(lo, rl);
+      }
+      for (int x = s0; x <= s1; ++x) {
+        const int av0 = a[x];
+        const double tol0 = p.tolerance + p.relative_tolerance * static_cast<double>(av0);
+        rej[x - xa] = (av0 > hi + tol0 || av0 < lo - tol0) ? 1 : 0;
+      }
     }
   }
 
@@ -1132,7 +1112,6 @@ class MarkerDetector {
   std::vector<A> vbuf_, rbuf_;
   std::vector<std::uint64_t> mask_;  // screening marks (screened_scan)
   std::vector<std::uint8_t> rej_;    // combing window rejections of a run (combing_window)
-  std::vector<int> win_;             // its column max/min arrays
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
   std::vector<Acc> accs_;
