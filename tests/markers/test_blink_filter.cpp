@@ -337,7 +337,7 @@ std::function<double(double, double)> moving_scene(Field f, double dx, double dy
 TEST(CombingPrefilter, WindowRejectionMeansNotCombing) {
   // The property the detector's prefilter relies on, checked on is_combing() itself: a pixel
   // brighter or darker (by more than its tolerance) than every pixel of the other-field lines
-  // y +- 1 (and y +- 3) within max_shift columns is never combing.
+  // y +- 1 (and y +- 3) within max(max_shift, 1) columns is never combing.
   int rejected = 0;
   unsigned seed = 3;
   for (const auto& [dx, dy] :
@@ -345,12 +345,14 @@ TEST(CombingPrefilter, WindowRejectionMeansNotCombing) {
     const auto img = test::render<std::uint8_t>(320, 200, moving_scene(Field::Even, dx, dy),
                                                 moving_scene(Field::Odd, dx, dy), 2.0, seed++);
     for (CombingTest t : {CombingTest::Envelope, CombingTest::Resample}) {
-      for (int mv : {1, 3}) {
+      for (const auto& [mv, shift] : {std::pair{1, 10}, std::pair{3, 10}, std::pair{3, 0}, std::pair{1, 3}}) {
         CombingParams p;
         p.test = t;
         p.max_vertical = mv;
+        p.max_shift = shift;
         p.tolerance = 6.0;
-        const int S = p.max_shift, w = p.half_width;
+        // The own-row zero-motion tests look at columns x - 1 .. x + 1 whatever max_shift.
+        const int S = std::max(p.max_shift, 1), w = p.half_width;
         for (int y = 2; y < img.height() - 2; ++y)
           for (int x = S + w; x <= img.width() - S - w - 2; ++x) {
             int hi = 0, lo = 1 << 30;
@@ -419,10 +421,11 @@ TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
     const auto img = test::render<std::uint8_t>(320, 200, moving_scene(Field::Even, dx, dy),
                                                 moving_scene(Field::Odd, dx, dy), 2.0, seed++);
     for (CombingTest t : {CombingTest::Envelope, CombingTest::Resample})
-      for (int mv : {1, 3}) {
+      for (const auto& [mv, shift] : {std::pair{1, 10}, std::pair{3, 10}, std::pair{3, 0}}) {
         MarkerDetectorConfig c;
         c.combing.test = t;
         c.combing.max_vertical = mv;
+        c.combing.max_shift = shift;
         compare(c, img);
       }
   }

@@ -541,7 +541,7 @@ class MarkerDetector {
   // The window rejection of is_combing() (Envelope, Resample) for a run of candidates [xa, xb]
   // on row y: rej[x - xa] = 1 where the pixel is brighter or darker, by more than its tolerance,
   // than every pixel of the other-field lines (y +- 1, and y +- 3 when max_vertical >= 2) within
-  // max_shift columns. is_combing() returns false for such a pixel: each match it tries (own-row
+  // max(max_shift, 1) columns. is_combing() returns false for such a pixel: each match it tries (own-row
   // zero-motion tests, the hint, the search) first requires the centre pixel inside the envelope
   // of a 2x2 cell of those lines and columns. Only pixels at least max_shift + half_width from the
   // side borders (where is_combing() applies the same rejection) are decided here; the others get
@@ -551,7 +551,9 @@ class MarkerDetector {
   void combing_window(ImageView<const Pixel> frame, const CombingParams& p, int y, int xa, int xb,
                       std::uint8_t* rej) noexcept {
     const int W = frame.width(), H = frame.height();
-    const int S = p.max_shift, w = p.half_width;
+    // Columns x - S .. x + S: the cells the search tries (shifts -max_shift .. max_shift - 1) and
+    // those of the own-row zero-motion tests (x - 1 .. x + 1), so S >= 1 even for max_shift 0.
+    const int S = std::max(p.max_shift, 1), w = p.half_width;
     std::fill(rej, rej + (xb - xa + 1), std::uint8_t{0});
     const int lo_x = std::max(xa, S + w), hi_x = std::min(xb, W - S - w - 2);
     if (lo_x > hi_x) return;
