@@ -72,7 +72,8 @@ struct MarkerDetectorConfig {
 
   double lowpass_alpha{0.6};  ///< temporal low-pass gain on the laser centre (1 = no filtering)
   int max_candidates{0};      ///< capacity for above-threshold pixels (0: width * height / 16)
-  /// Screening: filter fully only the rows y with (y / 2) even (one row of each field in four),
+  /// Screening: filter only the rows y with (y / 2) even (one row of each field in four; there a
+  /// cheap bound, blink_screen_rows(), first rules out most 32-px blocks),
   /// and the other rows only within 64 px of a 32-px block that held a candidate on the field's
   /// rows y +- 2. A passing marker spans at least two rows of its field (a blob on one row of its
   /// field always fails the S/N check), so it is always seen; candidates farther than that from a screened
