@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cmath>
 #include <cstdint>
 #include <limits>
@@ -36,6 +37,11 @@ struct MarkerDetectorConfig {
       7.0};  ///< automatic threshold = threshold_sigmas * robust sigma of the field's response
   double min_amplitude{2.0};  ///< the automatic threshold is at least this marker amplitude (grey levels)
   int noise_rows{16};         ///< rows per field sampled for the noise estimate
+  /// Estimate the noise (automatic thresholds) on every noise_every-th full-frame search only
+  /// (always on the first frame and after a change of frame size); the frames in between keep the
+  /// last thresholds and report the last sigma. 1 (default): every full frame, as before. The
+  /// estimate costs about 32 filtered rows; video whose noise level changes slowly can use 8-25.
+  int noise_every{1};
 
   CombingParams combing{};     ///< motion-artifact test (its tolerance is set from the noise when
   double combing_sigmas{4.0};  ///< combing_sigmas > 0: tolerance = max(combing.tolerance, k * pixel sigma)
@@ -66,12 +72,18 @@ struct MarkerDetectorConfig {
 
   double lowpass_alpha{0.6};  ///< temporal low-pass gain on the laser centre (1 = no filtering)
   int max_candidates{0};      ///< capacity for above-threshold pixels (0: width * height / 16)
-  /// Screening: filter fully only the rows y with (y / 2) even (one row of each field in four),
+  /// Screening: filter only the rows y with (y / 2) even (one row of each field in four; there a
+  /// cheap bound, blink_screen_rows(), first rules out most 32-px blocks),
   /// and the other rows only within 64 px of a 32-px block that held a candidate on the field's
   /// rows y +- 2. A passing marker spans at least two rows of its field (a blob on one row of its
   /// field always fails the S/N check), so it is always seen; candidates farther than that from a screened
   /// hit (an isolated noise pixel, or combing confined to one row) are not looked for.
   bool screen_rows{true};
+  /// Decide the combing test's window rejection (a pixel brighter or darker than every other-field
+  /// pixel any tested motion reaches: not combing) for runs of candidates at once (16 pixels
+  /// against the max/min of their windows together), and ask is_combing() only for the others. Same result,
+  /// less time (most candidates are marker pixels, which that rejection decides).
+  bool combing_prefilter{true};
 };
 
 /// The laser pattern's centre.
@@ -280,6 +292,8 @@ class MarkerDetector {
                   "MarkerDetector: confirm_radius must be in [0, 1e4), confirm_memory in [0, 1e5]");
     if (c.max_candidates < 0)
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_candidates must be >= 0");
+    if (c.noise_every < 1 || c.noise_every > 100000)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: noise_every must be in [1, 100000]");
     return ok();
   }
 
@@ -364,9 +378,10 @@ class MarkerDetector {
     try {
       if (vbuf_.size() < w + 64) vbuf_.resize(w + 64);
       if (rbuf_.size() < w + 64) rbuf_.resize(w + 64);
-      const std::size_t masks =
-          static_cast<std::size_t>(frame.height()) * ((w + kScreenBlock - 1) / kScreenBlock);
+      const std::size_t masks = (static_cast<std::size_t>(frame.height()) + 3) *
+                                static_cast<std::size_t>(screen_words(frame.width()));
       if (mask_.size() < masks) mask_.resize(masks);
+      if (rej_.size() < w + 1) rej_.resize(w + 1);
       if (cand_.size() < cap) {
         cand_.resize(cap);
         sorted_.resize(cap);
@@ -407,9 +422,15 @@ class MarkerDetector {
   void run(ImageView<const Pixel> frame, std::span<const Rect> regions, bool full) noexcept {
     stats_ = MarkerStats{};
     stats_.full_frame = full;
-    if (full || !have_noise_) {
+    // The noise estimate: on every noise_every-th full-frame search (and on the first frame, and
+    // when the frame size changes); in between the last thresholds are kept.
+    const bool resized = frame.width() != noise_w_ || frame.height() != noise_h_;
+    if (!have_noise_ || resized || (full && ++full_since_noise_ >= cfg_.noise_every)) {
       estimate_thresholds(frame);
       have_noise_ = true;
+      full_since_noise_ = 0;
+      noise_w_ = frame.width();
+      noise_h_ = frame.height();
     }
     stats_.sigma = sigma_;
     stats_.threshold = thr_;
@@ -430,12 +451,29 @@ class MarkerDetector {
     int kept = 0;
     int begin = 0;
     std::array<CombingHint, 2> hint{};  // per field: the two fields' combing has opposite shifts
+    const bool prefilter =
+        cfg_.combing_prefilter && (cp.test == CombingTest::Envelope || cp.test == CombingTest::Resample);
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
-      for (int i = begin; i < end; ++i) {
-        const BlobPixel c = cand_[static_cast<std::size_t>(i)];
-        if (!is_combing<const Pixel>(frame, c.x, c.y, cp, &hint[static_cast<std::size_t>(c.y & 1)]))
-          cand_[static_cast<std::size_t>(kept++)] = c;
+      for (int i = begin; i < end;) {
+        // A run of consecutive candidates on a row; the window rejection for all of it at once.
+        int j = i + 1;
+        const int y = cand_[static_cast<std::size_t>(i)].y, xa = cand_[static_cast<std::size_t>(i)].x;
+        while (j < end && cand_[static_cast<std::size_t>(j)].y == y &&
+               cand_[static_cast<std::size_t>(j)].x == cand_[static_cast<std::size_t>(j - 1)].x + 1)
+          ++j;
+        std::uint8_t* rej = rej_.data();
+        if (prefilter)
+          combing_window(frame, cp, y, xa, xa + (j - i) - 1, rej);
+        else
+          std::fill(rej, rej + (j - i), std::uint8_t{0});
+        for (int k = i; k < j; ++k) {
+          const BlobPixel c = cand_[static_cast<std::size_t>(k)];
+          if (rej[k - i] != 0 ||
+              !is_combing<const Pixel>(frame, c.x, c.y, cp, &hint[static_cast<std::size_t>(c.y & 1)]))
+            cand_[static_cast<std::size_t>(kept++)] = c;
+        }
+        i = j;
       }
       begin = end;
       region_end_[static_cast<std::size_t>(ri)] = kept;
@@ -501,54 +539,148 @@ class MarkerDetector {
     filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
   }
 
-  // Screening (config screen_rows): pass A filters the screened rows and marks their 32-px blocks
-  // holding a candidate; pass B, in raster order, filters each row only on its active blocks
-  // (screened rows: their own; the others: the neighbours' in the field, dilated by two blocks).
+  // The window rejection of is_combing() (Envelope, Resample) for a run of candidates [xa, xb]
+  // on row y: rej[x - xa] = 1 where the pixel is brighter or darker, by more than its tolerance,
+  // than every pixel of the other-field lines (y +- 1, and y +- 3 when max_vertical >= 2) within
+  // max(max_shift, 1) columns. is_combing() returns false for such a pixel: each match it tries (own-row
+  // zero-motion tests, the hint, the search) first requires the centre pixel inside the envelope
+  // of a 2x2 cell of those lines and columns. Only pixels at least max_shift + half_width from the
+  // side borders (where is_combing() applies the same rejection) are decided here; the others get
+  // 0 and are asked. The run is cut into segments of 16 pixels and each segment tested against
+  // the max/min over its pixels' windows together (a superset of each pixel's window: a pixel it
+  // rejects, its own window rejects; a few it does not reject are asked instead).
+  void combing_window(ImageView<const Pixel> frame, const CombingParams& p, int y, int xa, int xb,
+                      std::uint8_t* rej) noexcept {
+    const int W = frame.width(), H = frame.height();
+    // Columns x - S .. x + S: the cells the search tries (shifts -max_shift .. max_shift - 1) and
+    // those of the own-row zero-motion tests (x - 1 .. x + 1), so S >= 1 even for max_shift 0.
+    const int S = std::max(p.max_shift, 1), w = p.half_width;
+    std::fill(rej, rej + (xb - xa + 1), std::uint8_t{0});
+    const int lo_x = std::max(xa, S + w), hi_x = std::min(xb, W - S - w - 2);
+    if (lo_x > hi_x) return;
+    const Pixel* rows[4];
+    int nr = 0;
+    for (int yy : {y - 3, y - 1, y + 1, y + 3}) {
+      if (yy < 0 || yy >= H || (p.max_vertical < 2 && (yy == y - 3 || yy == y + 3))) continue;
+      rows[nr++] = frame.row(yy);
+    }
+    if (nr == 0) return;
+    constexpr int kSeg = 16;
+    const Pixel* a = frame.row(y);
+    for (int s0 = lo_x; s0 <= hi_x; s0 += kSeg) {
+      const int s1 = std::min(hi_x, s0 + kSeg - 1);
+      int hi = 0, lo = std::numeric_limits<int>::max();
+      for (int r = 0; r < nr; ++r) {
+        const Pixel* b = rows[r];
+        Pixel rh = 0, rl = std::numeric_limits<Pixel>::max();
+        for (int c = s0 - S; c <= s1 + S; ++c) {
+          rh = b[c] > rh ? b[c] : rh;
+          rl = b[c] < rl ? b[c] : rl;
+        }
+        hi = std::max<int>(hi, rh);
+        lo = std::min<int>(lo, rl);
+      }
+      for (int x = s0; x <= s1; ++x) {
+        const int av0 = a[x];
+        const double tol0 = p.tolerance + p.relative_tolerance * static_cast<double>(av0);
+        rej[x - xa] = (av0 > hi + tol0 || av0 < lo - tol0) ? 1 : 0;
+      }
+    }
+  }
+
+  // Screening (config screen_rows). Pass A, on the screened rows (pairs 4k, 4k+1): the cheap
+  // bound blink_screen_rows() marks the 32-px blocks that may hold a candidate, the exact filter
+  // on those blocks marks the blocks that do (the same marks as the exact filter on the whole row).
+  // Pass B, in raster order, filters each row only on its active blocks (screened rows: their
+  // own marks; the others: the marks of the field's rows y +- 2, dilated by two blocks). Marks are
+  // bit sets, 64 blocks a word.
   static constexpr int kScreenBlock = 32;
   static bool screened(int y) noexcept { return ((y >> 1) & 1) == 0; }
+  static int screen_words(int width) noexcept {
+    return ((width + kScreenBlock - 1) / kScreenBlock + 63) / 64;
+  }
+
+  // Calls f(b, e) for each run [b, e) of set bits among the first nb bits of `bits`; stops when f returns
+  // false.
+  template <class F>
+  static bool for_each_run(const std::uint64_t* bits, int nb, F&& f) noexcept {
+    const int nw = (nb + 63) / 64;
+    int b = 0;
+    while (b < nb) {
+      int k = b >> 6;
+      std::uint64_t w = bits[k] & (~std::uint64_t{0} << (b & 63));
+      while (w == 0) {
+        if (++k >= nw) return true;
+        w = bits[k];
+      }
+      b = k * 64 + std::countr_zero(w);
+      if (b >= nb) return true;
+      w = ~bits[k] & (~std::uint64_t{0} << (b & 63));
+      while (w == 0 && k + 1 < nw) w = ~bits[++k];
+      const int e = std::min(nb, w == 0 ? nw * 64 : k * 64 + std::countr_zero(w));
+      if (!f(b, e)) return false;
+      b = e;
+    }
+    return true;
+  }
+
   bool screened_scan(ImageView<const Pixel> frame, const Rect& region, Sink& sink) noexcept {
     const int nb = (region.width + kScreenBlock - 1) / kScreenBlock;
-    std::uint8_t* mask = mask_.data();
-    const auto row_mask = [&](int y) noexcept { return mask + static_cast<std::size_t>(y - region.y) * nb; };
+    const int nw = screen_words(region.width);
+    std::uint64_t* mask = mask_.data();  // region.height rows of nw words
+    std::uint64_t* bound = mask + static_cast<std::size_t>(region.height) * nw;  // 2 rows
+    std::uint64_t* act = bound + 2 * static_cast<std::size_t>(nw);               // 1 row
+    const auto row_mask = [&](int y) noexcept { return mask + static_cast<std::size_t>(y - region.y) * nw; };
+    const auto scan_blocks = [&](int y, int b, int e, auto& out) noexcept {
+      const int x0 = region.x + b * kScreenBlock;
+      const int x1 = std::min(region.right(), region.x + e * kScreenBlock);
+      return blink_scan<Pixel>(frame, Rect{x0, y, x1 - x0, 1}, thr_[0], thr_[1], buffers(), out);
+    };
     struct MaskSink {
-      std::uint8_t* m;
+      std::uint64_t* m;
       int x0;
       bool push(int x, int, std::int32_t) noexcept {
-        m[(x - x0) / kScreenBlock] = 1;
+        const int b = (x - x0) / kScreenBlock;
+        m[b >> 6] |= std::uint64_t{1} << (b & 63);
         return true;
       }
     };
-    for (int y = region.y; y < region.bottom(); ++y) {
-      if (!screened(y)) continue;
-      std::uint8_t* m = row_mask(y);
-      std::fill(m, m + nb, std::uint8_t{0});
-      MaskSink ms{m, region.x};
-      blink_scan<Pixel>(frame, Rect{region.x, y, region.width, 1}, thr_[0], thr_[1], buffers(), ms);
+    // Pass A. Row 4k is even, 4k + 1 odd; 4k + 1 < height (even) always.
+    for (int p = region.y & ~3; p < region.bottom(); p += 4) {
+      if (p + 1 < region.y) continue;
+      blink_screen_rows<Pixel>(frame, p, region.x, region.width, thr_[0], thr_[1], bound, bound + nw);
+      for (int r = 0; r < 2; ++r) {
+        const int y = p + r;
+        if (y < region.y || y >= region.bottom()) continue;
+        std::uint64_t* m = row_mask(y);
+        std::fill(m, m + nw, std::uint64_t{0});
+        MaskSink ms{m, region.x};
+        for_each_run(bound + static_cast<std::size_t>(r) * nw, nb,
+                     [&](int b, int e) noexcept { return scan_blocks(y, b, e, ms); });
+      }
     }
+    // Pass B.
     for (int y = region.y; y < region.bottom(); ++y) {
       const bool inner = y - 2 >= region.y && y + 2 < region.bottom();
-      const auto active = [&](int b) noexcept {
-        if (screened(y)) return row_mask(y)[b] != 0;
-        if (!inner) return true;
-        const std::uint8_t* up = row_mask(y - 2);
-        const std::uint8_t* dn = row_mask(y + 2);
-        for (int k = std::max(0, b - 2); k <= std::min(nb - 1, b + 2); ++k)
-          if (up[k] != 0 || dn[k] != 0) return true;
-        return false;
-      };
-      for (int b = 0; b < nb;) {
-        if (!active(b)) {
-          ++b;
-          continue;
-        }
-        int e = b + 1;
-        while (e < nb && active(e)) ++e;
-        const int x0 = region.x + b * kScreenBlock;
-        const int x1 = std::min(region.right(), region.x + e * kScreenBlock);
-        if (!blink_scan<Pixel>(frame, Rect{x0, y, x1 - x0, 1}, thr_[0], thr_[1], buffers(), sink))
+      if (!screened(y) && !inner) {
+        if (!blink_scan<Pixel>(frame, Rect{region.x, y, region.width, 1}, thr_[0], thr_[1], buffers(), sink))
           return false;
-        b = e;
+        continue;
       }
+      const std::uint64_t* a = row_mask(y);
+      if (!screened(y)) {
+        const std::uint64_t* up = row_mask(y - 2);
+        const std::uint64_t* dn = row_mask(y + 2);
+        for (int k = 0; k < nw; ++k) {
+          const std::uint64_t m = up[k] | dn[k];
+          const std::uint64_t lo = k > 0 ? up[k - 1] | dn[k - 1] : 0;
+          const std::uint64_t hi = k + 1 < nw ? up[k + 1] | dn[k + 1] : 0;
+          act[k] = m | m << 1 | m << 2 | m >> 1 | m >> 2 | lo >> 63 | lo >> 62 | hi << 63 | hi << 62;
+        }
+        a = act;
+      }
+      if (!for_each_run(a, nb, [&](int b, int e) noexcept { return scan_blocks(y, b, e, sink); }))
+        return false;
     }
     return true;
   }
@@ -981,7 +1113,8 @@ class MarkerDetector {
 
   MarkerDetectorConfig cfg_{};
   std::vector<A> vbuf_, rbuf_;
-  std::vector<std::uint8_t> mask_;
+  std::vector<std::uint64_t> mask_;  // screening marks (screened_scan)
+  std::vector<std::uint8_t> rej_;    // combing window rejections of a run (combing_window)
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
   std::vector<Acc> accs_;
@@ -999,6 +1132,7 @@ class MarkerDetector {
   int frames_since_full_{0};
   bool tracking_{false};
   bool have_noise_{false};
+  int full_since_noise_{0}, noise_w_{0}, noise_h_{0};  // noise_every bookkeeping
   std::array<double, 2> sigma_{0.0, 0.0};
   std::array<std::int32_t, 2> thr_{1, 1};
   MarkerStats stats_{};
