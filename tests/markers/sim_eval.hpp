@@ -52,6 +52,9 @@ struct SimScenario {
   double noise{2.0};
   double laser_peak{130.0};
   double led_peak{140.0};
+  /// Speed of the instrument across the view, m/s (at ~0.1 m from the camera, 0.05 m/s is ~8 px
+  /// per field: a fast stress case; 0.02 m/s, ~3 px per field, is a brisk surgical motion).
+  double instrument_speed{0.05};
 };
 
 /// Renders `frames` frames of the default PAL scene (seed) under `sc` and scores the detector.
@@ -80,11 +83,13 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
       return T;
     });
   }
+  // The instrument sweeps 8 cm across the view (left to right, slightly upwards), then restarts.
+  const double sweep_s = 0.08 / std::max(sc.instrument_speed, 1e-3);
   if (sc.instrument) {
     sim::Cylinder c;
-    c.tip = Vec3<double>(-0.03, 0.012, 0.1);
+    c.tip = Vec3<double>(-0.045, 0.012, 0.1);
     c.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
-    c.velocity = Vec3<double>(0.05, -0.004, 0.0);
+    c.velocity = sc.instrument_speed * Vec3<double>(1.0, -0.08, 0.0);
     scene->set_instruments({c});
   }
   const auto& K = scene->camera().intrinsics();
@@ -92,14 +97,13 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
   auto det = vision::MarkerDetector<std::uint8_t>::create(cfg);
   if (!det) return q;
   for (int f = 0; f < frames; ++f) {
-    // An instrument sweeps across every 1.6 s (it restarts from the left).
+    // The tip is at start + v t: start - v (t - phase) puts it at start + v phase, so the
+    // instrument restarts from the left every sweep_s seconds.
     const double t = 0.04 * f;
     if (sc.instrument) {
       auto ins = scene->instruments();
-      const double phase = std::fmod(t, 1.6);
-      ins[0].tip =
-          Vec3<double>(-0.045 + 0.0 * phase, 0.012, 0.1) - phase * ins[0].velocity + phase * ins[0].velocity;
-      ins[0].tip = Vec3<double>(-0.045, 0.012, 0.1) - t * ins[0].velocity + phase * ins[0].velocity;
+      const double phase = std::fmod(t, sweep_s);
+      ins[0].tip = Vec3<double>(-0.045, 0.012, 0.1) - (t - phase) * ins[0].velocity;
       scene->set_instruments(ins);
     }
     sim::FrameTruth truth;
@@ -147,8 +151,8 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
               nb = (b.centre - m.uv).norm();
               nn = b.pixel_count;
             }
-          std::printf("f%d missed (%.1f,%.1f) r %.1f nearest blob %.1f px away, %d px\n", f, m.uv.x(),
-                      m.uv.y(), m.radius_px, nb, nn);
+          std::printf("f%d missed%s (%.1f,%.1f) r %.1f nearest blob %.1f px away, %d px\n", f,
+                      &cq == &cq_sat ? " (centre saturated)" : "", m.uv.x(), m.uv.y(), m.radius_px, nb, nn);
         }
         if (bi >= 0) {
           if (std::getenv("TROCAR_EVAL_VERBOSE"))

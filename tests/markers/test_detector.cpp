@@ -444,7 +444,9 @@ TEST(MarkerDetector, BadInputGivesClearErrors) {
 // NOT DONE (docs/markers.md): within max_shift of a side border a shift that moves the pattern
 // out of the image counts as a match, so every candidate there is dropped as combing. Requiring
 // half_width + 1 compared pixels fixes this test but lets real combing at the borders through
-// (CombingFromMotionIsSuppressed, NoMarkersMeansNothingFound... fail): disabled until solved.
+// (CombingFromMotionIsSuppressed, NoMarkersMeansNothingFound... fail); so does allowing such a
+// shift only when the row differs from the other field at the border column (13 false markers in
+// CombingFromMotionIsSuppressed, and a marker at x = 5 lights column 1): disabled until solved.
 TEST(MarkerDetector, DISABLED_MarkersNearTheSideBordersAreFound) {
   const std::vector<Marker> ms{{5.0, 200.0, 4.0, 90.0, Field::Even},
                                {762.0, 300.0, 4.0, 90.0, Field::Even},
@@ -454,6 +456,8 @@ TEST(MarkerDetector, DISABLED_MarkersNearTheSideBordersAreFound) {
   auto d = det.detect(img.cview());
   ASSERT_TRUE(d);
   for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0) << m.x << "," << m.y;
+  EXPECT_EQ(passing(d->lasers), 2);
+  EXPECT_EQ(passing(d->leds), 1);
 }
 
 TEST(LaserPattern, NonFiniteSpotsAreDroppedNotIndexed) {

@@ -27,9 +27,11 @@ double max_error(const test::CategoryQuality& c) {
 }
 
 TEST(MarkersOnSim, QualityGoalOnBreathingMovingFrames) {
+  // A third of the 1000 frames (the CI budget: the issue's 1000-frame scenario with the
+  // instrument runs below); docs/markers.md gives the 1000-frame figures of the same code.
   const test::SimScenario sc{"breathing + camera motion", 0.01, false};
-  const auto q = test::evaluate_on_sim(sc, kQualityFrames, 7);
-  ASSERT_EQ(q.frames, kQualityFrames);
+  const auto q = test::evaluate_on_sim(sc, kQualityFrames / 3, 7);
+  ASSERT_EQ(q.frames, kQualityFrames / 3);
   std::printf("| scenario | category | visible | recall | false markers | median err px | p95 err px |\n");
   test::print_quality(sc.name, q);
   for (int k = 0; k < 2; ++k) {
@@ -82,7 +84,7 @@ TEST(MarkersOnSim, MarkerlessInstrumentWithTemporalConfirmation) {
   EXPECT_EQ(q.frames, kSideFrames - 1);
   for (int k = 0; k < 3; ++k)
     EXPECT_LE(q.cat[static_cast<std::size_t>(k)].false_markers * 1000, q.frames) << k;
-  EXPECT_GE(q.cat[0].recall(), 0.95);  // spots merged with combing at the edge are lost (not done)
+  EXPECT_GE(q.cat[0].recall(), 0.975);  // spots merged with combing at the edge: 98.0 % (not met)
   EXPECT_GE(q.cat[1].recall(), 0.995);
   EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
   EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
@@ -95,11 +97,38 @@ TEST(MarkersOnSim, MarkerlessInstrumentWithTemporalConfirmation) {
   EXPECT_LT(centre.quantile(1.0), 10.0);
 }
 
+TEST(MarkersOnSim, QualityScenarioOfTheIssue) {
+  // The issue's scenario: 1000 frames with breathing, camera motion, the highlight, speckles,
+  // noise and a marker-less instrument sweeping across at a brisk surgical speed (0.02 m/s,
+  // ~3 px per field), detector configured for video (temporal confirmation).
+  test::SimScenario sc{"breathing + camera motion + instrument 0.02 m/s, confirmed", 0.01, true};
+  sc.instrument_speed = 0.02;
+  vision::MarkerDetectorConfig cfg;
+  cfg.confirm_radius = 4.0;
+  const auto q = test::evaluate_on_sim(sc, kQualityFrames, 7, cfg);
+  test::print_quality(sc.name, q);
+  ASSERT_EQ(q.frames, kQualityFrames - 1);
+  // Met: LED recall, medians. Not met (docs/markers.md): laser recall 98.5 % (goal 99.5 %) and
+  // 4 false laser spots in 999 frames (goal <= 1), at spots partly under the instrument's edge.
+  // The bounds below are the measured figures with a small margin, so a regression fails.
+  EXPECT_GE(q.cat[0].recall(), 0.98);
+  EXPECT_GE(q.cat[1].recall(), 0.995);
+  EXPECT_LE(q.cat[0].false_markers * 1000, 6 * q.frames);
+  EXPECT_LE(q.cat[1].false_markers * 1000, q.frames);
+  EXPECT_LE(q.cat[2].false_markers * 1000, q.frames);
+  EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
+  EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
+  ASSERT_FALSE(q.centre_errors.empty());
+  test::CategoryQuality centre;
+  centre.errors = q.centre_errors;
+  EXPECT_LT(centre.quantile(0.5), 0.3);
+}
+
 TEST(MarkersOnSim, QualityGoalWithTemporalConfirmation) {
   const test::SimScenario sc{"breathing + camera motion, confirmed", 0.01, false};
   vision::MarkerDetectorConfig cfg;
   cfg.confirm_radius = 4.0;
-  const auto q = test::evaluate_on_sim(sc, kQualityFrames / 3, 7, cfg);  // a third: the CI budget
+  const auto q = test::evaluate_on_sim(sc, kQualityFrames / 5, 7, cfg);  // a fifth: the CI budget
   test::print_quality(sc.name, q);
   for (int k = 0; k < 2; ++k) {
     const auto& c = q.cat[static_cast<std::size_t>(k)];

@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <limits>
 #include <new>
+#include <numbers>
 #include <span>
 #include <vector>
 
@@ -48,6 +49,11 @@ struct MarkerDetectorConfig {
   double occlusion_fraction{0.35};  ///< tolerance of that test, as a fraction of the blob's amplitude  ///<
                                     ///< refine laser centres by a Gaussian fit that skips clipped pixels
   int min_marker_pixels{8};         ///< the S/N check: a marker with fewer pixels fails it
+  /// Laser spots merged with combing (a spot partly under a moving instrument's edge): a laser
+  /// blob that is elongated, or whose spot fit leaves much of it outside the spot, is refitted as
+  /// a round Gaussian on a plane (the lit field's own intensity) around its strongest response,
+  /// and cut to that spot; when no compact spot fits, an elongated blob is dropped as before.
+  bool split_merged_spots{true};
   /// Temporal confirmation (0: off). A blob passes only if a blob of the same field (any size
   /// >= min_blob_pixels) lay within this many pixels of its centre in the previous frame: markers
   /// move 1-2 px per frame, (dis)occlusion combing along a fast instrument's edge moves with the
@@ -445,6 +451,7 @@ class MarkerDetector {
     label(kept);
     if (cfg_.occlusion_test) drop_occlusion_combing(frame, pix_sigma);
     if (cfg_.fit_laser_spots) refine_spots(frame, pix_sigma);
+    drop_unsplit();
     if (cfg_.confirm_radius > 0.0) confirm_blobs();
     last_w_ = frame.width();
     last_h_ = frame.height();
@@ -622,7 +629,198 @@ class MarkerDetector {
       const double size = std::max(b.bbox.width, b.bbox.height);
       if (!(sigma2 > 0.09 && sigma2 < size * size) || !(d.norm() < size + 2.0)) continue;
       b.centre = b.centroid + d;
+      // A spot merged with combing: much of the blob lies outside the fitted spot.
+      if (cfg_.split_merged_spots && !to_split(b)) {
+        const double r2 = 9.0 * sigma2;
+        int inside = 0;
+        for (const BlobPixel& q : b.pixels)
+          inside +=
+              (q.x - b.centre.x()) * (q.x - b.centre.x()) + (q.y - b.centre.y()) * (q.y - b.centre.y()) <= r2
+                  ? 1
+                  : 0;
+        if (4 * inside < 3 * b.pixel_count) split_spot(frame, b, pix_sigma);
+      }
     }
+    if (cfg_.split_merged_spots)
+      for (int k = 0; k < n_las_; ++k)
+        if (to_split(blobs_[static_cast<std::size_t>(k)]))
+          split_spot(frame, blobs_[static_cast<std::size_t>(k)], pix_sigma);
+  }
+
+  // Blobs kept only to be split (elongated laser blobs): the shape test applies to them.
+  [[nodiscard]] bool to_split(const Blob& b) const noexcept {
+    return b.pixel_count >= cfg_.min_marker_pixels && b.elongation > cfg_.max_elongation;
+  }
+  void drop_unsplit() noexcept {
+    int w = 0;
+    for (int k = 0; k < n_las_; ++k) {
+      const Blob& b = blobs_[static_cast<std::size_t>(k)];
+      if (to_split(b)) {
+        ++stats_.blobs_elongated;
+        continue;
+      }
+      blobs_[static_cast<std::size_t>(w++)] = b;
+    }
+    n_las_ = w;
+  }
+
+  // Splits a laser spot out of a blob merged with combing. Where a moving instrument's edge
+  // crosses a spot, the lit field sees the tissue (plus the spot) and the other field the
+  // instrument: the demodulated amplitude has a step there, but the lit field's own intensity is
+  // the smooth tissue plus the round spot. Fits I = A exp(-|p - c|^2 / 2 s^2) + b0 + b1 x + b2 y to
+  // the blob's unclipped pixels near its strongest response (Levenberg-Marquardt, two windows);
+  // on success the blob is cut to the pixels within 2.5 s of c.
+  void split_spot(ImageView<const Pixel> frame, Blob& b, double pix_sigma) noexcept {
+    // Seeds: the blob pixels where the lit field stands out most from a ring of radius ~6 px
+    // around them in the same field (a round bump: the spot; a band or the highlight's flank
+    // stand out little), skipping clipped pixels; up to three, at least 12 px apart.
+    const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
+    const int W = frame.width(), H = frame.height();
+    const auto bump = [&](const BlobPixel& q) noexcept {
+      static constexpr int kRing[8][2] = {{6, 0}, {-6, 0}, {0, 6},  {0, -6},
+                                          {4, 4}, {-4, 4}, {4, -4}, {-4, -4}};
+      const int v = frame(q.x, q.y);
+      if (v >= sat) return -1.0;
+      double ring = 0.0;
+      for (const auto& o : kRing) {
+        const int x = q.x + o[0], y = q.y + o[1];
+        if (x < 0 || y < 0 || x >= W || y >= H) return -1.0;
+        ring += frame(x, y);
+      }
+      return v - ring / 8.0;
+    };
+    std::array<Vec2<double>, 3> seeds{};
+    for (int k = 0; k < 3; ++k) {
+      const BlobPixel* best = nullptr;
+      double best_v = 0.0;
+      for (const BlobPixel& q : b.pixels) {
+        const double bv = bump(q);
+        if (!(bv > best_v)) continue;
+        bool far = true;
+        for (int j = 0; j < k; ++j)
+          far = far && (Vec2<double>(q.x, q.y) - seeds[static_cast<std::size_t>(j)]).squaredNorm() > 144.0;
+        if (far) {
+          best = &q;
+          best_v = bv;
+        }
+      }
+      if (best == nullptr) return;
+      seeds[static_cast<std::size_t>(k)] = Vec2<double>(best->x, best->y);
+      if (fit_spot(frame, b, pix_sigma, seeds[static_cast<std::size_t>(k)])) return;
+    }
+  }
+
+  bool fit_spot(ImageView<const Pixel> frame, Blob& b, double pix_sigma, const Vec2<double>& seed) noexcept {
+    const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
+    const double x0 = seed.x(), y0 = seed.y();
+    using V7 = Eigen::Matrix<double, 7, 1>;
+    using M7 = Eigen::Matrix<double, 7, 7>;
+    V7 p;
+    double lo = std::numeric_limits<double>::infinity();
+    for (const BlobPixel& q : b.pixels)
+      if ((q.x - x0) * (q.x - x0) + (q.y - y0) * (q.y - y0) <= 144.0)
+        lo = std::min(lo, static_cast<double>(frame(q.x, q.y)));
+    const double peak = frame(static_cast<int>(x0), static_cast<int>(y0));
+    if (!(lo < peak)) return false;
+    p << peak - lo, x0, y0, 3.0, lo, 0.0, 0.0;
+    double window = 12.0;
+    int used = 0;
+    double rms = 0.0;
+    const auto cost = [&](const V7& q, bool accumulate, M7* JtJ, V7* Jtr) noexcept {
+      double c = 0.0;
+      int n = 0;
+      const double cx = q(1), cy = q(2), s2 = q(3) * q(3);
+      for (const BlobPixel& px : b.pixels) {
+        const double dxs = px.x - p(1), dys = px.y - p(2);  // window around the current estimate
+        if (dxs * dxs + dys * dys > window * window) continue;
+        const int v = frame(px.x, px.y);
+        if (v >= sat) continue;
+        const double dx = px.x - cx, dy = px.y - cy, r2 = dx * dx + dy * dy;
+        const double e = std::exp(-0.5 * r2 / s2);
+        const double model = q(0) * e + q(4) + q(5) * (px.x - x0) + q(6) * (px.y - y0);
+        const double r = v - model;
+        c += r * r;
+        ++n;
+        if (accumulate) {
+          V7 J;
+          J << e, q(0) * e * dx / s2, q(0) * e * dy / s2, q(0) * e * r2 / (s2 * q(3)), 1.0, px.x - x0,
+              px.y - y0;
+          JtJ->noalias() += J * J.transpose();
+          *Jtr += J * r;
+        }
+      }
+      used = n;
+      return c;
+    };
+    for (int stage = 0; stage < 2; ++stage) {
+      double lambda = 1e-2;
+      for (int it = 0; it < 15; ++it) {
+        M7 JtJ = M7::Zero();
+        V7 Jtr = V7::Zero();
+        const double c0 = cost(p, true, &JtJ, &Jtr);
+        if (used < 12) return false;
+        M7 A = JtJ;
+        A.diagonal() += lambda * JtJ.diagonal().cwiseMax(1e-9);
+        const V7 step = A.ldlt().solve(Jtr);
+        if (!step.allFinite()) return false;
+        V7 q = p + step;
+        q(3) = std::clamp(std::abs(q(3)), 0.7, 20.0);
+        const V7 keep = p;
+        const double c1 = cost(q, false, nullptr, nullptr);
+        if (c1 < c0) {
+          p = q;
+          lambda = std::max(1e-6, lambda * 0.3);
+          if (step.head<4>().norm() < 1e-3) break;
+        } else {
+          p = keep;
+          lambda *= 10.0;
+        }
+      }
+      window = std::clamp(3.0 * p(3), 5.0, 30.0);
+    }
+    rms = std::sqrt(cost(p, false, nullptr, nullptr) / std::max(1, used));
+    // A compact bright spot: amplitude well above the noise and the fit residual, centre near
+    // the seed, a plausible width, and at least a third of its core present in the blob.
+    const double A = p(0), sg = p(3);
+    const Vec2<double> c(p(1), p(2));
+    if (!p.allFinite() || !(A > std::max(10.0, 8.0 * pix_sigma)) || !(A > 4.0 * rms) || !(sg > 0.8) ||
+        !(sg < 15.0) || (c - Vec2<double>(x0, y0)).norm() > 2.0 * sg + 2.0)
+      return false;
+    const double core2 = 2.25 * sg * sg, keep2 = 6.25 * sg * sg;
+    int core = 0;
+    for (const BlobPixel& q : b.pixels)
+      core += (q.x - c.x()) * (q.x - c.x()) + (q.y - c.y()) * (q.y - c.y()) <= core2 ? 1 : 0;
+    // The core disc of radius 1.5 s covers ~ pi (1.5 s)^2 / 2 pixels of one field.
+    if (3.0 * core < 0.5 * std::numbers::pi * core2) return false;
+    // Cut the blob to the spot: its pixels within 2.5 s first (in place, no buffer), then the new statistics.
+    BlobPixel* first = sorted_.data() + (b.pixels.data() - sorted_.data());
+    BlobPixel* last = first + b.pixels.size();
+    BlobPixel* mid = std::partition(first, last, [&](const BlobPixel& q) noexcept {
+      return (q.x - c.x()) * (q.x - c.x()) + (q.y - c.y()) * (q.y - c.y()) <= keep2;
+    });
+    const int n = static_cast<int>(mid - first);
+    if (n <= 0) return false;
+    double sw = 0.0, swx = 0.0, swy = 0.0;
+    int bx0 = first->x, bx1 = first->x, by0 = first->y, by1 = first->y;
+    for (BlobPixel* q = first; q != mid; ++q) {
+      sw += q->response;
+      swx += q->response * q->x;
+      swy += q->response * q->y;
+      bx0 = std::min(bx0, q->x);
+      bx1 = std::max(bx1, q->x);
+      by0 = std::min(by0, q->y);
+      by1 = std::max(by1, q->y);
+    }
+    if (!(sw > 0.0)) return false;
+    b.pixels = std::span<const BlobPixel>(first, static_cast<std::size_t>(n));
+    b.pixel_count = n;
+    b.response_sum = sw;
+    b.centroid = Vec2<double>(swx / sw, swy / sw);
+    b.centre = c;
+    b.bbox = Rect{bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1};
+    b.elongation = 1.0;  // cut to a disc
+    b.snr_passed = n >= cfg_.min_marker_pixels && by1 > by0;
+    return true;
   }
 
   // Runs of consecutive pixels on a row; a run joins the runs of the same field two rows above
@@ -754,7 +952,9 @@ class MarkerDetector {
         const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
         const double l1 = 0.5 * tr + disc, l2 = std::max(1e-9, 0.5 * tr - disc);
         b.elongation = std::sqrt(l1 / l2);
-        if (s.n >= cfg_.min_marker_pixels && b.elongation > cfg_.max_elongation) {
+        const bool laser_field = (s.y0 & 1) == first_row(cfg_.laser_field);
+        const bool keep_to_split = laser_field && cfg_.split_merged_spots && cfg_.fit_laser_spots;
+        if (s.n >= cfg_.min_marker_pixels && b.elongation > cfg_.max_elongation && !keep_to_split) {
           ++stats_.blobs_elongated;
           continue;
         }
@@ -785,7 +985,8 @@ class MarkerDetector {
       std::array<bool, 1024> drop_l{}, drop_e{};
       for (int i = 0; i < nl; ++i)
         for (int j = 0; j < ne; ++j)
-          if (!Rect{las[i].bbox.x - 2, las[i].bbox.y - 2, las[i].bbox.width + 4, las[i].bbox.height + 4}
+          if (!to_split(las[i]) &&
+              !Rect{las[i].bbox.x - 2, las[i].bbox.y - 2, las[i].bbox.width + 4, las[i].bbox.height + 4}
                    .intersect(led[j].bbox)
                    .empty()) {
             if (las[i].response_sum < led[j].response_sum)
