@@ -67,7 +67,7 @@ TEST(MarkersOnSim, MarkerlessInstrumentSweepingAcross) {
   // Spots are found and accurate; the instrument's edges leave (dis)occlusion combing that no
   // resampling of the other field explains: false markers per frame are reported, not bounded here
   // (docs/markers.md, "not done").
-  EXPECT_GE(q.cat[0].recall(), 0.95);
+  EXPECT_GE(q.cat[0].recall(), 0.99);
   EXPECT_GE(q.cat[1].recall(), 0.99);
   EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
   EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
@@ -84,7 +84,7 @@ TEST(MarkersOnSim, MarkerlessInstrumentWithTemporalConfirmation) {
   EXPECT_EQ(q.frames, kSideFrames - 1);
   for (int k = 0; k < 3; ++k)
     EXPECT_LE(q.cat[static_cast<std::size_t>(k)].false_markers * 1000, q.frames) << k;
-  EXPECT_GE(q.cat[0].recall(), 0.975);  // spots merged with combing at the edge: 98.0 % (not met)
+  EXPECT_GE(q.cat[0].recall(), 0.995);  // spots merged with the edge's combing are split out
   EXPECT_GE(q.cat[1].recall(), 0.995);
   EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
   EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
@@ -108,14 +108,10 @@ TEST(MarkersOnSim, QualityScenarioOfTheIssue) {
   const auto q = test::evaluate_on_sim(sc, kQualityFrames, 7, cfg);
   test::print_quality(sc.name, q);
   ASSERT_EQ(q.frames, kQualityFrames - 1);
-  // Met: LED recall, medians. Not met (docs/markers.md): laser recall 98.5 % (goal 99.5 %) and
-  // 4 false laser spots in 999 frames (goal <= 1), at spots partly under the instrument's edge.
-  // The bounds below are the measured figures with a small margin, so a regression fails.
-  EXPECT_GE(q.cat[0].recall(), 0.98);
-  EXPECT_GE(q.cat[1].recall(), 0.995);
-  EXPECT_LE(q.cat[0].false_markers * 1000, 6 * q.frames);
-  EXPECT_LE(q.cat[1].false_markers * 1000, q.frames);
-  EXPECT_LE(q.cat[2].false_markers * 1000, q.frames);
+  // The goal: recall >= 99.5 %, <= 1 false marker per 1000 frames, median error <= 0.3 px.
+  for (int k = 0; k < 2; ++k) EXPECT_GE(q.cat[static_cast<std::size_t>(k)].recall(), 0.995) << k;
+  for (int k = 0; k < 3; ++k)
+    EXPECT_LE(q.cat[static_cast<std::size_t>(k)].false_markers * 1000, q.frames) << k;
   EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
   EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
   ASSERT_FALSE(q.centre_errors.empty());

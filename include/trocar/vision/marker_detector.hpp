@@ -628,6 +628,31 @@ class MarkerDetector {
       const Vec2<double> d(-0.5 * c(1) / c(3), -0.5 * c(2) / c(3));
       const double size = std::max(b.bbox.width, b.bbox.height);
       if (!(sigma2 > 0.09 && sigma2 < size * size) || !(d.norm() < size + 2.0)) continue;
+      // The fit may extrapolate the centre beyond the blob only into clipped pixels (a spot whose
+      // centre is in the highlight); a spot cut by an instrument's edge has its (visible) centre
+      // in the blob, and a centre beyond it is an extrapolation of the cut side.
+      {
+        const Vec2<double> ce = b.centroid + d;
+        const Rect& bb = b.bbox;
+        const bool in_box = ce.x() >= bb.x - 1.0 && ce.x() <= bb.right() && ce.y() >= bb.y - 2.0 &&
+                            ce.y() <= bb.bottom() + 1.0;
+        // Nor may the fitted spot reach above the threshold more than three times as far as the
+        // blob does (radius sqrt(2 n / pi) on one field): the fit window then holds a band of
+        // combing beside the blob (an instrument's edge). A Gaussian of amplitude a and width s is
+        // above the threshold t out to s sqrt(2 ln(a / t)).
+        const double ln_a = c(0) + c(1) * d.x() + c(2) * d.y() + c(3) * d.squaredNorm();
+        const double t = static_cast<double>(thr_[static_cast<std::size_t>(parity)]) / kBlinkLitGain;
+        const double reach2 = ln_a > std::log(t) ? 2.0 * sigma2 * (ln_a - std::log(t)) : 0.0;
+        const bool narrow = reach2 <= 9.0 * (2.0 * b.pixel_count / std::numbers::pi);
+        if (!in_box || !narrow) {
+          const int cx = static_cast<int>(std::lround(ce.x()));
+          int cy = static_cast<int>(std::lround(ce.y()));
+          if ((cy & 1) != parity) ++cy;
+          const bool clipped = cx >= 0 && cy >= 0 && cx < frame.width() && cy < frame.height() &&
+                               static_cast<int>(frame(cx, cy)) >= sat;
+          if (!clipped) continue;
+        }
+      }
       b.centre = b.centroid + d;
       // A spot merged with combing: much of the blob lies outside the fitted spot.
       if (cfg_.split_merged_spots && !to_split(b)) {
@@ -671,23 +696,39 @@ class MarkerDetector {
   // the blob's unclipped pixels near its strongest response (Levenberg-Marquardt, two windows);
   // on success the blob is cut to the pixels within 2.5 s of c.
   void split_spot(ImageView<const Pixel> frame, Blob& b, double pix_sigma) noexcept {
-    // Seeds: the blob pixels where the lit field stands out most from a ring of radius ~6 px
-    // around them in the same field (a round bump: the spot; a band or the highlight's flank
-    // stand out little), skipping clipped pixels; up to three, at least 12 px apart.
+    // Seeds: the blob pixels where the lit field stands out most from two rings around them in
+    // the same field (radius ~5 and ~9 px), against the ring's second-brightest point: a round
+    // bump (the spot) stands out from every side; a band, an edge or the highlight's flank (clipped
+    // ring points count as the maximum) have bright ring points. Up to three, 12 px apart.
     const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
     const int W = frame.width(), H = frame.height();
     const auto bump = [&](const BlobPixel& q) noexcept {
-      static constexpr int kRing[8][2] = {{6, 0}, {-6, 0}, {0, 6},  {0, -6},
-                                          {4, 4}, {-4, 4}, {4, -4}, {-4, -4}};
+      static constexpr int kRing[2][8][2] = {
+          {{5, 0}, {-5, 0}, {0, 4}, {0, -4}, {4, 4}, {-4, 4}, {4, -4}, {-4, -4}},
+          {{9, 0}, {-9, 0}, {0, 8}, {0, -8}, {6, 6}, {-6, 6}, {6, -6}, {-6, -6}}};
       const int v = frame(q.x, q.y);
       if (v >= sat) return -1.0;
-      double ring = 0.0;
-      for (const auto& o : kRing) {
-        const int x = q.x + o[0], y = q.y + o[1];
-        if (x < 0 || y < 0 || x >= W || y >= H) return -1.0;
-        ring += frame(x, y);
+      double best = -1.0;
+      for (const auto& ring : kRing) {
+        int m1 = 0, m2 = 0;  // largest and second largest ring values
+        bool inside = true;
+        for (const auto& o : ring) {
+          const int x = q.x + o[0], y = q.y + o[1];
+          if (x < 0 || y < 0 || x >= W || y >= H) {
+            inside = false;
+            break;
+          }
+          const int r = frame(x, y);
+          if (r > m1) {
+            m2 = m1;
+            m1 = r;
+          } else if (r > m2) {
+            m2 = r;
+          }
+        }
+        if (inside) best = std::max(best, static_cast<double>(v - m2));
       }
-      return v - ring / 8.0;
+      return best;
     };
     std::array<Vec2<double>, 3> seeds{};
     for (int k = 0; k < 3; ++k) {
@@ -1086,6 +1127,10 @@ class MarkerDetector {
         const std::size_t f = static_cast<std::size_t>(first_row(arr[i].field));
         if (n_hist_[f] < kHist)
           hist_[f][static_cast<std::size_t>(n_hist_[f]++)] = Point{arr[i].centre.x(), arr[i].centre.y()};
+        // A blob whose fitted centre left its centroid (a spot partly covered, or merged with
+        // combing) confirms near either next frame.
+        if (n_hist_[f] < kHist && (arr[i].centre - arr[i].centroid).squaredNorm() > 1.0)
+          hist_[f][static_cast<std::size_t>(n_hist_[f]++)] = Point{arr[i].centroid.x(), arr[i].centroid.y()};
       }
     };
     remember(blobs_.data(), n_las_);
