@@ -446,7 +446,9 @@ TEST(MarkerDetector, BadInputGivesClearErrors) {
 // half_width + 1 compared pixels fixes this test but lets real combing at the borders through
 // (CombingFromMotionIsSuppressed, NoMarkersMeansNothingFound... fail); so does allowing such a
 // shift only when the row differs from the other field at the border column (13 false markers in
-// CombingFromMotionIsSuppressed, and a marker at x = 5 lights column 1): disabled until solved.
+// CombingFromMotionIsSuppressed, and a marker at x = 5 lights column 1); so does allowing it when
+// at least half the pattern is inside and matches or the row differs at column 0 (12 false markers
+// in CombingAtTheSideBordersIsSuppressed: an object edge right at the border): disabled until solved.
 TEST(MarkerDetector, DISABLED_MarkersNearTheSideBordersAreFound) {
   const std::vector<Marker> ms{{5.0, 200.0, 4.0, 90.0, Field::Even},
                                {762.0, 300.0, 4.0, 90.0, Field::Even},
@@ -458,6 +460,33 @@ TEST(MarkerDetector, DISABLED_MarkersNearTheSideBordersAreFound) {
   for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0) << m.x << "," << m.y;
   EXPECT_EQ(passing(d->lasers), 2);
   EXPECT_EQ(passing(d->leds), 1);
+}
+
+TEST(MarkerDetector, CombingAtTheSideBordersIsSuppressed) {
+  // A bright object between a side border and a (slanted) edge a few pixels from it, moving
+  // 3-10 px either way between the fields, so that its combing comes in from beyond the border.
+  auto det = make_detector();
+  int markers = 0, candidates = 0;
+  unsigned seed = 90;
+  for (const bool right : {false, true})
+    for (const double x0 : {-4.0, 0.0, 7.0})
+      for (const double dx : {3.0, 10.0, -9.0})
+        for (const double slope : {0.0, 0.3}) {
+          const auto object = [=](double x, double y, Field f) {
+            const double xs = x - (f == Field::Odd ? dx : 0.0);
+            const double xe = (right ? 767.0 - x0 : x0) + slope * (y - 300.0);
+            const double u = right ? xs - xe : xe - xs;  // > 0 on the border's side of the edge
+            return 110.0 * test::edge(u, 0.0, 0.0, 0.0, 0.0) * test::edge(y, 0.0, 120.0, 0.0, 0.0) *
+                   (1.0 - test::edge(y, 0.0, 460.0, 0.0, 0.0));
+          };
+          auto d = det.detect(frame_with({}, 2.0, seed++, object).cview());
+          ASSERT_TRUE(d);
+          markers += passing(d->lasers) + passing(d->leds);
+          candidates += d->stats.candidates;
+        }
+  EXPECT_GT(candidates, 1000);  // the motion does light the filter at the borders
+  // Any rule that lets markers near the borders through must keep this at zero.
+  EXPECT_EQ(markers, 0);
 }
 
 TEST(LaserPattern, NonFiniteSpotsAreDroppedNotIndexed) {
