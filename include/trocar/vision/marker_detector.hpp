@@ -51,8 +51,9 @@ struct MarkerDetectorConfig {
   int min_marker_pixels{8};         ///< the S/N check: a marker with fewer pixels fails it
   /// Laser spots merged with combing (a spot partly under a moving instrument's edge): a laser
   /// blob that is elongated, or whose spot fit leaves much of it outside the spot, is refitted as
-  /// a round Gaussian on a plane (the lit field's own intensity) around its strongest response,
+  /// a round Gaussian on a plane (the lit field's own intensity) around its roundest bright bump,
   /// and cut to that spot; when no compact spot fits, an elongated blob is dropped as before.
+  /// Elongated laser blobs are kept until then, so they count in max_blobs_per_field.
   bool split_merged_spots{true};
   /// Temporal confirmation (0: off). A blob passes only if a blob of the same field (any size
   /// >= min_blob_pixels) lay within this many pixels of its centre in the previous frame: markers
@@ -693,8 +694,8 @@ class MarkerDetector {
   // crosses a spot, the lit field sees the tissue (plus the spot) and the other field the
   // instrument: the demodulated amplitude has a step there, but the lit field's own intensity is
   // the smooth tissue plus the round spot. Fits I = A exp(-|p - c|^2 / 2 s^2) + b0 + b1 x + b2 y to
-  // the blob's unclipped pixels near its strongest response (Levenberg-Marquardt, two windows);
-  // on success the blob is cut to the pixels within 2.5 s of c.
+  // the blob's unclipped pixels around a seed (Levenberg-Marquardt, two windows); on success the
+  // blob is cut to the pixels within 2.5 s of c.
   void split_spot(ImageView<const Pixel> frame, Blob& b, double pix_sigma) noexcept {
     // Seeds: the blob pixels where the lit field stands out most from two rings around them in
     // the same field (radius ~5 and ~9 px), against the ring's second-brightest point: a round
@@ -751,6 +752,7 @@ class MarkerDetector {
     }
   }
 
+  // One fit of split_spot around `seed`; true when a compact spot was found and the blob was cut.
   bool fit_spot(ImageView<const Pixel> frame, Blob& b, double pix_sigma, const Vec2<double>& seed) noexcept {
     const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
     const double x0 = seed.x(), y0 = seed.y();
