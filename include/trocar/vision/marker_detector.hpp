@@ -802,9 +802,9 @@ class MarkerDetector {
         V7 Jtr = V7::Zero();
         const double c0 = cost(p, true, &JtJ, &Jtr);
         if (used < 12) return false;
-        M7 A = JtJ;
-        A.diagonal() += lambda * JtJ.diagonal().cwiseMax(1e-9);
-        const V7 step = A.ldlt().solve(Jtr);
+        M7 H = JtJ;
+        H.diagonal() += lambda * JtJ.diagonal().cwiseMax(1e-9);
+        const V7 step = H.ldlt().solve(Jtr);
         if (!step.allFinite()) return false;
         V7 q = p + step;
         q(3) = std::clamp(std::abs(q(3)), 0.7, 20.0);
@@ -824,9 +824,9 @@ class MarkerDetector {
     rms = std::sqrt(cost(p, false, nullptr, nullptr) / std::max(1, used));
     // A compact bright spot: amplitude well above the noise and the fit residual, centre near
     // the seed, a plausible width, and at least a third of its core present in the blob.
-    const double A = p(0), sg = p(3);
+    const double amp = p(0), sg = p(3);
     const Vec2<double> c(p(1), p(2));
-    if (!p.allFinite() || !(A > std::max(10.0, 8.0 * pix_sigma)) || !(A > 4.0 * rms) || !(sg > 0.8) ||
+    if (!p.allFinite() || !(amp > std::max(10.0, 8.0 * pix_sigma)) || !(amp > 4.0 * rms) || !(sg > 0.8) ||
         !(sg < 15.0) || (c - Vec2<double>(x0, y0)).norm() > 2.0 * sg + 2.0)
       return false;
     const double core2 = 2.25 * sg * sg, keep2 = 6.25 * sg * sg;
