@@ -273,11 +273,25 @@ void check_screen(const Image<P>& img, std::int32_t thr0, std::int32_t thr1, int
   }
 }
 
+TEST(BlinkScreen, NegativeThresholdsMarkEveryBlock) {
+  // R > -1 holds on a flat image, where every vertical response is 0: the bound cannot rule out a
+  // block, so all of them (and no bit past the last block) are marked.
+  Image<std::uint8_t> img(100, 8);
+  for (int y = 0; y < 8; ++y)
+    for (int x = 0; x < 100; ++x) img(x, y) = 100;
+  std::uint64_t m0 = 0, m1 = 0;
+  blink_screen_rows<std::uint8_t>(img.cview(), 2, 0, 100, -1, 50, &m0, &m1);
+  EXPECT_EQ(m0, std::uint64_t{0xF});  // 4 blocks of 32 columns
+  EXPECT_EQ(m1, std::uint64_t{0});
+}
+
 TEST(BlinkScreen, MarksEveryBlockThatHoldsACandidate) {
   std::mt19937 rng(21);
   int exact_marks = 0;
   for (int it = 0; it < 150; ++it) {
-    const int w = 8 + static_cast<int>(rng() % 230), h = 8 + 2 * static_cast<int>(rng() % 16);
+    // Mostly narrow frames; every 10th wider than 2048 px (more than one 64-bit word of marks).
+    const int w = it % 10 == 9 ? 2040 + static_cast<int>(rng() % 2200) : 8 + static_cast<int>(rng() % 230);
+    const int h = 8 + 2 * static_cast<int>(rng() % 16);
     Image<std::uint8_t> a(w, h);
     Image<std::uint16_t> b(w, h);
     const int kind = static_cast<int>(rng() % 4);
@@ -401,7 +415,7 @@ void expect_same_detection(const MarkerDetection& a, const MarkerDetection& b) {
 }
 
 TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
-  int combing = 0, candidates = 0;
+  int combing = 0, candidates = 0, prefiltered = 0;
   const auto compare = [&](MarkerDetectorConfig c, const Image<std::uint8_t>& img) {
     c.use_roi = false;
     MarkerDetectorConfig off = c;
@@ -414,6 +428,8 @@ TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
     expect_same_detection(*a, *b);
     combing += a->stats.combing_dropped;
     candidates += a->stats.candidates;
+    prefiltered += a->stats.combing_prefiltered;
+    EXPECT_EQ(b->stats.combing_prefiltered, 0);
   };
   unsigned seed = 40;
   for (const auto& [dx, dy] :
@@ -421,12 +437,25 @@ TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
     const auto img = test::render<std::uint8_t>(320, 200, moving_scene(Field::Even, dx, dy),
                                                 moving_scene(Field::Odd, dx, dy), 2.0, seed++);
     for (CombingTest t : {CombingTest::Envelope, CombingTest::Resample})
-      for (const auto& [mv, shift] : {std::pair{1, 10}, std::pair{3, 10}, std::pair{3, 0}}) {
+      for (const auto& [mv, shift] :
+           {std::pair{1, 10}, std::pair{3, 10}, std::pair{3, 0}, std::pair{0, 10}, std::pair{2, 4}}) {
         MarkerDetectorConfig c;
         c.combing.test = t;
         c.combing.max_vertical = mv;
         c.combing.max_shift = shift;
         compare(c, img);
+        // A region of interest touching the left border and ending mid-block.
+        c.use_roi = false;
+        auto ra = MarkerDetector<std::uint8_t>::create(c);
+        MarkerDetectorConfig off = c;
+        off.combing_prefilter = false;
+        auto rb = MarkerDetector<std::uint8_t>::create(off);
+        ASSERT_TRUE(ra && rb);
+        const Rect roi{0, 37, 203, 110};
+        const auto a = ra->detect(img.cview(), roi);
+        const auto b = rb->detect(img.cview(), roi);
+        ASSERT_TRUE(a && b);
+        expect_same_detection(*a, *b);
       }
   }
   // Simulator frames with breathing and a fast marker-less instrument.
@@ -443,8 +472,9 @@ TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
     ASSERT_TRUE(scene->render(0.08 * f, img.view()));
     compare(MarkerDetectorConfig{}, img);
   }
-  EXPECT_GT(combing, 1000);               // the scenes hold combing for the test to mix up
-  EXPECT_GT(candidates - combing, 1000);  // and marker pixels, which the prefilter decides
+  EXPECT_GT(combing, 1000);                            // the scenes hold combing for the test to mix up
+  EXPECT_GT(candidates - combing, 1000);               // and marker pixels, which the prefilter decides
+  EXPECT_GT(prefiltered, (candidates - combing) / 4);  // and it does decide many of them (49 % here)
 }
 
 TEST(NoiseEvery, ThresholdsAreReestimatedOnlyEveryNthFullFrame) {

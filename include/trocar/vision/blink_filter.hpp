@@ -428,13 +428,25 @@ void blink_screen_rows(ImageView<const P> img, int y, int x0, int width, std::in
   const Q l0 = static_cast<Q>(blink_screen_level<Q>(thr0));
   const Q l1 = static_cast<Q>(blink_screen_level<Q>(thr1));
   const std::int32_t v0 = thr0 < 0 ? 0 : thr0 / 16, v1 = thr1 < 0 ? 0 : thr1 / 16;
+  bool done = false;
 #ifdef TROCAR_BLINK_AVX2_DISPATCH
   if (detail::cpu_has_avx2()) {
     detail::screen_pair_avx2<Q>(ImageView<const Q>(img), y, x0, width, l0, l1, v0, v1, marks0, marks1);
-    return;
+    done = true;
   }
 #endif
-  detail::screen_pair_generic<Q>(ImageView<const Q>(img), y, x0, width, l0, l1, v0, v1, marks0, marks1);
+  if (!done)
+    detail::screen_pair_generic<Q>(ImageView<const Q>(img), y, x0, width, l0, l1, v0, v1, marks0, marks1);
+  // A negative threshold lets R > thr hold with every V <= 0: the bound says nothing, mark all.
+  const auto mark_all = [&](std::uint64_t* m) noexcept {
+    const int nb = (width + 31) / 32;
+    for (int w = 0; 64 * w < nb; ++w) {
+      const int bits = nb - 64 * w < 64 ? nb - 64 * w : 64;
+      m[w] = bits == 64 ? ~std::uint64_t{0} : (std::uint64_t{1} << bits) - 1;
+    }
+  };
+  if (thr0 < 0) mark_all(marks0);
+  if (thr1 < 0) mark_all(marks1);
 }
 
 /// The whole response image (for inspection, tests and display); `out` has the frame's size.

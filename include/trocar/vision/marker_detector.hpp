@@ -107,12 +107,13 @@ struct MarkerStats {
   std::array<std::int32_t, 2> threshold{0, 0};  ///< thresholds used per field
   int candidates{0};                            ///< pixels above threshold
   int combing_dropped{0};                       ///< of which removed as motion artifacts
-  int blobs_dropped{0};                         ///< connected sets below min_blob_pixels
-  int blobs_elongated{0};                       ///< connected sets dropped by the shape test
-  int blobs_occlusion{0};    ///< connected sets dropped as combing at an occlusion boundary
-  int blobs_unconfirmed{0};  ///< blobs failed because nothing lay near them in the previous frame
-  bool full_frame{true};     ///< searched the full frame (false: ROIs only)
-  bool overflow{false};      ///< more candidates than capacity (detection unreliable)
+  int combing_prefiltered{0};  ///< candidates the combing prefilter kept without asking is_combing
+  int blobs_dropped{0};        ///< connected sets below min_blob_pixels
+  int blobs_elongated{0};      ///< connected sets dropped by the shape test
+  int blobs_occlusion{0};      ///< connected sets dropped as combing at an occlusion boundary
+  int blobs_unconfirmed{0};    ///< blobs failed because nothing lay near them in the previous frame
+  bool full_frame{true};       ///< searched the full frame (false: ROIs only)
+  bool overflow{false};        ///< more candidates than capacity (detection unreliable)
 };
 
 /// One frame's detection. Spans point into the detector's workspace: valid until its next frame.
@@ -339,9 +340,11 @@ class MarkerDetector {
     return finish();
   }
 
-  /// Forgets the tracking state (ROIs, low-pass, remembered laser pattern).
+  /// Forgets the tracking state (ROIs, low-pass, remembered laser pattern, confirmation history, the noise
+  /// estimate).
   void reset() noexcept {
     tracking_ = false;
+    have_noise_ = false;  // a new source may have another noise level: estimate on the next frame
     lowpass_.reset();
     pattern_.reset();
     frames_since_full_ = 0;
@@ -476,9 +479,13 @@ class MarkerDetector {
           std::fill(rej, rej + (j - i), std::uint8_t{0});
         for (int k = i; k < j; ++k) {
           const BlobPixel c = cand_[static_cast<std::size_t>(k)];
-          if (rej[k - i] != 0 ||
-              !is_combing<const Pixel>(frame, c.x, c.y, cp, &hint[static_cast<std::size_t>(c.y & 1)]))
+          if (rej[k - i] != 0) {
+            ++stats_.combing_prefiltered;
             cand_[static_cast<std::size_t>(kept++)] = c;
+          } else if (!is_combing<const Pixel>(frame, c.x, c.y, cp,
+                                              &hint[static_cast<std::size_t>(c.y & 1)])) {
+            cand_[static_cast<std::size_t>(kept++)] = c;
+          }
         }
         i = j;
       }
