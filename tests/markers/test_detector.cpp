@@ -449,7 +449,7 @@ TEST(MarkerDetector, BadInputGivesClearErrors) {
 // CombingFromMotionIsSuppressed, and a marker at x = 5 lights column 1); so does allowing it when
 // at least half the pattern is inside and matches or the row differs at column 0 (12 false markers
 // in CombingAtTheSideBordersIsSuppressed: an object edge right at the border): disabled until solved.
-TEST(MarkerDetector, DISABLED_MarkersNearTheSideBordersAreFound) {
+TEST(MarkerDetector, MarkersNearTheSideBordersAreFound) {
   const std::vector<Marker> ms{{5.0, 200.0, 4.0, 90.0, Field::Even},
                                {762.0, 300.0, 4.0, 90.0, Field::Even},
                                {6.0, 420.0, 4.0, 90.0, Field::Odd}};

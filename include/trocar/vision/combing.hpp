@@ -35,6 +35,13 @@ struct CombingParams {
   double tolerance{6.0};            ///< allowed difference, grey levels (set from the noise by the detector)
   double relative_tolerance{0.03};  ///< plus this fraction of the pixel value (gain differences)
   int saturation{0};                ///< pixel value treated as clipped (0: the pixel type's maximum)
+  /// A motion counts as a match only if at least this many columns of the pixel's own row are
+  /// compared inside the image (per one-sided pattern for Envelope/Resample, of the whole
+  /// pattern for HorizontalShift). 0 (default): any, so near a side border a shift that moves the
+  /// pattern out of the image matches (cannot be ruled out). The detector asks the strict version
+  /// (half_width + 1) near the side borders to tell combing the image shows from combing it
+  /// cannot rule out (decided per blob, see MarkerDetectorConfig::border_blob_test).
+  int min_compared{0};
 };
 
 namespace detail {
@@ -104,8 +111,9 @@ template <class P>
   const int i1 = std::min(w, W - 1 - x);
   const P* a = img.row(y);
   // Near the left and right borders the shifted pattern leaves the image: the pixels that stay
-  // inside decide, and a shift that leaves none inside cannot be ruled out (counts as a match).
-  // So pixels closer than max_shift - half_width to a side border are treated as combing.
+  // inside decide, and a shift that leaves none inside cannot be ruled out (counts as a match
+  // unless min_compared asks for enough compared columns). So with min_compared = 0 pixels closer
+  // than max_shift - half_width to a side border are treated as combing.
   const auto tol_at = [&](int v) noexcept {
     return p.tolerance + p.relative_tolerance * static_cast<double>(v);
   };
@@ -116,13 +124,15 @@ template <class P>
       const P* b = img.row(yb);
       for (int dx = -p.max_shift; dx <= p.max_shift; ++dx) {
         bool match = true;
+        int compared = 0;
         for (int i = i0; i <= i1 && match; ++i) {
           const int xb = x + i + dx;
           if (xb < 0 || xb >= W) continue;
           const int av = a[x + i];
+          ++compared;
           match = std::abs(av - static_cast<int>(b[xb])) <= tol_at(av);
         }
-        if (match) return true;
+        if (match && compared >= p.min_compared) return true;
       }
     }
     return false;
@@ -142,7 +152,8 @@ template <class P>
     const P* b1 = img.row(yb);
     // The centre pixel first: it rejects almost every (pair, shift) for a real marker.
     const int xc = x + dx;
-    if (xc >= 0 && xc + 1 < W) {
+    const bool centre_inside = xc >= 0 && xc + 1 < W;
+    if (centre_inside) {
       const int lo = std::min(std::min<int>(b0[xc], b0[xc + 1]), std::min<int>(b1[xc], b1[xc + 1]));
       const int hi = std::max(std::max<int>(b0[xc], b0[xc + 1]), std::max<int>(b1[xc], b1[xc + 1]));
       if (av0 > hi + tol0 || av0 < lo - tol0) return false;
@@ -154,6 +165,13 @@ template <class P>
     for (int side = 0; side < 2; ++side) {
       const int j0 = side == 0 ? i0 : 0;
       const int j1 = side == 0 ? 0 : i1;
+      if (p.min_compared > 0) {
+        // Columns of the own row this side compares inside the image (the centre included).
+        int compared = centre_inside ? 1 : 0;
+        for (int i = j0; i <= j1; ++i)
+          if (i != 0 && x + i + dx >= 0 && x + i + dx + 1 < W) ++compared;
+        if (compared < p.min_compared) continue;
+      }
       static constexpr int kRows[3] = {0, -2, 2};
       const int nrows = p.test == CombingTest::Resample && !own_row_only ? 3 : 1;
       bool match = true;

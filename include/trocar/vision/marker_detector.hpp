@@ -46,6 +46,16 @@ struct MarkerDetectorConfig {
 
   CombingParams combing{};     ///< motion-artifact test (its tolerance is set from the noise when
   double combing_sigmas{4.0};  ///< combing_sigmas > 0: tolerance = max(combing.tolerance, k * pixel sigma)
+  /// Markers near the left/right border. Within max_shift + half_width px of a side border the
+  /// combing test cannot rule out a motion that moves the compared pattern out of the image. With
+  /// this on, a candidate there that only such a motion explains (is_combing() with min_compared
+  /// = half_width + 1 finds no match) is kept, and the blob it joins is decided as a whole: a blob
+  /// within that band whose field is lit at the border column itself (demodulated amplitude at
+  /// column 0 or width-1 above border_fraction of the blob's peak on any of its rows) is combing
+  /// that came in from beyond the border and is dropped (MarkerStats::blobs_border). Off: such
+  /// candidates are dropped as combing (markers closer than ~10 px to a side border are lost).
+  bool border_blob_test{true};
+  double border_fraction{0.25};  ///< see border_blob_test
 
   int min_blob_pixels{4};      ///< smaller connected sets are noise and are dropped
   double max_elongation{3.0};  ///< sqrt of the ratio of the blob's principal second moments; longer: combing
@@ -111,6 +121,7 @@ struct MarkerStats {
   int blobs_dropped{0};        ///< connected sets below min_blob_pixels
   int blobs_elongated{0};      ///< connected sets dropped by the shape test
   int blobs_occlusion{0};      ///< connected sets dropped as combing at an occlusion boundary
+  int blobs_border{0};         ///< blobs near a side border dropped as combing from beyond it
   int blobs_unconfirmed{0};    ///< blobs failed because nothing lay near them in the previous frame
   bool full_frame{true};       ///< searched the full frame (false: ROIs only)
   bool overflow{false};        ///< more candidates than capacity (detection unreliable)
@@ -290,6 +301,8 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: roi_margin in [0, 4096], full_frame_every >= 1");
     if (!(c.max_elongation >= 1.0 && c.max_elongation < 1e6))
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_elongation must be finite and >= 1");
+    if (!(c.border_fraction >= 0.0 && c.border_fraction <= 1.0))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: border_fraction must be in [0, 1]");
     if (!(c.occlusion_fraction >= 0.0 && c.occlusion_fraction <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: occlusion_fraction must be in [0, 1]");
     if (!(c.lowpass_alpha > 0.0 && c.lowpass_alpha <= 1.0))
@@ -463,6 +476,11 @@ class MarkerDetector {
     std::array<CombingHint, 2> hint{};  // per field: the two fields' combing has opposite shifts
     const bool prefilter =
         cfg_.combing_prefilter && (cp.test == CombingTest::Envelope || cp.test == CombingTest::Resample);
+    // Near the side borders: the strict test (every compared column inside the image).
+    CombingParams strict = cp;
+    strict.min_compared = cp.half_width + 1;
+    const int band = border_band(cp);
+    const bool border_test = cfg_.border_blob_test && cp.test != CombingTest::Off;
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
       for (int i = begin; i < end;) {
@@ -485,6 +503,10 @@ class MarkerDetector {
           } else if (!is_combing<const Pixel>(frame, c.x, c.y, cp,
                                               &hint[static_cast<std::size_t>(c.y & 1)])) {
             cand_[static_cast<std::size_t>(kept++)] = c;
+          } else if (border_test && (c.x < band || c.x >= frame.width() - band) &&
+                     !is_combing<const Pixel>(frame, c.x, c.y, strict)) {
+            // Only a motion out of the image explains it: kept, its blob decides (drop_border_combing).
+            cand_[static_cast<std::size_t>(kept++)] = c;
           }
         }
         i = j;
@@ -495,6 +517,7 @@ class MarkerDetector {
     stats_.combing_dropped = stats_.candidates - kept;
     // 3. Sparse labelling and blobs.
     label(kept);
+    if (border_test) drop_border_combing(frame, cp.tolerance, band);
     if (cfg_.occlusion_test) drop_occlusion_combing(frame, pix_sigma);
     if (cfg_.fit_laser_spots) refine_spots(frame, pix_sigma);
     drop_unsplit();
@@ -536,6 +559,59 @@ class MarkerDetector {
       if (object_left || object_right) ++hits;
     }
     return rows >= 2 && hits * 5 >= rows * 3;
+  }
+
+  // Columns from a side border within which is_combing() may try a motion that moves part of the
+  // pattern out of the image (the cells x + i + dx, x + i + dx + 1 for |i| <= half_width,
+  // -max_shift <= dx < max_shift, and the own-row tests dx = -1, 0).
+  static int border_band(const CombingParams& p) noexcept {
+    return std::max(p.max_shift, 1) + p.half_width + 1;
+  }
+
+  // Demodulated amplitude of row y at column x: the row minus the mean of the other field's rows
+  // y - 1 and y + 1 (positive where the row's field is lit).
+  static double demodulated(ImageView<const Pixel> frame, int x, int y) noexcept {
+    return static_cast<double>(frame.row(y)[x]) -
+           0.5 * (static_cast<double>(frame.row(y - 1)[x]) + static_cast<double>(frame.row(y + 1)[x]));
+  }
+
+  // Combing that came in from beyond a side border (the case is_combing() cannot rule out): the
+  // moving object's light, seen by one field only, reaches the border column itself, while a
+  // marker's light ends inside the image. A blob within the border band is dropped when, on any of
+  // its field's rows, its field is lit at the nearest border column by more than border_fraction
+  // of the blob's peak amplitude (and more than the combing tolerance).
+  [[nodiscard]] bool border_combing(ImageView<const Pixel> frame, const Blob& b, double tol,
+                                    int band) const noexcept {
+    const int W = frame.width(), H = frame.height();
+    const bool left = b.bbox.x<band, right = b.bbox.right()> W - band;
+    if (!left && !right) return false;
+    double peak = 0.0;
+    for (const BlobPixel& q : b.pixels)
+      if (q.y >= 1 && q.y + 1 < H) peak = std::max(peak, demodulated(frame, q.x, q.y));
+    const double limit = std::max(tol, cfg_.border_fraction * peak);
+    const int parity = first_row(b.field);
+    for (int y = b.bbox.y + (((b.bbox.y & 1) != parity) ? 1 : 0); y < b.bbox.bottom(); y += 2) {
+      if (y < 1 || y + 1 >= H) continue;
+      if (left && demodulated(frame, 0, y) > limit) return true;
+      if (right && demodulated(frame, W - 1, y) > limit) return true;
+    }
+    return false;
+  }
+
+  void drop_border_combing(ImageView<const Pixel> frame, double tol, int band) noexcept {
+    const auto filter = [&](Blob* arr, int& n) {
+      int w = 0;
+      for (int i = 0; i < n; ++i) {
+        if (border_combing(frame, arr[i], tol, band)) {
+          ++stats_.blobs_border;
+          continue;
+        }
+        arr[w++] = arr[i];
+      }
+      n = w;
+    };
+    filter(blobs_.data(), n_las_);
+    filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
   }
 
   void drop_occlusion_combing(ImageView<const Pixel> frame, double) noexcept {
