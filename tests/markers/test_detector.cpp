@@ -441,14 +441,10 @@ TEST(MarkerDetector, BadInputGivesClearErrors) {
   EXPECT_EQ(remove_markers<std::uint8_t>(small.view(), {}, -1).code(), Errc::kInvalidArgument);
 }
 
-// NOT DONE (docs/markers.md): within max_shift of a side border a shift that moves the pattern
-// out of the image counts as a match, so every candidate there is dropped as combing. Requiring
-// half_width + 1 compared pixels fixes this test but lets real combing at the borders through
-// (CombingFromMotionIsSuppressed, NoMarkersMeansNothingFound... fail); so does allowing such a
-// shift only when the row differs from the other field at the border column (13 false markers in
-// CombingFromMotionIsSuppressed, and a marker at x = 5 lights column 1); so does allowing it when
-// at least half the pattern is inside and matches or the row differs at column 0 (12 false markers
-// in CombingAtTheSideBordersIsSuppressed: an object edge right at the border): disabled until solved.
+// Within max_shift + half_width of a side border a motion that moves the compared pattern out of
+// the image cannot be ruled out. The detector keeps candidates that only such a motion explains and
+// decides their blobs as a whole (MarkerDetectorConfig::border_blob_test, docs/markers.md): without
+// that, every candidate there is dropped as combing and these markers are lost.
 TEST(MarkerDetector, MarkersNearTheSideBordersAreFound) {
   const std::vector<Marker> ms{{5.0, 200.0, 4.0, 90.0, Field::Even},
                                {762.0, 300.0, 4.0, 90.0, Field::Even},
@@ -460,13 +456,21 @@ TEST(MarkerDetector, MarkersNearTheSideBordersAreFound) {
   for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0) << m.x << "," << m.y;
   EXPECT_EQ(passing(d->lasers), 2);
   EXPECT_EQ(passing(d->leds), 1);
+  EXPECT_EQ(d->stats.blobs_border, 0);
+  // The old behaviour (all border-band candidates dropped as combing) loses them.
+  MarkerDetectorConfig off;
+  off.border_blob_test = false;
+  auto det_off = make_detector(off);
+  auto d_off = det_off.detect(img.cview());
+  ASSERT_TRUE(d_off);
+  EXPECT_LT(passing(d_off->lasers) + passing(d_off->leds), 3);
 }
 
 TEST(MarkerDetector, CombingAtTheSideBordersIsSuppressed) {
   // A bright object between a side border and a (slanted) edge a few pixels from it, moving
   // 3-10 px either way between the fields, so that its combing comes in from beyond the border.
   auto det = make_detector();
-  int markers = 0, candidates = 0;
+  int markers = 0, candidates = 0, border_blobs = 0;
   unsigned seed = 90;
   for (const bool right : {false, true})
     for (const double x0 : {-4.0, 0.0, 7.0})
@@ -483,8 +487,11 @@ TEST(MarkerDetector, CombingAtTheSideBordersIsSuppressed) {
           ASSERT_TRUE(d);
           markers += passing(d->lasers) + passing(d->leds);
           candidates += d->stats.candidates;
+          border_blobs += d->stats.blobs_border;
         }
   EXPECT_GT(candidates, 1000);  // the motion does light the filter at the borders
+  // The combing the pixel test cannot rule out is there, and the per-blob border rule drops it.
+  EXPECT_GT(border_blobs, 0);
   // Any rule that lets markers near the borders through must keep this at zero.
   EXPECT_EQ(markers, 0);
 }

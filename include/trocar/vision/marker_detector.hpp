@@ -575,27 +575,48 @@ class MarkerDetector {
            0.5 * (static_cast<double>(frame.row(y - 1)[x]) + static_cast<double>(frame.row(y + 1)[x]));
   }
 
-  // Combing that came in from beyond a side border (the case is_combing() cannot rule out): the
-  // moving object's light, seen by one field only, reaches the border column itself, while a
-  // marker's light ends inside the image. A blob within the border band is dropped when, on any of
-  // its field's rows, its field is lit at the nearest border column by more than border_fraction
-  // of the blob's peak amplitude (and more than the combing tolerance).
+  // Combing that the combing test could not rule out near a side border (only a motion out of
+  // the image, or one beyond max_shift, explains it) is decided per blob. A blob within the border
+  // band is combing when, on any of its field's rows (1) its field is lit at the nearest border
+  // column itself (demodulated amplitude above border_fraction of the blob's peak): the moving
+  // object's light came in from beyond the border, while a marker's light ends inside the image;
+  // or (2) its field is still lit two columns beyond the blob's first or last pixel on that row
+  // (above half the peak): the blob is the border end of a lit structure whose pixels farther in
+  // were explained as combing (a marker's blob holds all of its lit pixels; its light falls off
+  // within a pixel of the blob's edge). Both limits are at least the combing tolerance.
   [[nodiscard]] bool border_combing(ImageView<const Pixel> frame, const Blob& b, double tol,
                                     int band) const noexcept {
     const int W = frame.width(), H = frame.height();
-    const bool left = b.bbox.x<band, right = b.bbox.right()> W - band;
+    const bool left = b.bbox.x < band;
+    const bool right = b.bbox.right() > W - band;
     if (!left && !right) return false;
     double peak = 0.0;
     for (const BlobPixel& q : b.pixels)
       if (q.y >= 1 && q.y + 1 < H) peak = std::max(peak, demodulated(frame, q.x, q.y));
-    const double limit = std::max(tol, cfg_.border_fraction * peak);
+    const double at_border = std::max(tol, cfg_.border_fraction * peak);
+    const double beyond = std::max(tol, 0.5 * peak);
+    const auto lit_beyond = [&](int x0, int x1, int y) noexcept {
+      return (x0 - 2 >= 0 && demodulated(frame, x0 - 2, y) > beyond) ||
+             (x1 + 2 < W && demodulated(frame, x1 + 2, y) > beyond);
+    };
     const int parity = first_row(b.field);
     for (int y = b.bbox.y + (((b.bbox.y & 1) != parity) ? 1 : 0); y < b.bbox.bottom(); y += 2) {
       if (y < 1 || y + 1 >= H) continue;
-      if (left && demodulated(frame, 0, y) > limit) return true;
-      if (right && demodulated(frame, W - 1, y) > limit) return true;
+      if (left && demodulated(frame, 0, y) > at_border) return true;
+      if (right && demodulated(frame, W - 1, y) > at_border) return true;
     }
-    return false;
+    // The pixels are in raster order within the blob: each row's first and last pixel.
+    int row = -1, x0 = 0, x1 = 0;
+    for (const BlobPixel& q : b.pixels) {
+      if (q.y != row) {
+        if (row >= 1 && row + 1 < H && lit_beyond(x0, x1, row)) return true;
+        row = q.y;
+        x0 = x1 = q.x;
+      }
+      x0 = std::min(x0, q.x);
+      x1 = std::max(x1, q.x);
+    }
+    return row >= 1 && row + 1 < H && lit_beyond(x0, x1, row);
   }
 
   void drop_border_combing(ImageView<const Pixel> frame, double tol, int band) noexcept {
