@@ -463,7 +463,9 @@ TEST(MarkerDetector, MarkersNearTheSideBordersAreFound) {
   auto det_off = make_detector(off);
   auto d_off = det_off.detect(img.cview());
   ASSERT_TRUE(d_off);
-  EXPECT_LT(passing(d_off->lasers) + passing(d_off->leds), 3);
+  std::printf("markers near the side borders: %d of 3 found with border_blob_test, %d without\n",
+              passing(d->lasers) + passing(d->leds), passing(d_off->lasers) + passing(d_off->leds));
+  EXPECT_EQ(passing(d_off->lasers) + passing(d_off->leds), 0);
 }
 
 TEST(MarkerDetector, CombingAtTheSideBordersIsSuppressed) {
@@ -491,6 +493,8 @@ TEST(MarkerDetector, CombingAtTheSideBordersIsSuppressed) {
         }
   EXPECT_GT(candidates, 1000);  // the motion does light the filter at the borders
   // The combing the pixel test cannot rule out is there, and the per-blob border rule drops it.
+  std::printf("combing at the side borders: %d candidates, %d blobs dropped by the border rule, %d markers\n",
+              candidates, border_blobs, markers);
   EXPECT_GT(border_blobs, 0);
   // Any rule that lets markers near the borders through must keep this at zero.
   EXPECT_EQ(markers, 0);
