@@ -427,6 +427,12 @@ TEST(MarkerDetector, BadInputGivesClearErrors) {
   EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
   c.occlusion_fraction = -0.1;
   EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
+  c = {};
+  c.max_split_pixels = -1;
+  EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
+  c.border_fraction = 1.5;
+  c.max_split_pixels = 0;
+  EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
 
   auto det = make_detector();
   EXPECT_EQ(det.detect(ImageView<const std::uint8_t>()).code(), Errc::kEmptyInput);

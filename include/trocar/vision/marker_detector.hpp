@@ -71,6 +71,9 @@ struct MarkerDetectorConfig {
   /// and cut to that spot; when no compact spot fits, an elongated blob is dropped as before.
   /// Elongated laser blobs are kept until then, so they count in max_blobs_per_field.
   bool split_merged_spots{true};
+  /// Blobs larger than this are not split (a spot merged with an edge's combing is a few hundred
+  /// pixels; a huge lit band is not a spot): bounds the split's cost per frame.
+  int max_split_pixels{4000};
   /// Temporal confirmation (0: off). A blob passes only if a blob of the same field (any size
   /// >= min_blob_pixels) lay within this many pixels of its centre in the previous frame: markers
   /// move 1-2 px per frame, (dis)occlusion combing along a fast instrument's edge moves with the
@@ -191,11 +194,13 @@ class FeatureLowPass {
 class LaserPattern {
  public:
   static constexpr int kMax = 8;
+  LaserPattern() noexcept { offset_.fill(Vec2<double>::Zero()); }  // Eigen leaves `{}` uninitialised
   /// Returns the centre; `corrected` says the remembered pattern was used.
   Vec2<double> update(std::span<const Vec2<double>> spots, int expected, bool& corrected) noexcept {
     corrected = false;
     // Non-finite spots are dropped: a NaN distance would leave a spot unassigned.
-    std::array<Vec2<double>, kMax> pts{};
+    std::array<Vec2<double>, kMax> pts;
+    pts.fill(Vec2<double>::Zero());
     int n = 0;
     for (std::size_t i = 0; i < spots.size() && n < kMax; ++i)
       if (spots[i].allFinite()) pts[static_cast<std::size_t>(n++)] = spots[i];
@@ -303,6 +308,8 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_elongation must be finite and >= 1");
     if (!(c.border_fraction >= 0.0 && c.border_fraction <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: border_fraction must be in [0, 1]");
+    if (c.max_split_pixels < 0)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: max_split_pixels must be >= 0");
     if (!(c.occlusion_fraction >= 0.0 && c.occlusion_fraction <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: occlusion_fraction must be in [0, 1]");
     if (!(c.lowpass_alpha > 0.0 && c.lowpass_alpha <= 1.0))
@@ -933,6 +940,7 @@ class MarkerDetector {
   // the blob's unclipped pixels around a seed (Levenberg-Marquardt, two windows); on success the
   // blob is cut to the pixels within 2.5 s of c.
   void split_spot(ImageView<const Pixel> frame, Blob& b, double pix_sigma) noexcept {
+    if (b.pixel_count > cfg_.max_split_pixels) return;
     // Seeds: the blob pixels where the lit field stands out most from two rings around them in
     // the same field (radius ~5 and ~9 px), against the ring's second-brightest point: a round
     // bump (the spot) stands out from every side; a band, an edge or the highlight's flank (clipped
@@ -994,7 +1002,7 @@ class MarkerDetector {
     const double x0 = seed.x(), y0 = seed.y();
     using V7 = Eigen::Matrix<double, 7, 1>;
     using M7 = Eigen::Matrix<double, 7, 7>;
-    V7 p;
+    V7 p = V7::Zero();
     double lo = std::numeric_limits<double>::infinity();
     for (const BlobPixel& q : b.pixels)
       if ((q.x - x0) * (q.x - x0) + (q.y - y0) * (q.y - y0) <= 144.0)
@@ -1005,11 +1013,25 @@ class MarkerDetector {
     double window = 12.0;
     int used = 0;
     double rms = 0.0;
+    // Each pass visits only the blob's rows within the window (the pixels are in raster order), so
+    // a fit costs in proportion to the window, not to the blob: a long band of combing is cheap.
+    const bool by_rows =
+        std::is_sorted(b.pixels.begin(), b.pixels.end(),
+                       [](const BlobPixel& u, const BlobPixel& v) noexcept { return u.y < v.y; });
+    const auto rows_near = [&](double yc) noexcept {
+      if (!by_rows) return b.pixels;
+      const auto lo_it = std::lower_bound(b.pixels.begin(), b.pixels.end(), yc - window,
+                                          [](const BlobPixel& q, double y) noexcept { return q.y < y; });
+      const auto hi_it = std::upper_bound(lo_it, b.pixels.end(), yc + window,
+                                          [](double y, const BlobPixel& q) noexcept { return y < q.y; });
+      return b.pixels.subspan(static_cast<std::size_t>(lo_it - b.pixels.begin()),
+                              static_cast<std::size_t>(hi_it - lo_it));
+    };
     const auto cost = [&](const V7& q, bool accumulate, M7* JtJ, V7* Jtr) noexcept {
       double c = 0.0;
       int n = 0;
       const double cx = q(1), cy = q(2), s2 = q(3) * q(3);
-      for (const BlobPixel& px : b.pixels) {
+      for (const BlobPixel& px : rows_near(p(2))) {
         const double dxs = px.x - p(1), dys = px.y - p(2);  // window around the current estimate
         if (dxs * dxs + dys * dys > window * window) continue;
         const int v = frame(px.x, px.y);
@@ -1058,6 +1080,7 @@ class MarkerDetector {
       window = std::clamp(3.0 * p(3), 5.0, 30.0);
     }
     rms = std::sqrt(cost(p, false, nullptr, nullptr) / std::max(1, used));
+    if (used < 12) return false;  // the final window holds too few unclipped pixels to judge the fit
     // A compact bright spot: amplitude well above the noise and the fit residual, centre near
     // the seed, a plausible width, and at least a third of its core present in the blob.
     const double amp = p(0), sg = p(3);
