@@ -57,6 +57,16 @@ struct SimScenario {
   double instrument_speed{0.05};
 };
 
+/// The marker-less instrument of the simulator scenarios: a shaft from the left of the view,
+/// moving with `velocity` (m/s; it sweeps across the view).
+inline sim::Cylinder sweeping_instrument(const Vec3<double>& velocity) {
+  sim::Cylinder c;
+  c.tip = Vec3<double>(-0.045, 0.012, 0.1);
+  c.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
+  c.velocity = velocity;
+  return c;
+}
+
 /// Renders `frames` frames of the default PAL scene (seed) under `sc` and scores the detector.
 inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64_t seed,
                                   vision::MarkerDetectorConfig cfg = {}) {
@@ -85,13 +95,8 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
   }
   // The instrument sweeps 8 cm across the view (left to right, slightly upwards), then restarts.
   const double sweep_s = 0.08 / std::max(sc.instrument_speed, 1e-3);
-  if (sc.instrument) {
-    sim::Cylinder c;
-    c.tip = Vec3<double>(-0.045, 0.012, 0.1);
-    c.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
-    c.velocity = sc.instrument_speed * Vec3<double>(1.0, -0.08, 0.0);
-    scene->set_instruments({c});
-  }
+  if (sc.instrument)
+    scene->set_instruments({sweeping_instrument(sc.instrument_speed * Vec3<double>(1.0, -0.08, 0.0))});
   const auto& K = scene->camera().intrinsics();
   Image<std::uint8_t> img(K.width, K.height);
   auto det = vision::MarkerDetector<std::uint8_t>::create(cfg);

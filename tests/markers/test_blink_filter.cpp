@@ -10,6 +10,7 @@
 #include <vector>
 
 #include "patterns.hpp"
+#include "sim_eval.hpp"
 #include "trocar/sim/endoscope.hpp"
 #include "trocar/vision/blink_filter.hpp"
 #include "trocar/vision/combing.hpp"
@@ -461,11 +462,7 @@ TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
   // Simulator frames with breathing and a fast marker-less instrument.
   auto scene = sim::EndoscopeScene::make_default(11, sim::EndoscopeConfig{});
   ASSERT_TRUE(scene);
-  sim::Cylinder cyl;
-  cyl.tip = Vec3<double>(-0.045, 0.012, 0.1);
-  cyl.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
-  cyl.velocity = Vec3<double>(0.05, -0.004, 0.0);
-  scene->set_instruments({cyl});
+  scene->set_instruments({test::sweeping_instrument(Vec3<double>(0.05, -0.004, 0.0))});
   const auto& K = scene->camera().intrinsics();
   Image<std::uint8_t> img(K.width, K.height);
   for (int f = 0; f < 12; ++f) {

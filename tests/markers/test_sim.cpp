@@ -144,11 +144,7 @@ TEST_P(ScreenedRows, GiveTheExactPathsMarkers) {
   sim::EndoscopeConfig ec;
   auto scene = sim::EndoscopeScene::make_default(11, ec);
   ASSERT_TRUE(scene);
-  sim::Cylinder c;
-  c.tip = Vec3<double>(-0.045, 0.012, 0.1);
-  c.axis = Vec3<double>(-0.3, -1.0, -1.2).normalized();
-  c.velocity = Vec3<double>(0.05, -0.004, 0.0);
-  scene->set_instruments({c});
+  scene->set_instruments({test::sweeping_instrument(Vec3<double>(0.05, -0.004, 0.0))});
   const auto& K = scene->camera().intrinsics();
   Image<std::uint8_t> img(K.width, K.height);
   vision::MarkerDetectorConfig fast_cfg;

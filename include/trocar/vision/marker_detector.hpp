@@ -512,7 +512,7 @@ class MarkerDetector {
             cand_[static_cast<std::size_t>(kept++)] = c;
           } else if (border_test && (c.x < band || c.x >= frame.width() - band) &&
                      !is_combing<const Pixel>(frame, c.x, c.y, strict)) {
-            // Only a motion out of the image explains it: kept, its blob decides (drop_border_combing).
+            // Only a motion out of the image explains it: kept, its blob decides (border_combing).
             cand_[static_cast<std::size_t>(kept++)] = c;
           }
         }
@@ -524,8 +524,11 @@ class MarkerDetector {
     stats_.combing_dropped = stats_.candidates - kept;
     // 3. Sparse labelling and blobs.
     label(kept);
-    if (border_test) drop_border_combing(frame, cp.tolerance, band);
-    if (cfg_.occlusion_test) drop_occlusion_combing(frame, pix_sigma);
+    if (border_test)
+      drop_blobs_if([&](const Blob& b) noexcept { return border_combing(frame, b, cp.tolerance, band); },
+                    stats_.blobs_border);
+    if (cfg_.occlusion_test)
+      drop_blobs_if([&](const Blob& b) noexcept { return occlusion_like(frame, b); }, stats_.blobs_occlusion);
     if (cfg_.fit_laser_spots) refine_spots(frame, pix_sigma);
     drop_unsplit();
     if (cfg_.confirm_radius > 0.0) confirm_blobs();
@@ -626,28 +629,15 @@ class MarkerDetector {
     return row >= 1 && row + 1 < H && lit_beyond(x0, x1, row);
   }
 
-  void drop_border_combing(ImageView<const Pixel> frame, double tol, int band) noexcept {
-    const auto filter = [&](Blob* arr, int& n) {
+  // Removes the blobs of both fields for which `drop(blob)` holds (in place, order kept) and
+  // counts them in `dropped`.
+  template <class Drop>
+  void drop_blobs_if(Drop drop, int& dropped) noexcept {
+    const auto filter = [&](Blob* arr, int& n) noexcept {
       int w = 0;
       for (int i = 0; i < n; ++i) {
-        if (border_combing(frame, arr[i], tol, band)) {
-          ++stats_.blobs_border;
-          continue;
-        }
-        arr[w++] = arr[i];
-      }
-      n = w;
-    };
-    filter(blobs_.data(), n_las_);
-    filter(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
-  }
-
-  void drop_occlusion_combing(ImageView<const Pixel> frame, double) noexcept {
-    const auto filter = [&](Blob* arr, int& n) {
-      int w = 0;
-      for (int i = 0; i < n; ++i) {
-        if (occlusion_like(frame, arr[i])) {
-          ++stats_.blobs_occlusion;
+        if (drop(arr[i])) {
+          ++dropped;
           continue;
         }
         arr[w++] = arr[i];
