@@ -25,16 +25,23 @@ int main() {
   const auto& K = scene->camera().intrinsics();
   cv::Mat frame(K.height, K.width, CV_8UC1);
   auto view = cvx::as_mutable_view<std::uint8_t>(frame);
-  sim::FrameTruth truth;
-  const double t = 0.8;
-  if (!view || !scene->render(t, *view, &truth)) return 1;
-
-  auto det = vision::MarkerDetector<std::uint8_t>::create({});
+  if (!view) return 1;
+  // Video: the detector is fed consecutive frames (25 per second) with the video configuration
+  // (temporal confirmation on: a marker must have been seen near the same place in the previous
+  // frame, so the first frame passes nothing). The last frame, t = 0.8 s, is annotated.
+  auto det = vision::MarkerDetector<std::uint8_t>::create(vision::MarkerDetectorConfig::video());
   if (!det) return 1;
-  auto d = cvx::detect(*det, frame);
-  if (!d) {
-    std::fprintf(stderr, "detect: %s\n", d.error().message);
-    return 1;
+  sim::FrameTruth truth;
+  const int frames = 10;
+  const double t = 0.8;
+  Result<vision::MarkerDetection> d = fail(Errc::kInvalidArgument, "no frame");
+  for (int k = frames - 1; k >= 0; --k) {
+    if (!scene->render(t - 0.04 * k, *view, &truth)) return 1;
+    d = cvx::detect(*det, frame);
+    if (!d) {
+      std::fprintf(stderr, "detect: %s\n", d.error().message);
+      return 1;
+    }
   }
   cv::Mat annotated = cvx::draw_detection(frame, *d);
   for (const auto& m : truth.lasers)
@@ -56,8 +63,9 @@ int main() {
   FILE* out = std::fopen("marker_detection.txt", "w");
   for (FILE* f : {stdout, out}) {
     if (f == nullptr) continue;
-    std::fprintf(f, "frame t = %.2f s, thresholds even %d odd %d (robust sigma %.0f / %.0f)\n", t,
-                 d->stats.threshold[0], d->stats.threshold[1], d->stats.sigma[0], d->stats.sigma[1]);
+    std::fprintf(f, "frame %d of a video, t = %.2f s, thresholds even %d odd %d (robust sigma %.0f / %.0f)\n",
+                 frames, t, d->stats.threshold[0], d->stats.threshold[1], d->stats.sigma[0],
+                 d->stats.sigma[1]);
     std::fprintf(f, "candidates %d, removed as combing %d\n", d->stats.candidates, d->stats.combing_dropped);
     for (const auto& b : d->lasers)
       std::fprintf(f, "laser blob  (%7.2f, %7.2f) %4d px  S/N %s\n", b.centroid.x(), b.centroid.y(),

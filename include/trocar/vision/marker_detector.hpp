@@ -59,11 +59,10 @@ struct MarkerDetectorConfig {
 
   int min_blob_pixels{4};      ///< smaller connected sets are noise and are dropped
   double max_elongation{3.0};  ///< sqrt of the ratio of the blob's principal second moments; longer: combing
-  bool fit_laser_spots{true};
-  bool occlusion_test{false};       ///< (experimental, off: drops real spots too) drop blobs that look like a
-                                    ///< moving object's (dis)occlusion
-  double occlusion_fraction{0.35};  ///< tolerance of that test, as a fraction of the blob's amplitude  ///<
-                                    ///< refine laser centres by a Gaussian fit that skips clipped pixels
+  bool fit_laser_spots{true};  ///< refine laser centres by a Gaussian fit that skips clipped pixels
+  bool occlusion_test{false};  ///< (experimental, off: drops real spots too) drop blobs that look like a
+                               ///< moving object's (dis)occlusion
+  double occlusion_fraction{0.35};  ///< tolerance of that test, as a fraction of the blob's amplitude
   int min_marker_pixels{8};         ///< the S/N check: a marker with fewer pixels fails it
   /// Laser spots merged with combing (a spot partly under a moving instrument's edge): a laser
   /// blob that is elongated, or whose spot fit leaves much of it outside the spot, is refitted as
@@ -104,6 +103,16 @@ struct MarkerDetectorConfig {
   /// against the max/min of their windows together), and ask is_combing() only for the others. Same result,
   /// less time (most candidates are marker pixels, which that rejection decides).
   bool combing_prefilter{true};
+
+  /// The configuration for video, a detector fed consecutive frames: the defaults plus temporal
+  /// confirmation (confirm_radius 4 px), which removes the false markers a moving instrument's
+  /// edges leave (docs/markers.md, "Quality on the simulator": the quality goal is measured with
+  /// it). The defaults alone suit single, unrelated frames (no frame of latency).
+  [[nodiscard]] static MarkerDetectorConfig video() noexcept {
+    MarkerDetectorConfig c;
+    c.confirm_radius = 4.0;
+    return c;
+  }
 };
 
 /// The laser pattern's centre.
