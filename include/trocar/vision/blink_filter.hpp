@@ -225,11 +225,14 @@ bool blink_scan(ImageView<const P> img, Rect region, std::int32_t thr_even, std:
   return detail::blink_rows_generic<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
 }
 
-/// Screening level of blink_screen_rows() for a response threshold `thr`: floor(thr / 128),
-/// at most the pixel type's maximum.
+/// Screening level of blink_screen_rows() for a response threshold `thr`: with v = floor(thr / 16)
+/// (R > thr needs a vertical response V > v, i.e. V >= v + 1, see blink_screen_rows()) and
+/// V / 8 <= a3 - mc + 1/2 (detail::screen_taps()), such a column has the integer a3 - mc >=
+/// (v + 1) / 8 - 1/2, so >= ceil((v - 3) / 8): the level. At least 0, at most the pixel type's maximum.
 template <BlinkPixel P>
 [[nodiscard]] constexpr std::int32_t blink_screen_level(std::int32_t thr) noexcept {
-  const std::int32_t t = thr < 0 ? 0 : thr / kBlinkLitGain;
+  const std::int32_t v = thr < 0 ? 0 : thr / 16;
+  const std::int32_t t = v <= 3 ? 0 : (v - 3 + 7) / 8;
   const std::int32_t top = static_cast<std::int32_t>(std::numeric_limits<std::remove_const_t<P>>::max());
   return t < top ? t : top;
 }
@@ -239,8 +242,8 @@ namespace detail {
 /// The screening test per column, in the pixel type (8-bit lanes for uint8): with rounding-up
 /// averages a3 = avg(avg(avg(r0, r4), r2), r2) >= (r0 + r4 + 6 r2) / 8 and mc = avg(r1, r3) <=
 /// (r1 + r3) / 2 + 1/2, the vertical response V = (r0 + r4) + 6 r2 - 4 (r1 + r3) satisfies
-/// V / 8 <= a3 - mc + 1/2. So V > 8 * level implies a3 >= mc + level (integers), and the test
-/// "hit = a3 >= min(max, mc + level)" never misses such a column.
+/// V / 8 <= a3 - mc + 1/2. So V > floor(thr / 16) implies a3 >= mc + level (integers, level =
+/// blink_screen_level(thr)), and the test "hit = a3 >= min(max, mc + level)" never misses such a column.
 template <class P>
 [[gnu::always_inline]] inline void screen_taps(const P* __restrict r0, const P* __restrict r1,
                                                const P* __restrict r2, const P* __restrict r3,
@@ -320,76 +323,116 @@ struct ScreenRows {
           img.row(reflect101(y + 3, img.height()))} {}
 };
 
-// The loop over a row pair (written out in each variant, so that the AVX2 one inlines its
-// chunks), in batches of 64 blocks: h[r][k] is the hit mask of row y + r on the chunk of block
-// b0 - 1 + k. A response at column x uses the vertical taps at x-2 .. x+2 (reflected at the side
-// borders onto columns of the same range), so block b is marked when its chunk, or the two
-// columns on either side of it, hold a hit. Chunks (and the last block) may reach past the
-// region: more marks, never fewer.
-#define TROCAR_SCREEN_PAIR_LOOP(CHUNK0, CHUNK1)                                                        \
-  constexpr int kChunk = 32;                                                                           \
-  const int W = img.width();                                                                           \
-  const ScreenRows<P> rs(img, y);                                                                      \
-  const P* const* q0 = rs.q;                                                                           \
-  const P* const* q1 = rs.q + 1;                                                                       \
-  const int nb = (width + kChunk - 1) / kChunk;                                                        \
-  for (int b0 = 0; b0 < nb; b0 += 64) {                                                                \
-    const int nbb = nb - b0 < 64 ? nb - b0 : 64;                                                       \
-    std::uint32_t h[2][66];                                                                            \
-    /* Chunks k in [k_lo, k_hi) lie inside the image; the others are padded or empty. */               \
-    const int cbase = x0 + (b0 - 1) * kChunk;                                                          \
-    int k_lo = cbase >= 0 ? 0 : (-cbase + kChunk - 1) / kChunk;                                        \
-    int k_hi = W - kChunk - cbase >= 0 ? (W - kChunk - cbase) / kChunk + 1 : 0;                        \
-    k_lo = k_lo < nbb + 2 ? k_lo : nbb + 2;                                                            \
-    k_hi = k_hi < nbb + 2 ? k_hi : nbb + 2;                                                            \
-    k_hi = k_hi > k_lo ? k_hi : k_lo;                                                                  \
-    for (int k = 0; k < nbb + 2; ++k) {                                                                \
-      if (k == k_lo) {                                                                                 \
-        for (; k < k_hi; ++k) {                                                                        \
-          const int c = cbase + k * kChunk;                                                            \
-          h[0][k] = CHUNK0;                                                                            \
-          h[1][k] = CHUNK1;                                                                            \
-        }                                                                                              \
-        if (k == nbb + 2) break;                                                                       \
-      }                                                                                                \
-      const int c = cbase + k * kChunk;                                                                \
-      if (c + kChunk <= 0 || c >= W) {                                                                 \
-        h[0][k] = h[1][k] = 0u;                                                                        \
-      } else {                                                                                         \
-        h[0][k] = screen_chunk_padded<P>(q0, c, W, level0, vthr0);                                     \
-        h[1][k] = screen_chunk_padded<P>(q1, c, W, level1, vthr1);                                     \
-      }                                                                                                \
-    }                                                                                                  \
-    for (int r = 0; r < 2; ++r) {                                                                      \
-      const std::uint32_t* hr = h[r];                                                                  \
-      std::uint64_t m = 0;                                                                             \
-      for (int k = 0; k < nbb; ++k)                                                                    \
-        if (hr[k + 1] != 0 || (hr[k] >> 30) != 0 || (hr[k + 2] & 3u) != 0) m |= std::uint64_t{1} << k; \
-      (r == 0 ? marks0 : marks1)[b0 >> 6] = m;                                                         \
-    }                                                                                                  \
+// The loop over a row pair. Chunk j holds the columns [x0 + 32 j, x0 + 32 j + 32), j in [-1, nb]
+// (nb blocks). A response at column x uses the vertical taps at x-2 .. x+2 (reflected at the side
+// borders onto columns of the same range), so block b is marked when chunk b, or the two columns
+// on either side of it (bits 30-31 of chunk b-1, bits 0-1 of chunk b+1), hold a hit. Chunks (and
+// the last block) may reach past the region: more marks, never fewer. Hits are rare: marks are set
+// per chunk with a hit, not per block.
+
+/// Marks the blocks that chunk j's hit mask h (nonzero) reaches, among the blocks [0, nb).
+[[gnu::always_inline]] inline void screen_mark(std::uint64_t* marks, int j, std::uint32_t h,
+                                               int nb) noexcept {
+  const auto set = [&](int b) noexcept {
+    if (b >= 0 && b < nb) marks[b >> 6] |= std::uint64_t{1} << (b & 63);
+  };
+  set(j);
+  if ((h >> 30) != 0) set(j + 1);
+  if ((h & 3u) != 0) set(j - 1);
+}
+
+/// The chunks j in [-1, nb] inside the image are [j_lo, j_hi); the others reach past a side border.
+struct ScreenChunks {
+  int nb, nw, j_lo, j_hi;
+  ScreenChunks(int W, int x0, int width) noexcept {
+    constexpr int kChunk = 32;
+    nb = (width + kChunk - 1) / kChunk;
+    nw = (nb + 63) / 64;
+    // x0 + 32 j >= 0 and x0 + 32 j + 32 <= W.
+    j_lo = std::max(-1, x0 >= 0 ? -(x0 / kChunk) : 0);
+    j_hi = std::min(nb + 1, W - kChunk - x0 >= 0 ? (W - kChunk - x0) / kChunk + 1 : -1);
+    j_hi = std::max(j_hi, j_lo);
   }
+};
+
+/// The chunks that reach past a side border (padded with zeros: no hit there).
+template <class P>
+[[gnu::noinline]] inline void screen_pair_edges(const ScreenChunks& ch, const P* const* q0,
+                                                const P* const* q1, int W, int x0, P level0, P level1,
+                                                std::int32_t vthr0, std::int32_t vthr1, std::uint64_t* marks0,
+                                                std::uint64_t* marks1) noexcept {
+  for (int j = -1; j <= ch.nb; ++j) {
+    if (j == ch.j_lo) j = ch.j_hi;
+    if (j > ch.nb) break;
+    const int c = x0 + 32 * j;
+    if (c + 32 <= 0 || c >= W) continue;
+    const std::uint32_t h0 = screen_chunk_padded<P>(q0, c, W, level0, vthr0);
+    const std::uint32_t h1 = screen_chunk_padded<P>(q1, c, W, level1, vthr1);
+    if (h0 != 0) screen_mark(marks0, j, h0, ch.nb);
+    if (h1 != 0) screen_mark(marks1, j, h1, ch.nb);
+  }
+}
 
 template <class P>
 void screen_pair_generic(ImageView<const P> img, int y, int x0, int width, P level0, P level1,
                          std::int32_t vthr0, std::int32_t vthr1, std::uint64_t* marks0,
                          std::uint64_t* marks1) noexcept {
-  TROCAR_SCREEN_PAIR_LOOP((screen_chunk<P>(q0, c, level0, vthr0)), (screen_chunk<P>(q1, c, level1, vthr1)))
+  const ScreenChunks ch(img.width(), x0, width);
+  std::fill(marks0, marks0 + ch.nw, std::uint64_t{0});
+  std::fill(marks1, marks1 + ch.nw, std::uint64_t{0});
+  const ScreenRows<P> rs(img, y);
+  for (int j = ch.j_lo; j < ch.j_hi; ++j) {
+    const int c = x0 + 32 * j;
+    const std::uint32_t h0 = screen_chunk<P>(rs.q, c, level0, vthr0);
+    const std::uint32_t h1 = screen_chunk<P>(rs.q + 1, c, level1, vthr1);
+    if (h0 != 0) screen_mark(marks0, j, h0, ch.nb);
+    if (h1 != 0) screen_mark(marks1, j, h1, ch.nb);
+  }
+  screen_pair_edges<P>(ch, rs.q, rs.q + 1, img.width(), x0, level0, level1, vthr0, vthr1, marks0, marks1);
 }
 
 #ifdef TROCAR_BLINK_AVX2_DISPATCH
-/// The uint8 chunk in AVX2: 32 columns per vector, the arithmetic of screen_taps().
-__attribute__((target("avx2"), always_inline)) inline std::uint32_t screen_chunk_avx2(
-    const std::uint8_t* const* q, int c, __m256i level, std::int32_t vthr) noexcept {
-  const __m256i r0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[0] + c));
-  const __m256i r1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[1] + c));
-  const __m256i r2 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[2] + c));
-  const __m256i r3 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[3] + c));
-  const __m256i r4 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q[4] + c));
-  const __m256i a3 = _mm256_avg_epu8(_mm256_avg_epu8(_mm256_avg_epu8(r0, r4), r2), r2);
-  const __m256i s = _mm256_adds_epu8(_mm256_avg_epu8(r1, r3), level);  // min(255, mc + level)
-  const auto m =
-      static_cast<std::uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi8(_mm256_max_epu8(a3, s), a3)));
-  return m == 0 ? 0u : screen_refine<std::uint8_t>(q, c, m, vthr);
+/// The uint8 screening test of one chunk for both rows of a pair in AVX2 (32 columns per vector,
+/// the arithmetic of screen_taps()): d0, d1 are zero exactly at the hits of rows y and y + 1
+/// (saturating mc + level - a3 == 0, i.e. a3 >= min(255, mc + level)).
+struct ScreenPairAvx2 {
+  __m256i d0, d1;
+};
+__attribute__((target("avx2"), always_inline)) inline ScreenPairAvx2 screen_pair_chunk_avx2(
+    const std::uint8_t* p0, const std::uint8_t* p1, const std::uint8_t* p2, const std::uint8_t* p3,
+    const std::uint8_t* p4, const std::uint8_t* p5, __m256i lv0, __m256i lv1) noexcept {
+  const __m256i r0 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p0));
+  const __m256i r1 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p1));
+  const __m256i r2 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p2));
+  const __m256i r3 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p3));
+  const __m256i r4 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p4));
+  const __m256i r5 = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(p5));
+  const __m256i a0 = _mm256_avg_epu8(_mm256_avg_epu8(_mm256_avg_epu8(r0, r4), r2), r2);
+  const __m256i a1 = _mm256_avg_epu8(_mm256_avg_epu8(_mm256_avg_epu8(r1, r5), r3), r3);
+  const __m256i s0 = _mm256_adds_epu8(_mm256_avg_epu8(r1, r3), lv0);
+  const __m256i s1 = _mm256_adds_epu8(_mm256_avg_epu8(r2, r4), lv1);
+  return {_mm256_subs_epu8(s0, a0), _mm256_subs_epu8(s1, a1)};
+}
+
+/// The hits of chunk j (columns c .. c + 31) of both rows, refined by the exact V, and their
+/// marks. Out of line: the hot loop keeps only its own registers.
+[[gnu::noinline, gnu::target("avx2")]] inline void screen_pair_hits_avx2(
+    const std::uint8_t* const* q, int c, int j, std::uint8_t level0, std::uint8_t level1, std::int32_t vthr0,
+    std::int32_t vthr1, int nb, std::uint64_t* marks0, std::uint64_t* marks1) noexcept {
+  const ScreenPairAvx2 d = screen_pair_chunk_avx2(q[0] + c, q[1] + c, q[2] + c, q[3] + c, q[4] + c, q[5] + c,
+                                                  _mm256_set1_epi8(static_cast<char>(level0)),
+                                                  _mm256_set1_epi8(static_cast<char>(level1)));
+  const __m256i z = _mm256_setzero_si256();
+  const auto m0 = static_cast<std::uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi8(d.d0, z)));
+  const auto m1 = static_cast<std::uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi8(d.d1, z)));
+  if (m0 != 0) {
+    const std::uint32_t h = screen_refine<std::uint8_t>(q, c, m0, vthr0);
+    if (h != 0) screen_mark(marks0, j, h, nb);
+  }
+  if (m1 != 0) {
+    const std::uint32_t h = screen_refine<std::uint8_t>(q + 1, c, m1, vthr1);
+    if (h != 0) screen_mark(marks1, j, h, nb);
+  }
 }
 
 template <class P>
@@ -398,15 +441,48 @@ __attribute__((target("avx2"))) void screen_pair_avx2(ImageView<const P> img, in
                                                       std::int32_t vthr1, std::uint64_t* marks0,
                                                       std::uint64_t* marks1) noexcept {
   if constexpr (std::is_same_v<P, std::uint8_t>) {
+    const ScreenChunks ch(img.width(), x0, width);
+    std::fill(marks0, marks0 + ch.nw, std::uint64_t{0});
+    std::fill(marks1, marks1 + ch.nw, std::uint64_t{0});
+    const ScreenRows<P> rs(img, y);
+    const std::uint8_t* const* q = rs.q;
     const __m256i lv0 = _mm256_set1_epi8(static_cast<char>(level0));
     const __m256i lv1 = _mm256_set1_epi8(static_cast<char>(level1));
-    TROCAR_SCREEN_PAIR_LOOP((screen_chunk_avx2(q0, c, lv0, vthr0)), (screen_chunk_avx2(q1, c, lv1, vthr1)))
+    const __m256i z = _mm256_setzero_si256();
+    const std::uint8_t *p0 = q[0], *p1 = q[1], *p2 = q[2], *p3 = q[3], *p4 = q[4], *p5 = q[5];
+    // The rows the next pair (y + 4) reads first, prefetched a cache line per step: the frame
+    // streams from L3, and each pair starts four new rows.
+    const int H = img.height();
+    const auto ahead = [&](int r) noexcept {
+      return reinterpret_cast<const char*>(img.row(r < H ? r : H - 1));
+    };
+    const char *f0 = ahead(y + 4), *f1 = ahead(y + 5), *f2 = ahead(y + 6), *f3 = ahead(y + 7);
+    int j = ch.j_lo;
+    // Two chunks per step: one test (a zero byte in the min of the four differences) for both.
+    for (; j + 1 < ch.j_hi; j += 2) {
+      const int c = x0 + 32 * j;
+      _mm_prefetch(f0 + c, _MM_HINT_T0);
+      _mm_prefetch(f1 + c, _MM_HINT_T0);
+      _mm_prefetch(f2 + c, _MM_HINT_T0);
+      _mm_prefetch(f3 + c, _MM_HINT_T0);
+      const ScreenPairAvx2 a =
+          screen_pair_chunk_avx2(p0 + c, p1 + c, p2 + c, p3 + c, p4 + c, p5 + c, lv0, lv1);
+      const ScreenPairAvx2 b = screen_pair_chunk_avx2(p0 + c + 32, p1 + c + 32, p2 + c + 32, p3 + c + 32,
+                                                      p4 + c + 32, p5 + c + 32, lv0, lv1);
+      const __m256i m = _mm256_min_epu8(_mm256_min_epu8(a.d0, a.d1), _mm256_min_epu8(b.d0, b.d1));
+      if (_mm256_movemask_epi8(_mm256_cmpeq_epi8(m, z)) != 0) [[unlikely]] {
+        screen_pair_hits_avx2(q, c, j, level0, level1, vthr0, vthr1, ch.nb, marks0, marks1);
+        screen_pair_hits_avx2(q, c + 32, j + 1, level0, level1, vthr0, vthr1, ch.nb, marks0, marks1);
+      }
+    }
+    if (j < ch.j_hi)
+      screen_pair_hits_avx2(q, x0 + 32 * j, j, level0, level1, vthr0, vthr1, ch.nb, marks0, marks1);
+    screen_pair_edges<P>(ch, q, q + 1, img.width(), x0, level0, level1, vthr0, vthr1, marks0, marks1);
   } else {
-    TROCAR_SCREEN_PAIR_LOOP((screen_chunk<P>(q0, c, level0, vthr0)), (screen_chunk<P>(q1, c, level1, vthr1)))
+    screen_pair_generic<P>(img, y, x0, width, level0, level1, vthr0, vthr1, marks0, marks1);
   }
 }
 #endif
-#undef TROCAR_SCREEN_PAIR_LOOP
 
 }  // namespace detail
 
@@ -474,13 +550,17 @@ Status blink_filter(ImageView<const P> img, ImageView<std::int32_t> out, BlinkRo
 }
 
 /// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the
-/// field spread over the frame (every 2nd column), through a fixed histogram (no allocation).
-/// Returns the standard deviation of the response (pixel noise sigma * kBlinkNoiseGain for white noise).
+/// field spread over the frame (every `column_step`-th column, from column 2), through a fixed
+/// histogram (no allocation). Returns the standard deviation of the response (pixel noise sigma *
+/// kBlinkNoiseGain for white noise). The estimate's relative standard error is about 1.2 / sqrt(n)
+/// for n independent samples (responses two or more columns apart are nearly so).
 template <BlinkPixel P>
 [[nodiscard]] Result<double> estimate_response_noise(ImageView<const P> img, Field field, int rows,
-                                                     BlinkRowBuffers<P> buf) noexcept {
+                                                     BlinkRowBuffers<P> buf, int column_step = 2) noexcept {
   TROCAR_TRY(check_frame(img));
   if (rows < 1) return fail(Errc::kInvalidArgument, "estimate_response_noise: rows must be >= 1");
+  if (column_step < 1)
+    return fail(Errc::kInvalidArgument, "estimate_response_noise: column_step must be >= 1");
   if (static_cast<int>(buf.vertical.size()) < img.width() + 36 ||
       static_cast<int>(buf.response.size()) < img.width() + 36)
     return fail(Errc::kInvalidArgument, "estimate_response_noise: row buffers too small");
@@ -495,11 +575,26 @@ template <BlinkPixel P>
     bool push(int, int, std::int32_t) noexcept { return true; }
   } none;
   const std::int32_t never = static_cast<std::int32_t>(std::numeric_limits<BlinkAcc<P>>::max());
-  for (int k = 0; k < nrows; ++k) {
+  const auto sample_row = [&](int k) noexcept {
     const int fr = static_cast<int>((static_cast<std::int64_t>(2 * k + 1) * field_rows) / (2 * nrows));
-    const int y = 2 * fr + first_row(field);
+    return 2 * fr + first_row(field);
+  };
+  for (int k = 0; k < nrows; ++k) {
+    const int y = sample_row(k);
+#if defined(__GNUC__) || defined(__clang__)
+    // The sampled rows lie far apart: fetch the next one's five input rows while this one is filtered.
+    if (k + 1 < nrows) {
+      const int yn = sample_row(k + 1);
+      for (int j = -2; j <= 2; ++j) {
+        const char* row = reinterpret_cast<const char*>(img.row(reflect101(yn + j, img.height())));
+        const std::ptrdiff_t bytes =
+            static_cast<std::ptrdiff_t>(img.width()) * static_cast<std::ptrdiff_t>(sizeof(P));
+        for (std::ptrdiff_t o = 0; o < bytes; o += 64) __builtin_prefetch(row + o);
+      }
+    }
+#endif
     blink_scan<P>(img, Rect{0, y, img.width(), 1}, never, never, buf, none);
-    for (int x = 2; x < img.width() - 2; x += 2) {
+    for (int x = 2; x < img.width() - 2; x += column_step) {
       const std::int32_t a =
           std::abs(static_cast<std::int32_t>(buf.response[static_cast<std::size_t>(x)])) / kQ;
       ++hist[static_cast<std::size_t>(std::min(a, kBins - 1))];

@@ -38,6 +38,11 @@ struct MarkerDetectorConfig {
       7.0};  ///< automatic threshold = threshold_sigmas * robust sigma of the field's response
   double min_amplitude{2.0};  ///< the automatic threshold is at least this marker amplitude (grey levels)
   int noise_rows{16};         ///< rows per field sampled for the noise estimate
+  /// Samples per sampled row of the noise estimate, about: every 2k-th column, k = max(1,
+  /// floor(width / (2 noise_row_samples))). 480 keeps every 2nd column up to 1919 px wide (PAL: 382
+  /// per row) and takes every 4th at 1080p, every 8th at 4K (479 per row: the estimate's relative
+  /// error, ~1.2 / sqrt(16 * 479) = 1.4 %, stays below PAL's 1.5 %). 0: every 2nd column at any width.
+  int noise_row_samples{480};
   /// Estimate the noise (automatic thresholds) on every noise_every-th full-frame search only
   /// (always on the first frame and after a change of frame size); the frames in between keep the
   /// last thresholds and report the last sigma. 1 (default): every full frame, as before. The
@@ -289,6 +294,8 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: min_amplitude must be in [0, 1e5)");
     if (c.noise_rows < 1 || c.noise_rows > 4096)
       return fail(Errc::kInvalidArgument, "MarkerDetector: noise_rows must be in [1, 4096]");
+    if (c.noise_row_samples < 0 || c.noise_row_samples > (1 << 20))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: noise_row_samples must be in [0, 2^20]");
     if (c.combing.half_width < 0 || c.combing.half_width > 16 || c.combing.max_shift < 0 ||
         c.combing.max_shift > 64 || c.combing.max_vertical < 0 || c.combing.max_vertical > 3)
       return fail(Errc::kInvalidArgument,
@@ -434,13 +441,15 @@ class MarkerDetector {
   }
 
   void estimate_thresholds(ImageView<const Pixel> frame) noexcept {
+    const int step =
+        2 * (cfg_.noise_row_samples > 0 ? std::max(1, frame.width() / (2 * cfg_.noise_row_samples)) : 1);
     for (int f = 0; f < 2; ++f) {
       const std::int32_t given = f == 0 ? cfg_.threshold_even : cfg_.threshold_odd;
       if (given > 0) {
         thr_[static_cast<std::size_t>(f)] = given;
         continue;
       }
-      auto s = estimate_response_noise<Pixel>(frame, static_cast<Field>(f), cfg_.noise_rows, buffers());
+      auto s = estimate_response_noise<Pixel>(frame, static_cast<Field>(f), cfg_.noise_rows, buffers(), step);
       sigma_[static_cast<std::size_t>(f)] = s ? *s : 0.0;
       const double t = std::max(cfg_.threshold_sigmas * sigma_[static_cast<std::size_t>(f)],
                                 cfg_.min_amplitude * kBlinkLitGain);
