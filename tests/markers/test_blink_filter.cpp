@@ -5,6 +5,7 @@
 #include <cmath>
 #include <cstdint>
 #include <functional>
+#include <limits>
 #include <numbers>
 #include <random>
 #include <vector>
@@ -184,6 +185,30 @@ TEST(BlinkFilter, RobustNoiseEstimateMatchesWhiteNoise) {
   }
 }
 
+TEST(BlinkFilter, NoiseEstimateOnEveryFourthColumnKeepsItsPrecision) {
+  // The detector samples every 4th column from 1920 px on (noise_row_samples): the estimate must
+  // stay within its statistical error (relative ~1.2 / sqrt(n), n = 16 rows x 479 columns: 1.4 %)
+  // of the truth and of the every-2nd-column estimate.
+  for (double sigma : {1.0, 2.0, 5.0}) {
+    const auto img = test::render<std::uint8_t>(
+        1920, 240, [](double x, double y) { return test::background(x, y); },
+        [](double x, double y) { return test::background(x, y); }, sigma, 5);
+    Bufs<std::uint8_t> b(1920);
+    for (Field f : {Field::Even, Field::Odd}) {
+      auto s2 = estimate_response_noise<std::uint8_t>(img.cview(), f, 16, b.get(), 2);
+      auto s4 = estimate_response_noise<std::uint8_t>(img.cview(), f, 16, b.get(), 4);
+      ASSERT_TRUE(s2 && s4);
+      const double expected = kBlinkNoiseGain * std::sqrt(sigma * sigma + 1.0 / 12.0);
+      EXPECT_NEAR(*s4, expected, 0.12 * expected) << "sigma " << sigma;
+      EXPECT_NEAR(*s4, *s2, 0.045 * *s2) << "sigma " << sigma;  // 3 standard errors
+    }
+  }
+  Bufs<std::uint8_t> b(64);
+  Image<std::uint8_t> flat(64, 16);
+  EXPECT_EQ(estimate_response_noise<std::uint8_t>(flat.cview(), Field::Even, 4, b.get(), 0).code(),
+            Errc::kInvalidArgument);
+}
+
 TEST(BlinkFilter, BadInputIsRejected) {
   Bufs<std::uint8_t> b(64);
   Image<std::int32_t> out(16, 16);
@@ -284,6 +309,40 @@ TEST(BlinkScreen, NegativeThresholdsMarkEveryBlock) {
   blink_screen_rows<std::uint8_t>(img.cview(), 2, 0, 100, -1, 50, &m0, &m1);
   EXPECT_EQ(m0, std::uint64_t{0xF});  // 4 blocks of 32 columns
   EXPECT_EQ(m1, std::uint64_t{0});
+}
+
+/// The screening level (blink_screen_level) never rules out a column whose vertical response V
+/// exceeds floor(thr / 16), checked where it is tightest: V just above that, for many thresholds.
+template <class P>
+void check_level(std::mt19937& rng, int& tight) {
+  const int top = std::numeric_limits<P>::max();
+  for (int it = 0; it < 200000; ++it) {
+    const auto thr = static_cast<std::int32_t>(rng() % static_cast<unsigned>(kBlinkMaxResponse<P> / 2));
+    const std::int32_t vthr = thr / 16;
+    std::array<int, 5> r{};
+    for (int& v : r) v = static_cast<int>(rng() % static_cast<unsigned>(top + 1));
+    // r2 such that V = (r0 + r4) + 6 r2 - 4 (r1 + r3) is the smallest value above vthr.
+    const int need = vthr + 1 - (r[0] + r[4]) + 4 * (r[1] + r[3]);
+    r[2] = need <= 0 ? 0 : (need + 5) / 6;
+    if (r[2] > top) continue;
+    const int v = (r[0] + r[4]) + 6 * r[2] - 4 * (r[1] + r[3]);
+    if (v <= vthr) continue;
+    if (v < vthr + 7) ++tight;
+    const P q[5] = {static_cast<P>(r[0]), static_cast<P>(r[1]), static_cast<P>(r[2]), static_cast<P>(r[3]),
+                    static_cast<P>(r[4])};
+    P hit = 0;
+    detail::screen_taps<P>(q, q + 1, q + 2, q + 3, q + 4, static_cast<P>(blink_screen_level<P>(thr)), &hit,
+                           1);
+    ASSERT_EQ(hit, 1) << "V " << v << " above " << vthr << " missed (thr " << thr << ")";
+  }
+}
+
+TEST(BlinkScreen, LevelNeverMissesAColumnAboveTheThreshold) {
+  std::mt19937 rng(5);
+  int tight = 0;
+  check_level<std::uint8_t>(rng, tight);
+  check_level<std::uint16_t>(rng, tight);
+  EXPECT_GT(tight, 100000);  // most cases lie within a few units of the limit
 }
 
 TEST(BlinkScreen, MarksEveryBlockThatHoldsACandidate) {

@@ -549,6 +549,25 @@ Status blink_filter(ImageView<const P> img, ImageView<std::int32_t> out, BlinkRo
   return ok();
 }
 
+namespace detail {
+
+/// Adds |r[x]| / Q (clamped to the last of `bins` bins) to `hist` for x = begin, begin + step, ...
+/// < end; returns the number of samples. Out of line: a small loop with its own registers.
+template <class A, std::uint32_t Q>
+[[gnu::noinline]] inline std::uint32_t histogram_abs(const A* __restrict r, int begin, int end, int step,
+                                                     std::uint32_t* __restrict hist, int bins) noexcept {
+  const auto last = static_cast<std::uint32_t>(bins - 1);
+  std::uint32_t n = 0;
+  for (int x = begin; x < end; x += step, ++n) {
+    // |R| <= kBlinkMaxResponse: the absolute value fits, and / Q of a non-negative value is a shift.
+    const auto a = static_cast<std::uint32_t>(std::abs(static_cast<std::int32_t>(r[x]))) / Q;
+    ++hist[a < last ? a : last];
+  }
+  return n;
+}
+
+}  // namespace detail
+
 /// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the
 /// field spread over the frame (every `column_step`-th column, from column 2), through a fixed
 /// histogram (no allocation). Returns the standard deviation of the response (pixel noise sigma *
@@ -566,7 +585,7 @@ template <BlinkPixel P>
     return fail(Errc::kInvalidArgument, "estimate_response_noise: row buffers too small");
   constexpr int kBins = 2048;
   // Bin width 2 (8 bits) or 16 (16 bits): white noise of 1 grey level gives median |R| ~ 47.
-  constexpr std::int32_t kQ = sizeof(P) == 1 ? 2 : 16;
+  constexpr std::uint32_t kQ = sizeof(P) == 1 ? 2 : 16;
   std::array<std::uint32_t, kBins> hist{};
   const int field_rows = img.height() / 2;
   const int nrows = std::min(rows, field_rows);
@@ -581,25 +600,9 @@ template <BlinkPixel P>
   };
   for (int k = 0; k < nrows; ++k) {
     const int y = sample_row(k);
-#if defined(__GNUC__) || defined(__clang__)
-    // The sampled rows lie far apart: fetch the next one's five input rows while this one is filtered.
-    if (k + 1 < nrows) {
-      const int yn = sample_row(k + 1);
-      for (int j = -2; j <= 2; ++j) {
-        const char* row = reinterpret_cast<const char*>(img.row(reflect101(yn + j, img.height())));
-        const std::ptrdiff_t bytes =
-            static_cast<std::ptrdiff_t>(img.width()) * static_cast<std::ptrdiff_t>(sizeof(P));
-        for (std::ptrdiff_t o = 0; o < bytes; o += 64) __builtin_prefetch(row + o);
-      }
-    }
-#endif
     blink_scan<P>(img, Rect{0, y, img.width(), 1}, never, never, buf, none);
-    for (int x = 2; x < img.width() - 2; x += column_step) {
-      const std::int32_t a =
-          std::abs(static_cast<std::int32_t>(buf.response[static_cast<std::size_t>(x)])) / kQ;
-      ++hist[static_cast<std::size_t>(std::min(a, kBins - 1))];
-      ++total;
-    }
+    total += detail::histogram_abs<BlinkAcc<P>, kQ>(buf.response.data(), 2, img.width() - 2, column_step,
+                                                    hist.data(), kBins);
   }
   if (total == 0) return fail(Errc::kInsufficientData, "estimate_response_noise: no samples");
   const std::uint32_t half = (total + 1) / 2;

@@ -419,6 +419,7 @@ class MarkerDetector {
                                 static_cast<std::size_t>(screen_words(frame.width()));
       if (mask_.size() < masks) mask_.resize(masks);
       if (rej_.size() < w + 1) rej_.resize(w + 1);
+      if (stage_.size() < 2 * w) stage_.resize(2 * w);
       if (cand_.size() < cap) {
         cand_.resize(cap);
         sorted_.resize(cap);
@@ -706,12 +707,14 @@ class MarkerDetector {
     }
   }
 
-  // Screening (config screen_rows). Pass A, on the screened rows (pairs 4k, 4k+1): the cheap
-  // bound blink_screen_rows() marks the 32-px blocks that may hold a candidate, the exact filter
-  // on those blocks marks the blocks that do (the same marks as the exact filter on the whole row).
-  // Pass B, in raster order, filters each row only on its active blocks (screened rows: their
-  // own marks; the others: the marks of the field's rows y +- 2, dilated by two blocks). Marks are
-  // bit sets, 64 blocks a word.
+  // Screening (config screen_rows), one pass over the region in steps of four rows. At the pair
+  // p, p + 1 (p = 4k, the screened rows): the cheap bound blink_screen_rows() marks the 32-px
+  // blocks that may hold a candidate, and the exact filter on those blocks finds the pair's
+  // candidates (kept aside) and marks the blocks that hold one (the same marks as the exact filter
+  // on the whole row). Then the rows p - 2, p - 1 (not screened) are filtered on the marks of their
+  // field's rows y +- 2, dilated by two blocks (whole rows where y - 2 or y + 2 leaves the region),
+  // and the pair's candidates follow: raster order, while the rows are still in cache, and no
+  // screened row is filtered twice. Marks are bit sets, 64 blocks a word.
   static constexpr int kScreenBlock = 32;
   static bool screened(int y) noexcept { return ((y >> 1) & 1) == 0; }
   static int screen_words(int width) noexcept {
@@ -754,52 +757,61 @@ class MarkerDetector {
       const int x1 = std::min(region.right(), region.x + e * kScreenBlock);
       return blink_scan<Pixel>(frame, Rect{x0, y, x1 - x0, 1}, thr_[0], thr_[1], buffers(), out);
     };
-    struct MaskSink {
+    // The screened rows' exact pass: marks every block with a response above the threshold, and
+    // keeps the candidates the detector's Sink would take (off the 2-pixel frame border). At most
+    // one per column and row: 2 rows fit in stage_.
+    struct StageSink {
       std::uint64_t* m;
       int x0;
-      bool push(int x, int, std::int32_t) noexcept {
+      BlobPixel* out;
+      int n;
+      int w, h;
+      bool push(int x, int y, std::int32_t r) noexcept {
         const int b = (x - x0) / kScreenBlock;
         m[b >> 6] |= std::uint64_t{1} << (b & 63);
+        if (x < 2 || y < 2 || x >= w - 2 || y >= h - 2) return true;
+        out[n++] = BlobPixel{x, y, static_cast<float>(r)};
         return true;
       }
     };
-    // Pass A. Row 4k is even, 4k + 1 odd; 4k + 1 < height (even) always.
-    for (int p = region.y & ~3; p < region.bottom(); p += 4) {
-      if (p + 1 < region.y) continue;
+    // A row that is not screened: on the dilated marks of y - 2 and y + 2, or whole.
+    const auto other_row = [&](int y) noexcept {
+      if (y - 2 < region.y || y + 2 >= region.bottom())
+        return blink_scan<Pixel>(frame, Rect{region.x, y, region.width, 1}, thr_[0], thr_[1], buffers(),
+                                 sink);
+      const std::uint64_t* up = row_mask(y - 2);
+      const std::uint64_t* dn = row_mask(y + 2);
+      for (int k = 0; k < nw; ++k) {
+        const std::uint64_t m = up[k] | dn[k];
+        const std::uint64_t lo = k > 0 ? up[k - 1] | dn[k - 1] : 0;
+        const std::uint64_t hi = k + 1 < nw ? up[k + 1] | dn[k + 1] : 0;
+        act[k] = m | m << 1 | m << 2 | m >> 1 | m >> 2 | lo >> 63 | lo >> 62 | hi << 63 | hi << 62;
+      }
+      return for_each_run(act, nb, [&](int b, int e) noexcept { return scan_blocks(y, b, e, sink); });
+    };
+    // Row 4k is even, 4k + 1 odd; 4k + 1 < height (even) always.
+    int p = region.y & ~3;
+    for (; p < region.bottom(); p += 4) {
+      if (p + 1 < region.y) continue;  // rows p + 2, p + 3 follow the next pair
       blink_screen_rows<Pixel>(frame, p, region.x, region.width, thr_[0], thr_[1], bound, bound + nw);
+      StageSink st{nullptr, region.x, stage_.data(), 0, frame.width(), frame.height()};
       for (int r = 0; r < 2; ++r) {
         const int y = p + r;
         if (y < region.y || y >= region.bottom()) continue;
-        std::uint64_t* m = row_mask(y);
-        std::fill(m, m + nw, std::uint64_t{0});
-        MaskSink ms{m, region.x};
+        st.m = row_mask(y);
+        std::fill(st.m, st.m + nw, std::uint64_t{0});
         for_each_run(bound + static_cast<std::size_t>(r) * nw, nb,
-                     [&](int b, int e) noexcept { return scan_blocks(y, b, e, ms); });
+                     [&](int b, int e) noexcept { return scan_blocks(y, b, e, st); });
+      }
+      for (int y = std::max(p - 2, region.y); y < p; ++y)
+        if (!other_row(y)) return false;
+      for (int i = 0; i < st.n; ++i) {
+        const BlobPixel& c = stage_[static_cast<std::size_t>(i)];
+        if (!sink.push(c.x, c.y, static_cast<std::int32_t>(c.response))) return false;
       }
     }
-    // Pass B.
-    for (int y = region.y; y < region.bottom(); ++y) {
-      const bool inner = y - 2 >= region.y && y + 2 < region.bottom();
-      if (!screened(y) && !inner) {
-        if (!blink_scan<Pixel>(frame, Rect{region.x, y, region.width, 1}, thr_[0], thr_[1], buffers(), sink))
-          return false;
-        continue;
-      }
-      const std::uint64_t* a = row_mask(y);
-      if (!screened(y)) {
-        const std::uint64_t* up = row_mask(y - 2);
-        const std::uint64_t* dn = row_mask(y + 2);
-        for (int k = 0; k < nw; ++k) {
-          const std::uint64_t m = up[k] | dn[k];
-          const std::uint64_t lo = k > 0 ? up[k - 1] | dn[k - 1] : 0;
-          const std::uint64_t hi = k + 1 < nw ? up[k + 1] | dn[k + 1] : 0;
-          act[k] = m | m << 1 | m << 2 | m >> 1 | m >> 2 | lo >> 63 | lo >> 62 | hi << 63 | hi << 62;
-        }
-        a = act;
-      }
-      if (!for_each_run(a, nb, [&](int b, int e) noexcept { return scan_blocks(y, b, e, sink); }))
-        return false;
-    }
+    for (int y = std::max(p - 2, region.y); y < std::min(p, region.bottom()); ++y)
+      if (!other_row(y)) return false;
     return true;
   }
 
@@ -1489,6 +1501,7 @@ class MarkerDetector {
   std::vector<A> vbuf_, rbuf_;
   std::vector<std::uint64_t> mask_;  // screening marks (screened_scan)
   std::vector<std::uint8_t> rej_;    // combing window rejections of a run (combing_window)
+  std::vector<BlobPixel> stage_;     // candidates of a screened row pair (screened_scan)
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
   std::vector<Acc> accs_;
