@@ -56,18 +56,19 @@ const Image<std::uint8_t>& frame(int w, int h, bool heavy_motion = false) {
       .first->second;
 }
 
-MarkerDetectorConfig bench_config(bool screen = true, int noise_every = 1) {
+MarkerDetectorConfig bench_config(bool screen = true, int noise_every = 1, int noise_row_samples = 480) {
   MarkerDetectorConfig c;
   c.use_roi = false;  // the full frame every time: the worst case
   c.screen_rows = screen;
   c.noise_every = noise_every;
+  c.noise_row_samples = noise_row_samples;
   return c;
 }
 
 void BM_Detect(benchmark::State& st, int w, int h, bool heavy_motion = false, bool screen = true,
-               int noise_every = 1) {
+               int noise_every = 1, int noise_row_samples = 480) {
   const auto& img = frame(w, h, heavy_motion);
-  auto det = *MarkerDetector<std::uint8_t>::create(bench_config(screen, noise_every));
+  auto det = *MarkerDetector<std::uint8_t>::create(bench_config(screen, noise_every, noise_row_samples));
   auto first = det.detect(img.cview());
   if (!first || first->lasers.size() < 4) st.SkipWithError("detection failed");
   for (auto _ : st) {
@@ -127,6 +128,21 @@ void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
   st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
 }
 
+// Reading the frame once (an OR over its 8-byte words, which the compiler vectorises): the floor of
+// any pass that must look at every pixel, below memcpy's read + write.
+void BM_ReadFrame(benchmark::State& st, int w, int h) {
+  const auto& img = frame(w, h);
+  const std::size_t n = static_cast<std::size_t>(w) * static_cast<std::size_t>(h) / 8;
+  std::vector<std::uint64_t> words(n);
+  std::memcpy(words.data(), img.data(), n * 8);
+  for (auto _ : st) {
+    std::uint64_t acc = 0;
+    for (std::size_t i = 0; i < n; ++i) acc |= words[i];
+    benchmark::DoNotOptimize(acc);
+  }
+  st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
+}
+
 void BM_Memcpy(benchmark::State& st, int w, int h) {
   const auto& img = frame(w, h);
   std::vector<std::uint8_t> dst(static_cast<std::size_t>(w) * static_cast<std::size_t>(h));
@@ -150,11 +166,15 @@ BENCHMARK_CAPTURE(BM_Detect, exact_768x572, 768, 572, false, false)->Unit(benchm
 BENCHMARK_CAPTURE(BM_Detect, exact_1920x1080, 1920, 1080, false, false)->Unit(benchmark::kMicrosecond);
 // The noise estimate on every 8th frame only (noise_every = 8).
 BENCHMARK_CAPTURE(BM_Detect, noise8_1920x1080, 1920, 1080, false, true, 8)->Unit(benchmark::kMicrosecond);
+// The noise estimate on every 2nd column at any width (noise_row_samples = 0, as before).
+BENCHMARK_CAPTURE(BM_Detect, noisecols0_1920x1080, 1920, 1080, false, true, 1, 0)
+    ->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_Roi, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_Roi, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_ReadFrame, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Memcpy, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Memcpy, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Memcpy, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
