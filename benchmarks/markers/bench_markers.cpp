@@ -128,16 +128,21 @@ void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
   st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
 }
 
-// Reading the frame once (an OR over its 8-byte words, which the compiler vectorises): the floor of
-// any pass that must look at every pixel, below memcpy's read + write.
+// Reading the frame once (an OR over its 8-byte words in eight chains, which the compiler vectorises): the
+// floor of any pass that must look at every pixel, below memcpy's read + write.
 void BM_ReadFrame(benchmark::State& st, int w, int h) {
   const auto& img = frame(w, h);
   const std::size_t n = static_cast<std::size_t>(w) * static_cast<std::size_t>(h) / 8;
   std::vector<std::uint64_t> words(n);
   std::memcpy(words.data(), img.data(), n * 8);
   for (auto _ : st) {
-    std::uint64_t acc = 0;
-    for (std::size_t i = 0; i < n; ++i) acc |= words[i];
+    // Four independent accumulators: the loop is bound by the loads, not by one OR chain.
+    std::uint64_t a0 = 0, a1 = 0, a2 = 0, a3 = 0, a4 = 0, a5 = 0, a6 = 0, a7 = 0;
+    for (std::size_t i = 0; i + 8 <= n; i += 8) {
+      a0 |= words[i], a1 |= words[i + 1], a2 |= words[i + 2], a3 |= words[i + 3];
+      a4 |= words[i + 4], a5 |= words[i + 5], a6 |= words[i + 6], a7 |= words[i + 7];
+    }
+    std::uint64_t acc = a0 | a1 | a2 | a3 | a4 | a5 | a6 | a7;
     benchmark::DoNotOptimize(acc);
   }
   st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
