@@ -44,6 +44,14 @@ struct CombingParams {
   int min_compared{0};
 };
 
+/// The motion of the last match (a hint that speeds up the next call on a neighbouring pixel; it
+/// never changes the answer).
+struct CombingHint {
+  int pair{0};
+  int dx{0};
+  bool valid{false};
+};
+
 namespace detail {
 
 /// Does one resampling (fixed line pair and integer shift dx; horizontal phase beta on a
@@ -91,18 +99,13 @@ bool resample_fits(const P* a, const P* b0, const P* b1, int x, int i0, int i1, 
 
 }  // namespace detail
 
-/// True when the detected pixel (x, y) is explained by motion of the other field (drop it).
-/// Cost: O(max_shift * half_width) per call with early exits; only detected pixels are tested.
-/// The motion of the last match (a hint that speeds up the next call on a neighbouring pixel).
-struct CombingHint {
-  int pair{0};
-  int dx{0};
-  bool valid{false};
-};
+namespace detail {
 
+/// The test as first written (one pixel at a time, double arithmetic): used for parameters
+/// outside CombingRow's limits. Same decisions as CombingRow.
 template <class P>
-[[nodiscard]] bool is_combing(ImageView<const P> img, int x, int y, const CombingParams& p,
-                              CombingHint* hint = nullptr) noexcept {
+[[nodiscard]] bool is_combing_generic(ImageView<const P> img, int x, int y, const CombingParams& p,
+                                      CombingHint* hint = nullptr) noexcept {
   if (p.test == CombingTest::Off) return false;
   const int W = img.width();
   const int H = img.height();
@@ -241,6 +244,281 @@ template <class P>
     }
   }
   return false;
+}
+
+}  // namespace detail
+
+namespace detail {
+
+/// The tolerance test of a pattern value `av` against an envelope [lo, hi] (lo, hi pixel values),
+/// `!(av > hi + tol || av < lo - tol)` with tol = tolerance + relative_tolerance * av in double,
+/// in exact integer form: true <=> hi >= hmin && lo <= lmax. Both sides are monotone in hi and lo
+/// (IEEE rounding is monotone), so the bounds are found by evaluating that very expression
+/// around a first guess; hmin = vmax + 1 / lmax = -1 when no pixel value passes.
+struct TolBound {
+  std::int32_t hmin;
+  std::int32_t lmax;
+};
+
+inline TolBound tol_bound(int av, const CombingParams& p, int vmax) noexcept {
+  const double tol = p.tolerance + p.relative_tolerance * static_cast<double>(av);
+  if (tol >= 0.0 && tol < 1e9) {
+    // tol = f + frac: with frac at least 1e-6 from 0 and 1 (far more than the rounding of
+    // h + tol, < 1.2e-7 below 1e9 + 65536), h + tol >= av exactly when h >= av - f, and
+    // l - tol <= av exactly when l <= av + f.
+    const int f = static_cast<int>(tol);
+    const double frac = tol - f;
+    if (frac > 1e-6 && frac < 1.0 - 1e-6)
+      return TolBound{std::clamp(av - f, 0, vmax + 1), std::clamp(av + f, -1, vmax)};
+  }
+  if (!(tol == tol)) return TolBound{0, vmax};  // NaN: every comparison false, every envelope passes
+  const auto pass_hi = [&](int h) noexcept { return !(av > h + tol); };
+  const auto pass_lo = [&](int l) noexcept { return !(av < l - tol); };
+  const auto guess = [vmax](double e) noexcept {
+    if (!(e > 0.0)) return 0;
+    if (!(e < static_cast<double>(vmax))) return vmax;
+    return static_cast<int>(e);
+  };
+  int h = guess(av - tol);
+  if (pass_hi(h)) {
+    while (h > 0 && pass_hi(h - 1)) --h;
+  } else {
+    do ++h;
+    while (h <= vmax && !pass_hi(h));
+  }
+  int l = guess(av + tol);
+  if (pass_lo(l)) {
+    while (l < vmax && pass_lo(l + 1)) ++l;
+  } else {
+    do --l;
+    while (l >= 0 && !pass_lo(l));
+  }
+  return TolBound{h, l};
+}
+
+/// resample_fits() for the columns i in [lo_i, hi_i] (all with cells x+i+dx, x+i+dx+1 inside the
+/// image), computed exactly as it does but with the least-squares sums in integers: with
+/// b = 4 beta, 4 (av - lo) and 4 (up - lo) are integers, so num and den (exact in double there)
+/// are 1/16 of integer quadratics in b whose coefficients are summed once for all five phases.
+/// The check of each phase evaluates the same double expression. The clipped pixels' envelope
+/// test is left to the caller (is_combing checks every such column's envelope before the fit).
+template <class T>
+bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, int hi_i, int dx, int sat,
+                         const CombingParams& p) noexcept {
+  using Acc = std::conditional_t<sizeof(T) == 1, std::int32_t, std::int64_t>;
+  constexpr int kMax = 2 * 16 + 1;
+  int n = 0;
+  int av[kMax], c00[kMax], d0[kMax], c10[kMax], d1[kMax];
+  double tol[kMax];
+  Acc s_eg = 0, s_x = 0, s_dh = 0, s_gg = 0, s_gh = 0, s_hh = 0;
+  for (int i = lo_i; i <= hi_i && n < kMax; ++i) {
+    const int xb = x + i + dx;
+    const int v = a[x + i], p00 = b0[xb], p01 = b0[xb + 1], p10 = b1[xb], p11 = b1[xb + 1];
+    if (v >= sat || p00 >= sat || p01 >= sat || p10 >= sat || p11 >= sat) continue;
+    const Acc e = v - p00, g = p10 - p00, e0 = p01 - p00, e1 = p11 - p10, h = e1 - e0;
+    s_eg += e * g;
+    s_x += e * h - e0 * g;
+    s_dh += e0 * h;
+    s_gg += g * g;
+    s_gh += g * h;
+    s_hh += h * h;
+    av[n] = v;
+    c00[n] = p00;
+    d0[n] = p01 - p00;
+    c10[n] = p10;
+    d1[n] = p11 - p10;
+    tol[n] = p.tolerance + p.relative_tolerance * static_cast<double>(v);
+    ++n;
+  }
+  for (int b = 0; b <= 4; ++b) {
+    const Acc num16 = 16 * s_eg + 4 * b * s_x - b * b * s_dh;
+    const Acc den16 = 16 * s_gg + 8 * b * s_gh + b * b * s_hh;
+    const double alpha =
+        den16 > 0 ? std::clamp(static_cast<double>(num16) / static_cast<double>(den16), 0.0, 1.0) : 0.5;
+    bool ok = true;
+    for (int j = 0; j < n && ok; ++j) {
+      const double lo = static_cast<double>(4 * c00[j] + b * d0[j]) * 0.25;
+      const double up = static_cast<double>(4 * c10[j] + b * d1[j]) * 0.25;
+      ok = std::abs(av[j] - (lo + alpha * (up - lo))) <= tol[j];
+    }
+    if (ok) return true;
+  }
+  return false;
+}
+
+}  // namespace detail
+
+/// The combing test of the candidates of one row segment (pixels x0..x1 of row y, at most
+/// kMaxColumns): the per-column work that neighbouring pixels share (the min/max of every 2x2
+/// cell of the other field's line pairs y-5..y+5, the integer tolerance bounds of the pattern
+/// rows y-2, y, y+2) is done once per segment, on demand. `test(x)` gives exactly the decision of
+/// is_combing() (Envelope and Resample; parameters within supports()).
+template <class P>
+class CombingRow {
+  using T = std::remove_const_t<P>;
+
+ public:
+  static constexpr int kMaxColumns = 64;
+  static constexpr int kMaxHalfWidth = 16;
+  static constexpr int kMaxShift = 64;
+
+  /// Parameters this class handles (the detector's own limits); is_combing() uses the first
+  /// implementation for others.
+  [[nodiscard]] static bool supports(const CombingParams& p) noexcept {
+    return (p.test == CombingTest::Envelope || p.test == CombingTest::Resample) && p.half_width >= 0 &&
+           p.half_width <= kMaxHalfWidth && p.max_shift >= 0 && p.max_shift <= kMaxShift;
+  }
+
+  /// Prepares the tests of pixels x0..x1 (x0 <= x1 < x0 + kMaxColumns) of row y; `p` must be
+  /// supported and outlive the tests.
+  void start(ImageView<const T> img, int y, int x0, int x1, const CombingParams& p) noexcept {
+    img_ = img;
+    p_ = &p;
+    y_ = y;
+    W_ = img.width();
+    H_ = img.height();
+    w_ = p.half_width;
+    S_ = p.max_shift;
+    npairs_ = p.max_vertical >= 2 ? 3 : 1;
+    resample_ = p.test == CombingTest::Resample;
+    sat_ = p.saturation > 0 ? p.saturation : static_cast<int>(std::numeric_limits<T>::max());
+    const int sc = std::max(S_, 1);
+    cbase_ = x0 - w_ - sc;
+    cend_ = x1 + w_ + sc - 1;
+    pbase_ = x0 - w_;
+    pend_ = x1 + w_;
+    cells_ready_ = 0;
+    pattern_ready_ = 0;
+  }
+
+  /// is_combing() of pixel (x, y_), x0 <= x <= x1.
+  [[nodiscard]] bool test(int x, CombingHint* hint = nullptr) noexcept {
+    // A pixel that its own row explains without motion is not lit itself (the filter's 5x5
+    // support spreads a marker's response a little beyond its light).
+    if (combo(x, 0, -1, true) || combo(x, 0, 0, true)) return true;
+    // Neighbouring combing pixels share their motion: the last match is tried first.
+    if (hint != nullptr && hint->valid && hint->pair >= 0 && hint->pair < npairs_ && hint->dx >= -S_ &&
+        hint->dx < S_ && combo(x, hint->pair, hint->dx, false))
+      return true;
+    // Small motions first: shifts -1, 0, -2, 1, ... (the cell [dx, dx+1] covers the real shifts
+    // dx .. dx+1), the pair (y-1, y+1) before the outer ones.
+    for (int step = 0; step < 2 * S_; ++step) {
+      const int dx = (step & 1) == 0 ? -1 - step / 2 : step / 2;
+      for (int k = 0; k < npairs_; ++k) {
+        if (combo(x, k, dx, false)) {
+          if (hint != nullptr) *hint = CombingHint{k, dx, true};
+          return true;
+        }
+      }
+    }
+    return false;
+  }
+
+ private:
+  static constexpr int kCells = kMaxColumns + 2 * kMaxHalfWidth + 2 * kMaxShift;
+  static constexpr int kPattern = kMaxColumns + 2 * kMaxHalfWidth;
+
+  // Cell sets s = 0..4: the other-field line pairs (y + 2s - 5, y + 2s - 3); pattern rows
+  // t = 0..2: y + 2t - 2.
+  void need_cells(int s) noexcept {
+    if ((cells_ready_ >> s & 1U) != 0) return;
+    cells_ready_ |= 1U << s;
+    const T* r0 = img_.row(y_ + 2 * s - 5);
+    const T* r1 = img_.row(y_ + 2 * s - 3);
+    const int lo = std::max(cbase_, 0), hi = std::min(cend_, W_ - 2);
+    T* mn = cmin_[s] + (lo - cbase_);
+    T* mx = cmax_[s] + (lo - cbase_);
+    for (int j = 0; j <= hi - lo; ++j) {
+      const T a0 = r0[lo + j], a1 = r0[lo + j + 1], c0 = r1[lo + j], c1 = r1[lo + j + 1];
+      const T l0 = a0 < a1 ? a0 : a1, l1 = c0 < c1 ? c0 : c1;
+      const T h0 = a0 < a1 ? a1 : a0, h1 = c0 < c1 ? c1 : c0;
+      mn[j] = l0 < l1 ? l0 : l1;
+      mx[j] = h0 < h1 ? h1 : h0;
+    }
+  }
+  void need_pattern(int t) noexcept {
+    if ((pattern_ready_ >> t & 1U) != 0) return;
+    pattern_ready_ |= 1U << t;
+    const T* a = img_.row(y_ + 2 * t - 2);
+    const int lo = std::max(pbase_, 0), hi = std::min(pend_, W_ - 1);
+    const int vmax = static_cast<int>(std::numeric_limits<T>::max());
+    for (int xp = lo; xp <= hi; ++xp) bound_[t][xp - pbase_] = detail::tol_bound(a[xp], *p_, vmax);
+  }
+  // The envelope test of pattern pixel xp of pattern row t against cell xb of set s.
+  [[nodiscard]] bool inside(int s, int xb, int t, int xp) const noexcept {
+    const detail::TolBound& b = bound_[t][xp - pbase_];
+    return static_cast<int>(cmax_[s][xb - cbase_]) >= b.hmin &&
+           static_cast<int>(cmin_[s][xb - cbase_]) <= b.lmax;
+  }
+
+  // Does the motion (line pair k, shift dx) explain pixel x? own_row_only: the pixel's row only.
+  [[nodiscard]] bool combo(int x, int k, int dx, bool own_row_only) noexcept {
+    const int o = k == 0 ? -1 : (k == 1 ? -3 : 1);  // the pair is rows y + o, y + o + 2
+    if (y_ + o < 0 || y_ + o + 2 >= H_) return false;
+    const int s0 = (o + 5) / 2;
+    need_cells(s0);
+    need_pattern(1);
+    // The centre pixel first: it rejects almost every (pair, shift) for a real marker.
+    const int xc = x + dx;
+    if (xc >= 0 && xc + 1 < W_ && !inside(s0, xc, 1, x)) return false;
+    const int i0 = std::max(-w_, -x), i1 = std::min(w_, W_ - 1 - x);
+    // Pattern columns whose cells lie inside the image.
+    const int vlo = std::max(i0, -xc), vhi = std::min(i1, W_ - 2 - xc);
+    static constexpr int kRows[3] = {0, -2, 2};
+    const int nrows = resample_ && !own_row_only ? 3 : 1;
+    // Two one-sided patterns, [x-w, x] and [x, x+w]: a combing pixel beside a marker has one
+    // side free of the marker's light, while a marker pixel's own (lit) value is in both.
+    // Resample also asks the same motion to explain the field's lines y-2 and y+2.
+    for (int side = 0; side < 2; ++side) {
+      const int ja = std::max(side == 0 ? i0 : 0, vlo), jb = std::min(side == 0 ? 0 : i1, vhi);
+      if (p_->min_compared > 0 && std::max(0, jb - ja + 1) < p_->min_compared) continue;
+      bool match = true;
+      for (int q = 0; q < nrows && match; ++q) {
+        const int r = kRows[q];
+        if (y_ + o + r < 0 || y_ + o + 2 + r >= H_ || y_ + r < 0 || y_ + r >= H_) continue;
+        const int s = s0 + r / 2, t = 1 + r / 2;
+        need_cells(s);
+        need_pattern(t);
+        for (int i = ja; i <= jb && match; ++i) {
+          if (i == 0 && r == 0) continue;
+          match = inside(s, x + i + dx, t, x + i);
+        }
+      }
+      for (int q = 0; q < nrows && match && resample_; ++q) {
+        const int r = kRows[q];
+        if (y_ + o + r < 0 || y_ + o + 2 + r >= H_ || y_ + r < 0 || y_ + r >= H_) continue;
+        match = detail::resample_fits_exact<T>(img_.row(y_ + r), img_.row(y_ + o + r),
+                                               img_.row(y_ + o + 2 + r), x, ja, jb, dx, sat_, *p_);
+      }
+      if (match) return true;
+    }
+    return false;
+  }
+
+  ImageView<const T> img_{};
+  const CombingParams* p_{nullptr};
+  int y_{0}, W_{0}, H_{0}, w_{0}, S_{0}, npairs_{1}, sat_{0};
+  bool resample_{true};
+  int cbase_{0}, cend_{0}, pbase_{0}, pend_{0};
+  unsigned cells_ready_{0}, pattern_ready_{0};
+  T cmin_[5][kCells];
+  T cmax_[5][kCells];
+  detail::TolBound bound_[3][kPattern];
+};
+
+/// True when the detected pixel (x, y) is explained by motion of the other field (drop it).
+/// Cost: O(max_shift * half_width) per call with early exits; only detected pixels are tested.
+/// A pure function of the image and the parameters (`hint` changes only the speed). The
+/// detector tests a row's candidates through one CombingRow (same decisions, shared work).
+template <class P>
+[[nodiscard]] bool is_combing(ImageView<const P> img, int x, int y, const CombingParams& p,
+                              CombingHint* hint = nullptr) noexcept {
+  if (p.test == CombingTest::Off) return false;
+  using T = std::remove_const_t<P>;
+  if (!CombingRow<T>::supports(p)) return detail::is_combing_generic<P>(img, x, y, p, hint);
+  CombingRow<T> row;
+  row.start(img, y, x, x, p);
+  return row.test(x, hint);
 }
 
 }  // namespace trocar::vision

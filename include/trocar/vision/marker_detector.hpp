@@ -488,6 +488,10 @@ class MarkerDetector {
     strict.min_compared = cp.half_width + 1;
     const int band = border_band(cp);
     const bool border_test = cfg_.border_blob_test && cp.test != CombingTest::Off;
+    // Envelope and Resample: the candidates of a row segment through one CombingRow (the same
+    // decisions as is_combing(), the work on shared columns done once).
+    const bool fast = CombingRow<Pixel>::supports(cp);
+    CombingRow<Pixel> row;
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
       for (int i = begin; i < end;) {
@@ -502,13 +506,26 @@ class MarkerDetector {
           combing_window(frame, cp, y, xa, xa + (j - i) - 1, rej);
         else
           std::fill(rej, rej + (j - i), std::uint8_t{0});
+        int chunk_end = -1;  // last column of the segment `row` was started on
+        const auto combing = [&](int k, const BlobPixel& c) noexcept {
+          if (!fast)
+            return is_combing<const Pixel>(frame, c.x, c.y, cp, &hint[static_cast<std::size_t>(c.y & 1)]);
+          if (c.x > chunk_end) {
+            // A new segment from this pixel to the last one is_combing() is asked for within
+            // CombingRow's width (the per-column work of the segment is shared).
+            int last = std::min(j - 1, k + CombingRow<Pixel>::kMaxColumns - 1);
+            while (last > k && rej[last - i] != 0) --last;
+            chunk_end = c.x + (last - k);
+            row.start(frame, y, c.x, chunk_end, cp);
+          }
+          return row.test(c.x, &hint[static_cast<std::size_t>(c.y & 1)]);
+        };
         for (int k = i; k < j; ++k) {
           const BlobPixel c = cand_[static_cast<std::size_t>(k)];
           if (rej[k - i] != 0) {
             ++stats_.combing_prefiltered;
             cand_[static_cast<std::size_t>(kept++)] = c;
-          } else if (!is_combing<const Pixel>(frame, c.x, c.y, cp,
-                                              &hint[static_cast<std::size_t>(c.y & 1)])) {
+          } else if (!combing(k, c)) {
             cand_[static_cast<std::size_t>(kept++)] = c;
           } else if (border_test && (c.x < band || c.x >= frame.width() - band) &&
                      !is_combing<const Pixel>(frame, c.x, c.y, strict)) {
