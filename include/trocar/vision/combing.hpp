@@ -387,7 +387,7 @@ class CombingRow {
     cend_ = x1 + w_ + sc - 1;
     pbase_ = x0 - w_;
     pend_ = x1 + w_;
-    cells_ready_ = 0;
+    for (unsigned& l : cells_level_) l = 0;
     pattern_ready_ = 0;
   }
 
@@ -420,12 +420,15 @@ class CombingRow {
 
   // Cell sets s = 0..4: the other-field line pairs (y + 2s - 5, y + 2s - 3); pattern rows
   // t = 0..2: y + 2t - 2.
-  void need_cells(int s) noexcept {
-    if ((cells_ready_ >> s & 1U) != 0) return;
-    cells_ready_ |= 1U << s;
+  // Fills the cells of set s: those of the own-row tests (shifts -1, 0) or all (`all`).
+  void need_cells(int s, bool all) noexcept {
+    const unsigned level = all ? 2U : 1U;
+    if (cells_level_[s] >= level) return;
+    cells_level_[s] = level;
     const T* r0 = img_.row(y_ + 2 * s - 5);
     const T* r1 = img_.row(y_ + 2 * s - 3);
-    const int lo = std::max(cbase_, 0), hi = std::min(cend_, W_ - 2);
+    const int sc = std::max(S_, 1);
+    const int lo = std::max(all ? cbase_ : cbase_ + sc - 1, 0), hi = std::min(all ? cend_ : cend_ - sc + 1, W_ - 2);
     T* mn = cmin_[s] + (lo - cbase_);
     T* mx = cmax_[s] + (lo - cbase_);
     for (int j = 0; j <= hi - lo; ++j) {
@@ -456,7 +459,7 @@ class CombingRow {
     const int o = k == 0 ? -1 : (k == 1 ? -3 : 1);  // the pair is rows y + o, y + o + 2
     if (y_ + o < 0 || y_ + o + 2 >= H_) return false;
     const int s0 = (o + 5) / 2;
-    need_cells(s0);
+    need_cells(s0, !own_row_only);
     need_pattern(1);
     // The centre pixel first: it rejects almost every (pair, shift) for a real marker.
     const int xc = x + dx;
@@ -477,7 +480,7 @@ class CombingRow {
         const int r = kRows[q];
         if (y_ + o + r < 0 || y_ + o + 2 + r >= H_ || y_ + r < 0 || y_ + r >= H_) continue;
         const int s = s0 + r / 2, t = 1 + r / 2;
-        need_cells(s);
+        need_cells(s, true);
         need_pattern(t);
         for (int i = ja; i <= jb && match; ++i) {
           if (i == 0 && r == 0) continue;
@@ -500,7 +503,8 @@ class CombingRow {
   int y_{0}, W_{0}, H_{0}, w_{0}, S_{0}, npairs_{1}, sat_{0};
   bool resample_{true};
   int cbase_{0}, cend_{0}, pbase_{0}, pend_{0};
-  unsigned cells_ready_{0}, pattern_ready_{0};
+  unsigned cells_level_[5]{};
+  unsigned pattern_ready_{0};
   T cmin_[5][kCells];
   T cmax_[5][kCells];
   detail::TolBound bound_[3][kPattern];

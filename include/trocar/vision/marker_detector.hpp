@@ -839,6 +839,20 @@ class MarkerDetector {
     confirm(blobs_.data() + cfg_.max_blobs_per_field, n_led_);
   }
 
+  // ln(k / 2): a table for 8-bit pixels (k = 2 m, |k| <= 510, the same value std::log gives), std::log
+  // otherwise.
+  static double log_half(int k) noexcept {
+    if constexpr (sizeof(Pixel) == 1) {
+      static const std::array<double, 511> table = [] {
+        std::array<double, 511> t{};
+        for (std::size_t i = 1; i < t.size(); ++i) t[i] = std::log(0.5 * static_cast<double>(i));
+        return t;
+      }();
+      if (k > 0 && k < 511) return table[static_cast<std::size_t>(k)];
+    }
+    return std::log(0.5 * k);
+  }
+
   // Gaussian fit of each laser spot on the demodulated amplitude m = I(y) - (I(y-1) + I(y+1)) / 2
   // of its lit rows, skipping clipped pixels (a spot on bright tissue, or cut by a saturated
   // highlight): ln m = c0 + c1 x + c2 y + c3 (x^2 + y^2), weighted by m^2 (Guo's weighting).
@@ -850,8 +864,10 @@ class MarkerDetector {
       const Rect r = Rect{b.bbox.x - 4, b.bbox.y - 4, b.bbox.width + 8, b.bbox.height + 8}.intersect(
           Rect{0, 1, frame.width(), frame.height() - 2});
       if (r.empty()) continue;
-      Eigen::Matrix4d N = Eigen::Matrix4d::Zero();
-      Eigen::Vector4d rhs = Eigen::Vector4d::Zero();
+      // The normal equations' sums as scalars (the 4x4 outer product per pixel through Eigen
+      // temporaries cost store-forwarding stalls): features 1, x, y, q = x^2 + y^2.
+      double s1 = 0, sx = 0, sy = 0, sq = 0, sxx = 0, sxy = 0, sxq = 0, syy = 0, syq = 0, sqq = 0;
+      double l1 = 0, lx = 0, ly = 0, lq = 0;
       int used = 0;
       const int parity = first_row(b.field);
       for (int y = r.y + (((r.y & 1) != parity) ? 1 : 0); y < r.bottom(); y += 2) {
@@ -862,17 +878,35 @@ class MarkerDetector {
         for (int x = r.x; x < r.right(); ++x) {
           const int a = row[x], u = up[x], d = dn[x];
           if (a >= sat || u >= sat || d >= sat) continue;
-          const double m = a - 0.5 * (u + d);
+          const int twice_m = 2 * a - u - d;  // m = twice_m / 2 exactly
+          const double m = 0.5 * twice_m;
           if (m <= floor_m) continue;
           const double xx = x - b.centroid.x();
-          const Eigen::Vector4d f(1.0, xx, yy, xx * xx + yy * yy);
+          const double q = xx * xx + yy * yy;
           const double w = m * m;
-          N.noalias() += w * f * f.transpose();
-          rhs += w * std::log(m) * f;
+          const double wl = w * log_half(twice_m);
+          const double wx = w * xx, wy = w * yy, wq = w * q;
+          s1 += w;
+          sx += wx;
+          sy += wy;
+          sq += wq;
+          sxx += wx * xx;
+          sxy += wx * yy;
+          sxq += wx * q;
+          syy += wy * yy;
+          syq += wy * q;
+          sqq += wq * q;
+          l1 += wl;
+          lx += wl * xx;
+          ly += wl * yy;
+          lq += wl * q;
           ++used;
         }
       }
       if (used < 8) continue;
+      Eigen::Matrix4d N;
+      N << s1, sx, sy, sq, sx, sxx, sxy, sxq, sy, sxy, syy, syq, sq, sxq, syq, sqq;
+      const Eigen::Vector4d rhs(l1, lx, ly, lq);
       const Eigen::Vector4d c = N.ldlt().solve(rhs);
       if (!c.allFinite() || !(c(3) < 0.0)) continue;
       const double sigma2 = -0.5 / c(3);
