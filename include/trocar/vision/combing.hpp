@@ -308,8 +308,7 @@ bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, 
   using Acc = std::conditional_t<sizeof(T) == 1, std::int32_t, std::int64_t>;
   constexpr int kMax = 2 * 16 + 1;
   int n = 0;
-  int av[kMax], c00[kMax], d0[kMax], c10[kMax], d1[kMax];
-  double tol[kMax];
+  double av[kMax], c00[kMax], d0[kMax], c10[kMax], d1[kMax], tol[kMax];
   Acc s_eg = 0, s_x = 0, s_dh = 0, s_gg = 0, s_gh = 0, s_hh = 0;
   for (int i = lo_i; i <= hi_i && n < kMax; ++i) {
     const int xb = x + i + dx;
@@ -322,11 +321,13 @@ bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, 
     s_gg += g * g;
     s_gh += g * h;
     s_hh += h * h;
+    // lo = c00 + beta (c01 - c00) and up = c10 + beta (c11 - c10), exact in double for the
+    // quarter phases whichever way they are formed.
     av[n] = v;
     c00[n] = p00;
-    d0[n] = p01 - p00;
+    d0[n] = 0.25 * (p01 - p00);
     c10[n] = p10;
-    d1[n] = p11 - p10;
+    d1[n] = 0.25 * (p11 - p10);
     tol[n] = p.tolerance + p.relative_tolerance * static_cast<double>(v);
     ++n;
   }
@@ -335,10 +336,11 @@ bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, 
     const Acc den16 = 16 * s_gg + 8 * b * s_gh + b * b * s_hh;
     const double alpha =
         den16 > 0 ? std::clamp(static_cast<double>(num16) / static_cast<double>(den16), 0.0, 1.0) : 0.5;
+    const double bd = b;
     bool ok = true;
     for (int j = 0; j < n && ok; ++j) {
-      const double lo = static_cast<double>(4 * c00[j] + b * d0[j]) * 0.25;
-      const double up = static_cast<double>(4 * c10[j] + b * d1[j]) * 0.25;
+      const double lo = c00[j] + bd * d0[j];
+      const double up = c10[j] + bd * d1[j];
       ok = std::abs(av[j] - (lo + alpha * (up - lo))) <= tol[j];
     }
     if (ok) return true;
@@ -428,7 +430,8 @@ class CombingRow {
     const T* r0 = img_.row(y_ + 2 * s - 5);
     const T* r1 = img_.row(y_ + 2 * s - 3);
     const int sc = std::max(S_, 1);
-    const int lo = std::max(all ? cbase_ : cbase_ + sc - 1, 0), hi = std::min(all ? cend_ : cend_ - sc + 1, W_ - 2);
+    const int lo = std::max(all ? cbase_ : cbase_ + sc - 1, 0),
+              hi = std::min(all ? cend_ : cend_ - sc + 1, W_ - 2);
     T* mn = cmin_[s] + (lo - cbase_);
     T* mx = cmax_[s] + (lo - cbase_);
     for (int j = 0; j <= hi - lo; ++j) {
