@@ -397,17 +397,17 @@ class CombingRow {
   [[nodiscard]] bool test(int x, CombingHint* hint = nullptr) noexcept {
     // A pixel that its own row explains without motion is not lit itself (the filter's 5x5
     // support spreads a marker's response a little beyond its light).
-    if (combo(x, 0, -1, true) || combo(x, 0, 0, true)) return true;
+    if (own_row(x)) return true;
     // Neighbouring combing pixels share their motion: the last match is tried first.
     if (hint != nullptr && hint->valid && hint->pair >= 0 && hint->pair < npairs_ && hint->dx >= -S_ &&
-        hint->dx < S_ && combo(x, hint->pair, hint->dx, false))
+        hint->dx < S_ && combo(x, hint->pair, hint->dx))
       return true;
     // Small motions first: shifts -1, 0, -2, 1, ... (the cell [dx, dx+1] covers the real shifts
     // dx .. dx+1), the pair (y-1, y+1) before the outer ones.
     for (int step = 0; step < 2 * S_; ++step) {
       const int dx = (step & 1) == 0 ? -1 - step / 2 : step / 2;
       for (int k = 0; k < npairs_; ++k) {
-        if (combo(x, k, dx, false)) {
+        if (combo(x, k, dx)) {
           if (hint != nullptr) *hint = CombingHint{k, dx, true};
           return true;
         }
@@ -448,7 +448,23 @@ class CombingRow {
     const T* a = img_.row(y_ + 2 * t - 2);
     const int lo = std::max(pbase_, 0), hi = std::min(pend_, W_ - 1);
     const int vmax = static_cast<int>(std::numeric_limits<T>::max());
-    for (int xp = lo; xp <= hi; ++xp) bound_[t][xp - pbase_] = detail::tol_bound(a[xp], *p_, vmax);
+    detail::TolBound* out = bound_[t] + (lo - pbase_);
+    const double T0 = p_->tolerance, R = p_->relative_tolerance;
+    if (T0 >= 0.0 && R >= 0.0 && T0 + R * vmax < 1e9) {
+      // tol_bound()'s first case without branches (0 <= tol < 1e9 for every pixel value); the
+      // columns whose tol lies within 1e-6 of an integer are redone through tol_bound().
+      bool redo = false;
+      for (int j = 0; j <= hi - lo; ++j) {
+        const int av = a[lo + j];
+        const double tol = T0 + R * static_cast<double>(av);
+        const int f = static_cast<int>(tol);
+        const double frac = tol - f;
+        redo = redo || !(frac > 1e-6 && frac < 1.0 - 1e-6);
+        out[j] = detail::TolBound{std::clamp(av - f, 0, vmax + 1), std::clamp(av + f, -1, vmax)};
+      }
+      if (!redo) return;
+    }
+    for (int j = 0; j <= hi - lo; ++j) out[j] = detail::tol_bound(a[lo + j], *p_, vmax);
   }
   // The envelope test of pattern pixel xp of pattern row t against cell xb of set s.
   [[nodiscard]] bool inside(int s, int xb, int t, int xp) const noexcept {
@@ -457,12 +473,38 @@ class CombingRow {
            static_cast<int>(cmin_[s][xb - cbase_]) <= b.lmax;
   }
 
-  // Does the motion (line pair k, shift dx) explain pixel x? own_row_only: the pixel's row only.
-  [[nodiscard]] bool combo(int x, int k, int dx, bool own_row_only) noexcept {
+  // The own-row tests: line pair (y-1, y+1), shifts -1 and 0, the pixel's row only (the test
+  // that decides most pixels).
+  [[nodiscard]] bool own_row(int x) noexcept {
+    if (y_ < 1 || y_ + 1 >= H_) return false;
+    need_cells(2, false);
+    need_pattern(1);
+    const int i0 = std::max(-w_, -x), i1 = std::min(w_, W_ - 1 - x);
+    const T* a = img_.row(y_);
+    const T* b0 = img_.row(y_ - 1);
+    const T* b1 = img_.row(y_ + 1);
+    for (int dx = -1; dx <= 0; ++dx) {
+      const int xc = x + dx;
+      if (xc >= 0 && xc + 1 < W_ && !inside(2, xc, 1, x)) continue;
+      const int vlo = std::max(i0, -xc), vhi = std::min(i1, W_ - 2 - xc);
+      for (int side = 0; side < 2; ++side) {
+        const int ja = std::max(side == 0 ? i0 : 0, vlo), jb = std::min(side == 0 ? 0 : i1, vhi);
+        if (p_->min_compared > 0 && std::max(0, jb - ja + 1) < p_->min_compared) continue;
+        bool match = true;
+        for (int i = ja; i <= jb && match; ++i) match = i == 0 || inside(2, xc + i, 1, x + i);
+        if (match && resample_) match = detail::resample_fits_exact<T>(a, b0, b1, x, ja, jb, dx, sat_, *p_);
+        if (match) return true;
+      }
+    }
+    return false;
+  }
+
+  // Does the motion (line pair k, shift dx) explain pixel x (its row and the rows y +- 2)?
+  [[nodiscard]] bool combo(int x, int k, int dx) noexcept {
     const int o = k == 0 ? -1 : (k == 1 ? -3 : 1);  // the pair is rows y + o, y + o + 2
     if (y_ + o < 0 || y_ + o + 2 >= H_) return false;
     const int s0 = (o + 5) / 2;
-    need_cells(s0, !own_row_only);
+    need_cells(s0, true);
     need_pattern(1);
     // The centre pixel first: it rejects almost every (pair, shift) for a real marker.
     const int xc = x + dx;
@@ -471,7 +513,7 @@ class CombingRow {
     // Pattern columns whose cells lie inside the image.
     const int vlo = std::max(i0, -xc), vhi = std::min(i1, W_ - 2 - xc);
     static constexpr int kRows[3] = {0, -2, 2};
-    const int nrows = resample_ && !own_row_only ? 3 : 1;
+    const int nrows = resample_ ? 3 : 1;
     // Two one-sided patterns, [x-w, x] and [x, x+w]: a combing pixel beside a marker has one
     // side free of the marker's light, while a marker pixel's own (lit) value is in both.
     // Resample also asks the same motion to explain the field's lines y-2 and y+2.
