@@ -181,9 +181,9 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
         if (!on_drawn) {
           ++cq.false_markers;
           if (std::getenv("TROCAR_EVAL_VERBOSE"))
-            std::printf("false f%d (%.1f,%.1f) n=%d el=%.2f bbox %dx%d\n", static_cast<int>(blobs[i].field),
-                        blobs[i].centre.x(), blobs[i].centre.y(), blobs[i].pixel_count, blobs[i].elongation,
-                        blobs[i].bbox.width, blobs[i].bbox.height);
+            std::printf("false frame %d f%d (%.1f,%.1f) n=%d el=%.2f bbox %dx%d\n", f,
+                        static_cast<int>(blobs[i].field), blobs[i].centre.x(), blobs[i].centre.y(),
+                        blobs[i].pixel_count, blobs[i].elongation, blobs[i].bbox.width, blobs[i].bbox.height);
         }
       }
     };

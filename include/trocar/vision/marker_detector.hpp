@@ -56,6 +56,17 @@ struct MarkerDetectorConfig {
   /// candidates are dropped as combing (markers closer than ~10 px to a side border are lost).
   bool border_blob_test{true};
   double border_fraction{0.25};  ///< see border_blob_test
+  /// Faint markers on steep flanks (the rim of a highlight). The combing test may move the other
+  /// field by max_shift columns and 3 rows; on a flank of g grey levels per pixel that changes its
+  /// intensity by up to about g (max_shift + 3), so the 7-px pattern of a faint, wide marker there
+  /// matches the flank moved. With this on, a candidate the test drops that is weak (response at
+  /// most faint_max_thresholds times its field's threshold) is asked again together with its
+  /// connected set of such candidates (rescue_faint): the set is kept when the lit field's
+  /// demodulated amplitude around it is a compact bump on a plane and the other field shows no
+  /// such bump anywhere the combing search reaches (a moved flank or edge does: it is the other
+  /// field's own content). MarkerStats::faint_asked / faint_kept count the pixels.
+  bool faint_rescue{true};
+  double faint_max_thresholds{4.0};  ///< see faint_rescue
 
   int min_blob_pixels{4};      ///< smaller connected sets are noise and are dropped
   double max_elongation{3.0};  ///< sqrt of the ratio of the blob's principal second moments; longer: combing
@@ -125,9 +136,11 @@ struct MarkerStats {
   int blobs_elongated{0};      ///< connected sets dropped by the shape test
   int blobs_occlusion{0};      ///< connected sets dropped as combing at an occlusion boundary
   int blobs_border{0};         ///< blobs near a side border dropped as combing from beyond it
-  int blobs_unconfirmed{0};    ///< blobs failed because nothing lay near them in the previous frame
-  bool full_frame{true};       ///< searched the full frame (false: ROIs only)
-  bool overflow{false};        ///< more candidates than capacity (detection unreliable)
+  int faint_asked{0};        ///< weak candidates the combing test dropped, asked again per set (faint_rescue)
+  int faint_kept{0};         ///< of which kept: their set is a bump the other field does not show
+  int blobs_unconfirmed{0};  ///< blobs failed because nothing lay near them in the previous frame
+  bool full_frame{true};     ///< searched the full frame (false: ROIs only)
+  bool overflow{false};      ///< more candidates than capacity (detection unreliable)
 };
 
 /// One frame's detection. Spans point into the detector's workspace: valid until its next frame.
@@ -308,6 +321,8 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_elongation must be finite and >= 1");
     if (!(c.border_fraction >= 0.0 && c.border_fraction <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: border_fraction must be in [0, 1]");
+    if (!(c.faint_max_thresholds >= 1.0 && c.faint_max_thresholds <= 100.0))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: faint_max_thresholds must be in [1, 100]");
     if (c.max_split_pixels < 0)
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_split_pixels must be >= 0");
     if (!(c.occlusion_fraction >= 0.0 && c.occlusion_fraction <= 1.0))
@@ -488,6 +503,7 @@ class MarkerDetector {
     strict.min_compared = cp.half_width + 1;
     const int band = border_band(cp);
     const bool border_test = cfg_.border_blob_test && cp.test != CombingTest::Off;
+    const bool faint = cfg_.faint_rescue && cp.test != CombingTest::Off;
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
       for (int i = begin; i < end;) {
@@ -514,6 +530,9 @@ class MarkerDetector {
                      !is_combing<const Pixel>(frame, c.x, c.y, strict)) {
             // Only a motion out of the image explains it: kept, its blob decides (border_combing).
             cand_[static_cast<std::size_t>(kept++)] = c;
+          } else if (faint && faint_candidate(frame, c, cp, band)) {
+            // Weak: kept provisionally (negative response), its connected set decides (rescue_faint).
+            cand_[static_cast<std::size_t>(kept++)] = BlobPixel{c.x, c.y, -c.response};
           }
         }
         i = j;
@@ -521,6 +540,7 @@ class MarkerDetector {
       begin = end;
       region_end_[static_cast<std::size_t>(ri)] = kept;
     }
+    if (faint) kept = rescue_faint(frame, kept, pix_sigma, cp);
     stats_.combing_dropped = stats_.candidates - kept;
     // 3. Sparse labelling and blobs.
     label(kept);
@@ -629,6 +649,316 @@ class MarkerDetector {
     return row >= 1 && row + 1 < H && lit_beyond(x0, x1, row);
   }
 
+  // --- Faint markers the combing test explained as a moved flank (config faint_rescue). ---
+
+  // Step 2: a candidate that is_combing() dropped is asked again, with its set, when it is weak and
+  // outside the side-border band (decided there by border_combing()).
+  // Only pixels that a motion explains are asked: one that its own row explains without motion is
+  // not lit (the filter's support reaches a little beyond a marker's light) and stays dropped.
+  [[nodiscard]] bool faint_candidate(ImageView<const Pixel> frame, const BlobPixel& c,
+                                     const CombingParams& cp, int band) const noexcept {
+    if (c.x < band || c.x >= frame.width() - band) return false;
+    if (!(static_cast<double>(c.response) <=
+          cfg_.faint_max_thresholds * static_cast<double>(thr_[static_cast<std::size_t>(c.y & 1)])))
+      return false;
+    CombingParams still = cp;
+    still.max_shift = 0;
+    still.max_vertical = 1;
+    return !is_combing<const Pixel>(frame, c.x, c.y, still);
+  }
+
+  static constexpr int kFaintMaxBox = 48;  // a faint set larger than this is not one spot
+  static constexpr int kFaintMargin = 6;   // the fit window: the set's box grown by this
+  static constexpr int kFaintMaxSamples = 2048;
+
+  // Demodulated amplitude at (x, y); false when one of the three pixels is clipped.
+  static bool faint_m(ImageView<const Pixel> frame, int x, int y, int sat, double& m) noexcept {
+    const int a = frame.row(y)[x], u = frame.row(y - 1)[x], d = frame.row(y + 1)[x];
+    if (a >= sat || u >= sat || d >= sat) return false;
+    m = a - 0.5 * (u + d);
+    return true;
+  }
+
+  // The second opinion for one connected set of provisional candidates (bounding box, weighted
+  // centroid and count in `s`, all on the rows of one field). Physics: a marker adds light to its
+  // field only, so (1) its demodulated amplitude m = I(y) - (I(y-1) + I(y+1)) / 2 is a compact bump
+  // on a plane (the scene's own contribution to m is the small, smooth difference of the fields'
+  // motions), and (2) the other field has no such bump within the reach of the combing search;
+  // combing is the other field's own content moved, so whatever bump the lit field shows, the
+  // other field shows too, displaced by the motion. (1): Levenberg-Marquardt fit of
+  // m = A exp(-|p - c|^2 / 2 s^2) + b0 + b1 x + b2 y on the set's box grown by kFaintMargin.
+  // (2): the bump's profile, made orthogonal to 1, x, y (a flank, moved or not, has no
+  // component along it), is correlated with the lit field (amplitude a_lit) and with the other
+  // field displaced by every motion the combing search tries (a_other); kept when
+  // max a_other <= a_lit / 2. On success the centre and radius of the pixels to keep go to
+  // (centre, keep2).
+  bool faint_bump(ImageView<const Pixel> frame, const Acc& s, double pix_sigma, const CombingParams& cp,
+                  Vec2<double>& centre, double& keep2) const noexcept {
+    const int W = frame.width(), H = frame.height();
+    if (s.n < cfg_.min_marker_pixels || s.y1 <= s.y0) return false;
+    if (s.x1 - s.x0 >= kFaintMaxBox || s.y1 - s.y0 >= kFaintMaxBox) return false;
+    const int parity = s.y0 & 1;
+    const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
+    const int S = std::max(cp.max_shift, 1), V = cp.max_vertical >= 2 ? 3 : 1;
+    const int wx0 = std::max(s.x0 - kFaintMargin, S + 1), wx1 = std::min(s.x1 + kFaintMargin, W - S - 3);
+    int wy0 = std::max(s.y0 - kFaintMargin, V + 1);
+    const int wy1 = std::min(s.y1 + kFaintMargin, H - V - 2);
+    if ((wy0 & 1) != parity) ++wy0;
+    if (wx1 - wx0 < 4 || wy1 <= wy0) return false;
+    const double t = static_cast<double>(thr_[static_cast<std::size_t>(parity)]) / kBlinkLitGain;
+    // (1) The bump fit. Parameters: A, cx, cy, s, b0, b1, b2 (plane about the initial centre).
+    using V7 = Eigen::Matrix<double, 7, 1>;
+    using M7 = Eigen::Matrix<double, 7, 7>;
+    const double x0 = s.swx / s.sw, y0 = s.swy / s.sw;
+    double m0 = 0.0;
+    if (!faint_m(frame, static_cast<int>(std::lround(x0)), (static_cast<int>(std::lround(y0)) & ~1) | parity,
+                 sat, m0))
+      return false;
+    V7 p;
+    p << std::max(m0, t), x0, y0, std::max(1.5, std::sqrt(2.0 * s.n / std::numbers::pi) / 1.6), 0.0, 0.0, 0.0;
+    int used = 0;
+    const auto cost = [&](const V7& q, M7* JtJ, V7* Jtr) noexcept {
+      double c = 0.0;
+      int n = 0;
+      const double s2 = q(3) * q(3);
+      for (int y = wy0; y <= wy1; y += 2)
+        for (int x = wx0; x <= wx1; ++x) {
+          double m;
+          if (!faint_m(frame, x, y, sat, m)) continue;
+          const double dx = x - q(1), dy = y - q(2), r2 = dx * dx + dy * dy;
+          const double e = std::exp(-0.5 * r2 / s2);
+          const double r = m - (q(0) * e + q(4) + q(5) * (x - x0) + q(6) * (y - y0));
+          c += r * r;
+          ++n;
+          if (JtJ != nullptr) {
+            V7 J;
+            J << e, q(0) * e * dx / s2, q(0) * e * dy / s2, q(0) * e * r2 / (s2 * q(3)), 1.0, x - x0, y - y0;
+            JtJ->noalias() += J * J.transpose();
+            *Jtr += J * r;
+          }
+        }
+      used = n;
+      return c;
+    };
+    double lambda = 1e-2;
+    for (int it = 0; it < 20; ++it) {
+      M7 JtJ = M7::Zero();
+      V7 Jtr = V7::Zero();
+      const double c0 = cost(p, &JtJ, &Jtr);
+      if (used < 12) return false;
+      M7 Hm = JtJ;
+      Hm.diagonal() += lambda * JtJ.diagonal().cwiseMax(1e-9);
+      const V7 step = Hm.ldlt().solve(Jtr);
+      if (!step.allFinite()) return false;
+      V7 q = p + step;
+      q(3) = std::clamp(std::abs(q(3)), 0.7, 20.0);
+      if (cost(q, nullptr, nullptr) < c0) {
+        p = q;
+        lambda = std::max(1e-6, lambda * 0.3);
+        if (step.head<4>().norm() < 1e-3) break;
+      } else {
+        lambda *= 10.0;
+      }
+    }
+    const double rms = std::sqrt(cost(p, nullptr, nullptr) / std::max(1, used));
+    const double amp = p(0), sg = p(3);
+    const Vec2<double> c(p(1), p(2));
+    const double sigma_m = std::max(0.5, pix_sigma) * std::sqrt(1.5);
+#ifdef TROCAR_FAINT_DEBUG
+    std::printf("faint set n=%d box %d..%d x %d..%d: A %.1f s %.2f c (%.1f %.1f) rms %.1f (sm %.1f) t %.1f\n",
+                s.n, s.x0, s.x1, s.y0, s.y1, amp, sg, c.x(), c.y(), rms, sigma_m, t);
+#endif
+    // A compact bump well above the noise and the residual, centred on the set itself (a set
+    // beside a bump whose centre the combing test kept is part of that blob's rim: it stays dropped,
+    // so a marker is never split into a kept core and a rescued arc).
+    if (!p.allFinite() || !(amp > t) || !(amp > 4.0 * rms) || !(sg > 0.8) || !(sg < 15.0) ||
+        !(rms < 2.0 * sigma_m + 0.15 * amp) || !(c.x() >= s.x0 - 1.0 && c.x() <= s.x1 + 1.0) ||
+        !(c.y() >= s.y0 - 2.0 && c.y() <= s.y1 + 2.0))
+      return false;
+    // (2) Combing against marker, by least squares on the lit samples within 3 s of c: combing
+    // says L(p) = O(p + d) + k for one motion d (and a brightness offset k); a marker says
+    // L(p) = O(p + d) + k + a g(p), g the fitted bump. Motions: the search range of the combing
+    // test on a half-pixel grid (odd dy: the other field's rows, even dy: the mean of the two rows
+    // around; half dx: the mean of two columns). Kept when no motion explains the samples within
+    // the noise while one motion and the bump do.
+    std::array<float, kFaintMaxSamples> gp;
+    std::array<std::int16_t, kFaintMaxSamples> gx, gy;
+    int ns = 0;
+    const double r3 = 9.0 * sg * sg;
+    const int near_sat = sat - static_cast<int>(std::ceil(cp.tolerance + cp.relative_tolerance * sat));
+    double sg1 = 0.0, sg2 = 0.0;
+    for (int y = wy0; y <= wy1; y += 2)
+      for (int x = wx0; x <= wx1; ++x) {
+        const double dx = x - c.x(), dy = y - c.y();
+        if (dx * dx + dy * dy > r3 || ns >= kFaintMaxSamples) continue;
+        // Near-clipped lit pixels are left out (their value is unknown); see the motions below.
+        if (frame.row(y)[x] >= near_sat) continue;
+        const double e = std::exp(-0.5 * (dx * dx + dy * dy) / (sg * sg));
+        gp[static_cast<std::size_t>(ns)] = static_cast<float>(e);
+        gx[static_cast<std::size_t>(ns)] = static_cast<std::int16_t>(x);
+        gy[static_cast<std::size_t>(ns)] = static_cast<std::int16_t>(y);
+        sg1 += e;
+        sg2 += e * e;
+        ++ns;
+      }
+    if (ns < 24) return false;
+    const double gvar = sg2 - sg1 * sg1 / ns;
+    if (!(gvar > 0.0)) return false;
+    double best_c = std::numeric_limits<double>::infinity(), best_b = best_c;
+    for (int dy = -V; dy <= V; ++dy)
+      for (int dx2 = -2 * S; dx2 <= 2 * S + 2; ++dx2) {
+        // A motion that puts a clipped pixel of the other field onto an unclipped lit one is not
+        // the lit field's motion (that pixel would be clipped in both): it cannot explain the set.
+        const int ya = (dy & 1) != 0 ? dy : dy - 1, yb = (dy & 1) != 0 ? dy : dy + 1;
+        const int xa = dx2 >= 0 ? dx2 / 2 : -((-dx2 + 1) / 2), xb = (dx2 & 1) != 0 ? xa + 1 : xa;
+        double s1 = 0.0, s2 = 0.0, sgr = 0.0;
+        bool possible = true;
+        for (int i = 0; i < ns && possible; ++i) {
+          const std::size_t u = static_cast<std::size_t>(i);
+          const Pixel* ra = frame.row(gy[u] + ya);
+          const Pixel* rb = frame.row(gy[u] + yb);
+          const int x = gx[u];
+          const int o00 = ra[x + xa], o01 = ra[x + xb], o10 = rb[x + xa], o11 = rb[x + xb];
+          possible = std::max(std::max(o00, o01), std::max(o10, o11)) < sat;
+          const double r = frame.row(gy[u])[x] - 0.25 * (o00 + o01 + o10 + o11);
+          s1 += r;
+          s2 += r * r;
+          sgr += gp[u] * r;
+        }
+        if (!possible) continue;
+        const double rss = s2 - s1 * s1 / ns;
+        const double cg = sgr - sg1 * s1 / ns;
+        best_c = std::min(best_c, rss);
+        best_b = std::min(best_b, rss - cg * cg / gvar);
+      }
+    const double rms_c = std::sqrt(std::max(0.0, best_c) / ns), rms_b = std::sqrt(std::max(0.0, best_b) / ns);
+#ifdef TROCAR_FAINT_DEBUG
+    std::printf("   ns %d rms combing %.1f with bump %.1f (sigma %.2f)\n", ns, rms_c, rms_b, pix_sigma);
+#endif
+    // The bump and a motion explain the samples within the noise (the difference of two fields'
+    // pixels: sigma sqrt(2)), and the bump carries at least two thirds of what the best motion
+    // alone leaves.
+    const double noise = std::max(0.5, pix_sigma) * std::sqrt(2.0);
+    if (!(rms_b <= 2.0 * noise) || !(rms_c * rms_c >= 3.0 * rms_b * rms_b)) return false;
+#ifdef TROCAR_FAINT_DEBUG
+    std::printf("   KEPT\n");
+#endif
+    centre = c;
+    keep2 = 6.25 * sg * sg;
+    return true;
+  }
+
+  // The per-set decision over the provisional candidates (negative response) of cand_[0, kept):
+  // runs of them are joined as label() joins runs (same field, rows two apart, overlapping), each
+  // set is asked faint_bump(), and cand_ is compacted in place: provisional pixels of accepted sets
+  // within 2.5 s of the bump's centre are kept (response restored), all others dropped as the
+  // combing test said. Uses runs_ and accs_ as scratch (label() fills them afresh afterwards).
+  // Returns the new count; region_end_ follows.
+  int rescue_faint(ImageView<const Pixel> frame, int kept, double pix_sigma,
+                   const CombingParams& cp) noexcept {
+    int nruns = 0, begin = 0;
+    for (int ri = 0; ri < region_end_count_; ++ri) {
+      const int end = region_end_[static_cast<std::size_t>(ri)];
+      std::array<int, 2> prev_b{0, 0}, prev_e{0, 0}, prev_y{-10, -10};
+      int row_y = -10, row_b = nruns;
+      for (int i = begin; i < end;) {
+        const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
+        if (!(c.response < 0.0f)) {
+          ++i;
+          continue;
+        }
+        if (c.y != row_y) {
+          if (row_y >= 0) {
+            const std::size_t q = static_cast<std::size_t>(row_y & 1);
+            prev_b[q] = row_b;
+            prev_e[q] = nruns;
+            prev_y[q] = row_y;
+          }
+          row_y = c.y;
+          row_b = nruns;
+        }
+        int j = i + 1;
+        while (j < end && cand_[static_cast<std::size_t>(j)].response < 0.0f &&
+               cand_[static_cast<std::size_t>(j)].y == c.y &&
+               cand_[static_cast<std::size_t>(j)].x == cand_[static_cast<std::size_t>(j - 1)].x + 1)
+          ++j;
+        runs_[static_cast<std::size_t>(nruns)] =
+            Run{c.y, c.x, cand_[static_cast<std::size_t>(j - 1)].x, i, j - i, nruns, 0};
+        const std::size_t q = static_cast<std::size_t>(c.y & 1);
+        if (prev_y[q] == c.y - 2)
+          for (int k = prev_b[q]; k < prev_e[q]; ++k) {
+            const Run& o = runs_[static_cast<std::size_t>(k)];
+            if (o.x1 + 1 < c.x) continue;
+            if (o.x0 > cand_[static_cast<std::size_t>(j - 1)].x + 1) break;
+            unite(k, nruns);
+          }
+        ++nruns;
+        i = j;
+      }
+      begin = end;
+    }
+    if (nruns == 0) return kept;
+    // Sets: box, count, response-weighted centroid; then the decision (root: 1 keep, 0 drop; the
+    // bump's centre in sx, sy and its keep radius squared in sxx).
+    int nacc = 0;
+    for (int k = 0; k < nruns; ++k) {
+      const int root = find(k);
+      Run& r = runs_[static_cast<std::size_t>(k)];
+      if (root == k) {
+        r.acc = nacc;
+        accs_[static_cast<std::size_t>(nacc++)] =
+            Acc{0.0, 0.0, 0.0, 0, r.x0, r.y, r.x1, r.y, 0, 0.0, 0.0, 0.0, 0.0, 0.0};
+      } else {
+        r.acc = runs_[static_cast<std::size_t>(root)].acc;
+      }
+      Acc& s = accs_[static_cast<std::size_t>(r.acc)];
+      s.n += r.count;
+      s.x0 = std::min(s.x0, r.x0);
+      s.x1 = std::max(s.x1, r.x1);
+      s.y0 = std::min(s.y0, r.y);
+      s.y1 = std::max(s.y1, r.y);
+      for (int i = r.first; i < r.first + r.count; ++i) {
+        const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
+        const double w = -static_cast<double>(c.response);
+        s.sw += w;
+        s.swx += w * c.x;
+        s.swy += w * c.y;
+      }
+    }
+    for (int a = 0; a < nacc; ++a) {
+      Acc& s = accs_[static_cast<std::size_t>(a)];
+      Vec2<double> centre(0.0, 0.0);
+      double keep2 = 0.0;
+      s.root = faint_bump(frame, s, pix_sigma, cp, centre, keep2) ? 1 : 0;
+      s.sx = centre.x();
+      s.sy = centre.y();
+      s.sxx = keep2;
+    }
+    // Compaction, region by region (the runs are in index order).
+    int w = 0, rk = 0;
+    begin = 0;
+    for (int ri = 0; ri < region_end_count_; ++ri) {
+      const int end = region_end_[static_cast<std::size_t>(ri)];
+      for (int i = begin; i < end; ++i) {
+        BlobPixel c = cand_[static_cast<std::size_t>(i)];
+        if (c.response < 0.0f) {
+          while (runs_[static_cast<std::size_t>(rk)].first + runs_[static_cast<std::size_t>(rk)].count <= i)
+            ++rk;
+          const Acc& s = accs_[static_cast<std::size_t>(runs_[static_cast<std::size_t>(rk)].acc)];
+          ++stats_.faint_asked;
+          const double dx = c.x - s.sx, dy = c.y - s.sy;
+          if (s.root != 1 || dx * dx + dy * dy > s.sxx) continue;
+          ++stats_.faint_kept;
+          c.response = -c.response;
+        }
+        cand_[static_cast<std::size_t>(w++)] = c;
+      }
+      begin = end;
+      region_end_[static_cast<std::size_t>(ri)] = w;
+    }
+    return w;
+  }
+
   // Removes the blobs of both fields for which `drop(blob)` holds (in place, order kept) and
   // counts them in `dropped`.
   template <class Drop>
@@ -704,7 +1034,9 @@ class MarkerDetector {
   // own marks; the others: the marks of the field's rows y +- 2, dilated by two blocks). Marks are
   // bit sets, 64 blocks a word.
   static constexpr int kScreenBlock = 32;
-  static bool screened(int y) noexcept { return ((y >> 1) & 1) == 0; }
+  static bool screened(int y) noexcept {
+    return ((y >> 1) & 1) == 0;
+  }
   static int screen_words(int width) noexcept {
     return ((width + kScreenBlock - 1) / kScreenBlock + 63) / 64;
   }
