@@ -17,9 +17,11 @@ using namespace trocar;
 #ifdef TROCAR_MARKERS_SANITIZED
 constexpr int kQualityFrames = 150;  // the same loop, shorter under the sanitizers
 constexpr int kSideFrames = 40;
+constexpr int kFaintFrames = 100;
 #else
 constexpr int kQualityFrames = 1000;
 constexpr int kSideFrames = 200;
+constexpr int kFaintFrames = 300;
 #endif
 
 double max_error(const test::CategoryQuality& c) {
@@ -133,6 +135,30 @@ TEST(MarkersOnSim, QualityGoalWithTemporalConfirmation) {
     EXPECT_LE(c.quantile(0.5), 0.3) << k;
   }
   EXPECT_EQ(q.safety_stops, 0);
+}
+
+TEST(MarkersOnSim, FaintMarkersOnTheHighlightsFlank) {
+  // Lasers and LEDs of peak 60 under noise 4: wide, faint spots, some on the steep flank of the
+  // centre highlight, where the combing test explains them as the flank moved (docs/markers.md,
+  // "Faint markers"). The second opinion per set (faint_rescue) keeps them; without it a tenth
+  // of the lasers is lost (measured over 300 frames: 90.1 %).
+  const test::SimScenario sc{"faint (peak 60, noise 4)", 0.01, false, 4.0, 60.0, 60.0};
+  const auto q = test::evaluate_on_sim(sc, kFaintFrames, 7);
+  test::print_quality(sc.name, q);
+  ASSERT_EQ(q.frames, kFaintFrames);
+  EXPECT_GE(q.cat[0].recall(), 0.99);
+  EXPECT_GE(q.cat[1].recall(), 0.995);
+  for (int k = 0; k < 3; ++k) EXPECT_EQ(q.cat[static_cast<std::size_t>(k)].false_markers, 0) << k;
+  EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
+  EXPECT_LE(q.cat[1].quantile(0.5), 0.3);
+#ifndef TROCAR_MARKERS_SANITIZED
+  // The rescue does the work: the same frames without it lose the spots on the flank.
+  vision::MarkerDetectorConfig off;
+  off.faint_rescue = false;
+  const auto q_off = test::evaluate_on_sim(sc, kFaintFrames, 7, off);
+  test::print_quality("faint, faint_rescue off", q_off);
+  EXPECT_LT(q_off.cat[0].recall(), 0.95);
+#endif
 }
 
 class ScreenedRows : public ::testing::TestWithParam<int> {};

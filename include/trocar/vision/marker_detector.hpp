@@ -653,50 +653,43 @@ class MarkerDetector {
 
   // Step 2: a candidate that is_combing() dropped is asked again, with its set, when it is weak and
   // outside the side-border band (decided there by border_combing()).
-  // Only pixels that a motion explains are asked: one that its own row explains without motion is
-  // not lit (the filter's support reaches a little beyond a marker's light) and stays dropped.
+  // Only lit pixels are asked: the row must exceed the mean of the other field's rows y - 1 and
+  // y + 1 by more than the combing tolerance (the filter's support reaches a little beyond a
+  // marker's light; is_combing() drops such pixels without any motion, and so they stay dropped).
   [[nodiscard]] bool faint_candidate(ImageView<const Pixel> frame, const BlobPixel& c,
                                      const CombingParams& cp, int band) const noexcept {
     if (c.x < band || c.x >= frame.width() - band) return false;
     if (!(static_cast<double>(c.response) <=
           cfg_.faint_max_thresholds * static_cast<double>(thr_[static_cast<std::size_t>(c.y & 1)])))
       return false;
-    CombingParams still = cp;
-    still.max_shift = 0;
-    still.max_vertical = 1;
-    return !is_combing<const Pixel>(frame, c.x, c.y, still);
+    const double v = frame.row(c.y)[c.x];
+    return demodulated(frame, c.x, c.y) > cp.tolerance + cp.relative_tolerance * v;
   }
 
-  static constexpr int kFaintMaxBox = 48;  // a faint set larger than this is not one spot
+  static constexpr int kFaintMaxBox = 48;  // a set this large or larger is not one faint spot
   static constexpr int kFaintMargin = 6;   // the fit window: the set's box grown by this
-  static constexpr int kFaintMaxSamples = 2048;
 
-  // Demodulated amplitude at (x, y); false when one of the three pixels is clipped.
-  static bool faint_m(ImageView<const Pixel> frame, int x, int y, int sat, double& m) noexcept {
-    const int a = frame.row(y)[x], u = frame.row(y - 1)[x], d = frame.row(y + 1)[x];
-    if (a >= sat || u >= sat || d >= sat) return false;
-    m = a - 0.5 * (u + d);
-    return true;
-  }
-
-  // The second opinion for one connected set of provisional candidates (bounding box, weighted
-  // centroid and count in `s`, all on the rows of one field). Physics: a marker adds light to its
-  // field only, so (1) its demodulated amplitude m = I(y) - (I(y-1) + I(y+1)) / 2 is a compact bump
-  // on a plane (the scene's own contribution to m is the small, smooth difference of the fields'
-  // motions), and (2) the other field has no such bump within the reach of the combing search;
-  // combing is the other field's own content moved, so whatever bump the lit field shows, the
-  // other field shows too, displaced by the motion. (1): Levenberg-Marquardt fit of
-  // m = A exp(-|p - c|^2 / 2 s^2) + b0 + b1 x + b2 y on the set's box grown by kFaintMargin.
-  // (2): the bump's profile, made orthogonal to 1, x, y (a flank, moved or not, has no
-  // component along it), is correlated with the lit field (amplitude a_lit) and with the other
-  // field displaced by every motion the combing search tries (a_other); kept when
-  // max a_other <= a_lit / 2. On success the centre and radius of the pixels to keep go to
-  // (centre, keep2).
-  bool faint_bump(ImageView<const Pixel> frame, const Acc& s, double pix_sigma, const CombingParams& cp,
-                  Vec2<double>& centre, double& keep2) const noexcept {
+  // The second opinion for one connected set of provisional candidates (`s`: box, counts, moments,
+  // response-weighted centroid; all on the rows of one field; its runs carry acc == set).
+  // Physics: a marker adds light to its field only, so (1) its demodulated amplitude
+  // m = I(y) - (I(y-1) + I(y+1)) / 2 is a compact bump on a plane (the scene adds only the small,
+  // smooth difference of what the two fields saw), and (2) no motion of the other field explains
+  // the lit field there: combing is the other field's own content moved, a marker is not in it.
+  // (1) m = A exp(-|p - c|^2 / 2 s^2) + b0 + b1 x + b2 y on the set's box grown by kFaintMargin:
+  // the plane from the window's rim, c and s from the log-linear fit of the rest (as the spot fit),
+  // then A and the plane by linear least squares. (2) Least squares over the lit pixels within
+  // 2.5 s of c for every motion d the combing test searches (odd dy: the other field's rows, even
+  // dy: the mean of the two rows around, dx on a half-pixel grid): combing says
+  // L(p) = O(p + d) + k, a marker L(p) = O(p + d) + k + a g(p), g the fitted bump. Kept when one
+  // motion and the bump explain the pixels within the noise while the best motion alone leaves
+  // at least three times the residual energy. On success the centre and the squared radius of
+  // the pixels to keep (2.5 s) go to (centre, keep2). Scratch: sorted_ (free until label()).
+  bool faint_bump(ImageView<const Pixel> frame, const Acc& s, int set, int nruns, double pix_sigma,
+                  const CombingParams& cp, Vec2<double>& centre, double& keep2) noexcept {
     const int W = frame.width(), H = frame.height();
     if (s.n < cfg_.min_marker_pixels || s.y1 <= s.y0) return false;
     if (s.x1 - s.x0 >= kFaintMaxBox || s.y1 - s.y0 >= kFaintMaxBox) return false;
+    if (elongation(s) > cfg_.max_elongation) return false;  // a band of combing, not a round marker
     const int parity = s.y0 & 1;
     const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
     const int S = std::max(cp.max_shift, 1), V = cp.max_vertical >= 2 ? 3 : 1;
@@ -706,143 +699,175 @@ class MarkerDetector {
     if ((wy0 & 1) != parity) ++wy0;
     if (wx1 - wx0 < 4 || wy1 <= wy0) return false;
     const double t = static_cast<double>(thr_[static_cast<std::size_t>(parity)]) / kBlinkLitGain;
-    // (1) The bump fit. Parameters: A, cx, cy, s, b0, b1, b2 (plane about the initial centre).
-    using V7 = Eigen::Matrix<double, 7, 1>;
-    using M7 = Eigen::Matrix<double, 7, 7>;
+    const double sigma_m = std::max(0.5, pix_sigma) * std::sqrt(1.5);
     const double x0 = s.swx / s.sw, y0 = s.swy / s.sw;
-    double m0 = 0.0;
-    if (!faint_m(frame, static_cast<int>(std::lround(x0)), (static_cast<int>(std::lround(y0)) & ~1) | parity,
-                 sat, m0))
-      return false;
-    V7 p;
-    p << std::max(m0, t), x0, y0, std::max(1.5, std::sqrt(2.0 * s.n / std::numbers::pi) / 1.6), 0.0, 0.0, 0.0;
-    int used = 0;
-    const auto cost = [&](const V7& q, M7* JtJ, V7* Jtr) noexcept {
-      double c = 0.0;
-      int n = 0;
-      const double s2 = q(3) * q(3);
-      for (int y = wy0; y <= wy1; y += 2)
-        for (int x = wx0; x <= wx1; ++x) {
-          double m;
-          if (!faint_m(frame, x, y, sat, m)) continue;
-          const double dx = x - q(1), dy = y - q(2), r2 = dx * dx + dy * dy;
-          const double e = std::exp(-0.5 * r2 / s2);
-          const double r = m - (q(0) * e + q(4) + q(5) * (x - x0) + q(6) * (y - y0));
-          c += r * r;
-          ++n;
-          if (JtJ != nullptr) {
-            V7 J;
-            J << e, q(0) * e * dx / s2, q(0) * e * dy / s2, q(0) * e * r2 / (s2 * q(3)), 1.0, x - x0, y - y0;
-            JtJ->noalias() += J * J.transpose();
-            *Jtr += J * r;
-          }
-        }
-      used = n;
-      return c;
-    };
-    double lambda = 1e-2;
-    for (int it = 0; it < 20; ++it) {
-      M7 JtJ = M7::Zero();
-      V7 Jtr = V7::Zero();
-      const double c0 = cost(p, &JtJ, &Jtr);
-      if (used < 12) return false;
-      M7 Hm = JtJ;
-      Hm.diagonal() += lambda * JtJ.diagonal().cwiseMax(1e-9);
-      const V7 step = Hm.ldlt().solve(Jtr);
-      if (!step.allFinite()) return false;
-      V7 q = p + step;
-      q(3) = std::clamp(std::abs(q(3)), 0.7, 20.0);
-      if (cost(q, nullptr, nullptr) < c0) {
-        p = q;
-        lambda = std::max(1e-6, lambda * 0.3);
-        if (step.head<4>().norm() < 1e-3) break;
-      } else {
-        lambda *= 10.0;
+    // Samples: the window's unclipped lit pixels and their m (in `response`).
+    BlobPixel* smp = sorted_.data();
+    const int cap = static_cast<int>(sorted_.size());
+    int n = 0;
+    for (int y = wy0; y <= wy1; y += 2) {
+      const Pixel* a = frame.row(y);
+      const Pixel* u = frame.row(y - 1);
+      const Pixel* d = frame.row(y + 1);
+      for (int x = wx0; x <= wx1 && n < cap; ++x) {
+        if (a[x] >= sat || u[x] >= sat || d[x] >= sat) continue;
+        smp[n++] = BlobPixel{x, y, static_cast<float>(a[x] - 0.5 * (u[x] + d[x]))};
       }
     }
-    const double rms = std::sqrt(cost(p, nullptr, nullptr) / std::max(1, used));
-    const double amp = p(0), sg = p(3);
-    const Vec2<double> c(p(1), p(2));
-    const double sigma_m = std::max(0.5, pix_sigma) * std::sqrt(1.5);
-#ifdef TROCAR_FAINT_DEBUG
-    std::printf("faint set n=%d box %d..%d x %d..%d: A %.1f s %.2f c (%.1f %.1f) rms %.1f (sm %.1f) t %.1f\n",
-                s.n, s.x0, s.x1, s.y0, s.y1, amp, sg, c.x(), c.y(), rms, sigma_m, t);
-#endif
-    // A compact bump well above the noise and the residual, centred on the set itself (a set
-    // beside a bump whose centre the combing test kept is part of that blob's rim: it stays dropped,
-    // so a marker is never split into a kept core and a rescued arc).
-    if (!p.allFinite() || !(amp > t) || !(amp > 4.0 * rms) || !(sg > 0.8) || !(sg < 15.0) ||
-        !(rms < 2.0 * sigma_m + 0.15 * amp) || !(c.x() >= s.x0 - 1.0 && c.x() <= s.x1 + 1.0) ||
-        !(c.y() >= s.y0 - 2.0 && c.y() <= s.y1 + 2.0))
-      return false;
-    // (2) Combing against marker, by least squares on the lit samples within 3 s of c: combing
-    // says L(p) = O(p + d) + k for one motion d (and a brightness offset k); a marker says
-    // L(p) = O(p + d) + k + a g(p), g the fitted bump. Motions: the search range of the combing
-    // test on a half-pixel grid (odd dy: the other field's rows, even dy: the mean of the two rows
-    // around; half dx: the mean of two columns). Kept when no motion explains the samples within
-    // the noise while one motion and the bump do.
-    std::array<float, kFaintMaxSamples> gp;
-    std::array<std::int16_t, kFaintMaxSamples> gx, gy;
-    int ns = 0;
-    const double r3 = 9.0 * sg * sg;
-    const int near_sat = sat - static_cast<int>(std::ceil(cp.tolerance + cp.relative_tolerance * sat));
-    double sg1 = 0.0, sg2 = 0.0;
-    for (int y = wy0; y <= wy1; y += 2)
-      for (int x = wx0; x <= wx1; ++x) {
-        const double dx = x - c.x(), dy = y - c.y();
-        if (dx * dx + dy * dy > r3 || ns >= kFaintMaxSamples) continue;
-        // Near-clipped lit pixels are left out (their value is unknown); see the motions below.
-        if (frame.row(y)[x] >= near_sat) continue;
-        const double e = std::exp(-0.5 * (dx * dx + dy * dy) / (sg * sg));
-        gp[static_cast<std::size_t>(ns)] = static_cast<float>(e);
-        gx[static_cast<std::size_t>(ns)] = static_cast<std::int16_t>(x);
-        gy[static_cast<std::size_t>(ns)] = static_cast<std::int16_t>(y);
-        sg1 += e;
-        sg2 += e * e;
-        ++ns;
+    if (n < 24) return false;
+    // (1a) The plane from the window's rim (2 px and more outside the set's box).
+    Eigen::Matrix3d N3 = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d r3 = Eigen::Vector3d::Zero();
+    int rim = 0;
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel& q = smp[i];
+      if (q.x >= s.x0 - 2 && q.x <= s.x1 + 2 && q.y >= s.y0 - 2 && q.y <= s.y1 + 2) continue;
+      const Eigen::Vector3d f(1.0, q.x - x0, q.y - y0);
+      N3.noalias() += f * f.transpose();
+      r3 += q.response * f;
+      ++rim;
+    }
+    if (rim < 12) return false;
+    const Eigen::Vector3d pl = N3.ldlt().solve(r3);
+    if (!pl.allFinite()) return false;
+    // (1b) c and s: ln (m - plane) = c0 + c1 u + c2 v + c3 (u^2 + v^2), weights (m - plane)^2.
+    const double floor_m = std::max(0.5 * t, 2.0 * sigma_m);
+    Eigen::Matrix4d N4 = Eigen::Matrix4d::Zero();
+    Eigen::Vector4d r4 = Eigen::Vector4d::Zero();
+    int lit = 0;
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel& q = smp[i];
+      const double u = q.x - x0, v = q.y - y0;
+      const double mm = q.response - (pl(0) + pl(1) * u + pl(2) * v);
+      if (!(mm > floor_m)) continue;
+      const Eigen::Vector4d f(1.0, u, v, u * u + v * v);
+      N4.noalias() += (mm * mm) * f * f.transpose();
+      r4 += (mm * mm * std::log(mm)) * f;
+      ++lit;
+    }
+    if (lit < 8) return false;
+    const Eigen::Vector4d lc = N4.ldlt().solve(r4);
+    if (!lc.allFinite() || !(lc(3) < 0.0)) return false;
+    const double sg = std::sqrt(-0.5 / lc(3));
+    const Vec2<double> c(x0 - 0.5 * lc(1) / lc(3), y0 - 0.5 * lc(2) / lc(3));
+    if (!(sg > 0.8) || !(sg < 15.0) || !c.allFinite()) return false;
+    // (1c) A and the plane given c and s, and the residual.
+    Eigen::Matrix4d M4 = Eigen::Matrix4d::Zero();
+    Eigen::Vector4d q4 = Eigen::Vector4d::Zero();
+    const double k2 = -0.5 / (sg * sg);
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel& q = smp[i];
+      const double dx = q.x - c.x(), dy = q.y - c.y();
+      const Eigen::Vector4d f(std::exp(k2 * (dx * dx + dy * dy)), 1.0, q.x - x0, q.y - y0);
+      M4.noalias() += f * f.transpose();
+      q4 += q.response * f;
+    }
+    const Eigen::Vector4d ab = M4.ldlt().solve(q4);
+    if (!ab.allFinite()) return false;
+    double rss = 0.0;
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel& q = smp[i];
+      const double dx = q.x - c.x(), dy = q.y - c.y();
+      const double r = q.response - (ab(0) * std::exp(k2 * (dx * dx + dy * dy)) + ab(1) + ab(2) * (q.x - x0) +
+                                     ab(3) * (q.y - y0));
+      rss += r * r;
+    }
+    const double amp = ab(0), rms = std::sqrt(rss / n);
+    // A compact bump well above the noise and the fit residual.
+    if (!(amp > t) || !(amp > 4.0 * rms) || !(rms < 2.0 * sigma_m + 0.15 * amp)) return false;
+    // Centred on the set itself: the set holds a pixel within max(1.5, s / 2) of the bump's centre.
+    // Where the combing test kept a marker's centre, the marker is detected and the set is its rim:
+    // it stays dropped, so a detected marker's blob is never changed and never split.
+    {
+      const double near2 = std::max(2.25, 0.25 * sg * sg);
+      bool centred = false;
+      for (int k = 0; k < nruns && !centred; ++k) {
+        const Run& r = runs_[static_cast<std::size_t>(k)];
+        if (r.acc != set) continue;
+        const double dy = r.y - c.y();
+        const double dx = std::max({0.0, r.x0 - c.x(), c.x() - r.x1});
+        centred = dx * dx + dy * dy <= near2;
       }
+      if (!centred) return false;
+    }
+    // (2) The motions. Samples: every other column of the unclipped lit pixels within 2.5 s of c
+    // (where the bump is; near-clipped ones left out: their value is unknown), g in `response`.
+    const int near_sat = sat - static_cast<int>(std::ceil(cp.tolerance + cp.relative_tolerance * sat));
+    int ns = 0;
+    double sg1 = 0.0, sg2 = 0.0;
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel q = smp[i];
+      const double dx = q.x - c.x(), dy = q.y - c.y(), r2 = dx * dx + dy * dy;
+      if (((q.x - wx0) & 1) != 0 || r2 > 6.25 * sg * sg || frame.row(q.y)[q.x] >= near_sat) continue;
+      const double g = std::exp(k2 * r2);
+      smp[ns++] = BlobPixel{q.x, q.y, static_cast<float>(g)};
+      sg1 += g;
+      sg2 += g * g;
+    }
     if (ns < 24) return false;
     const double gvar = sg2 - sg1 * sg1 / ns;
     if (!(gvar > 0.0)) return false;
-    double best_c = std::numeric_limits<double>::infinity(), best_b = best_c;
-    for (int dy = -V; dy <= V; ++dy)
-      for (int dx2 = -2 * S; dx2 <= 2 * S + 2; ++dx2) {
-        // A motion that puts a clipped pixel of the other field onto an unclipped lit one is not
-        // the lit field's motion (that pixel would be clipped in both): it cannot explain the set.
-        const int ya = (dy & 1) != 0 ? dy : dy - 1, yb = (dy & 1) != 0 ? dy : dy + 1;
-        const int xa = dx2 >= 0 ? dx2 / 2 : -((-dx2 + 1) / 2), xb = (dx2 & 1) != 0 ? xa + 1 : xa;
-        double s1 = 0.0, s2 = 0.0, sgr = 0.0;
-        bool possible = true;
-        for (int i = 0; i < ns && possible; ++i) {
-          const std::size_t u = static_cast<std::size_t>(i);
-          const Pixel* ra = frame.row(gy[u] + ya);
-          const Pixel* rb = frame.row(gy[u] + yb);
-          const int x = gx[u];
-          const int o00 = ra[x + xa], o01 = ra[x + xb], o10 = rb[x + xa], o11 = rb[x + xb];
-          possible = std::max(std::max(o00, o01), std::max(o10, o11)) < sat;
-          const double r = frame.row(gy[u])[x] - 0.25 * (o00 + o01 + o10 + o11);
-          s1 += r;
-          s2 += r * r;
-          sgr += gp[u] * r;
-        }
-        if (!possible) continue;
-        const double rss = s2 - s1 * s1 / ns;
-        const double cg = sgr - sg1 * s1 / ns;
-        best_c = std::min(best_c, rss);
-        best_b = std::min(best_b, rss - cg * cg / gvar);
+    // Residual energies of motion (dy, dx2 half pixels): combing alone and with the bump; false
+    // when the motion puts a clipped pixel of the other field onto an unclipped lit one (then it
+    // is not the lit field's motion: that pixel would be clipped in both).
+    const auto motion = [&](int dy, int dx2, double& rc, double& rb) noexcept {
+      const int ya = (dy & 1) != 0 ? dy : dy - 1, yb = (dy & 1) != 0 ? dy : dy + 1;
+      const int xa = dx2 >= 0 ? dx2 / 2 : -((1 - dx2) / 2), xb = (dx2 & 1) != 0 ? xa + 1 : xa;
+      double s1 = 0.0, s2 = 0.0, sgr = 0.0;
+      for (int i = 0; i < ns; ++i) {
+        const BlobPixel& q = smp[i];
+        const Pixel* ra = frame.row(q.y + ya);
+        const Pixel* rb = frame.row(q.y + yb);
+        const int o00 = ra[q.x + xa], o01 = ra[q.x + xb], o10 = rb[q.x + xa], o11 = rb[q.x + xb];
+        if (std::max(std::max(o00, o01), std::max(o10, o11)) >= sat) return false;
+        const double r = frame.row(q.y)[q.x] - 0.25 * (o00 + o01 + o10 + o11);
+        s1 += r;
+        s2 += r * r;
+        sgr += q.response * r;
       }
-    const double rms_c = std::sqrt(std::max(0.0, best_c) / ns), rms_b = std::sqrt(std::max(0.0, best_b) / ns);
-#ifdef TROCAR_FAINT_DEBUG
-    std::printf("   ns %d rms combing %.1f with bump %.1f (sigma %.2f)\n", ns, rms_c, rms_b, pix_sigma);
-#endif
-    // The bump and a motion explain the samples within the noise (the difference of two fields'
-    // pixels: sigma sqrt(2)), and the bump carries at least two thirds of what the best motion
-    // alone leaves.
+      rc = s2 - s1 * s1 / ns;
+      const double cg = sgr - sg1 * s1 / ns;
+      rb = rc - cg * cg / gvar;
+      return true;
+    };
+    // Whole pixels and the other field's rows first, then the half-pixel neighbours of the best
+    // motion for each hypothesis. A motion that alone explains the pixels within the noise
+    // (residual sigma sqrt(2) per pixel) decides at once: combing.
     const double noise = std::max(0.5, pix_sigma) * std::sqrt(2.0);
-    if (!(rms_b <= 2.0 * noise) || !(rms_c * rms_c >= 3.0 * rms_b * rms_b)) return false;
-#ifdef TROCAR_FAINT_DEBUG
-    std::printf("   KEPT\n");
-#endif
+    const double explained = noise * noise * ns;
+    double best_c = std::numeric_limits<double>::infinity(), best_b = best_c;
+    int bc_dy = 0, bc_dx = 0, bb_dy = 0, bb_dx = 0;
+    for (int dy = (V & 1) != 0 ? -V : -V + 1; dy <= V; dy += 2)
+      for (int dx2 = -2 * S; dx2 <= 2 * S + 2; dx2 += 2) {
+        double rc, rb;
+        if (!motion(dy, dx2, rc, rb)) continue;
+        if (rc <= explained) return false;
+        if (rc < best_c) {
+          best_c = rc;
+          bc_dy = dy;
+          bc_dx = dx2;
+        }
+        if (rb < best_b) {
+          best_b = rb;
+          bb_dy = dy;
+          bb_dx = dx2;
+        }
+      }
+    if (!(best_c < std::numeric_limits<double>::infinity())) return false;
+    for (int h = 0; h < 2; ++h) {
+      const int cy0 = h == 0 ? bc_dy : bb_dy, cx0 = h == 0 ? bc_dx : bb_dx;
+      for (int ddy = -1; ddy <= 1; ++ddy)
+        for (int ddx = -1; ddx <= 1; ++ddx) {
+          const int dy = cy0 + ddy, dx2 = cx0 + ddx;
+          if ((ddy == 0 && ddx == 0) || dy < -V || dy > V || dx2 < -2 * S || dx2 > 2 * S + 2) continue;
+          double rc, rb;
+          if (!motion(dy, dx2, rc, rb)) continue;
+          if (rc <= explained) return false;
+          best_c = std::min(best_c, rc);
+          best_b = std::min(best_b, rb);
+        }
+    }
+    if (!(best_b <= 4.0 * explained) || !(best_c >= 3.0 * best_b)) return false;
     centre = c;
     keep2 = 6.25 * sg * sg;
     return true;
@@ -923,13 +948,22 @@ class MarkerDetector {
         s.sw += w;
         s.swx += w * c.x;
         s.swy += w * c.y;
+        s.sx += c.x;
+        s.sy += c.y;
+        s.sxx += static_cast<double>(c.x) * c.x;
+        s.syy += static_cast<double>(c.y) * c.y;
+        s.sxy += static_cast<double>(c.x) * c.y;
       }
     }
+    // Bounded time: at most 2 max_blobs_per_field sets of marker size are asked per frame.
+    int asked = 0;
     for (int a = 0; a < nacc; ++a) {
       Acc& s = accs_[static_cast<std::size_t>(a)];
       Vec2<double> centre(0.0, 0.0);
       double keep2 = 0.0;
-      s.root = faint_bump(frame, s, pix_sigma, cp, centre, keep2) ? 1 : 0;
+      const bool ask = s.n >= cfg_.min_marker_pixels && asked < 2 * cfg_.max_blobs_per_field;
+      asked += ask ? 1 : 0;
+      s.root = ask && faint_bump(frame, s, a, nruns, pix_sigma, cp, centre, keep2) ? 1 : 0;
       s.sx = centre.x();
       s.sy = centre.y();
       s.sxx = keep2;
@@ -1034,9 +1068,7 @@ class MarkerDetector {
   // own marks; the others: the marks of the field's rows y +- 2, dilated by two blocks). Marks are
   // bit sets, 64 blocks a word.
   static constexpr int kScreenBlock = 32;
-  static bool screened(int y) noexcept {
-    return ((y >> 1) & 1) == 0;
-  }
+  static bool screened(int y) noexcept { return ((y >> 1) & 1) == 0; }
   static int screen_words(int width) noexcept {
     return ((width + kScreenBlock - 1) / kScreenBlock + 63) / 64;
   }
@@ -1447,6 +1479,20 @@ class MarkerDetector {
     return true;
   }
 
+  // sqrt of the ratio of the principal second moments of a set's pixels (its unweighted moments).
+  static double elongation(const Acc& s) noexcept {
+    const double inv = 1.0 / s.n;
+    const double mx = s.sx * inv, my = s.sy * inv;
+    // The field samples every other row: add the row quantisation of the continuous shape.
+    const double cxx = s.sxx * inv - mx * mx + 1.0 / 12.0;
+    const double cyy = s.syy * inv - my * my + 4.0 / 12.0;
+    const double cxy = s.sxy * inv - mx * my;
+    const double tr = cxx + cyy, det = cxx * cyy - cxy * cxy;
+    const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
+    const double l1 = 0.5 * tr + disc, l2 = std::max(1e-9, 0.5 * tr - disc);
+    return std::sqrt(l1 / l2);
+  }
+
   // Runs of consecutive pixels on a row; a run joins the runs of the same field two rows above
   // that overlap it (8-connectivity within the field). Union-find over runs.
   int find(int i) noexcept {
@@ -1566,16 +1612,7 @@ class MarkerDetector {
       // Shape: markers are round (spots, discs, moderately foreshortened LEDs); combing along a
       // moving edge, even when it survives the matching (disocclusion), is long and thin.
       {
-        const double inv = 1.0 / s.n;
-        const double mx = s.sx * inv, my = s.sy * inv;
-        // The field samples every other row: add the row quantisation of the continuous shape.
-        const double cxx = s.sxx * inv - mx * mx + 1.0 / 12.0;
-        const double cyy = s.syy * inv - my * my + 4.0 / 12.0;
-        const double cxy = s.sxy * inv - mx * my;
-        const double tr = cxx + cyy, det = cxx * cyy - cxy * cxy;
-        const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
-        const double l1 = 0.5 * tr + disc, l2 = std::max(1e-9, 0.5 * tr - disc);
-        b.elongation = std::sqrt(l1 / l2);
+        b.elongation = elongation(s);
         const bool laser_field = (s.y0 & 1) == first_row(cfg_.laser_field);
         const bool keep_to_split = laser_field && cfg_.split_merged_spots && cfg_.fit_laser_spots;
         if (s.n >= cfg_.min_marker_pixels && b.elongation > cfg_.max_elongation && !keep_to_split) {
