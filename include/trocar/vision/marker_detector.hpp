@@ -684,12 +684,18 @@ class MarkerDetector {
   // motion and the bump explain the pixels within the noise while the best motion alone leaves
   // at least three times the residual energy. On success the centre and the squared radius of
   // the pixels to keep (2.5 s) go to (centre, keep2). Scratch: sorted_ (free until label()).
+  // The cheap part: a set that could be one marker (enough pixels on two rows or more of its field,
+  // smaller than kFaintMaxBox, round). Such a set always lies on a screened row (screen_rows), so
+  // the screened and the exact path ask the same sets.
+  [[nodiscard]] bool faint_shape(const Acc& s) const noexcept {
+    if (s.n < std::max(cfg_.min_marker_pixels, cfg_.min_blob_pixels) || s.y1 <= s.y0) return false;
+    if (s.x1 - s.x0 >= kFaintMaxBox || s.y1 - s.y0 >= kFaintMaxBox) return false;
+    return elongation(s) <= cfg_.max_elongation;  // longer: a band of combing, not a round marker
+  }
+
   bool faint_bump(ImageView<const Pixel> frame, const Acc& s, int set, int nruns, double pix_sigma,
                   const CombingParams& cp, Vec2<double>& centre, double& keep2) noexcept {
     const int W = frame.width(), H = frame.height();
-    if (s.n < cfg_.min_marker_pixels || s.y1 <= s.y0) return false;
-    if (s.x1 - s.x0 >= kFaintMaxBox || s.y1 - s.y0 >= kFaintMaxBox) return false;
-    if (elongation(s) > cfg_.max_elongation) return false;  // a band of combing, not a round marker
     const int parity = s.y0 & 1;
     const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
     const int S = std::max(cp.max_shift, 1), V = cp.max_vertical >= 2 ? 3 : 1;
@@ -955,13 +961,13 @@ class MarkerDetector {
         s.sxy += static_cast<double>(c.x) * c.y;
       }
     }
-    // Bounded time: at most 2 max_blobs_per_field sets of marker size are asked per frame.
+    // Bounded time: at most 2 max_blobs_per_field sets that could be a marker are fitted per frame.
     int asked = 0;
     for (int a = 0; a < nacc; ++a) {
       Acc& s = accs_[static_cast<std::size_t>(a)];
       Vec2<double> centre(0.0, 0.0);
       double keep2 = 0.0;
-      const bool ask = s.n >= cfg_.min_marker_pixels && asked < 2 * cfg_.max_blobs_per_field;
+      const bool ask = faint_shape(s) && asked < 2 * cfg_.max_blobs_per_field;
       asked += ask ? 1 : 0;
       s.root = ask && faint_bump(frame, s, a, nruns, pix_sigma, cp, centre, keep2) ? 1 : 0;
       s.sx = centre.x();
