@@ -822,9 +822,9 @@ class MarkerDetector {
       double s1 = 0.0, s2 = 0.0, sgr = 0.0;
       for (int i = 0; i < ns; ++i) {
         const BlobPixel& q = smp[i];
-        const Pixel* ra = frame.row(q.y + ya);
-        const Pixel* rb = frame.row(q.y + yb);
-        const int o00 = ra[q.x + xa], o01 = ra[q.x + xb], o10 = rb[q.x + xa], o11 = rb[q.x + xb];
+        const Pixel* row_a = frame.row(q.y + ya);
+        const Pixel* row_b = frame.row(q.y + yb);
+        const int o00 = row_a[q.x + xa], o01 = row_a[q.x + xb], o10 = row_b[q.x + xa], o11 = row_b[q.x + xb];
         if (std::max(std::max(o00, o01), std::max(o10, o11)) >= sat) return false;
         const double r = frame.row(q.y)[q.x] - 0.25 * (o00 + o01 + o10 + o11);
         s1 += r;
