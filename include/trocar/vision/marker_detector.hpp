@@ -61,6 +61,17 @@ struct MarkerDetectorConfig {
   /// candidates are dropped as combing (markers closer than ~10 px to a side border are lost).
   bool border_blob_test{true};
   double border_fraction{0.25};  ///< see border_blob_test
+  /// Faint markers on steep flanks (the rim of a highlight). The combing test may move the other
+  /// field by max_shift columns and 3 rows; on a flank of g grey levels per pixel that changes its
+  /// intensity by up to about g (max_shift + 3), so the 7-px pattern of a faint, wide marker there
+  /// matches the flank moved. With this on, a candidate the test drops that is weak (response at
+  /// most faint_max_thresholds times its field's threshold) is asked again together with its
+  /// connected set of such candidates (rescue_faint): the set is kept when the lit field's
+  /// demodulated amplitude around it is a compact bump on a plane and the other field shows no
+  /// such bump anywhere the combing search reaches (a moved flank or edge does: it is the other
+  /// field's own content). MarkerStats::faint_asked / faint_kept count the pixels.
+  bool faint_rescue{true};
+  double faint_max_thresholds{4.0};  ///< see faint_rescue
 
   int min_blob_pixels{4};      ///< smaller connected sets are noise and are dropped
   double max_elongation{3.0};  ///< sqrt of the ratio of the blob's principal second moments; longer: combing
@@ -139,9 +150,11 @@ struct MarkerStats {
   int blobs_elongated{0};      ///< connected sets dropped by the shape test
   int blobs_occlusion{0};      ///< connected sets dropped as combing at an occlusion boundary
   int blobs_border{0};         ///< blobs near a side border dropped as combing from beyond it
-  int blobs_unconfirmed{0};    ///< blobs failed because nothing lay near them in the previous frame
-  bool full_frame{true};       ///< searched the full frame (false: ROIs only)
-  bool overflow{false};        ///< more candidates than capacity (detection unreliable)
+  int faint_asked{0};        ///< weak candidates the combing test dropped, asked again per set (faint_rescue)
+  int faint_kept{0};         ///< of which kept: their set is a bump the other field does not show
+  int blobs_unconfirmed{0};  ///< blobs failed because nothing lay near them in the previous frame
+  bool full_frame{true};     ///< searched the full frame (false: ROIs only)
+  bool overflow{false};      ///< more candidates than capacity (detection unreliable)
 };
 
 /// One frame's detection. Spans point into the detector's workspace: valid until its next frame.
@@ -324,6 +337,8 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_elongation must be finite and >= 1");
     if (!(c.border_fraction >= 0.0 && c.border_fraction <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: border_fraction must be in [0, 1]");
+    if (!(c.faint_max_thresholds >= 1.0 && c.faint_max_thresholds <= 100.0))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: faint_max_thresholds must be in [1, 100]");
     if (c.max_split_pixels < 0)
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_split_pixels must be >= 0");
     if (!(c.occlusion_fraction >= 0.0 && c.occlusion_fraction <= 1.0))
@@ -511,6 +526,7 @@ class MarkerDetector {
     // decisions as is_combing(), the work on shared columns done once).
     const bool fast = CombingRow<Pixel>::supports(cp);
     CombingRow<Pixel> row;
+    const bool faint = cfg_.faint_rescue && cp.test != CombingTest::Off;
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
       for (int i = begin; i < end;) {
@@ -550,6 +566,9 @@ class MarkerDetector {
                      !is_combing<const Pixel>(frame, c.x, c.y, strict)) {
             // Only a motion out of the image explains it: kept, its blob decides (border_combing).
             cand_[static_cast<std::size_t>(kept++)] = c;
+          } else if (faint && faint_candidate(frame, c, cp, band)) {
+            // Weak: kept provisionally (negative response), its connected set decides (rescue_faint).
+            cand_[static_cast<std::size_t>(kept++)] = BlobPixel{c.x, c.y, -c.response};
           }
         }
         i = j;
@@ -557,6 +576,7 @@ class MarkerDetector {
       begin = end;
       region_end_[static_cast<std::size_t>(ri)] = kept;
     }
+    if (faint) kept = rescue_faint(frame, kept, pix_sigma, cp);
     stats_.combing_dropped = stats_.candidates - kept;
     // 3. Sparse labelling and blobs.
     label(kept);
@@ -663,6 +683,356 @@ class MarkerDetector {
       x1 = std::max(x1, q.x);
     }
     return row >= 1 && row + 1 < H && lit_beyond(x0, x1, row);
+  }
+
+  // --- Faint markers the combing test explained as a moved flank (config faint_rescue). ---
+
+  // Step 2: a candidate that is_combing() dropped is asked again, with its set, when it is weak and
+  // outside the side-border band (decided there by border_combing()).
+  // Only lit pixels are asked: the row must exceed the mean of the other field's rows y - 1 and
+  // y + 1 by more than the combing tolerance (the filter's support reaches a little beyond a
+  // marker's light; is_combing() drops such pixels without any motion, and so they stay dropped).
+  [[nodiscard]] bool faint_candidate(ImageView<const Pixel> frame, const BlobPixel& c,
+                                     const CombingParams& cp, int band) const noexcept {
+    if (c.x < band || c.x >= frame.width() - band) return false;
+    if (!(static_cast<double>(c.response) <=
+          cfg_.faint_max_thresholds * static_cast<double>(thr_[static_cast<std::size_t>(c.y & 1)])))
+      return false;
+    const double v = frame.row(c.y)[c.x];
+    return demodulated(frame, c.x, c.y) > cp.tolerance + cp.relative_tolerance * v;
+  }
+
+  static constexpr int kFaintMaxBox = 48;  // a set this large or larger is not one faint spot
+  static constexpr int kFaintMargin = 6;   // the fit window: the set's box grown by this
+
+  // The second opinion for one connected set of provisional candidates (`s`: box, counts, moments,
+  // response-weighted centroid; all on the rows of one field; its runs carry acc == set).
+  // Physics: a marker adds light to its field only, so (1) its demodulated amplitude
+  // m = I(y) - (I(y-1) + I(y+1)) / 2 is a compact bump on a plane (the scene adds only the small,
+  // smooth difference of what the two fields saw), and (2) no motion of the other field explains
+  // the lit field there: combing is the other field's own content moved, a marker is not in it.
+  // (1) m = A exp(-|p - c|^2 / 2 s^2) + b0 + b1 x + b2 y on the set's box grown by kFaintMargin:
+  // the plane from the window's rim, c and s from the log-linear fit of the rest (as the spot fit),
+  // then A and the plane by linear least squares. (2) Least squares over the lit pixels within
+  // 2.5 s of c for every motion d the combing test searches (odd dy: the other field's rows, even
+  // dy: the mean of the two rows around, dx on a half-pixel grid): combing says
+  // L(p) = O(p + d) + k, a marker L(p) = O(p + d) + k + a g(p), g the fitted bump. Kept when one
+  // motion and the bump explain the pixels within the noise while the best motion alone leaves
+  // at least three times the residual energy. On success the centre and the squared radius of
+  // the pixels to keep (2.5 s) go to (centre, keep2). Scratch: sorted_ (free until label()).
+  // The cheap part: a set that could be one marker (enough pixels on two rows or more of its field,
+  // smaller than kFaintMaxBox, round). Such a set always lies on a screened row (screen_rows), so
+  // the screened and the exact path ask the same sets.
+  [[nodiscard]] bool faint_shape(const Acc& s) const noexcept {
+    if (s.n < std::max(cfg_.min_marker_pixels, cfg_.min_blob_pixels) || s.y1 <= s.y0) return false;
+    if (s.x1 - s.x0 >= kFaintMaxBox || s.y1 - s.y0 >= kFaintMaxBox) return false;
+    return elongation(s) <= cfg_.max_elongation;  // longer: a band of combing, not a round marker
+  }
+
+  bool faint_bump(ImageView<const Pixel> frame, const Acc& s, int set, int nruns, double pix_sigma,
+                  const CombingParams& cp, Vec2<double>& centre, double& keep2) noexcept {
+    const int W = frame.width(), H = frame.height();
+    const int parity = s.y0 & 1;
+    const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
+    const int S = std::max(cp.max_shift, 1), V = cp.max_vertical >= 2 ? 3 : 1;
+    const int wx0 = std::max(s.x0 - kFaintMargin, S + 1), wx1 = std::min(s.x1 + kFaintMargin, W - S - 3);
+    int wy0 = std::max(s.y0 - kFaintMargin, V + 1);
+    const int wy1 = std::min(s.y1 + kFaintMargin, H - V - 2);
+    if ((wy0 & 1) != parity) ++wy0;
+    if (wx1 - wx0 < 4 || wy1 <= wy0) return false;
+    const double t = static_cast<double>(thr_[static_cast<std::size_t>(parity)]) / kBlinkLitGain;
+    const double sigma_m = std::max(0.5, pix_sigma) * std::sqrt(1.5);
+    const double x0 = s.swx / s.sw, y0 = s.swy / s.sw;
+    // Samples: the window's unclipped lit pixels and their m (in `response`).
+    BlobPixel* smp = sorted_.data();
+    const int cap = static_cast<int>(sorted_.size());
+    int n = 0;
+    for (int y = wy0; y <= wy1; y += 2) {
+      const Pixel* a = frame.row(y);
+      const Pixel* u = frame.row(y - 1);
+      const Pixel* d = frame.row(y + 1);
+      for (int x = wx0; x <= wx1 && n < cap; ++x) {
+        if (a[x] >= sat || u[x] >= sat || d[x] >= sat) continue;
+        smp[n++] = BlobPixel{x, y, static_cast<float>(a[x] - 0.5 * (u[x] + d[x]))};
+      }
+    }
+    if (n < 24) return false;
+    // (1a) The plane from the window's rim (2 px and more outside the set's box).
+    Eigen::Matrix3d N3 = Eigen::Matrix3d::Zero();
+    Eigen::Vector3d r3 = Eigen::Vector3d::Zero();
+    int rim = 0;
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel& q = smp[i];
+      if (q.x >= s.x0 - 2 && q.x <= s.x1 + 2 && q.y >= s.y0 - 2 && q.y <= s.y1 + 2) continue;
+      const Eigen::Vector3d f(1.0, q.x - x0, q.y - y0);
+      N3.noalias() += f * f.transpose();
+      r3 += q.response * f;
+      ++rim;
+    }
+    if (rim < 12) return false;
+    const Eigen::Vector3d pl = N3.ldlt().solve(r3);
+    if (!pl.allFinite()) return false;
+    // (1b) c and s: ln (m - plane) = c0 + c1 u + c2 v + c3 (u^2 + v^2), weights (m - plane)^2.
+    const double floor_m = std::max(0.5 * t, 2.0 * sigma_m);
+    Eigen::Matrix4d N4 = Eigen::Matrix4d::Zero();
+    Eigen::Vector4d r4 = Eigen::Vector4d::Zero();
+    int lit = 0;
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel& q = smp[i];
+      const double u = q.x - x0, v = q.y - y0;
+      const double mm = q.response - (pl(0) + pl(1) * u + pl(2) * v);
+      if (!(mm > floor_m)) continue;
+      const Eigen::Vector4d f(1.0, u, v, u * u + v * v);
+      N4.noalias() += (mm * mm) * f * f.transpose();
+      r4 += (mm * mm * std::log(mm)) * f;
+      ++lit;
+    }
+    if (lit < 8) return false;
+    const Eigen::Vector4d lc = N4.ldlt().solve(r4);
+    if (!lc.allFinite() || !(lc(3) < 0.0)) return false;
+    const double sg = std::sqrt(-0.5 / lc(3));
+    const Vec2<double> c(x0 - 0.5 * lc(1) / lc(3), y0 - 0.5 * lc(2) / lc(3));
+    if (!(sg > 0.8) || !(sg < 15.0) || !c.allFinite()) return false;
+    // (1c) A and the plane given c and s, and the residual.
+    Eigen::Matrix4d M4 = Eigen::Matrix4d::Zero();
+    Eigen::Vector4d q4 = Eigen::Vector4d::Zero();
+    const double k2 = -0.5 / (sg * sg);
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel& q = smp[i];
+      const double dx = q.x - c.x(), dy = q.y - c.y();
+      const Eigen::Vector4d f(std::exp(k2 * (dx * dx + dy * dy)), 1.0, q.x - x0, q.y - y0);
+      M4.noalias() += f * f.transpose();
+      q4 += q.response * f;
+    }
+    const Eigen::Vector4d ab = M4.ldlt().solve(q4);
+    if (!ab.allFinite()) return false;
+    double rss = 0.0;
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel& q = smp[i];
+      const double dx = q.x - c.x(), dy = q.y - c.y();
+      const double r = q.response - (ab(0) * std::exp(k2 * (dx * dx + dy * dy)) + ab(1) + ab(2) * (q.x - x0) +
+                                     ab(3) * (q.y - y0));
+      rss += r * r;
+    }
+    const double amp = ab(0), rms = std::sqrt(rss / n);
+    // A compact bump well above the noise and the fit residual.
+    if (!(amp > t) || !(amp > 4.0 * rms) || !(rms < 2.0 * sigma_m + 0.15 * amp)) return false;
+    // Centred on the set itself: the set holds a pixel within max(1.5, s / 2) of the bump's centre.
+    // Where the combing test kept a marker's centre, the marker is detected and the set is its rim:
+    // it stays dropped, so a detected marker's blob is never changed and never split.
+    {
+      const double near2 = std::max(2.25, 0.25 * sg * sg);
+      bool centred = false;
+      for (int k = 0; k < nruns && !centred; ++k) {
+        const Run& r = runs_[static_cast<std::size_t>(k)];
+        if (r.acc != set) continue;
+        const double dy = r.y - c.y();
+        const double dx = std::max({0.0, r.x0 - c.x(), c.x() - r.x1});
+        centred = dx * dx + dy * dy <= near2;
+      }
+      if (!centred) return false;
+    }
+    // (2) The motions. Samples: every other column of the unclipped lit pixels within 2.5 s of c
+    // (where the bump is; near-clipped ones left out: their value is unknown), g in `response`.
+    const int near_sat = sat - static_cast<int>(std::ceil(cp.tolerance + cp.relative_tolerance * sat));
+    int ns = 0;
+    double sg1 = 0.0, sg2 = 0.0;
+    for (int i = 0; i < n; ++i) {
+      const BlobPixel q = smp[i];
+      const double dx = q.x - c.x(), dy = q.y - c.y(), r2 = dx * dx + dy * dy;
+      if (((q.x - wx0) & 1) != 0 || r2 > 6.25 * sg * sg || frame.row(q.y)[q.x] >= near_sat) continue;
+      const double g = std::exp(k2 * r2);
+      smp[ns++] = BlobPixel{q.x, q.y, static_cast<float>(g)};
+      sg1 += g;
+      sg2 += g * g;
+    }
+    if (ns < 24) return false;
+    const double gvar = sg2 - sg1 * sg1 / ns;
+    if (!(gvar > 0.0)) return false;
+    // Residual energies of motion (dy, dx2 half pixels): combing alone and with the bump; false
+    // when the motion puts a clipped pixel of the other field onto an unclipped lit one (then it
+    // is not the lit field's motion: that pixel would be clipped in both).
+    const auto motion = [&](int dy, int dx2, double& rc, double& rb) noexcept {
+      const int ya = (dy & 1) != 0 ? dy : dy - 1, yb = (dy & 1) != 0 ? dy : dy + 1;
+      const int xa = dx2 >= 0 ? dx2 / 2 : -((1 - dx2) / 2), xb = (dx2 & 1) != 0 ? xa + 1 : xa;
+      double s1 = 0.0, s2 = 0.0, sgr = 0.0;
+      for (int i = 0; i < ns; ++i) {
+        const BlobPixel& q = smp[i];
+        const Pixel* row_a = frame.row(q.y + ya);
+        const Pixel* row_b = frame.row(q.y + yb);
+        const int o00 = row_a[q.x + xa], o01 = row_a[q.x + xb], o10 = row_b[q.x + xa], o11 = row_b[q.x + xb];
+        if (std::max(std::max(o00, o01), std::max(o10, o11)) >= sat) return false;
+        const double r = frame.row(q.y)[q.x] - 0.25 * (o00 + o01 + o10 + o11);
+        s1 += r;
+        s2 += r * r;
+        sgr += q.response * r;
+      }
+      rc = s2 - s1 * s1 / ns;
+      const double cg = sgr - sg1 * s1 / ns;
+      rb = rc - cg * cg / gvar;
+      return true;
+    };
+    // Whole pixels and the other field's rows first, then the half-pixel neighbours of the best
+    // motion for each hypothesis. A motion that alone explains the pixels within the noise
+    // (residual sigma sqrt(2) per pixel) decides at once: combing.
+    const double noise = std::max(0.5, pix_sigma) * std::sqrt(2.0);
+    const double explained = noise * noise * ns;
+    double best_c = std::numeric_limits<double>::infinity(), best_b = best_c;
+    int bc_dy = 0, bc_dx = 0, bb_dy = 0, bb_dx = 0;
+    for (int dy = (V & 1) != 0 ? -V : -V + 1; dy <= V; dy += 2)
+      for (int dx2 = -2 * S; dx2 <= 2 * S + 2; dx2 += 2) {
+        double rc, rb;
+        if (!motion(dy, dx2, rc, rb)) continue;
+        if (rc <= explained) return false;
+        if (rc < best_c) {
+          best_c = rc;
+          bc_dy = dy;
+          bc_dx = dx2;
+        }
+        if (rb < best_b) {
+          best_b = rb;
+          bb_dy = dy;
+          bb_dx = dx2;
+        }
+      }
+    if (!(best_c < std::numeric_limits<double>::infinity())) return false;
+    for (int h = 0; h < 2; ++h) {
+      const int cy0 = h == 0 ? bc_dy : bb_dy, cx0 = h == 0 ? bc_dx : bb_dx;
+      for (int ddy = -1; ddy <= 1; ++ddy)
+        for (int ddx = -1; ddx <= 1; ++ddx) {
+          const int dy = cy0 + ddy, dx2 = cx0 + ddx;
+          if ((ddy == 0 && ddx == 0) || dy < -V || dy > V || dx2 < -2 * S || dx2 > 2 * S + 2) continue;
+          double rc, rb;
+          if (!motion(dy, dx2, rc, rb)) continue;
+          if (rc <= explained) return false;
+          best_c = std::min(best_c, rc);
+          best_b = std::min(best_b, rb);
+        }
+    }
+    if (!(best_b <= 4.0 * explained) || !(best_c >= 3.0 * best_b)) return false;
+    centre = c;
+    keep2 = 6.25 * sg * sg;
+    return true;
+  }
+
+  // The per-set decision over the provisional candidates (negative response) of cand_[0, kept):
+  // runs of them are joined as label() joins runs (same field, rows two apart, overlapping), each
+  // set is asked faint_bump(), and cand_ is compacted in place: provisional pixels of accepted sets
+  // within 2.5 s of the bump's centre are kept (response restored), all others dropped as the
+  // combing test said. Uses runs_ and accs_ as scratch (label() fills them afresh afterwards).
+  // Returns the new count; region_end_ follows.
+  int rescue_faint(ImageView<const Pixel> frame, int kept, double pix_sigma,
+                   const CombingParams& cp) noexcept {
+    int nruns = 0, begin = 0;
+    for (int ri = 0; ri < region_end_count_; ++ri) {
+      const int end = region_end_[static_cast<std::size_t>(ri)];
+      std::array<int, 2> prev_b{0, 0}, prev_e{0, 0}, prev_y{-10, -10};
+      int row_y = -10, row_b = nruns;
+      for (int i = begin; i < end;) {
+        const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
+        if (!(c.response < 0.0f)) {
+          ++i;
+          continue;
+        }
+        if (c.y != row_y) {
+          if (row_y >= 0) {
+            const std::size_t q = static_cast<std::size_t>(row_y & 1);
+            prev_b[q] = row_b;
+            prev_e[q] = nruns;
+            prev_y[q] = row_y;
+          }
+          row_y = c.y;
+          row_b = nruns;
+        }
+        int j = i + 1;
+        while (j < end && cand_[static_cast<std::size_t>(j)].response < 0.0f &&
+               cand_[static_cast<std::size_t>(j)].y == c.y &&
+               cand_[static_cast<std::size_t>(j)].x == cand_[static_cast<std::size_t>(j - 1)].x + 1)
+          ++j;
+        runs_[static_cast<std::size_t>(nruns)] =
+            Run{c.y, c.x, cand_[static_cast<std::size_t>(j - 1)].x, i, j - i, nruns, 0};
+        const std::size_t q = static_cast<std::size_t>(c.y & 1);
+        if (prev_y[q] == c.y - 2)
+          for (int k = prev_b[q]; k < prev_e[q]; ++k) {
+            const Run& o = runs_[static_cast<std::size_t>(k)];
+            if (o.x1 + 1 < c.x) continue;
+            if (o.x0 > cand_[static_cast<std::size_t>(j - 1)].x + 1) break;
+            unite(k, nruns);
+          }
+        ++nruns;
+        i = j;
+      }
+      begin = end;
+    }
+    if (nruns == 0) return kept;
+    // Sets: box, count, response-weighted centroid; then the decision (root: 1 keep, 0 drop; the
+    // bump's centre in sx, sy and its keep radius squared in sxx).
+    int nacc = 0;
+    for (int k = 0; k < nruns; ++k) {
+      const int root = find(k);
+      Run& r = runs_[static_cast<std::size_t>(k)];
+      if (root == k) {
+        r.acc = nacc;
+        accs_[static_cast<std::size_t>(nacc++)] =
+            Acc{0.0, 0.0, 0.0, 0, r.x0, r.y, r.x1, r.y, 0, 0.0, 0.0, 0.0, 0.0, 0.0};
+      } else {
+        r.acc = runs_[static_cast<std::size_t>(root)].acc;
+      }
+      Acc& s = accs_[static_cast<std::size_t>(r.acc)];
+      s.n += r.count;
+      s.x0 = std::min(s.x0, r.x0);
+      s.x1 = std::max(s.x1, r.x1);
+      s.y0 = std::min(s.y0, r.y);
+      s.y1 = std::max(s.y1, r.y);
+      for (int i = r.first; i < r.first + r.count; ++i) {
+        const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
+        const double w = -static_cast<double>(c.response);
+        s.sw += w;
+        s.swx += w * c.x;
+        s.swy += w * c.y;
+        s.sx += c.x;
+        s.sy += c.y;
+        s.sxx += static_cast<double>(c.x) * c.x;
+        s.syy += static_cast<double>(c.y) * c.y;
+        s.sxy += static_cast<double>(c.x) * c.y;
+      }
+    }
+    // Bounded time: at most 2 max_blobs_per_field sets that could be a marker are fitted per frame.
+    int asked = 0;
+    for (int a = 0; a < nacc; ++a) {
+      Acc& s = accs_[static_cast<std::size_t>(a)];
+      Vec2<double> centre(0.0, 0.0);
+      double keep2 = 0.0;
+      const bool ask = faint_shape(s) && asked < 2 * cfg_.max_blobs_per_field;
+      asked += ask ? 1 : 0;
+      s.root = ask && faint_bump(frame, s, a, nruns, pix_sigma, cp, centre, keep2) ? 1 : 0;
+      s.sx = centre.x();
+      s.sy = centre.y();
+      s.sxx = keep2;
+    }
+    // Compaction, region by region (the runs are in index order).
+    int w = 0, rk = 0;
+    begin = 0;
+    for (int ri = 0; ri < region_end_count_; ++ri) {
+      const int end = region_end_[static_cast<std::size_t>(ri)];
+      for (int i = begin; i < end; ++i) {
+        BlobPixel c = cand_[static_cast<std::size_t>(i)];
+        if (c.response < 0.0f) {
+          while (runs_[static_cast<std::size_t>(rk)].first + runs_[static_cast<std::size_t>(rk)].count <= i)
+            ++rk;
+          const Acc& s = accs_[static_cast<std::size_t>(runs_[static_cast<std::size_t>(rk)].acc)];
+          ++stats_.faint_asked;
+          const double dx = c.x - s.sx, dy = c.y - s.sy;
+          if (s.root != 1 || dx * dx + dy * dy > s.sxx) continue;
+          ++stats_.faint_kept;
+          c.response = -c.response;
+        }
+        cand_[static_cast<std::size_t>(w++)] = c;
+      }
+      begin = end;
+      region_end_[static_cast<std::size_t>(ri)] = w;
+    }
+    return w;
   }
 
   // Removes the blobs of both fields for which `drop(blob)` holds (in place, order kept) and
@@ -1196,6 +1566,20 @@ class MarkerDetector {
     return true;
   }
 
+  // sqrt of the ratio of the principal second moments of a set's pixels (its unweighted moments).
+  static double elongation(const Acc& s) noexcept {
+    const double inv = 1.0 / s.n;
+    const double mx = s.sx * inv, my = s.sy * inv;
+    // The field samples every other row: add the row quantisation of the continuous shape.
+    const double cxx = s.sxx * inv - mx * mx + 1.0 / 12.0;
+    const double cyy = s.syy * inv - my * my + 4.0 / 12.0;
+    const double cxy = s.sxy * inv - mx * my;
+    const double tr = cxx + cyy, det = cxx * cyy - cxy * cxy;
+    const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
+    const double l1 = 0.5 * tr + disc, l2 = std::max(1e-9, 0.5 * tr - disc);
+    return std::sqrt(l1 / l2);
+  }
+
   // Runs of consecutive pixels on a row; a run joins the runs of the same field two rows above
   // that overlap it (8-connectivity within the field). Union-find over runs.
   int find(int i) noexcept {
@@ -1315,16 +1699,7 @@ class MarkerDetector {
       // Shape: markers are round (spots, discs, moderately foreshortened LEDs); combing along a
       // moving edge, even when it survives the matching (disocclusion), is long and thin.
       {
-        const double inv = 1.0 / s.n;
-        const double mx = s.sx * inv, my = s.sy * inv;
-        // The field samples every other row: add the row quantisation of the continuous shape.
-        const double cxx = s.sxx * inv - mx * mx + 1.0 / 12.0;
-        const double cyy = s.syy * inv - my * my + 4.0 / 12.0;
-        const double cxy = s.sxy * inv - mx * my;
-        const double tr = cxx + cyy, det = cxx * cyy - cxy * cxy;
-        const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
-        const double l1 = 0.5 * tr + disc, l2 = std::max(1e-9, 0.5 * tr - disc);
-        b.elongation = std::sqrt(l1 / l2);
+        b.elongation = elongation(s);
         const bool laser_field = (s.y0 & 1) == first_row(cfg_.laser_field);
         const bool keep_to_split = laser_field && cfg_.split_merged_spots && cfg_.fit_laser_spots;
         if (s.n >= cfg_.min_marker_pixels && b.elongation > cfg_.max_elongation && !keep_to_split) {
