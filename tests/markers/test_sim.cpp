@@ -79,8 +79,7 @@ TEST(MarkersOnSim, MarkerlessInstrumentWithTemporalConfirmation) {
   // Confirmation (a blob passes only near a blob of the previous frame or a remembered marker)
   // removes the disocclusion blobs along the fast instrument's edges; the first frame is not scored.
   const test::SimScenario sc{"instrument, confirmed", 0.0, true};
-  vision::MarkerDetectorConfig cfg;
-  cfg.confirm_radius = 4.0;
+  const auto cfg = vision::MarkerDetectorConfig::video();  // temporal confirmation, 4 px
   const auto q = test::evaluate_on_sim(sc, kSideFrames, 5, cfg);
   test::print_quality(sc.name, q);
   EXPECT_EQ(q.frames, kSideFrames - 1);
@@ -105,8 +104,7 @@ TEST(MarkersOnSim, QualityScenarioOfTheIssue) {
   // ~3 px per field), detector configured for video (temporal confirmation).
   test::SimScenario sc{"breathing + camera motion + instrument 0.02 m/s, confirmed", 0.01, true};
   sc.instrument_speed = 0.02;
-  vision::MarkerDetectorConfig cfg;
-  cfg.confirm_radius = 4.0;
+  const auto cfg = vision::MarkerDetectorConfig::video();  // temporal confirmation, 4 px
   const auto q = test::evaluate_on_sim(sc, kQualityFrames, 7, cfg);
   test::print_quality(sc.name, q);
   ASSERT_EQ(q.frames, kQualityFrames - 1);
@@ -124,8 +122,7 @@ TEST(MarkersOnSim, QualityScenarioOfTheIssue) {
 
 TEST(MarkersOnSim, QualityGoalWithTemporalConfirmation) {
   const test::SimScenario sc{"breathing + camera motion, confirmed", 0.01, false};
-  vision::MarkerDetectorConfig cfg;
-  cfg.confirm_radius = 4.0;
+  const auto cfg = vision::MarkerDetectorConfig::video();  // temporal confirmation, 4 px
   const auto q = test::evaluate_on_sim(sc, kQualityFrames / 5, 7, cfg);  // a fifth: the CI budget
   test::print_quality(sc.name, q);
   for (int k = 0; k < 2; ++k) {
