@@ -229,7 +229,7 @@ template <class P>
     if (av0 > hi + tol0 || av0 < lo - tol0) return false;
   }
   // Neighbouring combing pixels share their motion: the last match is tried first.
-  if (hint != nullptr && hint->valid && hint->pair < npairs && hint->dx >= -p.max_shift &&
+  if (hint != nullptr && hint->valid && hint->pair >= 0 && hint->pair < npairs && hint->dx >= -p.max_shift &&
       hint->dx < p.max_shift && try_combo(hint->pair, hint->dx, false))
     return true;
   // Small motions first (they are the common ones): shifts -1, 0, -2, 1, -3, 2, ... (the cell

@@ -1267,6 +1267,7 @@ class MarkerDetector {
       // The normal equations' sums as scalars (the 4x4 outer product per pixel through Eigen
       // temporaries cost store-forwarding stalls): features 1, x, y, q = x^2 + y^2.
       double s1 = 0, sx = 0, sy = 0, sq = 0, sxx = 0, sxy = 0, sxq = 0, syy = 0, syq = 0, sqq = 0;
+      double syx = 0, sqx = 0, sqy = 0;
       double l1 = 0, lx = 0, ly = 0, lq = 0;
       int used = 0;
       const int parity = first_row(b.field);
@@ -1296,6 +1297,10 @@ class MarkerDetector {
           syy += wy * yy;
           syq += wy * q;
           sqq += wq * q;
+          // The lower triangle (the one LDLT reads) as w f f^T rounds it: (w f_i) f_j, i > j.
+          syx += wy * xx;
+          sqx += wq * xx;
+          sqy += wq * yy;
           l1 += wl;
           lx += wl * xx;
           ly += wl * yy;
@@ -1305,7 +1310,7 @@ class MarkerDetector {
       }
       if (used < 8) continue;
       Eigen::Matrix4d N;
-      N << s1, sx, sy, sq, sx, sxx, sxy, sxq, sy, sxy, syy, syq, sq, sxq, syq, sqq;
+      N << s1, sx, sy, sq, sx, sxx, sxy, sxq, sy, syx, syy, syq, sq, sqx, sqy, sqq;
       const Eigen::Vector4d rhs(l1, lx, ly, lq);
       const Eigen::Vector4d c = N.ldlt().solve(rhs);
       if (!c.allFinite() || !(c(3) < 0.0)) continue;
