@@ -122,7 +122,7 @@ TEST(MarkersOnSim, QualityScenarioOfTheIssue) {
 
 TEST(MarkersOnSim, QualityGoalWithTemporalConfirmation) {
   const test::SimScenario sc{"breathing + camera motion, confirmed", 0.01, false};
-  const auto cfg = vision::MarkerDetectorConfig::video();  // temporal confirmation, 4 px
+  const auto cfg = vision::MarkerDetectorConfig::video();                // temporal confirmation, 4 px
   const auto q = test::evaluate_on_sim(sc, kQualityFrames / 5, 7, cfg);  // a fifth: the CI budget
   test::print_quality(sc.name, q);
   for (int k = 0; k < 2; ++k) {
@@ -202,6 +202,52 @@ TEST_P(ScreenedRows, GiveTheExactPathsMarkers) {
 }
 
 INSTANTIATE_TEST_SUITE_P(MarkersOnSim, ScreenedRows, ::testing::Values(8, 1));
+
+// 12-bit data in 16-bit pixels (CombingParams::saturation = 4080, the clip level): every stage
+// that skips clipped pixels (the combing test, the faint rescue, the spot fits) must clip there,
+// so the frames scaled by 16 give the markers of the 8-bit frames. The faint scenario, where the
+// rescue decides many spots on the clipped highlight's flank.
+TEST(MarkersOnSim, TwelveBitDataInSixteenBitPixelsClipAtItsLevel) {
+  sim::EndoscopeConfig ec;
+  ec.noise_sigma = 4.0;
+  ec.lasers.peak = 60.0;
+  ec.leds.peak = 60.0;
+  auto scene = sim::EndoscopeScene::make_default(7, ec);
+  ASSERT_TRUE(scene);
+  const auto& K = scene->camera().intrinsics();
+  Image<std::uint8_t> img8(K.width, K.height);
+  Image<std::uint16_t> img16(K.width, K.height);
+  vision::MarkerDetectorConfig c8;
+  c8.use_roi = false;
+  vision::MarkerDetectorConfig c16 = c8;
+  c16.combing.saturation = 255 * 16;
+  auto d8 = vision::MarkerDetector<std::uint8_t>::create(c8);
+  auto d16 = vision::MarkerDetector<std::uint16_t>::create(c16);
+  ASSERT_TRUE(d8 && d16);
+  int lasers8 = 0, lasers16 = 0, differing = 0, rescued = 0;
+  for (int f = 0; f < kSideFrames / 5; ++f) {
+    ASSERT_TRUE(scene->render(0.04 * f, img8.view()));
+    for (int y = 0; y < img8.height(); ++y)
+      for (int x = 0; x < img8.width(); ++x) img16(x, y) = static_cast<std::uint16_t>(16 * img8(x, y));
+    auto a = d8->detect(img8.cview());
+    auto b = d16->detect(img16.cview());
+    ASSERT_TRUE(a && b);
+    const auto passing = [](const auto& blobs) {
+      int n = 0;
+      for (const auto& bl : blobs) n += bl.snr_passed ? 1 : 0;
+      return n;
+    };
+    const int na = passing(a->lasers), nb = passing(b->lasers);
+    lasers8 += na;
+    lasers16 += nb;
+    differing += na != nb ? 1 : 0;
+    rescued += a->stats.faint_kept;
+  }
+  EXPECT_GT(rescued, 0);  // the rescue is at work on these frames
+  EXPECT_GE(lasers8, 3 * (kSideFrames / 5));
+  EXPECT_EQ(lasers16, lasers8);
+  EXPECT_EQ(differing, 0);
+}
 
 TEST(MarkersOnSim, HiddenSpotsKeepThePatternCentre) {
   auto scene = sim::EndoscopeScene::make_default(21);

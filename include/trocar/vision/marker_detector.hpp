@@ -627,6 +627,13 @@ class MarkerDetector {
     return rows >= 2 && hits * 5 >= rows * 3;
   }
 
+  // The pixel value treated as clipped: the combing test's (CombingParams::saturation, for 10- or
+  // 12-bit data in 16-bit pixels), else the pixel type's maximum.
+  [[nodiscard]] int clip_level() const noexcept {
+    return cfg_.combing.saturation > 0 ? cfg_.combing.saturation
+                                       : static_cast<int>(std::numeric_limits<Pixel>::max());
+  }
+
   // Columns from a side border within which is_combing() may try a motion that moves part of the
   // pattern out of the image (the cells x + i + dx, x + i + dx + 1 for |i| <= half_width,
   // -max_shift <= dx < max_shift, and the own-row tests dx = -1, 0).
@@ -702,8 +709,9 @@ class MarkerDetector {
     return demodulated(frame, c.x, c.y) > cp.tolerance + cp.relative_tolerance * v;
   }
 
-  static constexpr int kFaintMaxBox = 48;  // a set this large or larger is not one faint spot
-  static constexpr int kFaintMargin = 6;   // the fit window: the set's box grown by this
+  static constexpr int kFaintMaxBox = 48;   // a set this large or larger is not one faint spot
+  static constexpr int kFaintMargin = 6;    // the fit window: the set's box grown by this
+  static constexpr int kFaintMaxSets = 32;  // sets fitted per frame at most (bounded time)
 
   // The second opinion for one connected set of provisional candidates (`s`: box, counts, moments,
   // response-weighted centroid; all on the rows of one field; its runs carry acc == set).
@@ -733,7 +741,7 @@ class MarkerDetector {
                   const CombingParams& cp, Vec2<double>& centre, double& keep2) noexcept {
     const int W = frame.width(), H = frame.height();
     const int parity = s.y0 & 1;
-    const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
+    const int sat = clip_level();
     const int S = std::max(cp.max_shift, 1), V = cp.max_vertical >= 2 ? 3 : 1;
     const int wx0 = std::max(s.x0 - kFaintMargin, S + 1), wx1 = std::min(s.x1 + kFaintMargin, W - S - 3);
     int wy0 = std::max(s.y0 - kFaintMargin, V + 1);
@@ -997,13 +1005,16 @@ class MarkerDetector {
         s.sxy += static_cast<double>(c.x) * c.y;
       }
     }
-    // Bounded time: at most 2 max_blobs_per_field sets that could be a marker are fitted per frame.
+    // Bounded time: at most 2 max_blobs_per_field sets that could be a marker, and never more than
+    // kFaintMaxSets, are fitted per frame (in raster order: a frame full of round weak sets near
+    // its top can use the budget up before a faint marker lower down is asked).
+    const int budget = std::min(2 * cfg_.max_blobs_per_field, kFaintMaxSets);
     int asked = 0;
     for (int a = 0; a < nacc; ++a) {
       Acc& s = accs_[static_cast<std::size_t>(a)];
       Vec2<double> centre(0.0, 0.0);
       double keep2 = 0.0;
-      const bool ask = faint_shape(s) && asked < 2 * cfg_.max_blobs_per_field;
+      const bool ask = faint_shape(s) && asked < budget;
       asked += ask ? 1 : 0;
       s.root = ask && faint_bump(frame, s, a, nruns, pix_sigma, cp, centre, keep2) ? 1 : 0;
       s.sx = centre.x();
@@ -1257,7 +1268,7 @@ class MarkerDetector {
   // of its lit rows, skipping clipped pixels (a spot on bright tissue, or cut by a saturated
   // highlight): ln m = c0 + c1 x + c2 y + c3 (x^2 + y^2), weighted by m^2 (Guo's weighting).
   void refine_spots(ImageView<const Pixel> frame, double pix_sigma) noexcept {
-    const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
+    const int sat = clip_level();
     const double floor_m = std::max(2.0, 3.0 * pix_sigma);
     for (int k = 0; k < n_las_; ++k) {
       Blob& b = blobs_[static_cast<std::size_t>(k)];
@@ -1391,7 +1402,7 @@ class MarkerDetector {
     // the same field (radius ~5 and ~9 px), against the ring's second-brightest point: a round
     // bump (the spot) stands out from every side; a band, an edge or the highlight's flank (clipped
     // ring points count as the maximum) have bright ring points. Up to three, 12 px apart.
-    const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
+    const int sat = clip_level();
     const int W = frame.width(), H = frame.height();
     const auto bump = [&](const BlobPixel& q) noexcept {
       static constexpr int kRing[2][8][2] = {
@@ -1444,7 +1455,7 @@ class MarkerDetector {
 
   // One fit of split_spot around `seed`; true when a compact spot was found and the blob was cut.
   bool fit_spot(ImageView<const Pixel> frame, Blob& b, double pix_sigma, const Vec2<double>& seed) noexcept {
-    const int sat = static_cast<int>(std::numeric_limits<Pixel>::max());
+    const int sat = clip_level();
     const double x0 = seed.x(), y0 = seed.y();
     using V7 = Eigen::Matrix<double, 7, 1>;
     using M7 = Eigen::Matrix<double, 7, 7>;
