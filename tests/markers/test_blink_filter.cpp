@@ -185,6 +185,27 @@ TEST(BlinkFilter, RobustNoiseEstimateMatchesWhiteNoise) {
   }
 }
 
+TEST(BlinkFilter, NoiseEstimateHoldsForNoisyFullRange16BitData) {
+  // Pixel noise of 1000 on 16-bit data: median |R| ~ 47 000, beyond the fine histogram's range
+  // (it used to clamp there, giving sigma ~ 48 600 instead of ~ 70 000); and the same for 8-bit
+  // pixel noise of 100 (beyond the 8-bit fine histogram).
+  Bufs<std::uint16_t> b16(320);
+  Bufs<std::uint8_t> b8(320);
+  const auto mid = [](double, double) { return 32768.0; };
+  const auto img16 = test::render<std::uint16_t>(320, 240, mid, mid, 1000.0, 3, 65535.0);
+  const auto grey = [](double, double) { return 128.0; };
+  const auto img8 = test::render<std::uint8_t>(320, 240, grey, grey, 100.0, 4);
+  for (Field f : {Field::Even, Field::Odd}) {
+    auto s16 = estimate_response_noise<std::uint16_t>(img16.cview(), f, 16, b16.get());
+    ASSERT_TRUE(s16);
+    EXPECT_NEAR(*s16, kBlinkNoiseGain * 1000.0, 0.12 * kBlinkNoiseGain * 1000.0);
+    auto s8 = estimate_response_noise<std::uint8_t>(img8.cview(), f, 16, b8.get());
+    ASSERT_TRUE(s8);
+    // Clipping at 0 and 255 takes a little off a sigma of 100 around 128.
+    EXPECT_NEAR(*s8, kBlinkNoiseGain * 100.0, 0.2 * kBlinkNoiseGain * 100.0);
+  }
+}
+
 TEST(BlinkFilter, NoiseEstimateOnEveryFourthColumnKeepsItsPrecision) {
   // The detector samples every 4th column from 1920 px on (noise_row_samples): the estimate must
   // stay within its statistical error (relative ~1.2 / sqrt(n), n = 16 rows x 479 columns: 1.4 %)

@@ -584,12 +584,9 @@ template <BlinkPixel P>
       static_cast<int>(buf.response.size()) < img.width() + 36)
     return fail(Errc::kInvalidArgument, "estimate_response_noise: row buffers too small");
   constexpr int kBins = 2048;
-  // Bin width 2 (8 bits) or 16 (16 bits): white noise of 1 grey level gives median |R| ~ 47.
-  constexpr std::uint32_t kQ = sizeof(P) == 1 ? 2 : 16;
-  std::array<std::uint32_t, kBins> hist{};
+  std::array<std::uint32_t, kBins> hist;
   const int field_rows = img.height() / 2;
   const int nrows = std::min(rows, field_rows);
-  std::uint32_t total = 0;
   struct NoSink {
     bool push(int, int, std::int32_t) noexcept { return true; }
   } none;
@@ -598,27 +595,49 @@ template <BlinkPixel P>
     const int fr = static_cast<int>((static_cast<std::int64_t>(2 * k + 1) * field_rows) / (2 * nrows));
     return 2 * fr + first_row(field);
   };
-  for (int k = 0; k < nrows; ++k) {
-    const int y = sample_row(k);
-    blink_scan<P>(img, Rect{0, y, img.width(), 1}, never, never, buf, none);
-    total += detail::histogram_abs<BlinkAcc<P>, kQ>(buf.response.data(), 2, img.width() - 2, column_step,
-                                                    hist.data(), kBins);
-  }
-  if (total == 0) return fail(Errc::kInsufficientData, "estimate_response_noise: no samples");
-  const std::uint32_t half = (total + 1) / 2;
-  std::uint32_t acc = 0;
-  int bin = 0;
-  double frac = 0.5;
-  for (; bin < kBins; ++bin) {
-    if (acc + hist[static_cast<std::size_t>(bin)] >= half) {
-      frac =
-          (static_cast<double>(half - acc) - 0.5) / static_cast<double>(hist[static_cast<std::size_t>(bin)]);
-      break;
+  // 1.4826 * the median of |R| from a histogram of bin width Q; NaN when the median lies in the
+  // last bin (|R| beyond the histogram's range: a coarser bin is needed).
+  const auto robust_sigma = [&]<std::uint32_t Q>(std::integral_constant<std::uint32_t, Q>) noexcept {
+    hist.fill(0);
+    std::uint32_t total = 0;
+    for (int k = 0; k < nrows; ++k) {
+      const int y = sample_row(k);
+      blink_scan<P>(img, Rect{0, y, img.width(), 1}, never, never, buf, none);
+      total += detail::histogram_abs<BlinkAcc<P>, Q>(buf.response.data(), 2, img.width() - 2, column_step,
+                                                     hist.data(), kBins);
     }
-    acc += hist[static_cast<std::size_t>(bin)];
+    if (total == 0) return -1.0;
+    const std::uint32_t half = (total + 1) / 2;
+    std::uint32_t acc = 0;
+    int bin = 0;
+    double frac = 0.5;
+    for (; bin < kBins; ++bin) {
+      if (acc + hist[static_cast<std::size_t>(bin)] >= half) {
+        frac = (static_cast<double>(half - acc) - 0.5) /
+               static_cast<double>(hist[static_cast<std::size_t>(bin)]);
+        break;
+      }
+      acc += hist[static_cast<std::size_t>(bin)];
+    }
+    if (bin >= kBins - 1) return std::numeric_limits<double>::quiet_NaN();
+    return 1.4826 * (static_cast<double>(bin) + std::clamp(frac, 0.0, 1.0)) * static_cast<double>(Q);
+  };
+  // Bin width 2 (8 bits) or 16 (16 bits; white noise of 1 grey level gives median |R| ~ 47). When
+  // the median lies beyond the histogram (8 bits: pixel noise above ~85 grey levels; 16 bits: above
+  // ~700), the rows are histogrammed again with coarser bins, up to bins that hold the type's whole
+  // response range (32640 / 16 and 8388480 / 8192 are below 2047 bins).
+  double sigma = 0.0;
+  if constexpr (sizeof(P) == 1) {
+    sigma = robust_sigma(std::integral_constant<std::uint32_t, 2>{});
+    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
+  } else {
+    sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
+    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 512>{});
+    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 8192>{});
   }
-  const double median_abs = (static_cast<double>(bin) + std::clamp(frac, 0.0, 1.0)) * static_cast<double>(kQ);
-  return 1.4826 * median_abs;
+  if (sigma < 0.0) return fail(Errc::kInsufficientData, "estimate_response_noise: no samples");
+  if (std::isnan(sigma)) return fail(Errc::kOutOfRange, "estimate_response_noise: response beyond range");
+  return sigma;
 }
 
 }  // namespace trocar::vision
