@@ -1,7 +1,7 @@
-// is_combing() against the first implementation of the combing test (kept below as the
-// reference, unchanged): the same decision for every pixel of simulator frames with breathing and
-// a fast instrument, moving-edge and clipped-stripe scenes, random 8- and 16-bit images, under
-// Envelope and Resample, max_vertical 0..3, several shifts, widths, tolerances and saturations.
+// is_combing() and CombingRow against the first implementation of the combing test (kept in the
+// header, unchanged, as detail::is_combing_generic): the same decision for every pixel of simulator frames
+// with breathing and a fast instrument, moving-edge and clipped-stripe scenes, random 8- and 16-bit images,
+// under Envelope and Resample, max_vertical 0..3, several shifts, widths, tolerances and saturations.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -25,199 +25,8 @@ namespace {
 using namespace trocar;
 using namespace trocar::vision;
 
-// ---- The reference: is_combing() and resample_fits() as first written (do not edit). ----
-namespace ref {
-
-/// Does one resampling (fixed line pair and integer shift dx; horizontal phase beta on a
-/// quarter-pixel grid, vertical phase alpha by least squares) explain the pattern
-/// a[x+i0 .. x+i1]? Clipped pixels need only lie in the envelope.
-template <class P>
-bool resample_fits(const P* a, const P* b0, const P* b1, int x, int i0, int i1, int dx, int W, int sat,
-                   const CombingParams& p) noexcept {
-  constexpr double kPhases[5] = {0.0, 0.25, 0.5, 0.75, 1.0};
-  for (double beta : kPhases) {
-    double num = 0.0, den = 0.0;
-    for (int i = i0; i <= i1; ++i) {
-      const int xb = x + i + dx;
-      if (xb < 0 || xb + 1 >= W) continue;
-      const int av = a[x + i];
-      if (av >= sat || b0[xb] >= sat || b0[xb + 1] >= sat || b1[xb] >= sat || b1[xb + 1] >= sat) continue;
-      const double lo = (1.0 - beta) * b0[xb] + beta * b0[xb + 1];
-      const double up = (1.0 - beta) * b1[xb] + beta * b1[xb + 1];
-      num += (av - lo) * (up - lo);
-      den += (up - lo) * (up - lo);
-    }
-    const double alpha = den > 0.0 ? std::clamp(num / den, 0.0, 1.0) : 0.5;
-    bool ok = true;
-    for (int i = i0; i <= i1 && ok; ++i) {
-      const int xb = x + i + dx;
-      if (xb < 0 || xb + 1 >= W) continue;
-      const int av = a[x + i];
-      const double tol = p.tolerance + p.relative_tolerance * static_cast<double>(av);
-      const int c00 = b0[xb], c01 = b0[xb + 1], c10 = b1[xb], c11 = b1[xb + 1];
-      if (av >= sat || c00 >= sat || c01 >= sat || c10 >= sat || c11 >= sat) {
-        // Clipped: the unclipped values are unknown; the value must lie in the (clipped) envelope.
-        const int lo = std::min(std::min(c00, c01), std::min(c10, c11));
-        const int hi = std::max(std::max(c00, c01), std::max(c10, c11));
-        ok = !(av > hi + tol || av < lo - tol);
-        continue;
-      }
-      const double lo = (1.0 - beta) * c00 + beta * c01;
-      const double up = (1.0 - beta) * c10 + beta * c11;
-      ok = std::abs(av - (lo + alpha * (up - lo))) <= tol;
-    }
-    if (ok) return true;
-  }
-  return false;
-}
-
-/// True when the detected pixel (x, y) is explained by motion of the other field (drop it).
-/// Cost: O(max_shift * half_width) per call with early exits; only detected pixels are tested.
-
-template <class P>
-[[nodiscard]] bool is_combing(ImageView<const P> img, int x, int y, const CombingParams& p,
-                              CombingHint* hint = nullptr) noexcept {
-  if (p.test == CombingTest::Off) return false;
-  const int W = img.width();
-  const int H = img.height();
-  const int w = p.half_width;
-  const int i0 = std::max(-w, -x);
-  const int i1 = std::min(w, W - 1 - x);
-  const P* a = img.row(y);
-  // Near the left and right borders the shifted pattern leaves the image: the pixels that stay
-  // inside decide, and a shift that leaves none inside cannot be ruled out (counts as a match
-  // unless min_compared asks for enough compared columns). So with min_compared = 0 pixels closer
-  // than max_shift - half_width to a side border are treated as combing.
-  const auto tol_at = [&](int v) noexcept {
-    return p.tolerance + p.relative_tolerance * static_cast<double>(v);
-  };
-  if (p.test == CombingTest::HorizontalShift) {
-    for (int dy : {-1, 1}) {
-      const int yb = y + dy;
-      if (yb < 0 || yb >= H) continue;
-      const P* b = img.row(yb);
-      for (int dx = -p.max_shift; dx <= p.max_shift; ++dx) {
-        bool match = true;
-        int compared = 0;
-        for (int i = i0; i <= i1 && match; ++i) {
-          const int xb = x + i + dx;
-          if (xb < 0 || xb >= W) continue;
-          const int av = a[x + i];
-          ++compared;
-          match = std::abs(av - static_cast<int>(b[xb])) <= tol_at(av);
-        }
-        if (match && compared >= p.min_compared) return true;
-      }
-    }
-    return false;
-  }
-  // Envelope test. Pairs of other-field lines bracketing the scene line y after vertical motion.
-  const int pairs[3][2] = {{y - 1, y + 1}, {y - 3, y - 1}, {y + 1, y + 3}};
-  const int npairs = p.max_vertical >= 2 ? 3 : 1;
-  const int av0 = a[x];
-  const double tol0 = tol_at(av0);
-  const int sat =
-      p.saturation > 0 ? p.saturation : static_cast<int>(std::numeric_limits<std::remove_const_t<P>>::max());
-  const auto try_combo = [&](int k, int dx, bool own_row_only) noexcept -> bool {
-    const int ya = pairs[k][0];
-    const int yb = pairs[k][1];
-    if (ya < 0 || yb >= H) return false;
-    const P* b0 = img.row(ya);
-    const P* b1 = img.row(yb);
-    // The centre pixel first: it rejects almost every (pair, shift) for a real marker.
-    const int xc = x + dx;
-    const bool centre_inside = xc >= 0 && xc + 1 < W;
-    if (centre_inside) {
-      const int lo = std::min(std::min<int>(b0[xc], b0[xc + 1]), std::min<int>(b1[xc], b1[xc + 1]));
-      const int hi = std::max(std::max<int>(b0[xc], b0[xc + 1]), std::max<int>(b1[xc], b1[xc + 1]));
-      if (av0 > hi + tol0 || av0 < lo - tol0) return false;
-    }
-    // Two one-sided patterns, [x-w, x] and [x, x+w]: a combing pixel beside a marker has one
-    // side free of the marker's light, while a marker pixel's own (lit) value is in both.
-    // Resample also asks the same motion to explain the field's lines y-2 and y+2: combing of
-    // a moving surface is consistent over lines, a marker next to a steep highlight is not.
-    for (int side = 0; side < 2; ++side) {
-      const int j0 = side == 0 ? i0 : 0;
-      const int j1 = side == 0 ? 0 : i1;
-      if (p.min_compared > 0) {
-        // Columns of the own row this side compares inside the image (the centre included).
-        int compared = centre_inside ? 1 : 0;
-        for (int i = j0; i <= j1; ++i)
-          if (i != 0 && x + i + dx >= 0 && x + i + dx + 1 < W) ++compared;
-        if (compared < p.min_compared) continue;
-      }
-      static constexpr int kRows[3] = {0, -2, 2};
-      const int nrows = p.test == CombingTest::Resample && !own_row_only ? 3 : 1;
-      bool match = true;
-      for (int q = 0; q < nrows && match; ++q) {
-        const int r = kRows[q];
-        if (ya + r < 0 || yb + r >= H || y + r < 0 || y + r >= H) continue;
-        const P* ar = img.row(y + r);
-        const P* c0 = img.row(ya + r);
-        const P* c1 = img.row(yb + r);
-        for (int i = j0; i <= j1 && match; ++i) {
-          if (i == 0 && r == 0) continue;
-          const int xb = x + i + dx;
-          if (xb < 0 || xb + 1 >= W) continue;
-          const int av = ar[x + i];
-          const double tol = tol_at(av);
-          const int lo = std::min(std::min<int>(c0[xb], c0[xb + 1]), std::min<int>(c1[xb], c1[xb + 1]));
-          const int hi = std::max(std::max<int>(c0[xb], c0[xb + 1]), std::max<int>(c1[xb], c1[xb + 1]));
-          match = !(av > hi + tol || av < lo - tol);
-        }
-      }
-      for (int q = 0; q < nrows && match && p.test == CombingTest::Resample; ++q) {
-        const int r = kRows[q];
-        if (ya + r < 0 || yb + r >= H || y + r < 0 || y + r >= H) continue;
-        match = resample_fits<std::remove_const_t<P>>(img.row(y + r), img.row(ya + r), img.row(yb + r), x, j0,
-                                                      j1, dx, W, sat, p);
-      }
-      if (match) return true;
-    }
-    return false;
-  };
-  // A pixel that its own row explains without motion is not lit itself (the filter's 5x5 support
-  // spreads a marker's response a little beyond its light): drop it at once.
-  if (try_combo(0, -1, true) || try_combo(0, 0, true)) return true;
-  // Fast rejection (most real marker pixels): brighter or darker than every other-field pixel
-  // the search can reach, by more than the tolerance.
-  if (x - p.max_shift - w >= 0 && x + p.max_shift + w + 1 < W) {
-    const int c0 = std::max(0, x - p.max_shift);
-    const int c1 = std::min(W - 1, x + p.max_shift);
-    int hi = 0, lo = std::numeric_limits<int>::max();
-    for (int yy : {y - 3, y - 1, y + 1, y + 3}) {
-      if (yy < 0 || yy >= H || (npairs == 1 && (yy == y - 3 || yy == y + 3))) continue;
-      const P* b = img.row(yy);
-      int rh = 0, rl = std::numeric_limits<int>::max();
-      for (int c = c0; c <= c1; ++c) {
-        const int v = b[c];
-        rh = v > rh ? v : rh;
-        rl = v < rl ? v : rl;
-      }
-      hi = std::max(hi, rh);
-      lo = std::min(lo, rl);
-    }
-    if (av0 > hi + tol0 || av0 < lo - tol0) return false;
-  }
-  // Neighbouring combing pixels share their motion: the last match is tried first.
-  if (hint != nullptr && hint->valid && hint->pair < npairs && hint->dx >= -p.max_shift &&
-      hint->dx < p.max_shift && try_combo(hint->pair, hint->dx, false))
-    return true;
-  // Small motions first (they are the common ones): shifts -1, 0, -2, 1, -3, 2, ... (the cell
-  // [dx, dx+1] covers the real shifts dx .. dx+1), the pair (y-1, y+1) before the outer ones.
-  for (int step = 0; step < 2 * p.max_shift; ++step) {
-    const int dx = (step & 1) == 0 ? -1 - step / 2 : step / 2;
-    for (int k = 0; k < npairs; ++k) {
-      if (try_combo(k, dx, false)) {
-        if (hint != nullptr) *hint = CombingHint{k, dx, true};
-        return true;
-      }
-    }
-  }
-  return false;
-}
-
-}  // namespace ref
+// ---- The reference: the first implementation of the test, kept in the header unchanged as
+// detail::is_combing_generic() (the path for parameters outside CombingRow's limits). ----
 
 // ---- Comparison ----
 
@@ -246,7 +55,7 @@ void compare(ImageView<const P> img, const CombingParams& p, Tally& t, int step 
         if (only != nullptr && (*only)[static_cast<std::size_t>(y) * static_cast<std::size_t>(W) +
                                        static_cast<std::size_t>(x)] == 0)
           continue;
-        const bool r = ref::is_combing<const P>(img, x, y, p);
+        const bool r = detail::is_combing_generic<const P>(img, x, y, p);
         const bool a = is_combing<const P>(img, x, y, p, &h1);
         const bool b = by_row ? row.test(x, &h2) : a;
         ++t.pixels;
