@@ -931,80 +931,11 @@ class MarkerDetector {
   // Returns the new count; region_end_ follows.
   int rescue_faint(ImageView<const Pixel> frame, int kept, double pix_sigma,
                    const CombingParams& cp) noexcept {
-    int nruns = 0, begin = 0;
-    for (int ri = 0; ri < region_end_count_; ++ri) {
-      const int end = region_end_[static_cast<std::size_t>(ri)];
-      std::array<int, 2> prev_b{0, 0}, prev_e{0, 0}, prev_y{-10, -10};
-      int row_y = -10, row_b = nruns;
-      for (int i = begin; i < end;) {
-        const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
-        if (!(c.response < 0.0f)) {
-          ++i;
-          continue;
-        }
-        if (c.y != row_y) {
-          if (row_y >= 0) {
-            const std::size_t q = static_cast<std::size_t>(row_y & 1);
-            prev_b[q] = row_b;
-            prev_e[q] = nruns;
-            prev_y[q] = row_y;
-          }
-          row_y = c.y;
-          row_b = nruns;
-        }
-        int j = i + 1;
-        while (j < end && cand_[static_cast<std::size_t>(j)].response < 0.0f &&
-               cand_[static_cast<std::size_t>(j)].y == c.y &&
-               cand_[static_cast<std::size_t>(j)].x == cand_[static_cast<std::size_t>(j - 1)].x + 1)
-          ++j;
-        runs_[static_cast<std::size_t>(nruns)] =
-            Run{c.y, c.x, cand_[static_cast<std::size_t>(j - 1)].x, i, j - i, nruns, 0};
-        const std::size_t q = static_cast<std::size_t>(c.y & 1);
-        if (prev_y[q] == c.y - 2)
-          for (int k = prev_b[q]; k < prev_e[q]; ++k) {
-            const Run& o = runs_[static_cast<std::size_t>(k)];
-            if (o.x1 + 1 < c.x) continue;
-            if (o.x0 > cand_[static_cast<std::size_t>(j - 1)].x + 1) break;
-            unite(k, nruns);
-          }
-        ++nruns;
-        i = j;
-      }
-      begin = end;
-    }
+    const int nruns = join_runs([](const BlobPixel& c) noexcept { return c.response < 0.0f; });
     if (nruns == 0) return kept;
     // Sets: box, count, response-weighted centroid; then the decision (root: 1 keep, 0 drop; the
     // bump's centre in sx, sy and its keep radius squared in sxx).
-    int nacc = 0;
-    for (int k = 0; k < nruns; ++k) {
-      const int root = find(k);
-      Run& r = runs_[static_cast<std::size_t>(k)];
-      if (root == k) {
-        r.acc = nacc;
-        accs_[static_cast<std::size_t>(nacc++)] =
-            Acc{0.0, 0.0, 0.0, 0, r.x0, r.y, r.x1, r.y, 0, 0.0, 0.0, 0.0, 0.0, 0.0};
-      } else {
-        r.acc = runs_[static_cast<std::size_t>(root)].acc;
-      }
-      Acc& s = accs_[static_cast<std::size_t>(r.acc)];
-      s.n += r.count;
-      s.x0 = std::min(s.x0, r.x0);
-      s.x1 = std::max(s.x1, r.x1);
-      s.y0 = std::min(s.y0, r.y);
-      s.y1 = std::max(s.y1, r.y);
-      for (int i = r.first; i < r.first + r.count; ++i) {
-        const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
-        const double w = -static_cast<double>(c.response);
-        s.sw += w;
-        s.swx += w * c.x;
-        s.swy += w * c.y;
-        s.sx += c.x;
-        s.sy += c.y;
-        s.sxx += static_cast<double>(c.x) * c.x;
-        s.syy += static_cast<double>(c.y) * c.y;
-        s.sxy += static_cast<double>(c.x) * c.y;
-      }
-    }
+    const int nacc = accumulate_sets(nruns, -1.0);
     // Bounded time: at most 2 max_blobs_per_field sets that could be a marker, and never more than
     // kFaintMaxSets, are fitted per frame (in raster order: a frame full of round weak sets near
     // its top can use the budget up before a faint marker lower down is asked).
@@ -1022,8 +953,7 @@ class MarkerDetector {
       s.sxx = keep2;
     }
     // Compaction, region by region (the runs are in index order).
-    int w = 0, rk = 0;
-    begin = 0;
+    int w = 0, rk = 0, begin = 0;
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
       for (int i = begin; i < end; ++i) {
@@ -1616,7 +1546,11 @@ class MarkerDetector {
       runs_[static_cast<std::size_t>(a)].parent = b;
   }
 
-  void label(int n) noexcept {
+  // Runs of consecutive candidates of cand_ (per region, in raster order) for which take(c) holds,
+  // joined into sets (union-find on runs_): a run and a run of its field two rows above that
+  // overlap or touch. Returns the number of runs.
+  template <class Take>
+  int join_runs(Take take) noexcept {
     int nruns = 0;
     int begin = 0;
     for (int ri = 0; ri < region_end_count_; ++ri) {
@@ -1626,6 +1560,10 @@ class MarkerDetector {
       int row_y = -10, row_b = nruns;
       for (int i = begin; i < end;) {
         const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
+        if (!take(c)) {
+          ++i;
+          continue;
+        }
         if (c.y != row_y) {
           if (row_y >= 0) {
             const std::size_t p = static_cast<std::size_t>(row_y & 1);
@@ -1637,7 +1575,8 @@ class MarkerDetector {
           row_b = nruns;
         }
         int j = i + 1;
-        while (j < end && cand_[static_cast<std::size_t>(j)].y == c.y &&
+        while (j < end && take(cand_[static_cast<std::size_t>(j)]) &&
+               cand_[static_cast<std::size_t>(j)].y == c.y &&
                cand_[static_cast<std::size_t>(j)].x == cand_[static_cast<std::size_t>(j - 1)].x + 1)
           ++j;
         Run run{c.y, c.x, cand_[static_cast<std::size_t>(j - 1)].x, i, j - i, nruns, 0};
@@ -1656,8 +1595,13 @@ class MarkerDetector {
       }
       begin = end;
     }
-    (void)n;
-    // Accumulate per set. unite() keeps the smaller index as root, so a run's root precedes it.
+    return nruns;
+  }
+
+  // Per set of the runs [0, nruns) (their acc set here): box, count, moments and the centroid
+  // weighted by sign * response, in accs_. unite() keeps the smaller index as root, so a run's
+  // root precedes it. Returns the number of sets.
+  int accumulate_sets(int nruns, double sign) noexcept {
     int nacc = 0;
     for (int k = 0; k < nruns; ++k) {
       const int root = find(k);
@@ -1677,7 +1621,7 @@ class MarkerDetector {
       s.y1 = std::max(s.y1, r.y);
       for (int i = r.first; i < r.first + r.count; ++i) {
         const BlobPixel& c = cand_[static_cast<std::size_t>(i)];
-        const double w = static_cast<double>(c.response);
+        const double w = sign * static_cast<double>(c.response);
         s.sw += w;
         s.swx += w * c.x;
         s.swy += w * c.y;
@@ -1688,6 +1632,13 @@ class MarkerDetector {
         s.sxy += static_cast<double>(c.x) * c.y;
       }
     }
+    return nacc;
+  }
+
+  void label(int n) noexcept {
+    (void)n;
+    const int nruns = join_runs([](const BlobPixel&) noexcept { return true; });
+    const int nacc = accumulate_sets(nruns, 1.0);
     // Select blobs per field: at least min_blob_pixels, the largest response sums first.
     stats_.blobs_dropped = 0;
     int nl = 0, ne = 0;
