@@ -6,10 +6,12 @@
 #include <cmath>
 #include <cstdint>
 #include <functional>
+#include <numbers>
 #include <random>
 #include <vector>
 
 #include "trocar/core/image.hpp"
+#include "trocar/core/types.hpp"
 
 namespace trocar::test {
 
@@ -56,6 +58,27 @@ inline double spot(double x, double y, double cx, double cy, double s) {
 inline double edge(double x, double y, double x0, double y0, double angle) {
   const double u = (x - x0) * std::cos(angle) + (y - y0) * std::sin(angle);
   return 0.5 * (1.0 + std::tanh(u / 0.8));
+}
+
+/// Interlaced scene moving by (dx, dy) between the fields (the odd field sees it moved): a bright
+/// box, a slanted bar, a specular stripe bright enough to clip, lasers lit on the even field and
+/// LEDs on the odd; intensities times `scale` (for 16-bit frames).
+inline SceneFn moving_scene(Field f, double dx, double dy, double scale = 1.0) {
+  return [=](double x, double y) {
+    const double sx = f == Field::Odd ? dx : 0.0, sy = f == Field::Odd ? dy : 0.0;
+    const double u = x - sx, v = y - sy;
+    double val = background(x, y);
+    val += 110.0 * edge(u, v, 60.0, 0.0, 0.0) * (1.0 - edge(u, v, 150.0, 0.0, 0.0)) *
+           edge(u, v, 0.0, 30.0, std::numbers::pi / 2) * (1.0 - edge(u, v, 0.0, 120.0, std::numbers::pi / 2));
+    val += 90.0 * edge(u, v, 250.0, 80.0, 0.6) * (1.0 - edge(u, v, 280.0, 80.0, 0.6));
+    val += 400.0 * spot(u, v, 190.0 + 0.2 * (v - 90.0), 90.0, 5.0) *
+           edge(u, v, 0.0, 40.0, std::numbers::pi / 2) * (1.0 - edge(u, v, 0.0, 140.0, std::numbers::pi / 2));
+    if (f == Field::Even)
+      val += 70.0 * disc(x, y, 110.3, 170.6, 6.0) + 60.0 * disc(x, y, 40.8, 60.2, 5.0);
+    else
+      val += 90.0 * disc(x, y, 300.2, 150.4, 4.0) + 90.0 * disc(x, y, 200.7, 180.1, 4.0);
+    return val * scale;
+  };
 }
 
 }  // namespace trocar::test

@@ -67,6 +67,15 @@ inline sim::Cylinder sweeping_instrument(const Vec3<double>& velocity) {
   return c;
 }
 
+/// The default PAL scene (breathing, the highlight, speckles, noise 2) with the marker-less
+/// instrument sweeping at 0.05 m/s (~8 px per field: combing along its edges): the frames on
+/// which the exactness tests compare two paths of the detector.
+inline Result<sim::EndoscopeScene> fast_instrument_scene(std::uint64_t seed) {
+  auto scene = sim::EndoscopeScene::make_default(seed);
+  if (scene) scene->set_instruments({sweeping_instrument(Vec3<double>(0.05, -0.004, 0.0))});
+  return scene;
+}
+
 /// Renders `frames` frames of the default PAL scene (seed) under `sc` and scores the detector.
 inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64_t seed,
                                   vision::MarkerDetectorConfig cfg = {}) {

@@ -406,29 +406,6 @@ TEST(BlinkScreen, MarksEveryBlockThatHoldsACandidate) {
   EXPECT_GT(exact_marks, 500);  // the check is not vacuous
 }
 
-/// A scene with motion between the fields: a bright box and a slanted bar moving by (dx, dy), a
-/// clipped specular stripe, and some markers (even field lasers, odd field LEDs).
-std::function<double(double, double)> moving_scene(Field f, double dx, double dy) {
-  return [=](double x, double y) {
-    const double sx = f == Field::Odd ? dx : 0.0, sy = f == Field::Odd ? dy : 0.0;
-    const double u = x - sx, v = y - sy;
-    double val = test::background(x, y);
-    val += 110.0 * test::edge(u, v, 60.0, 0.0, 0.0) * (1.0 - test::edge(u, v, 150.0, 0.0, 0.0)) *
-           test::edge(u, v, 0.0, 30.0, std::numbers::pi / 2) *
-           (1.0 - test::edge(u, v, 0.0, 120.0, std::numbers::pi / 2));
-    val += 90.0 * test::edge(u, v, 250.0, 80.0, 0.6) * (1.0 - test::edge(u, v, 280.0, 80.0, 0.6));
-    val += 400.0 * test::spot(u, v, 190.0 + 0.2 * (v - 90.0), 90.0, 5.0) *
-           test::edge(u, v, 0.0, 40.0, std::numbers::pi / 2) *
-           (1.0 - test::edge(u, v, 0.0, 140.0, std::numbers::pi / 2));
-    if (f == Field::Even) {
-      val += 70.0 * test::disc(x, y, 110.3, 170.6, 6.0) + 60.0 * test::disc(x, y, 40.8, 60.2, 5.0);
-    } else {
-      val += 90.0 * test::disc(x, y, 300.2, 150.4, 4.0) + 90.0 * test::disc(x, y, 200.7, 180.1, 4.0);
-    }
-    return val;
-  };
-}
-
 TEST(CombingPrefilter, WindowRejectionMeansNotCombing) {
   // The property the detector's prefilter relies on, checked on is_combing() itself: a pixel
   // brighter or darker (by more than its tolerance) than every pixel of the other-field lines
@@ -437,8 +414,8 @@ TEST(CombingPrefilter, WindowRejectionMeansNotCombing) {
   unsigned seed = 3;
   for (const auto& [dx, dy] :
        {std::pair{2.5, 0.0}, std::pair{-6.0, 1.0}, std::pair{9.0, -3.0}, std::pair{1.0, 2.0}}) {
-    const auto img = test::render<std::uint8_t>(320, 200, moving_scene(Field::Even, dx, dy),
-                                                moving_scene(Field::Odd, dx, dy), 2.0, seed++);
+    const auto img = test::render<std::uint8_t>(320, 200, test::moving_scene(Field::Even, dx, dy),
+                                                test::moving_scene(Field::Odd, dx, dy), 2.0, seed++);
     for (CombingTest t : {CombingTest::Envelope, CombingTest::Resample}) {
       for (const auto& [mv, shift] : {std::pair{1, 10}, std::pair{3, 10}, std::pair{3, 0}, std::pair{1, 3}}) {
         CombingParams p;
@@ -515,8 +492,8 @@ TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
   unsigned seed = 40;
   for (const auto& [dx, dy] :
        {std::pair{2.5, 0.0}, std::pair{-6.0, 1.0}, std::pair{9.0, -3.0}, std::pair{0.0, 0.0}}) {
-    const auto img = test::render<std::uint8_t>(320, 200, moving_scene(Field::Even, dx, dy),
-                                                moving_scene(Field::Odd, dx, dy), 2.0, seed++);
+    const auto img = test::render<std::uint8_t>(320, 200, test::moving_scene(Field::Even, dx, dy),
+                                                test::moving_scene(Field::Odd, dx, dy), 2.0, seed++);
     for (CombingTest t : {CombingTest::Envelope, CombingTest::Resample})
       for (const auto& [mv, shift] :
            {std::pair{1, 10}, std::pair{3, 10}, std::pair{3, 0}, std::pair{0, 10}, std::pair{2, 4}}) {
@@ -540,9 +517,8 @@ TEST(CombingPrefilter, SameDetectionsWithAndWithout) {
       }
   }
   // Simulator frames with breathing and a fast marker-less instrument.
-  auto scene = sim::EndoscopeScene::make_default(11, sim::EndoscopeConfig{});
+  auto scene = test::fast_instrument_scene(11);
   ASSERT_TRUE(scene);
-  scene->set_instruments({test::sweeping_instrument(Vec3<double>(0.05, -0.004, 0.0))});
   const auto& K = scene->camera().intrinsics();
   Image<std::uint8_t> img(K.width, K.height);
   for (int f = 0; f < 12; ++f) {

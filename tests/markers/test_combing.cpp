@@ -95,10 +95,8 @@ constexpr int kScale = 1;
 TEST(CombingExact, SimulatorFramesWithBreathingAndAFastInstrument) {
   // PAL frames with breathing, camera motion, the highlight, speckles, noise 2 and the
   // marker-less instrument sweeping at 0.05 m/s (~8 px per field: combing along its edges).
-  sim::EndoscopeConfig ec;
-  auto scene = sim::EndoscopeScene::make_default(11, ec);
+  auto scene = test::fast_instrument_scene(11);
   ASSERT_TRUE(scene);
-  scene->set_instruments({test::sweeping_instrument(Vec3<double>(0.05, -0.004, 0.0))});
   const auto& K = scene->camera().intrinsics();
   Image<std::uint8_t> img(K.width, K.height);
   Tally t, tc;
@@ -138,37 +136,16 @@ TEST(CombingExact, SimulatorFramesWithBreathingAndAFastInstrument) {
   EXPECT_GT(tc.pixels - tc.combing, tc.pixels / 20);  // and marker pixels
 }
 
-/// Interlaced scene moving by (dx, dy) between the fields: a bright box, a slanted bar, a
-/// saturated specular stripe (clipped after rendering), lasers on the even field, LEDs on the odd.
-std::function<double(double, double)> moving(Field f, double dx, double dy, double scale) {
-  return [=](double x, double y) {
-    const double sx = f == Field::Odd ? dx : 0.0, sy = f == Field::Odd ? dy : 0.0;
-    const double u = x - sx, v = y - sy;
-    double val = test::background(x, y);
-    val += 110.0 * test::edge(u, v, 60.0, 0.0, 0.0) * (1.0 - test::edge(u, v, 150.0, 0.0, 0.0)) *
-           test::edge(u, v, 0.0, 30.0, std::numbers::pi / 2) *
-           (1.0 - test::edge(u, v, 0.0, 120.0, std::numbers::pi / 2));
-    val += 90.0 * test::edge(u, v, 250.0, 80.0, 0.6) * (1.0 - test::edge(u, v, 280.0, 80.0, 0.6));
-    val += 400.0 * test::spot(u, v, 190.0 + 0.2 * (v - 90.0), 90.0, 5.0) *
-           test::edge(u, v, 0.0, 40.0, std::numbers::pi / 2) *
-           (1.0 - test::edge(u, v, 0.0, 140.0, std::numbers::pi / 2));
-    if (f == Field::Even)
-      val += 70.0 * test::disc(x, y, 110.3, 170.6, 6.0) + 60.0 * test::disc(x, y, 40.8, 60.2, 5.0);
-    else
-      val += 90.0 * test::disc(x, y, 300.2, 150.4, 4.0) + 90.0 * test::disc(x, y, 200.7, 180.1, 4.0);
-    return val * scale;
-  };
-}
-
 TEST(CombingExact, MovingEdgesAndClippedStripes) {
   Tally t8, t16;
   unsigned seed = 5;
   for (const auto& [dx, dy] : {std::pair{2.5, 0.0}, std::pair{-6.0, 1.0}, std::pair{9.0, -3.0},
                                std::pair{1.0, 2.0}, std::pair{-3.25, 0.5}, std::pair{0.0, 0.0}}) {
-    const auto img = test::render<std::uint8_t>(320, 200, moving(Field::Even, dx, dy, 1.0),
-                                                moving(Field::Odd, dx, dy, 1.0), 2.0, seed);
-    const auto img16 = test::render<std::uint16_t>(320, 200, moving(Field::Even, dx, dy, 180.0),
-                                                   moving(Field::Odd, dx, dy, 180.0), 300.0, seed, 65535.0);
+    const auto img = test::render<std::uint8_t>(320, 200, test::moving_scene(Field::Even, dx, dy, 1.0),
+                                                test::moving_scene(Field::Odd, dx, dy, 1.0), 2.0, seed);
+    const auto img16 =
+        test::render<std::uint16_t>(320, 200, test::moving_scene(Field::Even, dx, dy, 180.0),
+                                    test::moving_scene(Field::Odd, dx, dy, 180.0), 300.0, seed, 65535.0);
     ++seed;
     for (CombingTest test : {CombingTest::Envelope, CombingTest::Resample})
       for (int mv = 0; mv <= 3; ++mv)
@@ -259,8 +236,8 @@ TEST(CombingExact, RandomImages8And16Bit) {
 
 TEST(CombingExact, TheHintNeverChangesTheAnswer) {
   // Any hint, valid or not, in or out of range: the same decision as without one.
-  const auto img = test::render<std::uint8_t>(200, 120, moving(Field::Even, 4.5, 1.0, 1.0),
-                                              moving(Field::Odd, 4.5, 1.0, 1.0), 2.0, 3);
+  const auto img = test::render<std::uint8_t>(200, 120, test::moving_scene(Field::Even, 4.5, 1.0, 1.0),
+                                              test::moving_scene(Field::Odd, 4.5, 1.0, 1.0), 2.0, 3);
   const CombingParams p = params(CombingTest::Resample, 3, 10);
   long n = 0, diff = 0;
   for (int y = 0; y < img.height(); y += 3)

@@ -164,10 +164,8 @@ TEST_P(ScreenedRows, GiveTheExactPathsMarkers) {
   // The screened filter (default) against the exact one (every row) on frames with breathing and a
   // fast instrument: the same passing blobs with the same centres, also with min_marker_pixels
   // small enough that one-row blobs would pass the size test.
-  sim::EndoscopeConfig ec;
-  auto scene = sim::EndoscopeScene::make_default(11, ec);
+  auto scene = test::fast_instrument_scene(11);
   ASSERT_TRUE(scene);
-  scene->set_instruments({test::sweeping_instrument(Vec3<double>(0.05, -0.004, 0.0))});
   const auto& K = scene->camera().intrinsics();
   Image<std::uint8_t> img(K.width, K.height);
   vision::MarkerDetectorConfig fast_cfg;
