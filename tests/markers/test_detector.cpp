@@ -474,6 +474,61 @@ TEST(MarkerDetector, MarkersNearTheSideBordersAreFound) {
   EXPECT_EQ(passing(d_off->lasers) + passing(d_off->leds), 0);
 }
 
+// A spot cut by a side border (its light reaches column 0) has no measurable centre: the part
+// beyond the border is missing, so its centroid would be off by up to its radius. The border rule
+// drops it, and the laser centre goes on from the remembered pattern, as with a hidden spot. The
+// pattern drifts out through the left border, 2 px per frame. A spot whose rim only touches column
+// 0 (light there below a quarter of its peak) keeps an accurate centre and may be kept.
+TEST(MarkerDetector, SpotsCutByTheSideBorderCountAsHidden) {
+  const auto lasers = standard_markers();  // 0-3 lasers, 4-6 LEDs
+  auto det = make_detector();
+  int cut_frames = 0, dropped_by_rule = 0;
+  for (int k = 0; k < 24; ++k) {
+    const double dx = 40.0 - 2.0 * k - 200.3;  // the pattern's left column at x = 40 .. -6
+    std::vector<Marker> ms = standard_markers(dx, 0.0);
+    for (std::size_t i = 4; i < ms.size(); ++i) ms[i] = lasers[i];  // the LEDs stay
+    Vec2<double> truth = Vec2<double>::Zero();
+    int cut = 0, clear = 0;
+    for (int i = 0; i < 4; ++i) {
+      const Marker& m = ms[static_cast<std::size_t>(i)];
+      truth += 0.25 * Vec2<double>(m.x, m.y);
+      const double inner = m.x - m.r - 0.5;  // where the disc's light ends on the border side
+      cut += inner <= -0.5 ? 1 : 0;          // at least half the amplitude at column 0
+      clear += inner >= 1.0 ? 1 : 0;
+    }
+    auto d = det.detect(frame_with(ms, 1.5, 200 + static_cast<unsigned>(k)).cview());
+    ASSERT_TRUE(d);
+    dropped_by_rule += d->stats.blobs_border;
+    // Every reported spot is a whole one: within 1 px of a true centre.
+    for (const Blob& b : d->lasers) {
+      if (!b.snr_passed) continue;
+      double best = 1e9;
+      for (int i = 0; i < 4; ++i) {
+        const Marker& m = ms[static_cast<std::size_t>(i)];
+        best = std::min(best, std::hypot(b.centroid.x() - m.x, b.centroid.y() - m.y));
+      }
+      EXPECT_LT(best, 1.0) << "frame " << k << ": a spot at x = " << b.centroid.x();
+    }
+    auto c = d->laser_centre();
+    ASSERT_TRUE(c) << "frame " << k;
+    EXPECT_LT((c->uv - truth).norm(), 1.0) << "frame " << k;
+    if (cut > 0 && cut + clear == 4) {
+      ++cut_frames;
+      EXPECT_EQ(passing(d->lasers), clear) << "frame " << k;
+      EXPECT_EQ(c->spots, clear) << "frame " << k;
+      EXPECT_TRUE(c->corrected) << "frame " << k;
+    } else if (cut == 0 && clear == 4) {
+      EXPECT_EQ(passing(d->lasers), 4) << "frame " << k;
+    }
+  }
+  std::printf(
+      "pattern leaving through the left border: %d frames with cut spots, %d blobs dropped by "
+      "the border rule\n",
+      cut_frames, dropped_by_rule);
+  EXPECT_GE(cut_frames, 5);       // left column at x = 6, 4, 0, -2, -4, -6
+  EXPECT_GT(dropped_by_rule, 0);  // the rule, not the threshold, is what drops them
+}
+
 TEST(MarkerDetector, CombingAtTheSideBordersIsSuppressed) {
   // A bright object between a side border and a (slanted) edge a few pixels from it, moving
   // 3-10 px either way between the fields, so that its combing comes in from beyond the border.
