@@ -45,12 +45,15 @@ void compare(ImageView<const P> img, const CombingParams& p, Tally& t, int step 
   const int W = img.width(), H = img.height();
   CombingRow<P> row;
   const bool by_row = CombingRow<P>::supports(p);
+  // 8-bit: CombingRow through the tolerance table (the detector's path); is_combing() without it.
+  detail::TolTable table;
+  table.update(p);
   for (int y = 0; y < H; ++y) {
     CombingHint h1{}, h2{};
     for (int x0 = 0; x0 < W; x0 += CombingRow<P>::kMaxColumns) {
       const int x1 = std::min(W - 1, x0 + CombingRow<P>::kMaxColumns - 1);
       const int first = x0 + (((y - x0) % step) + step) % step;
-      if (by_row && first <= x1) row.start(img, y, first, x1, p);
+      if (by_row && first <= x1) row.start(img, y, first, x1, p, &table);
       for (int x = first; x <= x1; x += step) {
         if (only != nullptr && (*only)[static_cast<std::size_t>(y) * static_cast<std::size_t>(W) +
                                        static_cast<std::size_t>(x)] == 0)

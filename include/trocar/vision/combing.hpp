@@ -4,6 +4,7 @@
 #pragma once
 
 #include <algorithm>
+#include <bit>
 #include <cstdint>
 #include <cstdlib>
 #include <limits>
@@ -296,6 +297,31 @@ inline TolBound tol_bound(int av, const CombingParams& p, int vmax) noexcept {
   return TolBound{h, l};
 }
 
+/// tol_bound() of every 8-bit pixel value for one tolerance (tolerance, relative_tolerance): the
+/// envelope test of 8-bit patterns is one load. Built on demand; update() rebuilds it only when
+/// the tolerance changed (bit for bit), so a detector keeps it across frames.
+struct TolTable {
+  double tolerance{0.0};
+  double relative_tolerance{0.0};
+  bool valid{false};
+  TolBound bound[256]{};
+
+  /// True when the table holds the bounds of `p`'s tolerance.
+  [[nodiscard]] bool matches(const CombingParams& p) const noexcept {
+    return valid && std::bit_cast<std::uint64_t>(p.tolerance) == std::bit_cast<std::uint64_t>(tolerance) &&
+           std::bit_cast<std::uint64_t>(p.relative_tolerance) ==
+               std::bit_cast<std::uint64_t>(relative_tolerance);
+  }
+  /// Makes the table hold the bounds of `p`'s tolerance (256 tol_bound() calls when it changed).
+  void update(const CombingParams& p) noexcept {
+    if (matches(p)) return;
+    for (int v = 0; v < 256; ++v) bound[v] = tol_bound(v, p, 255);
+    tolerance = p.tolerance;
+    relative_tolerance = p.relative_tolerance;
+    valid = true;
+  }
+};
+
 /// resample_fits() for the columns i in [lo_i, hi_i] (all with cells x+i+dx, x+i+dx+1 inside the
 /// image), computed exactly as it does but with the least-squares sums in integers: with
 /// b = 4 beta, 4 (av - lo) and 4 (up - lo) are integers, so num and den (exact in double there)
@@ -372,8 +398,13 @@ class CombingRow {
   }
 
   /// Prepares the tests of pixels x0..x1 (x0 <= x1 < x0 + kMaxColumns) of row y; `p` must be
-  /// supported and outlive the tests.
-  void start(ImageView<const T> img, int y, int x0, int x1, const CombingParams& p) noexcept {
+  /// supported and outlive the tests. 8-bit pixels: `table` (when it matches p's tolerance, and
+  /// outlives the tests) gives the tolerance bounds by one load instead of per column.
+  void start(ImageView<const T> img, int y, int x0, int x1, const CombingParams& p,
+             const detail::TolTable* table = nullptr) noexcept {
+    lut_ = nullptr;
+    if constexpr (sizeof(T) == 1)
+      if (table != nullptr && table->matches(p)) lut_ = table->bound;
     img_ = img;
     p_ = &p;
     y_ = y;
@@ -446,6 +477,12 @@ class CombingRow {
     if ((pattern_ready_ >> t & 1U) != 0) return;
     pattern_ready_ |= 1U << t;
     const T* a = img_.row(y_ + 2 * t - 2);
+    if constexpr (sizeof(T) == 1) {
+      if (lut_ != nullptr) {
+        prow_[t] = a;  // inside() looks the bounds up
+        return;
+      }
+    }
     const int lo = std::max(pbase_, 0), hi = std::min(pend_, W_ - 1);
     const int vmax = static_cast<int>(std::numeric_limits<T>::max());
     detail::TolBound* out = bound_[t] + (lo - pbase_);
@@ -467,8 +504,14 @@ class CombingRow {
     for (int j = 0; j <= hi - lo; ++j) out[j] = detail::tol_bound(a[lo + j], *p_, vmax);
   }
   // The envelope test of pattern pixel xp of pattern row t against cell xb of set s.
+  [[nodiscard]] const detail::TolBound& bound(int t, int xp) const noexcept {
+    if constexpr (sizeof(T) == 1) {
+      if (lut_ != nullptr) return lut_[prow_[t][xp]];
+    }
+    return bound_[t][xp - pbase_];
+  }
   [[nodiscard]] bool inside(int s, int xb, int t, int xp) const noexcept {
-    const detail::TolBound& b = bound_[t][xp - pbase_];
+    const detail::TolBound& b = bound(t, xp);
     return static_cast<int>(cmax_[s][xb - cbase_]) >= b.hmin &&
            static_cast<int>(cmin_[s][xb - cbase_]) <= b.lmax;
   }
@@ -553,6 +596,8 @@ class CombingRow {
   T cmin_[5][kCells];
   T cmax_[5][kCells];
   detail::TolBound bound_[3][kPattern];
+  const detail::TolBound* lut_{nullptr};  // 8-bit: the bounds of every pixel value (TolTable)
+  const T* prow_[3]{};                    // with lut_: the pattern rows y - 2, y, y + 2
 };
 
 /// True when the detected pixel (x, y) is explained by motion of the other field (drop it).

@@ -525,6 +525,8 @@ class MarkerDetector {
     // Envelope and Resample: the candidates of a row segment through one CombingRow (the same
     // decisions as is_combing(), the work on shared columns done once).
     const bool fast = CombingRow<Pixel>::supports(cp);
+    // 8-bit: the tolerance bounds of all 256 values (rebuilt only when the tolerance changed).
+    if constexpr (sizeof(Pixel) == 1) tol_table_.update(cp);
     CombingRow<Pixel> row;
     const bool faint = cfg_.faint_rescue && cp.test != CombingTest::Off;
     for (int ri = 0; ri < region_end_count_; ++ri) {
@@ -551,7 +553,7 @@ class MarkerDetector {
             int last = std::min(j - 1, k + CombingRow<Pixel>::kMaxColumns - 1);
             while (last > k && rej[last - i] != 0) --last;
             chunk_end = c.x + (last - k);
-            row.start(frame, y, c.x, chunk_end, cp);
+            row.start(frame, y, c.x, chunk_end, cp, &tol_table_);
           }
           return row.test(c.x, &hint[static_cast<std::size_t>(c.y & 1)]);
         };
@@ -1035,6 +1037,16 @@ class MarkerDetector {
         }
         hi = std::max<int>(hi, rh);
         lo = std::min<int>(lo, rl);
+      }
+      if constexpr (sizeof(Pixel) == 1) {
+        if (tol_table_.matches(p)) {
+          // The same test through the tolerance bounds (detail::tol_bound): hi, lo are pixel values.
+          for (int x = s0; x <= s1; ++x) {
+            const detail::TolBound& b = tol_table_.bound[a[x]];
+            rej[x - xa] = (hi < b.hmin || lo > b.lmax) ? 1 : 0;
+          }
+          continue;
+        }
       }
       for (int x = s0; x <= s1; ++x) {
         const int av0 = a[x];
@@ -1903,6 +1915,7 @@ class MarkerDetector {
   std::vector<A> vbuf_, rbuf_;
   std::vector<std::uint64_t> mask_;  // screening marks (screened_scan)
   std::vector<std::uint8_t> rej_;    // combing window rejections of a run (combing_window)
+  detail::TolTable tol_table_{};     // 8-bit: the combing tolerance bounds of every pixel value
   std::vector<BlobPixel> stage_;     // candidates of a screened row pair (screened_scan)
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
