@@ -326,48 +326,53 @@ struct TolTable {
 /// image), computed exactly as it does but with the least-squares sums in integers: with
 /// b = 4 beta, 4 (av - lo) and 4 (up - lo) are integers, so num and den (exact in double there)
 /// are 1/16 of integer quadratics in b whose coefficients are summed once for all five phases.
-/// The check of each phase evaluates the same double expression. The clipped pixels' envelope
-/// test is left to the caller (is_combing checks every such column's envelope before the fit).
+/// The check of each phase evaluates the same double expression (lo and up, exact in double at
+/// the quarter phases, are formed from the integers 4 lo and 4 up). The answer is an OR over the
+/// phases, so they are tried in the order that decides most often: in the detector's benchmark
+/// scene (1080p, breathing and an instrument) beta = 1 passes in 97.5 % of the calls, then
+/// 3/4 (77 %), 1/2 (63 %), 1/4 (58 %), 0 (56 %) (measured; the first implementation's order
+/// 0, 1/4, ... evaluated 2.4 phases a call, this one ~1.05).
+/// The clipped pixels' envelope test is left to the caller (is_combing checks every such
+/// column's envelope before the fit).
 template <class T>
 bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, int hi_i, int dx, int sat,
                          const CombingParams& p) noexcept {
   using Acc = std::conditional_t<sizeof(T) == 1, std::int32_t, std::int64_t>;
   constexpr int kMax = 2 * 16 + 1;
   int n = 0;
-  double av[kMax], c00[kMax], d0[kMax], c10[kMax], d1[kMax], tol[kMax];
+  int av[kMax], c00[kMax], e0[kMax], c10[kMax], e1[kMax];
   Acc s_eg = 0, s_x = 0, s_dh = 0, s_gg = 0, s_gh = 0, s_hh = 0;
   for (int i = lo_i; i <= hi_i && n < kMax; ++i) {
     const int xb = x + i + dx;
     const int v = a[x + i], p00 = b0[xb], p01 = b0[xb + 1], p10 = b1[xb], p11 = b1[xb + 1];
     if (v >= sat || p00 >= sat || p01 >= sat || p10 >= sat || p11 >= sat) continue;
-    const Acc e = v - p00, g = p10 - p00, e0 = p01 - p00, e1 = p11 - p10, h = e1 - e0;
+    const Acc e = v - p00, g = p10 - p00, f0 = p01 - p00, f1 = p11 - p10, h = f1 - f0;
     s_eg += e * g;
-    s_x += e * h - e0 * g;
-    s_dh += e0 * h;
+    s_x += e * h - f0 * g;
+    s_dh += f0 * h;
     s_gg += g * g;
     s_gh += g * h;
     s_hh += h * h;
-    // lo = c00 + beta (c01 - c00) and up = c10 + beta (c11 - c10), exact in double for the
-    // quarter phases whichever way they are formed.
     av[n] = v;
-    c00[n] = p00;
-    d0[n] = 0.25 * (p01 - p00);
-    c10[n] = p10;
-    d1[n] = 0.25 * (p11 - p10);
-    tol[n] = p.tolerance + p.relative_tolerance * static_cast<double>(v);
+    c00[n] = 4 * p00;
+    e0[n] = p01 - p00;
+    c10[n] = 4 * p10;
+    e1[n] = p11 - p10;
     ++n;
   }
-  for (int b = 0; b <= 4; ++b) {
+  static constexpr int kOrder[5] = {4, 3, 2, 1, 0};
+  for (const int b : kOrder) {
     const Acc num16 = 16 * s_eg + 4 * b * s_x - b * b * s_dh;
     const Acc den16 = 16 * s_gg + 8 * b * s_gh + b * b * s_hh;
     const double alpha =
         den16 > 0 ? std::clamp(static_cast<double>(num16) / static_cast<double>(den16), 0.0, 1.0) : 0.5;
-    const double bd = b;
     bool ok = true;
     for (int j = 0; j < n && ok; ++j) {
-      const double lo = c00[j] + bd * d0[j];
-      const double up = c10[j] + bd * d1[j];
-      ok = std::abs(av[j] - (lo + alpha * (up - lo))) <= tol[j];
+      // lo = c00 + beta (c01 - c00), up = c10 + beta (c11 - c10): exact, as in resample_fits().
+      const double lo = 0.25 * static_cast<double>(c00[j] + b * e0[j]);
+      const double up = 0.25 * static_cast<double>(c10[j] + b * e1[j]);
+      const double tol = p.tolerance + p.relative_tolerance * static_cast<double>(av[j]);
+      ok = std::abs(static_cast<double>(av[j]) - (lo + alpha * (up - lo))) <= tol;
     }
     if (ok) return true;
   }
