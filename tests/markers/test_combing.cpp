@@ -257,4 +257,69 @@ TEST(CombingExact, TheHintNeverChangesTheAnswer) {
   EXPECT_EQ(diff, 0);
 }
 
+TEST(CombingExact, WindowMaxMinAndToleranceTable) {
+  // detail::window_max_min (the combing window's SSE2 blocks for 8-bit) against a plain loop,
+  // every range of 1..80 columns and 1..4 rows; detail::TolTable against the double expression.
+  std::mt19937 rng(23);
+  std::uniform_int_distribution<int> v8(0, 255);
+  std::vector<std::uint8_t> data(4 * 96);
+  std::vector<std::uint16_t> data16(data.size());
+  long ranges = 0, diff = 0;
+  for (int trial = 0; trial < 20; ++trial) {
+    const int spread = 1 + trial * 13;  // narrow and full ranges of values
+    const int base = v8(rng);
+    for (std::size_t i = 0; i < data.size(); ++i) {
+      data[i] = static_cast<std::uint8_t>(std::clamp(base + v8(rng) % spread - spread / 2, 0, 255));
+      data16[i] = static_cast<std::uint16_t>(data[i] * 257 + trial);
+    }
+    const std::uint8_t* rows[4] = {&data[0], &data[96], &data[192], &data[288]};
+    const std::uint16_t* rows16[4] = {&data16[0], &data16[96], &data16[192], &data16[288]};
+    for (int nr = 1; nr <= 4; ++nr)
+      for (int c0 = 0; c0 < 16; ++c0)
+        for (int c1 = c0; c1 < std::min(96, c0 + 80); ++c1) {
+          int hi = 0, lo = 0, hi16 = 0, lo16 = 0, rh = 0, rl = 1 << 30, rh16 = 0, rl16 = 1 << 30;
+          detail::window_max_min<std::uint8_t>(rows, nr, c0, c1, hi, lo);
+          detail::window_max_min<std::uint16_t>(rows16, nr, c0, c1, hi16, lo16);
+          for (int r = 0; r < nr; ++r)
+            for (int c = c0; c <= c1; ++c) {
+              rh = std::max<int>(rh, rows[r][c]);
+              rl = std::min<int>(rl, rows[r][c]);
+              rh16 = std::max<int>(rh16, rows16[r][c]);
+              rl16 = std::min<int>(rl16, rows16[r][c]);
+            }
+          ++ranges;
+          diff += (hi != rh || lo != rl || hi16 != rh16 || lo16 != rl16) ? 1 : 0;
+        }
+  }
+  EXPECT_GT(ranges, 100000);
+  EXPECT_EQ(diff, 0);
+  // The table: for every value and envelope bound, the test it gives equals the double test,
+  // for tolerances whose tol lands on or near integers too.
+  long checks = 0, tdiff = 0;
+  for (const auto& [tol, rel] :
+       {std::pair{6.0, 0.03}, std::pair{8.25, 0.03}, std::pair{5.0, 0.0}, std::pair{0.0, 0.0},
+        std::pair{2.0, 0.02}, std::pair{3.0, 0.01}, std::pair{6.0, 1.0 / 256.0}, std::pair{1e-7, 0.0},
+        std::pair{4.9999999, 0.0}}) {
+    CombingParams p;
+    p.tolerance = tol;
+    p.relative_tolerance = rel;
+    detail::TolTable table;
+    table.update(p);
+    ASSERT_TRUE(table.matches(p));
+    for (int av = 0; av < 256; ++av) {
+      const double t = tol + rel * static_cast<double>(av);
+      const detail::TolBound& b = table.bound[av];
+      for (int e = 0; e < 256; ++e) {
+        checks += 2;
+        tdiff += (!(av > e + t)) != (e >= b.hmin) ? 1 : 0;
+        tdiff += (!(av < e - t)) != (e <= b.lmax) ? 1 : 0;
+      }
+    }
+    CombingParams q = p;
+    q.tolerance += 0.5;
+    EXPECT_FALSE(table.matches(q));
+  }
+  EXPECT_EQ(tdiff, 0) << checks << " checks";
+}
+
 }  // namespace

@@ -10,6 +10,10 @@
 #include <limits>
 #include <type_traits>
 
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
+
 #include "trocar/core/image.hpp"
 #include "trocar/core/types.hpp"
 
@@ -295,6 +299,54 @@ inline TolBound tol_bound(int av, const CombingParams& p, int vmax) noexcept {
     while (l >= 0 && !pass_lo(l));
   }
   return TolBound{h, l};
+}
+
+/// The maximum and minimum of rows[0..nr) (nr >= 1) over the columns c0..c1 (c0 <= c1), into
+/// hi and lo. 8-bit rows of 16 columns or more with SSE2: 16-column blocks (the last one
+/// overlapping the one before, inside c0..c1), the rows combined column by column, reduced once.
+template <class T>
+void window_max_min(const T* const* rows, int nr, int c0, int c1, int& hi, int& lo) noexcept {
+#if defined(__SSE2__)
+  if constexpr (sizeof(T) == 1 && std::is_unsigned_v<T>) {
+    const int len = c1 - c0 + 1;
+    if (len >= 16) {
+      __m128i vh = _mm_setzero_si128(), vl = _mm_set1_epi8(static_cast<char>(-1));
+      for (int r = 0; r < nr; ++r) {
+        const T* b = rows[r] + c0;
+        for (int c = 0;; c += 16) {
+          const int o = std::min(c, len - 16);
+          const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(b + o));
+          vh = _mm_max_epu8(vh, v);
+          vl = _mm_min_epu8(vl, v);
+          if (o == len - 16) break;
+        }
+      }
+      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 8));
+      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 8));
+      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 4));
+      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 4));
+      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 2));
+      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 2));
+      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 1));
+      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 1));
+      hi = _mm_cvtsi128_si32(vh) & 0xff;
+      lo = _mm_cvtsi128_si32(vl) & 0xff;
+      return;
+    }
+  }
+#endif
+  hi = 0;
+  lo = std::numeric_limits<int>::max();
+  for (int r = 0; r < nr; ++r) {
+    const T* b = rows[r];
+    T rh = 0, rl = std::numeric_limits<T>::max();
+    for (int c = c0; c <= c1; ++c) {
+      rh = b[c] > rh ? b[c] : rh;
+      rl = b[c] < rl ? b[c] : rl;
+    }
+    hi = std::max<int>(hi, rh);
+    lo = std::min<int>(lo, rl);
+  }
 }
 
 /// tol_bound() of every 8-bit pixel value for one tolerance (tolerance, relative_tolerance): the

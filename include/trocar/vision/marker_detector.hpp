@@ -1027,17 +1027,8 @@ class MarkerDetector {
     const Pixel* a = frame.row(y);
     for (int s0 = lo_x; s0 <= hi_x; s0 += kSeg) {
       const int s1 = std::min(hi_x, s0 + kSeg - 1);
-      int hi = 0, lo = std::numeric_limits<int>::max();
-      for (int r = 0; r < nr; ++r) {
-        const Pixel* b = rows[r];
-        Pixel rh = 0, rl = std::numeric_limits<Pixel>::max();
-        for (int c = s0 - S; c <= s1 + S; ++c) {
-          rh = b[c] > rh ? b[c] : rh;
-          rl = b[c] < rl ? b[c] : rl;
-        }
-        hi = std::max<int>(hi, rh);
-        lo = std::min<int>(lo, rl);
-      }
+      int hi = 0, lo = 0;
+      detail::window_max_min<Pixel>(rows, nr, s0 - S, s1 + S, hi, lo);
       if constexpr (sizeof(Pixel) == 1) {
         if (tol_table_.matches(p)) {
           // The same test through the tolerance bounds (detail::tol_bound): hi, lo are pixel values.
