@@ -7,6 +7,7 @@
 #include <bit>
 #include <cstdint>
 #include <cstdlib>
+#include <cstring>
 #include <limits>
 #include <type_traits>
 
@@ -386,9 +387,83 @@ struct TolTable {
 /// 0, 1/4, ... evaluated 2.4 phases a call, this one ~1.05).
 /// The clipped pixels' envelope test is left to the caller (is_combing checks every such
 /// column's envelope before the fit).
+#if defined(__SSE2__)
+/// resample_fits_exact() of exactly four columns of 8-bit pixels (a[0..3] against the cells
+/// b0[0..4], b1[0..4]; the detector's one-sided patterns of half_width 3), the four columns at
+/// once: the same integer sums (16-bit lanes, products summed in 32 bits) and, per phase, the same
+/// double operations in the same order (SSE2 has no fused multiply-add), so the same answer.
+inline bool resample_fits_exact4(const std::uint8_t* a, const std::uint8_t* b0, const std::uint8_t* b1,
+                                 int sat, const CombingParams& p) noexcept {
+  const __m128i zero = _mm_setzero_si128();
+  const auto load4 = [zero](const std::uint8_t* q) noexcept {
+    std::int32_t w;
+    std::memcpy(&w, q, sizeof(w));
+    return _mm_unpacklo_epi8(_mm_cvtsi32_si128(w), zero);  // 16-bit lanes 0..3; 4..7 zero
+  };
+  const __m128i v = load4(a), p00 = load4(b0), p01 = load4(b0 + 1), p10 = load4(b1), p11 = load4(b1 + 1);
+  // Clipped columns (any of the five values >= sat) take no part in the fit nor the check.
+  const __m128i vmax = _mm_max_epi16(_mm_max_epi16(_mm_max_epi16(v, p00), _mm_max_epi16(p01, p10)), p11);
+  const __m128i clip = _mm_cmpgt_epi16(vmax, _mm_set1_epi16(static_cast<short>(std::min(sat, 256) - 1)));
+  const int cm = _mm_movemask_epi8(clip);
+  const int clipped = (cm & 1) | ((cm >> 1) & 2) | ((cm >> 2) & 4) | ((cm >> 3) & 8);
+  const __m128i keep = _mm_andnot_si128(clip, _mm_set1_epi16(-1));
+  const __m128i e = _mm_and_si128(_mm_sub_epi16(v, p00), keep);
+  const __m128i g = _mm_and_si128(_mm_sub_epi16(p10, p00), keep);
+  const __m128i f0 = _mm_sub_epi16(p01, p00), f1 = _mm_sub_epi16(p11, p10);
+  const __m128i f0k = _mm_and_si128(f0, keep);
+  const __m128i h = _mm_and_si128(_mm_sub_epi16(f1, f0), keep);
+  const auto hsum = [](__m128i q) noexcept {  // lanes 0 and 1 (2, 3 are zero)
+    return _mm_cvtsi128_si32(q) + _mm_cvtsi128_si32(_mm_srli_si128(q, 4));
+  };
+  const std::int32_t s_eg = hsum(_mm_madd_epi16(e, g));
+  const std::int32_t s_x = hsum(_mm_sub_epi32(_mm_madd_epi16(e, h), _mm_madd_epi16(f0k, g)));
+  const std::int32_t s_dh = hsum(_mm_madd_epi16(f0k, h));
+  const std::int32_t s_gg = hsum(_mm_madd_epi16(g, g));
+  const std::int32_t s_gh = hsum(_mm_madd_epi16(g, h));
+  const std::int32_t s_hh = hsum(_mm_madd_epi16(h, h));
+  // Doubles of columns 0, 1 (lo) and 2, 3 (hi) of 16-bit lanes.
+  const auto to_pd = [](__m128i q16, bool high) noexcept {
+    const __m128i q32 = _mm_srai_epi32(_mm_unpacklo_epi16(q16, q16), 16);
+    return _mm_cvtepi32_pd(high ? _mm_srli_si128(q32, 8) : q32);
+  };
+  const __m128d av_l = to_pd(v, false), av_h = to_pd(v, true);
+  const __m128d t0 = _mm_set1_pd(p.tolerance), rt = _mm_set1_pd(p.relative_tolerance);
+  const __m128d tol_l = _mm_add_pd(t0, _mm_mul_pd(rt, av_l)), tol_h = _mm_add_pd(t0, _mm_mul_pd(rt, av_h));
+  const __m128i c00 = _mm_slli_epi16(p00, 2), c10 = _mm_slli_epi16(p10, 2);
+  const __m128d quarter = _mm_set1_pd(0.25), sign = _mm_set1_pd(-0.0);
+  static constexpr int kOrder[5] = {4, 3, 2, 1, 0};
+  for (const int b : kOrder) {
+    const std::int32_t num16 = 16 * s_eg + 4 * b * s_x - b * b * s_dh;
+    const std::int32_t den16 = 16 * s_gg + 8 * b * s_gh + b * b * s_hh;
+    const double alpha =
+        den16 > 0 ? std::clamp(static_cast<double>(num16) / static_cast<double>(den16), 0.0, 1.0) : 0.5;
+    const __m128d al = _mm_set1_pd(alpha);
+    const __m128i bb = _mm_set1_epi16(static_cast<short>(b));
+    const __m128i lo16 = _mm_add_epi16(c00, _mm_mullo_epi16(bb, f0));
+    const __m128i up16 = _mm_add_epi16(c10, _mm_mullo_epi16(bb, f1));
+    int ok = clipped;
+    for (int half = 0; half < 2; ++half) {
+      const __m128d lo = _mm_mul_pd(quarter, to_pd(lo16, half == 1));
+      const __m128d up = _mm_mul_pd(quarter, to_pd(up16, half == 1));
+      const __m128d fit = _mm_add_pd(lo, _mm_mul_pd(al, _mm_sub_pd(up, lo)));
+      const __m128d dev = _mm_andnot_pd(sign, _mm_sub_pd(half == 1 ? av_h : av_l, fit));
+      ok |= _mm_movemask_pd(_mm_cmple_pd(dev, half == 1 ? tol_h : tol_l)) << (2 * half);
+    }
+    if (ok == 15) return true;
+  }
+  return false;
+}
+#endif
+
 template <class T>
 bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, int hi_i, int dx, int sat,
                          const CombingParams& p) noexcept {
+#if defined(__SSE2__)
+  if constexpr (std::is_same_v<T, std::uint8_t>) {
+    if (hi_i - lo_i == 3)
+      return resample_fits_exact4(a + x + lo_i, b0 + x + lo_i + dx, b1 + x + lo_i + dx, sat, p);
+  }
+#endif
   using Acc = std::conditional_t<sizeof(T) == 1, std::int32_t, std::int64_t>;
   constexpr int kMax = 2 * 16 + 1;
   int n = 0;
