@@ -566,10 +566,28 @@ class CombingRow {
         hint->dx < S_ && combo(x, hint->pair, hint->dx))
       return true;
     // Small motions first: shifts -1, 0, -2, 1, ... (the cell [dx, dx+1] covers the real shifts
-    // dx .. dx+1), the pair (y-1, y+1) before the outer ones.
+    // dx .. dx+1), the pair (y-1, y+1) before the outer ones. The centre pixel's bounds are the
+    // same for every motion: combo()'s first test (the centre cell, which rejects almost every
+    // motion for a real marker) is done here inline, and combo() (which repeats it) is called
+    // only for the motions it passes.
+    need_pattern(1);
+    const detail::TolBound centre = bound(1, x);
+    int sets[3];
+    for (int k = 0; k < npairs_; ++k) {
+      const int o = k == 0 ? -1 : (k == 1 ? -3 : 1);
+      sets[k] = y_ + o < 0 || y_ + o + 2 >= H_ ? -1 : (o + 5) / 2;  // -1: combo() returns false
+      if (sets[k] >= 0) need_cells(sets[k], true);
+    }
     for (int step = 0; step < 2 * S_; ++step) {
       const int dx = (step & 1) == 0 ? -1 - step / 2 : step / 2;
+      const int xc = x + dx;
+      const bool centre_inside = xc >= 0 && xc + 1 < W_;
       for (int k = 0; k < npairs_; ++k) {
+        const int s = sets[k];
+        if (s < 0) continue;
+        if (centre_inside && !(static_cast<int>(cmax_[s][xc - cbase_]) >= centre.hmin &&
+                               static_cast<int>(cmin_[s][xc - cbase_]) <= centre.lmax))
+          continue;
         if (combo(x, k, dx)) {
           if (hint != nullptr) *hint = CombingHint{k, dx, true};
           return true;
