@@ -4,10 +4,16 @@
 #pragma once
 
 #include <algorithm>
+#include <bit>
 #include <cstdint>
 #include <cstdlib>
+#include <cstring>
 #include <limits>
 #include <type_traits>
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 
 #include "trocar/core/image.hpp"
 #include "trocar/core/types.hpp"
@@ -296,52 +302,204 @@ inline TolBound tol_bound(int av, const CombingParams& p, int vmax) noexcept {
   return TolBound{h, l};
 }
 
+/// The maximum and minimum of rows[0..nr) (nr >= 1) over the columns c0..c1 (c0 <= c1), into
+/// hi and lo. 8-bit rows of 16 columns or more with SSE2: 16-column blocks (the last one
+/// overlapping the one before, inside c0..c1), the rows combined column by column, reduced once.
+template <class T>
+void window_max_min(const T* const* rows, int nr, int c0, int c1, int& hi, int& lo) noexcept {
+#if defined(__SSE2__)
+  if constexpr (sizeof(T) == 1 && std::is_unsigned_v<T>) {
+    const int len = c1 - c0 + 1;
+    if (len >= 16) {
+      __m128i vh = _mm_setzero_si128(), vl = _mm_set1_epi8(static_cast<char>(-1));
+      for (int r = 0; r < nr; ++r) {
+        const T* b = rows[r] + c0;
+        for (int c = 0;; c += 16) {
+          const int o = std::min(c, len - 16);
+          const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(b + o));
+          vh = _mm_max_epu8(vh, v);
+          vl = _mm_min_epu8(vl, v);
+          if (o == len - 16) break;
+        }
+      }
+      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 8));
+      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 8));
+      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 4));
+      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 4));
+      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 2));
+      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 2));
+      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 1));
+      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 1));
+      hi = _mm_cvtsi128_si32(vh) & 0xff;
+      lo = _mm_cvtsi128_si32(vl) & 0xff;
+      return;
+    }
+  }
+#endif
+  hi = 0;
+  lo = std::numeric_limits<int>::max();
+  for (int r = 0; r < nr; ++r) {
+    const T* b = rows[r];
+    T rh = 0, rl = std::numeric_limits<T>::max();
+    for (int c = c0; c <= c1; ++c) {
+      rh = b[c] > rh ? b[c] : rh;
+      rl = b[c] < rl ? b[c] : rl;
+    }
+    hi = std::max<int>(hi, rh);
+    lo = std::min<int>(lo, rl);
+  }
+}
+
+/// tol_bound() of every 8-bit pixel value for one tolerance (tolerance, relative_tolerance): the
+/// envelope test of 8-bit patterns is one load. Built on demand; update() rebuilds it only when
+/// the tolerance changed (bit for bit), so a detector keeps it across frames.
+struct TolTable {
+  double tolerance{0.0};
+  double relative_tolerance{0.0};
+  bool valid{false};
+  TolBound bound[256]{};
+
+  /// True when the table holds the bounds of `p`'s tolerance.
+  [[nodiscard]] bool matches(const CombingParams& p) const noexcept {
+    return valid && std::bit_cast<std::uint64_t>(p.tolerance) == std::bit_cast<std::uint64_t>(tolerance) &&
+           std::bit_cast<std::uint64_t>(p.relative_tolerance) ==
+               std::bit_cast<std::uint64_t>(relative_tolerance);
+  }
+  /// Makes the table hold the bounds of `p`'s tolerance (256 tol_bound() calls when it changed).
+  void update(const CombingParams& p) noexcept {
+    if (matches(p)) return;
+    for (int v = 0; v < 256; ++v) bound[v] = tol_bound(v, p, 255);
+    tolerance = p.tolerance;
+    relative_tolerance = p.relative_tolerance;
+    valid = true;
+  }
+};
+
 /// resample_fits() for the columns i in [lo_i, hi_i] (all with cells x+i+dx, x+i+dx+1 inside the
 /// image), computed exactly as it does but with the least-squares sums in integers: with
 /// b = 4 beta, 4 (av - lo) and 4 (up - lo) are integers, so num and den (exact in double there)
 /// are 1/16 of integer quadratics in b whose coefficients are summed once for all five phases.
-/// The check of each phase evaluates the same double expression. The clipped pixels' envelope
-/// test is left to the caller (is_combing checks every such column's envelope before the fit).
+/// The check of each phase evaluates the same double expression (lo and up, exact in double at
+/// the quarter phases, are formed from the integers 4 lo and 4 up). The answer is an OR over the
+/// phases, so they are tried in the order that decides most often: in the detector's benchmark
+/// scene (1080p, breathing and an instrument) beta = 1 passes in 97.5 % of the calls, then
+/// 3/4 (77 %), 1/2 (63 %), 1/4 (58 %), 0 (56 %) (measured; the first implementation's order
+/// 0, 1/4, ... evaluated 2.4 phases a call, this one ~1.05).
+/// The clipped pixels' envelope test is left to the caller (is_combing checks every such
+/// column's envelope before the fit).
+#if defined(__SSE2__)
+/// resample_fits_exact() of exactly four columns of 8-bit pixels (a[0..3] against the cells
+/// b0[0..4], b1[0..4]; the detector's one-sided patterns of half_width 3), the four columns at
+/// once: the same integer sums (16-bit lanes, products summed in 32 bits) and, per phase, the same
+/// double operations in the same order (SSE2 has no fused multiply-add), so the same answer.
+inline bool resample_fits_exact4(const std::uint8_t* a, const std::uint8_t* b0, const std::uint8_t* b1,
+                                 int sat, const CombingParams& p) noexcept {
+  const __m128i zero = _mm_setzero_si128();
+  const auto load4 = [zero](const std::uint8_t* q) noexcept {
+    std::int32_t w;
+    std::memcpy(&w, q, sizeof(w));
+    return _mm_unpacklo_epi8(_mm_cvtsi32_si128(w), zero);  // 16-bit lanes 0..3; 4..7 zero
+  };
+  const __m128i v = load4(a), p00 = load4(b0), p01 = load4(b0 + 1), p10 = load4(b1), p11 = load4(b1 + 1);
+  // Clipped columns (any of the five values >= sat) take no part in the fit nor the check.
+  const __m128i vmax = _mm_max_epi16(_mm_max_epi16(_mm_max_epi16(v, p00), _mm_max_epi16(p01, p10)), p11);
+  const __m128i clip = _mm_cmpgt_epi16(vmax, _mm_set1_epi16(static_cast<short>(std::min(sat, 256) - 1)));
+  const int cm = _mm_movemask_epi8(clip);
+  const int clipped = (cm & 1) | ((cm >> 1) & 2) | ((cm >> 2) & 4) | ((cm >> 3) & 8);
+  const __m128i keep = _mm_andnot_si128(clip, _mm_set1_epi16(-1));
+  const __m128i e = _mm_and_si128(_mm_sub_epi16(v, p00), keep);
+  const __m128i g = _mm_and_si128(_mm_sub_epi16(p10, p00), keep);
+  const __m128i f0 = _mm_sub_epi16(p01, p00), f1 = _mm_sub_epi16(p11, p10);
+  const __m128i f0k = _mm_and_si128(f0, keep);
+  const __m128i h = _mm_and_si128(_mm_sub_epi16(f1, f0), keep);
+  const auto hsum = [](__m128i q) noexcept {  // lanes 0 and 1 (2, 3 are zero)
+    return _mm_cvtsi128_si32(q) + _mm_cvtsi128_si32(_mm_srli_si128(q, 4));
+  };
+  const std::int32_t s_eg = hsum(_mm_madd_epi16(e, g));
+  const std::int32_t s_x = hsum(_mm_sub_epi32(_mm_madd_epi16(e, h), _mm_madd_epi16(f0k, g)));
+  const std::int32_t s_dh = hsum(_mm_madd_epi16(f0k, h));
+  const std::int32_t s_gg = hsum(_mm_madd_epi16(g, g));
+  const std::int32_t s_gh = hsum(_mm_madd_epi16(g, h));
+  const std::int32_t s_hh = hsum(_mm_madd_epi16(h, h));
+  // Doubles of columns 0, 1 (lo) and 2, 3 (hi) of 16-bit lanes.
+  const auto to_pd = [](__m128i q16, bool high) noexcept {
+    const __m128i q32 = _mm_srai_epi32(_mm_unpacklo_epi16(q16, q16), 16);
+    return _mm_cvtepi32_pd(high ? _mm_srli_si128(q32, 8) : q32);
+  };
+  const __m128d av_l = to_pd(v, false), av_h = to_pd(v, true);
+  const __m128d t0 = _mm_set1_pd(p.tolerance), rt = _mm_set1_pd(p.relative_tolerance);
+  const __m128d tol_l = _mm_add_pd(t0, _mm_mul_pd(rt, av_l)), tol_h = _mm_add_pd(t0, _mm_mul_pd(rt, av_h));
+  const __m128i c00 = _mm_slli_epi16(p00, 2), c10 = _mm_slli_epi16(p10, 2);
+  const __m128d quarter = _mm_set1_pd(0.25), sign = _mm_set1_pd(-0.0);
+  static constexpr int kOrder[5] = {4, 3, 2, 1, 0};
+  for (const int b : kOrder) {
+    const std::int32_t num16 = 16 * s_eg + 4 * b * s_x - b * b * s_dh;
+    const std::int32_t den16 = 16 * s_gg + 8 * b * s_gh + b * b * s_hh;
+    const double alpha =
+        den16 > 0 ? std::clamp(static_cast<double>(num16) / static_cast<double>(den16), 0.0, 1.0) : 0.5;
+    const __m128d al = _mm_set1_pd(alpha);
+    const __m128i bb = _mm_set1_epi16(static_cast<short>(b));
+    const __m128i lo16 = _mm_add_epi16(c00, _mm_mullo_epi16(bb, f0));
+    const __m128i up16 = _mm_add_epi16(c10, _mm_mullo_epi16(bb, f1));
+    int ok = clipped;
+    for (int half = 0; half < 2; ++half) {
+      const __m128d lo = _mm_mul_pd(quarter, to_pd(lo16, half == 1));
+      const __m128d up = _mm_mul_pd(quarter, to_pd(up16, half == 1));
+      const __m128d fit = _mm_add_pd(lo, _mm_mul_pd(al, _mm_sub_pd(up, lo)));
+      const __m128d dev = _mm_andnot_pd(sign, _mm_sub_pd(half == 1 ? av_h : av_l, fit));
+      ok |= _mm_movemask_pd(_mm_cmple_pd(dev, half == 1 ? tol_h : tol_l)) << (2 * half);
+    }
+    if (ok == 15) return true;
+  }
+  return false;
+}
+#endif
+
 template <class T>
 bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, int hi_i, int dx, int sat,
                          const CombingParams& p) noexcept {
+#if defined(__SSE2__)
+  if constexpr (std::is_same_v<T, std::uint8_t>) {
+    if (hi_i - lo_i == 3)
+      return resample_fits_exact4(a + x + lo_i, b0 + x + lo_i + dx, b1 + x + lo_i + dx, sat, p);
+  }
+#endif
   using Acc = std::conditional_t<sizeof(T) == 1, std::int32_t, std::int64_t>;
   constexpr int kMax = 2 * 16 + 1;
   int n = 0;
-  double av[kMax], c00[kMax], d0[kMax], c10[kMax], d1[kMax], tol[kMax];
+  int av[kMax], c00[kMax], e0[kMax], c10[kMax], e1[kMax];
   Acc s_eg = 0, s_x = 0, s_dh = 0, s_gg = 0, s_gh = 0, s_hh = 0;
   for (int i = lo_i; i <= hi_i && n < kMax; ++i) {
     const int xb = x + i + dx;
     const int v = a[x + i], p00 = b0[xb], p01 = b0[xb + 1], p10 = b1[xb], p11 = b1[xb + 1];
     if (v >= sat || p00 >= sat || p01 >= sat || p10 >= sat || p11 >= sat) continue;
-    const Acc e = v - p00, g = p10 - p00, e0 = p01 - p00, e1 = p11 - p10, h = e1 - e0;
+    const Acc e = v - p00, g = p10 - p00, f0 = p01 - p00, f1 = p11 - p10, h = f1 - f0;
     s_eg += e * g;
-    s_x += e * h - e0 * g;
-    s_dh += e0 * h;
+    s_x += e * h - f0 * g;
+    s_dh += f0 * h;
     s_gg += g * g;
     s_gh += g * h;
     s_hh += h * h;
-    // lo = c00 + beta (c01 - c00) and up = c10 + beta (c11 - c10), exact in double for the
-    // quarter phases whichever way they are formed.
     av[n] = v;
-    c00[n] = p00;
-    d0[n] = 0.25 * (p01 - p00);
-    c10[n] = p10;
-    d1[n] = 0.25 * (p11 - p10);
-    tol[n] = p.tolerance + p.relative_tolerance * static_cast<double>(v);
+    c00[n] = 4 * p00;
+    e0[n] = p01 - p00;
+    c10[n] = 4 * p10;
+    e1[n] = p11 - p10;
     ++n;
   }
-  for (int b = 0; b <= 4; ++b) {
+  static constexpr int kOrder[5] = {4, 3, 2, 1, 0};
+  for (const int b : kOrder) {
     const Acc num16 = 16 * s_eg + 4 * b * s_x - b * b * s_dh;
     const Acc den16 = 16 * s_gg + 8 * b * s_gh + b * b * s_hh;
     const double alpha =
         den16 > 0 ? std::clamp(static_cast<double>(num16) / static_cast<double>(den16), 0.0, 1.0) : 0.5;
-    const double bd = b;
     bool ok = true;
     for (int j = 0; j < n && ok; ++j) {
-      const double lo = c00[j] + bd * d0[j];
-      const double up = c10[j] + bd * d1[j];
-      ok = std::abs(av[j] - (lo + alpha * (up - lo))) <= tol[j];
+      // lo = c00 + beta (c01 - c00), up = c10 + beta (c11 - c10): exact, as in resample_fits().
+      const double lo = 0.25 * static_cast<double>(c00[j] + b * e0[j]);
+      const double up = 0.25 * static_cast<double>(c10[j] + b * e1[j]);
+      const double tol = p.tolerance + p.relative_tolerance * static_cast<double>(av[j]);
+      ok = std::abs(static_cast<double>(av[j]) - (lo + alpha * (up - lo))) <= tol;
     }
     if (ok) return true;
   }
@@ -372,8 +530,13 @@ class CombingRow {
   }
 
   /// Prepares the tests of pixels x0..x1 (x0 <= x1 < x0 + kMaxColumns) of row y; `p` must be
-  /// supported and outlive the tests.
-  void start(ImageView<const T> img, int y, int x0, int x1, const CombingParams& p) noexcept {
+  /// supported and outlive the tests. 8-bit pixels: `table` (when it matches p's tolerance, and
+  /// outlives the tests) gives the tolerance bounds by one load instead of per column.
+  void start(ImageView<const T> img, int y, int x0, int x1, const CombingParams& p,
+             const detail::TolTable* table = nullptr) noexcept {
+    lut_ = nullptr;
+    if constexpr (sizeof(T) == 1)
+      if (table != nullptr && table->matches(p)) lut_ = table->bound;
     img_ = img;
     p_ = &p;
     y_ = y;
@@ -403,10 +566,28 @@ class CombingRow {
         hint->dx < S_ && combo(x, hint->pair, hint->dx))
       return true;
     // Small motions first: shifts -1, 0, -2, 1, ... (the cell [dx, dx+1] covers the real shifts
-    // dx .. dx+1), the pair (y-1, y+1) before the outer ones.
+    // dx .. dx+1), the pair (y-1, y+1) before the outer ones. The centre pixel's bounds are the
+    // same for every motion: combo()'s first test (the centre cell, which rejects almost every
+    // motion for a real marker) is done here inline, and combo() (which repeats it) is called
+    // only for the motions it passes.
+    need_pattern(1);
+    const detail::TolBound centre = bound(1, x);
+    int sets[3];
+    for (int k = 0; k < npairs_; ++k) {
+      const int o = k == 0 ? -1 : (k == 1 ? -3 : 1);
+      sets[k] = y_ + o < 0 || y_ + o + 2 >= H_ ? -1 : (o + 5) / 2;  // -1: combo() returns false
+      if (sets[k] >= 0) need_cells(sets[k], true);
+    }
     for (int step = 0; step < 2 * S_; ++step) {
       const int dx = (step & 1) == 0 ? -1 - step / 2 : step / 2;
+      const int xc = x + dx;
+      const bool centre_inside = xc >= 0 && xc + 1 < W_;
       for (int k = 0; k < npairs_; ++k) {
+        const int s = sets[k];
+        if (s < 0) continue;
+        if (centre_inside && !(static_cast<int>(cmax_[s][xc - cbase_]) >= centre.hmin &&
+                               static_cast<int>(cmin_[s][xc - cbase_]) <= centre.lmax))
+          continue;
         if (combo(x, k, dx)) {
           if (hint != nullptr) *hint = CombingHint{k, dx, true};
           return true;
@@ -446,6 +627,12 @@ class CombingRow {
     if ((pattern_ready_ >> t & 1U) != 0) return;
     pattern_ready_ |= 1U << t;
     const T* a = img_.row(y_ + 2 * t - 2);
+    if constexpr (sizeof(T) == 1) {
+      if (lut_ != nullptr) {
+        prow_[t] = a;  // inside() looks the bounds up
+        return;
+      }
+    }
     const int lo = std::max(pbase_, 0), hi = std::min(pend_, W_ - 1);
     const int vmax = static_cast<int>(std::numeric_limits<T>::max());
     detail::TolBound* out = bound_[t] + (lo - pbase_);
@@ -467,8 +654,14 @@ class CombingRow {
     for (int j = 0; j <= hi - lo; ++j) out[j] = detail::tol_bound(a[lo + j], *p_, vmax);
   }
   // The envelope test of pattern pixel xp of pattern row t against cell xb of set s.
+  [[nodiscard]] const detail::TolBound& bound(int t, int xp) const noexcept {
+    if constexpr (sizeof(T) == 1) {
+      if (lut_ != nullptr) return lut_[prow_[t][xp]];
+    }
+    return bound_[t][xp - pbase_];
+  }
   [[nodiscard]] bool inside(int s, int xb, int t, int xp) const noexcept {
-    const detail::TolBound& b = bound_[t][xp - pbase_];
+    const detail::TolBound& b = bound(t, xp);
     return static_cast<int>(cmax_[s][xb - cbase_]) >= b.hmin &&
            static_cast<int>(cmin_[s][xb - cbase_]) <= b.lmax;
   }
@@ -553,6 +746,8 @@ class CombingRow {
   T cmin_[5][kCells];
   T cmax_[5][kCells];
   detail::TolBound bound_[3][kPattern];
+  const detail::TolBound* lut_{nullptr};  // 8-bit: the bounds of every pixel value (TolTable)
+  const T* prow_[3]{};                    // with lut_: the pattern rows y - 2, y, y + 2
 };
 
 /// True when the detected pixel (x, y) is explained by motion of the other field (drop it).
