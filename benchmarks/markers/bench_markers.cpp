@@ -128,6 +128,28 @@ void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
   st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
 }
 
+// The detector's noise estimate alone (both fields, 16 rows each, the detector's column step):
+// `samples` true is the detector's path (the sampled |R| stored, the median bin by counting),
+// false the histogram path (detail::estimate_response_noise_histogram).
+void BM_NoiseEstimate(benchmark::State& st, int w, int h, bool samples) {
+  const auto& img = frame(w, h);
+  const int step = 2 * std::max(1, w / (2 * 480));
+  std::vector<BlinkAcc<std::uint8_t>> v(static_cast<std::size_t>(w) + 64), r(v.size()),
+      s(estimate_response_noise_samples(w, 16, step));
+  const BlinkRowBuffers<std::uint8_t> buf{std::span(v), std::span(r)};
+  double sum = 0.0;
+  for (auto _ : st) {
+    for (Field f : {Field::Even, Field::Odd}) {
+      const auto sigma =
+          samples ? estimate_response_noise<std::uint8_t>(img.cview(), f, 16, buf, step, std::span(s))
+                  : estimate_response_noise<std::uint8_t>(img.cview(), f, 16, buf, step);
+      sum += *sigma;
+    }
+    benchmark::DoNotOptimize(sum);
+  }
+  st.counters["sigma_even"] = *estimate_response_noise<std::uint8_t>(img.cview(), Field::Even, 16, buf, step);
+}
+
 // Reading the frame once (an OR over its 8-byte words in eight chains, which the compiler vectorises): the
 // floor of any pass that must look at every pixel, below memcpy's read + write.
 void BM_ReadFrame(benchmark::State& st, int w, int h) {
@@ -179,6 +201,8 @@ BENCHMARK_CAPTURE(BM_Detect_Roi, 1920x1080, 1920, 1080)->Unit(benchmark::kMicros
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_NoiseEstimate, 1920x1080, 1920, 1080, true)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_NoiseEstimate, histogram_1920x1080, 1920, 1080, false)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_ReadFrame, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Memcpy, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Memcpy, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);

@@ -2,8 +2,10 @@
 #include <gtest/gtest.h>
 
 #include <array>
+#include <bit>
 #include <cmath>
 #include <cstdint>
+#include <cstdio>
 #include <functional>
 #include <limits>
 #include <numbers>
@@ -228,6 +230,119 @@ TEST(BlinkFilter, NoiseEstimateOnEveryFourthColumnKeepsItsPrecision) {
   Image<std::uint8_t> flat(64, 16);
   EXPECT_EQ(estimate_response_noise<std::uint8_t>(flat.cview(), Field::Even, 4, b.get(), 0).code(),
             Errc::kInvalidArgument);
+}
+
+// The sample path of estimate_response_noise() (|R| stored once, the median bin found by counting)
+// against the histogram path it replaced (kept as detail::estimate_response_noise_histogram): the
+// same double, or the same error, on random frames of both pixel types, widths, strides, row
+// counts, column steps and noise levels, including the coarser-bin retries.
+template <class P>
+void compare_noise_paths(std::mt19937& rng, int& cases, int& coarse) {
+  constexpr double kTop = static_cast<double>(std::numeric_limits<P>::max());
+  std::uniform_int_distribution<int> wd(8, 700), hd(4, 60), rows_d(1, 40), step_d(1, 9);
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int it = 0; it < 250; ++it) {
+    const int w = it % 25 == 0 ? 1920 : wd(rng);
+    const int h = 2 * hd(rng);
+    // Pixel noise from 0 to beyond the fine histogram's range (8 bits: ~85 grey levels; 16 bits:
+    // ~700, and rows alternating between the extremes for the coarsest bins).
+    const int kind = static_cast<int>(u(rng) * 6.0);
+    const double noise = kind == 0 ? 0.0 : std::pow(10.0, u(rng) * std::log10(kTop / 2.0));
+    const double level = u(rng) * kTop;
+    const bool stripes = kind == 5;
+    const unsigned seed = static_cast<unsigned>(rng());
+    const auto bg = [&](double x, double y) {
+      if (stripes) return (static_cast<int>(y) & 1) != 0 ? kTop : 0.0;
+      return level + 0.2 * level * std::sin(0.05 * x + 0.03 * y);
+    };
+    const auto big = test::render<P>(w + 8, h, bg, bg, noise, seed, kTop);
+    // Every other case a strided view (a region of a wider image).
+    const int off = it % 2 == 0 ? 0 : 1 + it % 7;
+    const auto img = *big.cview().roi(Rect{off, 0, w, h});
+    Bufs<P> b(w);
+    const int rows = rows_d(rng);
+    const int step = it % 5 == 0 ? 2 * std::max(1, w / 960) : step_d(rng);
+    std::vector<BlinkAcc<P>> samples(estimate_response_noise_samples(w, std::min(rows, h / 2), step));
+    for (Field f : {Field::Even, Field::Odd}) {
+      const auto ref = detail::estimate_response_noise_histogram<P>(img, f, rows, b.get(), step);
+      const auto got = estimate_response_noise<P>(img, f, rows, b.get(), step, std::span(samples));
+      ASSERT_EQ(static_cast<bool>(ref), static_cast<bool>(got)) << w << "x" << h << " step " << step;
+      if (!ref) {
+        EXPECT_EQ(ref.code(), got.code());
+        continue;
+      }
+      // Bit-identical, not merely close.
+      EXPECT_EQ(std::bit_cast<std::uint64_t>(*ref), std::bit_cast<std::uint64_t>(*got))
+          << w << "x" << h << " rows " << rows << " step " << step << " noise " << noise << ": " << *ref
+          << " vs " << *got;
+      // The fine bins (8 bits: 2, 16 bits: 16) end at 2047 Q: beyond, a coarser bin was used.
+      const double fine_end = 1.4826 * 2047.0 * (sizeof(P) == 1 ? 2.0 : 16.0);
+      if (*ref >= fine_end) ++coarse;
+      ++cases;
+    }
+    // A workspace one sample too small: the histogram path, the same result.
+    if (!samples.empty()) {
+      const auto ref = detail::estimate_response_noise_histogram<P>(img, Field::Even, rows, b.get(), step);
+      const auto got = estimate_response_noise<P>(img, Field::Even, rows, b.get(), step,
+                                                  std::span(samples).first(samples.size() - 1));
+      ASSERT_EQ(static_cast<bool>(ref), static_cast<bool>(got));
+      if (ref) {
+        EXPECT_EQ(std::bit_cast<std::uint64_t>(*ref), std::bit_cast<std::uint64_t>(*got));
+      }
+    }
+  }
+}
+
+TEST(BlinkFilter, NoiseEstimateBySamplesEqualsTheHistogramPath) {
+  std::mt19937 rng(2026);
+  int cases8 = 0, coarse8 = 0, cases16 = 0, coarse16 = 0;
+  compare_noise_paths<std::uint8_t>(rng, cases8, coarse8);
+  compare_noise_paths<std::uint16_t>(rng, cases16, coarse16);
+  std::printf("noise estimate, samples vs histogram: %d / %d cases (8 / 16 bit), %d / %d with coarser bins\n",
+              cases8, cases16, coarse8, coarse16);
+  EXPECT_GE(cases8, 400);
+  EXPECT_GE(cases16, 400);
+  // The retries with coarser bins were exercised.
+  EXPECT_GE(coarse8, 20);
+  EXPECT_GE(coarse16, 20);
+}
+
+TEST(BlinkFilter, NoiseSampleLoopsAgreeWithTheirGenericBuild) {
+  // The dispatched row and counting loops (AVX2 on x86-64 when the CPU has it) against the same
+  // templates compiled for the base target.
+  std::mt19937 rng(17);
+  for (int w : {8, 13, 64, 333, 1920}) {
+    const auto bg = [](double x, double y) { return 100.0 + 20.0 * std::sin(0.1 * x + 0.2 * y); };
+    const auto img = test::render<std::uint8_t>(w, 12, bg, bg, 8.0, static_cast<unsigned>(w));
+    Bufs<std::uint8_t> b1(w), b2(w);
+    for (int step : {1, 2, 3, 4, 8}) {
+      for (int y : {0, 1, 5, 11}) {
+        std::vector<std::int16_t> s1(static_cast<std::size_t>(w)), s2(static_cast<std::size_t>(w));
+        const int n1 = detail::noise_row<std::uint8_t>(img.cview(), y, b1.get(), step, s1.data());
+        const int n2 = detail::noise_row_generic<std::uint8_t>(img.cview(), y, b2.get(), step, s2.data());
+        ASSERT_EQ(n1, n2);
+        ASSERT_EQ(static_cast<std::size_t>(n1), estimate_response_noise_samples(w, 1, step));
+        for (int i = 0; i < n1; ++i) {
+          ASSERT_EQ(s1[static_cast<std::size_t>(i)], s2[static_cast<std::size_t>(i)]);
+          const int x = 2 + i * step;
+          ASSERT_EQ(s1[static_cast<std::size_t>(i)],
+                    std::abs(blink_response_at<std::uint8_t>(img.cview(), x, y)));
+        }
+      }
+    }
+  }
+  std::uniform_int_distribution<int> v16(0, 32767);
+  std::vector<std::int16_t> a(70000);
+  for (auto& x : a) x = static_cast<std::int16_t>(v16(rng));
+  std::vector<std::int32_t> a32(a.begin(), a.end());
+  for (std::uint32_t n : {0u, 1u, 15u, 16u, 17u, 1000u, 32768u, 32769u, 70000u})
+    for (int t : {0, 1, 300, 16384, 32767}) {
+      std::uint32_t expect = 0;
+      for (std::uint32_t i = 0; i < n; ++i) expect += a[i] < t ? 1u : 0u;
+      EXPECT_EQ(detail::count_below<std::int16_t>(a.data(), n, static_cast<std::int16_t>(t)), expect);
+      EXPECT_EQ(detail::count_below_generic<std::int16_t>(a.data(), n, static_cast<std::int16_t>(t)), expect);
+      EXPECT_EQ(detail::count_below<std::int32_t>(a32.data(), n, t), expect);
+    }
 }
 
 TEST(BlinkFilter, BadInputIsRejected) {

@@ -568,14 +568,15 @@ template <class A, std::uint32_t Q>
 
 }  // namespace detail
 
-/// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the
-/// field spread over the frame (every `column_step`-th column, from column 2), through a fixed
-/// histogram (no allocation). Returns the standard deviation of the response (pixel noise sigma *
-/// kBlinkNoiseGain for white noise). The estimate's relative standard error is about 1.2 / sqrt(n)
-/// for n independent samples (responses two or more columns apart are nearly so).
+namespace detail {
+
+/// The first implementation of estimate_response_noise(): the sampled |R| / Q counted into a
+/// fixed histogram of 2048 bins, the rows filtered again for each coarser bin width. Used when no
+/// sample workspace is given (or it is too small); the reference the sample path is tested against.
 template <BlinkPixel P>
-[[nodiscard]] Result<double> estimate_response_noise(ImageView<const P> img, Field field, int rows,
-                                                     BlinkRowBuffers<P> buf, int column_step = 2) noexcept {
+[[nodiscard]] Result<double> estimate_response_noise_histogram(ImageView<const P> img, Field field, int rows,
+                                                               BlinkRowBuffers<P> buf,
+                                                               int column_step = 2) noexcept {
   TROCAR_TRY(check_frame(img));
   if (rows < 1) return fail(Errc::kInvalidArgument, "estimate_response_noise: rows must be >= 1");
   if (column_step < 1)
@@ -638,6 +639,200 @@ template <BlinkPixel P>
   if (sigma < 0.0) return fail(Errc::kInsufficientData, "estimate_response_noise: no samples");
   if (std::isnan(sigma)) return fail(Errc::kOutOfRange, "estimate_response_noise: response beyond range");
   return sigma;
+}
+
+}  // namespace detail
+
+namespace detail {
+
+/// out[i] = |r[2 + i step]| for 2 + i step < width - 2 (step = S when S > 0); returns their number.
+template <class A, int S>
+[[gnu::always_inline]] inline int gather_abs(const A* __restrict r, int width, int step,
+                                             A* __restrict out) noexcept {
+  const int s = S > 0 ? S : step;
+  const int n = (width - 4 + s - 1) / s;
+  // |R| <= kBlinkMaxResponse fits A.
+  for (int i = 0; i < n; ++i) {
+    const std::int32_t v = r[2 + s * i];
+    out[i] = static_cast<A>(v < 0 ? -v : v);
+  }
+  return n;
+}
+
+/// |R(x)| of row y for x = 2, 2 + step, ... < width - 2 (the same taps and border reflection as
+/// blink_scan() on the whole row) into out; returns their number. No thresholded block pass.
+template <class P>
+[[gnu::always_inline]] inline int noise_row_body(ImageView<const P> img, int y, BlinkRowBuffers<P> buf,
+                                                 int step, BlinkAcc<P>* __restrict out) noexcept {
+  using A = BlinkAcc<P>;
+  const int W = img.width();
+  const int H = img.height();
+  A* v = buf.vertical.data();  // v[j] <-> column j - 2
+  A* r = buf.response.data();  // r[j] <-> column j
+  vertical_taps<P, A>(img.row(reflect101(y - 2, H)), img.row(reflect101(y - 1, H)), img.row(y),
+                      img.row(reflect101(y + 1, H)), img.row(reflect101(y + 2, H)), v + 2, W);
+  for (int j = 0; j < 2; ++j) v[j] = v[reflect101(j - 2, W) + 2];
+  for (int j = W + 2; j < W + 4; ++j) v[j] = v[reflect101(j - 2, W) + 2];
+  horizontal_taps<A>(v, r, W);
+  // The detector's steps as constants: the strided gather then vectorises (packs).
+  switch (step) {
+    case 2:
+      return gather_abs<A, 2>(r, W, 2, out);
+    case 4:
+      return gather_abs<A, 4>(r, W, 4, out);
+    case 8:
+      return gather_abs<A, 8>(r, W, 8, out);
+    default:
+      return gather_abs<A, 0>(r, W, step, out);
+  }
+}
+
+/// The number of s[0, n) below t (all of them >= 0). Counted in blocks of 2^15 with a counter of
+/// the element's width, so that the loop vectorises without widening.
+template <class A>
+[[gnu::always_inline]] inline std::uint32_t count_below_body(const A* __restrict s, std::uint32_t n,
+                                                             A t) noexcept {
+  using C = std::conditional_t<sizeof(A) == 2, std::uint16_t, std::uint32_t>;
+  constexpr std::uint32_t kBlock = 1u << 15;
+  std::uint32_t total = 0;
+  for (std::uint32_t b = 0; b < n; b += kBlock) {
+    const std::uint32_t e = std::min(n, b + kBlock);
+    C c = 0;
+    for (std::uint32_t i = b; i < e; ++i) c = static_cast<C>(c + (s[i] < t ? 1 : 0));
+    total += c;
+  }
+  return total;
+}
+
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+template <class P>
+__attribute__((target("avx2"))) int noise_row_avx2(ImageView<const P> img, int y, BlinkRowBuffers<P> buf,
+                                                   int step, BlinkAcc<P>* out) noexcept {
+  return noise_row_body<P>(img, y, buf, step, out);
+}
+template <class A>
+__attribute__((target("avx2"))) std::uint32_t count_below_avx2(const A* s, std::uint32_t n, A t) noexcept {
+  return count_below_body<A>(s, n, t);
+}
+#endif
+template <class P>
+int noise_row_generic(ImageView<const P> img, int y, BlinkRowBuffers<P> buf, int step,
+                      BlinkAcc<P>* out) noexcept {
+  return noise_row_body<P>(img, y, buf, step, out);
+}
+template <class A>
+std::uint32_t count_below_generic(const A* s, std::uint32_t n, A t) noexcept {
+  return count_below_body<A>(s, n, t);
+}
+
+template <class P>
+int noise_row(ImageView<const P> img, int y, BlinkRowBuffers<P> buf, int step, BlinkAcc<P>* out) noexcept {
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  if (cpu_has_avx2()) return noise_row_avx2<P>(img, y, buf, step, out);
+#endif
+  return noise_row_generic<P>(img, y, buf, step, out);
+}
+template <class A>
+std::uint32_t count_below(const A* s, std::uint32_t n, A t) noexcept {
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  if (cpu_has_avx2()) return count_below_avx2<A>(s, n, t);
+#endif
+  return count_below_generic<A>(s, n, t);
+}
+
+}  // namespace detail
+
+/// Size of the sample workspace estimate_response_noise() needs for a frame `width` pixels wide,
+/// `rows` rows per field and a column step `column_step` (>= 1): rows * the columns 2, 2 + step,
+/// ... below width - 2.
+[[nodiscard]] constexpr std::size_t estimate_response_noise_samples(int width, int rows,
+                                                                    int column_step) noexcept {
+  if (width <= 4 || rows < 1 || column_step < 1) return 0;
+  return static_cast<std::size_t>(rows) *
+         static_cast<std::size_t>((width - 4 + column_step - 1) / column_step);
+}
+
+/// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the
+/// field spread over the frame (every `column_step`-th column, from column 2), the median bin of
+/// width Q interpolated linearly. Returns the standard deviation of the response (pixel noise
+/// sigma * kBlinkNoiseGain for white noise). The estimate's relative standard error is about
+/// 1.2 / sqrt(n) for n independent samples (responses two or more columns apart are nearly so).
+///
+/// With a workspace `samples` of at least estimate_response_noise_samples(width, min(rows,
+/// height / 2), column_step) elements, the sampled |R| are stored once and the median bin b is
+/// found by bisection on the counts below b Q (11 vectorised counting passes); the bin's count
+/// below and its own count are those of a 2048-bin histogram, so the result is the same double as
+/// without the workspace (then: a fixed histogram, rows filtered again for a coarser bin width).
+/// No allocation either way.
+template <BlinkPixel P>
+[[nodiscard]] Result<double> estimate_response_noise(ImageView<const P> img, Field field, int rows,
+                                                     BlinkRowBuffers<P> buf, int column_step,
+                                                     std::span<BlinkAcc<P>> samples) noexcept {
+  using A = BlinkAcc<P>;
+  TROCAR_TRY(check_frame(img));
+  if (rows < 1) return fail(Errc::kInvalidArgument, "estimate_response_noise: rows must be >= 1");
+  if (column_step < 1)
+    return fail(Errc::kInvalidArgument, "estimate_response_noise: column_step must be >= 1");
+  if (static_cast<int>(buf.vertical.size()) < img.width() + 36 ||
+      static_cast<int>(buf.response.size()) < img.width() + 36)
+    return fail(Errc::kInvalidArgument, "estimate_response_noise: row buffers too small");
+  const int field_rows = img.height() / 2;
+  const int nrows = std::min(rows, field_rows);
+  if (samples.size() < estimate_response_noise_samples(img.width(), nrows, column_step) ||
+      samples.size() > std::numeric_limits<std::uint32_t>::max())
+    return detail::estimate_response_noise_histogram<P>(img, field, rows, buf, column_step);
+  std::uint32_t total = 0;
+  for (int k = 0; k < nrows; ++k) {
+    // The same rows as the histogram path.
+    const int fr = static_cast<int>((static_cast<std::int64_t>(2 * k + 1) * field_rows) / (2 * nrows));
+    total += static_cast<std::uint32_t>(
+        detail::noise_row<P>(img, 2 * fr + first_row(field), buf, column_step, samples.data() + total));
+  }
+  if (total == 0) return fail(Errc::kInsufficientData, "estimate_response_noise: no samples");
+  constexpr int kBins = 2048;
+  const A* s = samples.data();
+  // The histogram's median bin with bins min(|R| / Q, kBins - 1): the first bin b whose count
+  // below b + 1, C(b + 1) = #{|R| < (b + 1) Q} (b + 1 < kBins), reaches half. NaN when it is the
+  // last bin (a coarser bin is needed).
+  const auto robust_sigma = [&]<std::uint32_t Q>(std::integral_constant<std::uint32_t, Q>) noexcept {
+    const std::uint32_t half = (total + 1) / 2;
+    int lo = 0, hi = kBins - 1;            // the bin lies in [lo, hi]
+    std::uint32_t c_lo = 0, c_hi = total;  // C(lo), C(hi + 1)
+    while (lo < hi) {
+      const int mid = (lo + hi) / 2;
+      const std::uint32_t c =
+          detail::count_below<A>(s, total, static_cast<A>(static_cast<std::uint32_t>(mid + 1) * Q));
+      if (c >= half) {
+        hi = mid;
+        c_hi = c;
+      } else {
+        lo = mid + 1;
+        c_lo = c;
+      }
+    }
+    if (lo >= kBins - 1) return std::numeric_limits<double>::quiet_NaN();
+    const double frac = (static_cast<double>(half - c_lo) - 0.5) / static_cast<double>(c_hi - c_lo);
+    return 1.4826 * (static_cast<double>(lo) + std::clamp(frac, 0.0, 1.0)) * static_cast<double>(Q);
+  };
+  // Bin widths as in the histogram path; (kBins - 1) Q fits A (8 bits: 2047 * 16 = 32752).
+  double sigma = 0.0;
+  if constexpr (sizeof(P) == 1) {
+    sigma = robust_sigma(std::integral_constant<std::uint32_t, 2>{});
+    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
+  } else {
+    sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
+    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 512>{});
+    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 8192>{});
+  }
+  if (std::isnan(sigma)) return fail(Errc::kOutOfRange, "estimate_response_noise: response beyond range");
+  return sigma;
+}
+
+/// estimate_response_noise() without a sample workspace (the histogram path).
+template <BlinkPixel P>
+[[nodiscard]] Result<double> estimate_response_noise(ImageView<const P> img, Field field, int rows,
+                                                     BlinkRowBuffers<P> buf, int column_step = 2) noexcept {
+  return detail::estimate_response_noise_histogram<P>(img, field, rows, buf, column_step);
 }
 
 }  // namespace trocar::vision

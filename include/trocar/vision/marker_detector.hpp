@@ -443,6 +443,9 @@ class MarkerDetector {
                                 static_cast<std::size_t>(screen_words(frame.width()));
       if (mask_.size() < masks) mask_.resize(masks);
       if (rej_.size() < w + 1) rej_.resize(w + 1);
+      const std::size_t ns = estimate_response_noise_samples(
+          frame.width(), std::min(cfg_.noise_rows, frame.height() / 2), noise_step(frame.width()));
+      if (noise_.size() < ns) noise_.resize(ns);
       if (stage_.size() < 2 * w) stage_.resize(2 * w);
       if (cand_.size() < cap) {
         cand_.resize(cap);
@@ -465,16 +468,21 @@ class MarkerDetector {
     return BlinkRowBuffers<Pixel>{std::span<A>(vbuf_), std::span<A>(rbuf_)};
   }
 
+  // Column step of the noise estimate (noise_row_samples).
+  int noise_step(int width) const noexcept {
+    return 2 * (cfg_.noise_row_samples > 0 ? std::max(1, width / (2 * cfg_.noise_row_samples)) : 1);
+  }
+
   void estimate_thresholds(ImageView<const Pixel> frame) noexcept {
-    const int step =
-        2 * (cfg_.noise_row_samples > 0 ? std::max(1, frame.width() / (2 * cfg_.noise_row_samples)) : 1);
+    const int step = noise_step(frame.width());
     for (int f = 0; f < 2; ++f) {
       const std::int32_t given = f == 0 ? cfg_.threshold_even : cfg_.threshold_odd;
       if (given > 0) {
         thr_[static_cast<std::size_t>(f)] = given;
         continue;
       }
-      auto s = estimate_response_noise<Pixel>(frame, static_cast<Field>(f), cfg_.noise_rows, buffers(), step);
+      auto s = estimate_response_noise<Pixel>(frame, static_cast<Field>(f), cfg_.noise_rows, buffers(), step,
+                                              std::span<A>(noise_));
       sigma_[static_cast<std::size_t>(f)] = s ? *s : 0.0;
       const double t = std::max(cfg_.threshold_sigmas * sigma_[static_cast<std::size_t>(f)],
                                 cfg_.min_amplitude * kBlinkLitGain);
@@ -1194,6 +1202,88 @@ class MarkerDetector {
     return std::log(0.5 * k);
   }
 
+  // The sums of refine_spots()'s normal equations over the unclipped lit-row pixels of window r
+  // (rows of `parity`) with m > floor_m, features f = (1, x, y, q = x^2 + y^2) about `c`, weight
+  // w = m^2: a[0][j] = sum w f_j, a[i][j] = sum (w f_i) f_j (i = 1..3), a[4][j] = sum (w ln m) f_j,
+  // each summed in pixel order, so the same doubles as seventeen scalar sums. Written as rows of
+  // four lanes (the compiler makes them vector operations; no FMA contraction: none of these
+  // targets has FMA). The 8-bit build is also compiled for AVX2 and picked at run time.
+  struct SpotSums {
+    std::array<std::array<double, 4>, 5> a;
+    int used;
+  };
+  [[gnu::always_inline]] static inline void spot_sums_body(ImageView<const Pixel> frame, const Rect& r,
+                                                           int parity, const Vec2<double>& c, int sat,
+                                                           double floor_m, SpotSums& out) noexcept {
+#if defined(__GNUC__) || defined(__clang__)
+    // GCC/Clang vector extension: lane-wise IEEE operations (two SSE2 or one AVX operation).
+    using L4 = double __attribute__((vector_size(32)));
+#else
+    struct L4 {
+      double v[4];
+      double operator[](int j) const noexcept { return v[j]; }
+      L4& operator+=(const L4& o) noexcept {
+        for (int j = 0; j < 4; ++j) v[j] += o.v[j];
+        return *this;
+      }
+      friend L4 operator*(double s, const L4& o) noexcept {
+        return L4{{s * o.v[0], s * o.v[1], s * o.v[2], s * o.v[3]}};
+      }
+    };
+#endif
+    L4 a0{}, a1{}, a2{}, a3{}, a4{};
+    int used = 0;
+    for (int y = r.y + (((r.y & 1) != parity) ? 1 : 0); y < r.bottom(); y += 2) {
+      const Pixel* up = frame.row(y - 1);
+      const Pixel* row = frame.row(y);
+      const Pixel* dn = frame.row(y + 1);
+      const double yy = y - c.y();
+      for (int x = r.x; x < r.right(); ++x) {
+        const int av = row[x], u = up[x], d = dn[x];
+        if (av >= sat || u >= sat || d >= sat) continue;
+        const int twice_m = 2 * av - u - d;  // m = twice_m / 2 exactly
+        const double m = 0.5 * twice_m;
+        if (m <= floor_m) continue;
+        const double xx = x - c.x();
+        const L4 f{1.0, xx, yy, xx * xx + yy * yy};
+        const double w = m * m;
+        const double wl = w * log_half(twice_m);
+        const L4 wf = w * f;
+        a0 += wf;
+        a1 += wf[1] * f;
+        a2 += wf[2] * f;
+        a3 += wf[3] * f;
+        a4 += wl * f;
+        ++used;
+      }
+    }
+    for (int j = 0; j < 4; ++j) {
+      const std::size_t k = static_cast<std::size_t>(j);
+      out.a[0][k] = a0[j];
+      out.a[1][k] = a1[j];
+      out.a[2][k] = a2[j];
+      out.a[3][k] = a3[j];
+      out.a[4][k] = a4[j];
+    }
+    out.used = used;
+  }
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  __attribute__((target("avx2"))) static void spot_sums_avx2(ImageView<const Pixel> frame, const Rect& r,
+                                                             int parity, const Vec2<double>& c, int sat,
+                                                             double floor_m, SpotSums& out) noexcept {
+    spot_sums_body(frame, r, parity, c, sat, floor_m, out);
+  }
+#endif
+  static void spot_sums(ImageView<const Pixel> frame, const Rect& r, int parity, const Vec2<double>& c,
+                        int sat, double floor_m, SpotSums& out) noexcept {
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+    if constexpr (sizeof(Pixel) == 1) {
+      if (detail::cpu_has_avx2()) return spot_sums_avx2(frame, r, parity, c, sat, floor_m, out);
+    }
+#endif
+    spot_sums_body(frame, r, parity, c, sat, floor_m, out);
+  }
+
   // Gaussian fit of each laser spot on the demodulated amplitude m = I(y) - (I(y-1) + I(y+1)) / 2
   // of its lit rows, skipping clipped pixels (a spot on bright tissue, or cut by a saturated
   // highlight): ln m = c0 + c1 x + c2 y + c3 (x^2 + y^2), weighted by m^2 (Guo's weighting).
@@ -1205,54 +1295,18 @@ class MarkerDetector {
       const Rect r = Rect{b.bbox.x - 4, b.bbox.y - 4, b.bbox.width + 8, b.bbox.height + 8}.intersect(
           Rect{0, 1, frame.width(), frame.height() - 2});
       if (r.empty()) continue;
-      // The normal equations' sums as scalars (the 4x4 outer product per pixel through Eigen
-      // temporaries cost store-forwarding stalls): features 1, x, y, q = x^2 + y^2.
-      double s1 = 0, sx = 0, sy = 0, sq = 0, sxx = 0, sxy = 0, sxq = 0, syy = 0, syq = 0, sqq = 0;
-      double syx = 0, sqx = 0, sqy = 0;
-      double l1 = 0, lx = 0, ly = 0, lq = 0;
-      int used = 0;
       const int parity = first_row(b.field);
-      for (int y = r.y + (((r.y & 1) != parity) ? 1 : 0); y < r.bottom(); y += 2) {
-        const Pixel* up = frame.row(y - 1);
-        const Pixel* row = frame.row(y);
-        const Pixel* dn = frame.row(y + 1);
-        const double yy = y - b.centroid.y();
-        for (int x = r.x; x < r.right(); ++x) {
-          const int a = row[x], u = up[x], d = dn[x];
-          if (a >= sat || u >= sat || d >= sat) continue;
-          const int twice_m = 2 * a - u - d;  // m = twice_m / 2 exactly
-          const double m = 0.5 * twice_m;
-          if (m <= floor_m) continue;
-          const double xx = x - b.centroid.x();
-          const double q = xx * xx + yy * yy;
-          const double w = m * m;
-          const double wl = w * log_half(twice_m);
-          const double wx = w * xx, wy = w * yy, wq = w * q;
-          s1 += w;
-          sx += wx;
-          sy += wy;
-          sq += wq;
-          sxx += wx * xx;
-          sxy += wx * yy;
-          sxq += wx * q;
-          syy += wy * yy;
-          syq += wy * q;
-          sqq += wq * q;
-          // The lower triangle (the one LDLT reads) as w f f^T rounds it: (w f_i) f_j, i > j.
-          syx += wy * xx;
-          sqx += wq * xx;
-          sqy += wq * yy;
-          l1 += wl;
-          lx += wl * xx;
-          ly += wl * yy;
-          lq += wl * q;
-          ++used;
-        }
-      }
+      SpotSums sums{};
+      spot_sums(frame, r, parity, b.centroid, sat, floor_m, sums);
+      const int used = sums.used;
+      const auto& a = sums.a;
       if (used < 8) continue;
+      // a[0] = (s1, sx, sy, sq), a[i][j] = sum (w f_i) f_j for i = 1..3 (the rounding of w f f^T,
+      // both triangles), a[4] = sum w ln m f.
       Eigen::Matrix4d N;
-      N << s1, sx, sy, sq, sx, sxx, sxy, sxq, sy, syx, syy, syq, sq, sqx, sqy, sqq;
-      const Eigen::Vector4d rhs(l1, lx, ly, lq);
+      N << a[0][0], a[0][1], a[0][2], a[0][3], a[0][1], a[1][1], a[1][2], a[1][3], a[0][2], a[2][1], a[2][2],
+          a[2][3], a[0][3], a[3][1], a[3][2], a[3][3];
+      const Eigen::Vector4d rhs(a[4][0], a[4][1], a[4][2], a[4][3]);
       const Eigen::Vector4d c = N.ldlt().solve(rhs);
       if (!c.allFinite() || !(c(3) < 0.0)) continue;
       const double sigma2 = -0.5 / c(3);
@@ -1903,6 +1957,7 @@ class MarkerDetector {
   std::vector<A> vbuf_, rbuf_;
   std::vector<std::uint64_t> mask_;  // screening marks (screened_scan)
   std::vector<std::uint8_t> rej_;    // combing window rejections of a run (combing_window)
+  std::vector<A> noise_;             // sampled |R| of the noise estimate (estimate_thresholds)
   std::vector<BlobPixel> stage_;     // candidates of a screened row pair (screened_scan)
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
