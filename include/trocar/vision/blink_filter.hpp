@@ -145,8 +145,35 @@ struct BlinkRowBuffers {
 
 namespace detail {
 
-template <class P, class Sink>
-[[gnu::always_inline]] inline bool blink_rows_body(ImageView<const P> img, Rect region, std::int32_t thr_even,
+/// Bit i set where r[i] > t, i < n <= 32.
+template <class A>
+[[gnu::always_inline]] inline std::uint32_t above_mask(const A* __restrict r, int n, A t) noexcept {
+  std::uint32_t m = 0;
+  for (int i = 0; i < n; ++i) m |= static_cast<std::uint32_t>(r[i] > t ? 1 : 0) << i;
+  return m;
+}
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(TROCAR_NO_AVX2_DISPATCH)
+#define TROCAR_BLINK_AVX2_DISPATCH 1
+/// above_mask() of the `blocks` (<= 64) whole blocks of 32 int16 from r, into masks[0, blocks), in
+/// AVX2: per block two compares, a pack (which interleaves the 128-bit lanes, undone by a permute)
+/// and a movemask. Out of line (one call per 64 blocks of a row): the row loop that calls it is
+/// compiled for the base target too.
+[[gnu::target("avx2")]] inline void above_masks_avx2(const std::int16_t* r, int blocks, std::int16_t t,
+                                                     std::uint32_t* masks) noexcept {
+  const __m256i tv = _mm256_set1_epi16(t);
+  for (int k = 0; k < blocks; ++k) {
+    const std::int16_t* q = r + 32 * k;
+    const __m256i a = _mm256_cmpgt_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(q)), tv);
+    const __m256i b = _mm256_cmpgt_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(q + 16)), tv);
+    const __m256i p = _mm256_permute4x64_epi64(_mm256_packs_epi16(a, b), 0xD8);
+    masks[k] = static_cast<std::uint32_t>(_mm256_movemask_epi8(p));
+  }
+}
+#endif
+
+template <class P, class Sink, bool kAvx2 = false>
+[[gnu::always_inline]] inline bool blink_rows_loop(ImageView<const P> img, Rect region, std::int32_t thr_even,
                                                    std::int32_t thr_odd, BlinkRowBuffers<P> buf,
                                                    Sink& sink) noexcept {
   using A = BlinkAcc<P>;
@@ -174,11 +201,32 @@ template <class P, class Sink>
     const std::int32_t t = (y & 1) == 0 ? thr_even : thr_odd;
     const A ta = static_cast<A>(
         std::clamp<std::int32_t>(t, std::numeric_limits<A>::min(), std::numeric_limits<A>::max()));
-    for (int b = 0; b < n; b += kBlock) {
-      const int len = std::min(kBlock, n - b);
-      if (max_of<A>(r + b, len) <= ta) continue;
-      for (int i = b; i < b + len; ++i) {
-        if (r[i] > ta) {
+    // Per block, the pixels above the threshold as a bit mask, taken by their set bits (no branch
+    // per pixel: a marker's candidates are unpredictable for the branch predictor). With AVX2 and
+    // int16 the masks of up to 64 whole blocks come from one call.
+    constexpr bool kMasks = kAvx2 && sizeof(A) == 2;
+    std::array<std::uint32_t, kMasks ? 64 : 1> masks;
+    for (int b0 = 0; b0 < n; b0 += 64 * kBlock) {
+      const int bend = std::min(n, b0 + 64 * kBlock);
+      int whole = 0;
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+      if constexpr (kMasks) {
+        whole = (bend - b0) / kBlock;
+        above_masks_avx2(r + b0, whole, ta, masks.data());
+      }
+#endif
+      for (int b = b0, k = 0; b < bend; b += kBlock, ++k) {
+        std::uint32_t m = 0;
+        if (k < whole) {
+          m = masks[static_cast<std::size_t>(k)];
+        } else {
+          const int len = std::min(kBlock, n - b);
+          if (max_of<A>(r + b, len) <= ta) continue;
+          m = above_mask<A>(r + b, len, ta);
+        }
+        while (m != 0) {
+          const int i = b + std::countr_zero(m);
+          m &= m - 1;
           if (!sink.push(region.x + i, y, static_cast<std::int32_t>(r[i]))) return false;
         }
       }
@@ -187,14 +235,29 @@ template <class P, class Sink>
   return true;
 }
 
-#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(TROCAR_NO_AVX2_DISPATCH)
-#define TROCAR_BLINK_AVX2_DISPATCH 1
+/// blink_rows_loop() on a local copy of a trivially copyable sink, written back at the end: the
+/// sink's count then lives in a register (the stores of the candidates could alias it in place).
+template <class P, class Sink, bool kAvx2 = false>
+[[gnu::always_inline]] inline bool blink_rows_body(ImageView<const P> img, Rect region, std::int32_t thr_even,
+                                                   std::int32_t thr_odd, BlinkRowBuffers<P> buf,
+                                                   Sink& sink) noexcept {
+  if constexpr (std::is_trivially_copyable_v<Sink> && std::is_copy_assignable_v<Sink>) {
+    Sink local = sink;
+    const bool ok = blink_rows_loop<P, Sink, kAvx2>(img, region, thr_even, thr_odd, buf, local);
+    sink = local;
+    return ok;
+  } else {
+    return blink_rows_loop<P, Sink, kAvx2>(img, region, thr_even, thr_odd, buf, sink);
+  }
+}
+
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
 /// The same loops compiled for AVX2 (used only when the CPU reports AVX2).
 template <class P, class Sink>
 __attribute__((target("avx2"))) bool blink_rows_avx2(ImageView<const P> img, Rect region,
                                                      std::int32_t thr_even, std::int32_t thr_odd,
                                                      BlinkRowBuffers<P> buf, Sink& sink) noexcept {
-  return blink_rows_body<P, Sink>(img, region, thr_even, thr_odd, buf, sink);
+  return blink_rows_body<P, Sink, true>(img, region, thr_even, thr_odd, buf, sink);
 }
 inline bool cpu_has_avx2() noexcept {
   static const bool has = __builtin_cpu_supports("avx2") != 0;
@@ -687,19 +750,29 @@ template <class P>
   }
 }
 
-/// The number of s[0, n) below t (all of them >= 0). Counted in blocks of 2^15 with a counter of
-/// the element's width, so that the loop vectorises without widening.
+/// The number of s[0, n) below t. Counted in blocks of 2^15 with counters of the element's width,
+/// so that the loop vectorises without widening.
 template <class A>
 [[gnu::always_inline]] inline std::uint32_t count_below_body(const A* __restrict s, std::uint32_t n,
                                                              A t) noexcept {
   using C = std::conditional_t<sizeof(A) == 2, std::uint16_t, std::uint32_t>;
-  constexpr std::uint32_t kBlock = 1u << 15;
+  // Blocks of up to 2^16 elements counted as two halves side by side: two independent vector
+  // accumulators, each lane counting at most 2^15 / lanes.
+  constexpr std::uint32_t kHalf = 1u << 15;
   std::uint32_t total = 0;
-  for (std::uint32_t b = 0; b < n; b += kBlock) {
-    const std::uint32_t e = std::min(n, b + kBlock);
-    C c = 0;
-    for (std::uint32_t i = b; i < e; ++i) c = static_cast<C>(c + (s[i] < t ? 1 : 0));
-    total += c;
+  for (std::uint32_t b = 0; b < n;) {
+    const std::uint32_t len = std::min(n - b, 2 * kHalf);
+    const std::uint32_t h = len / 2;
+    const A* __restrict p = s + b;
+    const A* __restrict q = s + b + h;
+    C c0 = 0, c1 = 0;
+    for (std::uint32_t i = 0; i < h; ++i) {
+      c0 = static_cast<C>(c0 + (p[i] < t ? 1 : 0));
+      c1 = static_cast<C>(c1 + (q[i] < t ? 1 : 0));
+    }
+    total += std::uint32_t{c0} + std::uint32_t{c1};
+    if (len % 2 != 0) total += s[b + len - 1] < t ? 1u : 0u;
+    b += len;
   }
   return total;
 }
