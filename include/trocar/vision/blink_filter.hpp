@@ -205,7 +205,7 @@ template <class P, class Sink, bool kAvx2 = false>
     // per pixel: a marker's candidates are unpredictable for the branch predictor). With AVX2 and
     // int16 the masks of up to 64 whole blocks come from one call.
     constexpr bool kMasks = kAvx2 && sizeof(A) == 2;
-    std::array<std::uint32_t, kMasks ? 64 : 1> masks;
+    std::array<std::uint32_t, 64> masks{};
     for (int b0 = 0; b0 < n; b0 += 64 * kBlock) {
       const int bend = std::min(n, b0 + 64 * kBlock);
       int whole = 0;
@@ -217,7 +217,7 @@ template <class P, class Sink, bool kAvx2 = false>
 #endif
       for (int b = b0, k = 0; b < bend; b += kBlock, ++k) {
         std::uint32_t m = 0;
-        if (k < whole) {
+        if (kMasks && k < whole) {
           m = masks[static_cast<std::size_t>(k)];
         } else {
           const int len = std::min(kBlock, n - b);
