@@ -155,20 +155,15 @@ template <class A>
 
 #if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__)) && !defined(TROCAR_NO_AVX2_DISPATCH)
 #define TROCAR_BLINK_AVX2_DISPATCH 1
-/// above_mask() of the `blocks` (<= 64) whole blocks of 32 int16 from r, into masks[0, blocks), in
-/// AVX2: per block two compares, a pack (which interleaves the 128-bit lanes, undone by a permute)
-/// and a movemask. Out of line (one call per 64 blocks of a row): the row loop that calls it is
-/// compiled for the base target too.
-[[gnu::target("avx2")]] inline void above_masks_avx2(const std::int16_t* r, int blocks, std::int16_t t,
-                                                     std::uint32_t* masks) noexcept {
+/// above_mask() of a whole block of 32 int16 from r, in AVX2: two compares, a pack (which
+/// interleaves the 128-bit lanes, undone by a permute) and a movemask. Out of line: the row loop
+/// that calls it is compiled for the base target too (GCC inlines before it sees the AVX2 clone).
+[[gnu::target("avx2")]] inline std::uint32_t above_mask_avx2(const std::int16_t* r, std::int16_t t) noexcept {
   const __m256i tv = _mm256_set1_epi16(t);
-  for (int k = 0; k < blocks; ++k) {
-    const std::int16_t* q = r + 32 * k;
-    const __m256i a = _mm256_cmpgt_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(q)), tv);
-    const __m256i b = _mm256_cmpgt_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(q + 16)), tv);
-    const __m256i p = _mm256_permute4x64_epi64(_mm256_packs_epi16(a, b), 0xD8);
-    masks[k] = static_cast<std::uint32_t>(_mm256_movemask_epi8(p));
-  }
+  const __m256i a = _mm256_cmpgt_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(r)), tv);
+  const __m256i b = _mm256_cmpgt_epi16(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(r + 16)), tv);
+  const __m256i p = _mm256_permute4x64_epi64(_mm256_packs_epi16(a, b), 0xD8);
+  return static_cast<std::uint32_t>(_mm256_movemask_epi8(p));
 }
 #endif
 
@@ -203,32 +198,28 @@ template <class P, class Sink, bool kAvx2 = false>
         std::clamp<std::int32_t>(t, std::numeric_limits<A>::min(), std::numeric_limits<A>::max()));
     // Per block, the pixels above the threshold as a bit mask, taken by their set bits (no branch
     // per pixel: a marker's candidates are unpredictable for the branch predictor). With AVX2 and
-    // int16 the masks of up to 64 whole blocks come from one call.
+    // int16 a whole block's mask comes from three vector instructions.
     constexpr bool kMasks = kAvx2 && sizeof(A) == 2;
-    std::array<std::uint32_t, 64> masks{};
-    for (int b0 = 0; b0 < n; b0 += 64 * kBlock) {
-      const int bend = std::min(n, b0 + 64 * kBlock);
-      int whole = 0;
+    for (int b = 0; b < n; b += kBlock) {
+      const int len = std::min(kBlock, n - b);
+      std::uint32_t m = 0;
+      bool done = false;
 #ifdef TROCAR_BLINK_AVX2_DISPATCH
       if constexpr (kMasks) {
-        whole = (bend - b0) / kBlock;
-        above_masks_avx2(r + b0, whole, ta, masks.data());
+        if (len == kBlock) {
+          m = above_mask_avx2(r + b, static_cast<std::int16_t>(ta));
+          done = true;
+        }
       }
 #endif
-      for (int b = b0, k = 0; b < bend; b += kBlock, ++k) {
-        std::uint32_t m = 0;
-        if (kMasks && k < whole) {
-          m = masks[static_cast<std::size_t>(k)];
-        } else {
-          const int len = std::min(kBlock, n - b);
-          if (max_of<A>(r + b, len) <= ta) continue;
-          m = above_mask<A>(r + b, len, ta);
-        }
-        while (m != 0) {
-          const int i = b + std::countr_zero(m);
-          m &= m - 1;
-          if (!sink.push(region.x + i, y, static_cast<std::int32_t>(r[i]))) return false;
-        }
+      if (!done) {
+        if (max_of<A>(r + b, len) <= ta) continue;
+        m = above_mask<A>(r + b, len, ta);
+      }
+      while (m != 0) {
+        const int i = b + std::countr_zero(m);
+        m &= m - 1;
+        if (!sink.push(region.x + i, y, static_cast<std::int32_t>(r[i]))) return false;
       }
     }
   }
@@ -855,11 +846,14 @@ template <BlinkPixel P>
       samples.size() > std::numeric_limits<std::uint32_t>::max())
     return detail::estimate_response_noise_histogram<P>(img, field, rows, buf, column_step);
   std::uint32_t total = 0;
-  for (int k = 0; k < nrows; ++k) {
-    // The same rows as the histogram path.
+  // The same rows as the histogram path.
+  const auto sample_row = [&](int k) noexcept {
     const int fr = static_cast<int>((static_cast<std::int64_t>(2 * k + 1) * field_rows) / (2 * nrows));
+    return 2 * fr + first_row(field);
+  };
+  for (int k = 0; k < nrows; ++k) {
     total += static_cast<std::uint32_t>(
-        detail::noise_row<P>(img, 2 * fr + first_row(field), buf, column_step, samples.data() + total));
+        detail::noise_row<P>(img, sample_row(k), buf, column_step, samples.data() + total));
   }
   if (total == 0) return fail(Errc::kInsufficientData, "estimate_response_noise: no samples");
   constexpr int kBins = 2048;
