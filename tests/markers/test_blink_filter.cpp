@@ -307,6 +307,27 @@ TEST(BlinkFilter, NoiseEstimateBySamplesEqualsTheHistogramPath) {
   EXPECT_GE(coarse16, 20);
 }
 
+TEST(BlinkFilter, NoiseEstimateTakesAnyColumnStep) {
+  // Steps up to INT_MAX: one sample per row (column 2), the same on both paths, no overflow.
+  const int w = 40, h = 24;
+  const auto bg = [](double x, double y) { return 90.0 + 10.0 * std::sin(0.3 * x + 0.7 * y); };
+  const auto img = test::render<std::uint8_t>(w, h, bg, bg, 6.0, 5);
+  Bufs<std::uint8_t> b(w);
+  for (int step : {w - 6, w - 5, w - 4, w, 1 << 20, std::numeric_limits<int>::max() - 1,
+                   std::numeric_limits<int>::max()}) {
+    const std::size_t n = estimate_response_noise_samples(w, 12, step);
+    EXPECT_EQ(n, step <= w - 5 ? 24u : 12u) << step;  // columns 2 (and 2 + step <= w - 3)
+    std::vector<std::int16_t> samples(n);
+    const auto ref =
+        detail::estimate_response_noise_histogram<std::uint8_t>(img.cview(), Field::Odd, 12, b.get(), step);
+    const auto got =
+        estimate_response_noise<std::uint8_t>(img.cview(), Field::Odd, 12, b.get(), step, std::span(samples));
+    ASSERT_TRUE(ref) << step;
+    ASSERT_TRUE(got) << step;
+    EXPECT_EQ(std::bit_cast<std::uint64_t>(*ref), std::bit_cast<std::uint64_t>(*got)) << step;
+  }
+}
+
 TEST(BlinkFilter, NoiseSampleLoopsAgreeWithTheirGenericBuild) {
   // The dispatched row and counting loops (AVX2 on x86-64 when the CPU has it) against the same
   // templates compiled for the base target.

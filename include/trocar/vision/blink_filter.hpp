@@ -612,10 +612,13 @@ template <class A, std::uint32_t Q>
                                                      std::uint32_t* __restrict hist, int bins) noexcept {
   const auto last = static_cast<std::uint32_t>(bins - 1);
   std::uint32_t n = 0;
-  for (int x = begin; x < end; x += step, ++n) {
+  for (int x = begin; x < end;) {
     // |R| <= kBlinkMaxResponse: the absolute value fits, and / Q of a non-negative value is a shift.
     const auto a = static_cast<std::uint32_t>(std::abs(static_cast<std::int32_t>(r[x]))) / Q;
     ++hist[a < last ? a : last];
+    ++n;
+    if (step >= end - x) break;  // x + step would reach end (or overflow for a huge step)
+    x += step;
   }
   return n;
 }
@@ -704,7 +707,7 @@ template <class A, int S>
 [[gnu::always_inline]] inline int gather_abs(const A* __restrict r, int width, int step,
                                              A* __restrict out) noexcept {
   const int s = S > 0 ? S : step;
-  const int n = (width - 4 + s - 1) / s;
+  const int n = width <= 4 ? 0 : (width - 5) / s + 1;  // x = 2 + i s <= width - 3
   // |R| <= kBlinkMaxResponse fits A.
   for (int i = 0; i < n; ++i) {
     const std::int32_t v = r[2 + s * i];
@@ -813,7 +816,7 @@ std::uint32_t count_below(const A* s, std::uint32_t n, A t) noexcept {
                                                                     int column_step) noexcept {
   if (width <= 4 || rows < 1 || column_step < 1) return 0;
   return static_cast<std::size_t>(rows) *
-         static_cast<std::size_t>((width - 4 + column_step - 1) / column_step);
+         static_cast<std::size_t>((width - 5) / column_step + 1);
 }
 
 /// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the

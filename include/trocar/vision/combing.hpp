@@ -18,6 +18,18 @@
 #include "trocar/core/image.hpp"
 #include "trocar/core/types.hpp"
 
+// The tolerance tests and fits below compare doubles exactly: the fast paths give the reference's
+// decisions only if every a * b + c is rounded twice, as written. Clang fuses such expressions
+// into FMA on FMA targets by default (-ffp-contract=on); that is turned off in these functions.
+// GCC fuses with -ffp-contract=fast, its default in gnu++ modes: on an FMA target (-march=haswell
+// or later) add -ffp-contract=off to keep the fast paths bit-exact with the reference (without it
+// a few decisions at a margin of ~1e-16 grey levels may differ; both are valid roundings).
+#if defined(__clang__)
+#define TROCAR_COMBING_NO_FP_CONTRACT _Pragma("clang fp contract(off)")
+#else
+#define TROCAR_COMBING_NO_FP_CONTRACT
+#endif
+
 namespace trocar::vision {
 
 /// How detected pixels are tested against the other field.
@@ -66,6 +78,7 @@ namespace detail {
 template <class P>
 bool resample_fits(const P* a, const P* b0, const P* b1, int x, int i0, int i1, int dx, int W, int sat,
                    const CombingParams& p) noexcept {
+  TROCAR_COMBING_NO_FP_CONTRACT
   constexpr double kPhases[5] = {0.0, 0.25, 0.5, 0.75, 1.0};
   for (double beta : kPhases) {
     double num = 0.0, den = 0.0;
@@ -112,6 +125,7 @@ namespace detail {
 template <class P>
 [[nodiscard]] bool is_combing_generic(ImageView<const P> img, int x, int y, const CombingParams& p,
                                       CombingHint* hint = nullptr) noexcept {
+  TROCAR_COMBING_NO_FP_CONTRACT
   if (p.test == CombingTest::Off) return false;
   const int W = img.width();
   const int H = img.height();
@@ -267,6 +281,7 @@ struct TolBound {
 };
 
 inline TolBound tol_bound(int av, const CombingParams& p, int vmax) noexcept {
+  TROCAR_COMBING_NO_FP_CONTRACT
   const double tol = p.tolerance + p.relative_tolerance * static_cast<double>(av);
   if (tol >= 0.0 && tol < 1e9) {
     // tol = f + frac: with frac at least 1e-6 from 0 and 1 (far more than the rounding of
@@ -367,6 +382,7 @@ struct TolTable {
   }
   /// Makes the table hold the bounds of `p`'s tolerance (256 tol_bound() calls when it changed).
   void update(const CombingParams& p) noexcept {
+    TROCAR_COMBING_NO_FP_CONTRACT
     if (matches(p)) return;
     for (int v = 0; v < 256; ++v) bound[v] = tol_bound(v, p, 255);
     tolerance = p.tolerance;
@@ -394,6 +410,7 @@ struct TolTable {
 /// double operations in the same order (SSE2 has no fused multiply-add), so the same answer.
 inline bool resample_fits_exact4(const std::uint8_t* a, const std::uint8_t* b0, const std::uint8_t* b1,
                                  int sat, const CombingParams& p) noexcept {
+  TROCAR_COMBING_NO_FP_CONTRACT
   const __m128i zero = _mm_setzero_si128();
   const auto load4 = [zero](const std::uint8_t* q) noexcept {
     std::int32_t w;
@@ -458,6 +475,7 @@ inline bool resample_fits_exact4(const std::uint8_t* a, const std::uint8_t* b0, 
 template <class T>
 bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, int hi_i, int dx, int sat,
                          const CombingParams& p) noexcept {
+  TROCAR_COMBING_NO_FP_CONTRACT
 #if defined(__SSE2__)
   if constexpr (std::is_same_v<T, std::uint8_t>) {
     if (hi_i - lo_i == 3)
@@ -535,7 +553,7 @@ class CombingRow {
   void start(ImageView<const T> img, int y, int x0, int x1, const CombingParams& p,
              const detail::TolTable* table = nullptr) noexcept {
     lut_ = nullptr;
-    if constexpr (sizeof(T) == 1)
+    if constexpr (std::is_same_v<T, std::uint8_t>)
       if (table != nullptr && table->matches(p)) lut_ = table->bound;
     img_ = img;
     p_ = &p;
@@ -624,10 +642,11 @@ class CombingRow {
     }
   }
   void need_pattern(int t) noexcept {
+    TROCAR_COMBING_NO_FP_CONTRACT
     if ((pattern_ready_ >> t & 1U) != 0) return;
     pattern_ready_ |= 1U << t;
     const T* a = img_.row(y_ + 2 * t - 2);
-    if constexpr (sizeof(T) == 1) {
+    if constexpr (std::is_same_v<T, std::uint8_t>) {
       if (lut_ != nullptr) {
         prow_[t] = a;  // inside() looks the bounds up
         return;
@@ -655,7 +674,7 @@ class CombingRow {
   }
   // The envelope test of pattern pixel xp of pattern row t against cell xb of set s.
   [[nodiscard]] const detail::TolBound& bound(int t, int xp) const noexcept {
-    if constexpr (sizeof(T) == 1) {
+    if constexpr (std::is_same_v<T, std::uint8_t>) {
       if (lut_ != nullptr) return lut_[prow_[t][xp]];
     }
     return bound_[t][xp - pbase_];
