@@ -815,8 +815,7 @@ std::uint32_t count_below(const A* s, std::uint32_t n, A t) noexcept {
 [[nodiscard]] constexpr std::size_t estimate_response_noise_samples(int width, int rows,
                                                                     int column_step) noexcept {
   if (width <= 4 || rows < 1 || column_step < 1) return 0;
-  return static_cast<std::size_t>(rows) *
-         static_cast<std::size_t>((width - 5) / column_step + 1);
+  return static_cast<std::size_t>(rows) * static_cast<std::size_t>((width - 5) / column_step + 1);
 }
 
 /// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the
