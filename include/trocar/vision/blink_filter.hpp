@@ -605,6 +605,25 @@ Status blink_filter(ImageView<const P> img, ImageView<std::int32_t> out, BlinkRo
 
 namespace detail {
 
+/// The noise estimate's bin widths Q, finest first: `robust_sigma(integral_constant<Q>)` (NaN when
+/// the median lies beyond its 2048 bins) for Q = 2 (8 bits) or 16 (16 bits; white noise of 1 grey
+/// level gives median |R| ~ 47), then coarser (8 bits: pixel noise above ~85 grey levels; 16 bits:
+/// above ~700) up to bins that hold the type's whole response range (32640 / 16 and 8388480 / 8192
+/// are below 2047 bins). Returns the first result that is not NaN, else NaN.
+template <BlinkPixel P, class F>
+[[gnu::always_inline]] inline double over_bin_widths(F& robust_sigma) noexcept {
+  double sigma = 0.0;
+  if constexpr (sizeof(P) == 1) {
+    sigma = robust_sigma(std::integral_constant<std::uint32_t, 2>{});
+    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
+  } else {
+    sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
+    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 512>{});
+    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 8192>{});
+  }
+  return sigma;
+}
+
 /// Adds |r[x]| / Q (clamped to the last of `bins` bins) to `hist` for x = begin, begin + step, ...
 /// < end; returns the number of samples. Out of line: a small loop with its own registers.
 template <class A, std::uint32_t Q>
@@ -680,19 +699,8 @@ template <BlinkPixel P>
     if (bin >= kBins - 1) return std::numeric_limits<double>::quiet_NaN();
     return 1.4826 * (static_cast<double>(bin) + std::clamp(frac, 0.0, 1.0)) * static_cast<double>(Q);
   };
-  // Bin width 2 (8 bits) or 16 (16 bits; white noise of 1 grey level gives median |R| ~ 47). When
-  // the median lies beyond the histogram (8 bits: pixel noise above ~85 grey levels; 16 bits: above
-  // ~700), the rows are histogrammed again with coarser bins, up to bins that hold the type's whole
-  // response range (32640 / 16 and 8388480 / 8192 are below 2047 bins).
-  double sigma = 0.0;
-  if constexpr (sizeof(P) == 1) {
-    sigma = robust_sigma(std::integral_constant<std::uint32_t, 2>{});
-    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
-  } else {
-    sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
-    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 512>{});
-    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 8192>{});
-  }
+  // The rows are histogrammed again with coarser bins while the median lies beyond the histogram.
+  const double sigma = over_bin_widths<P>(robust_sigma);
   if (sigma < 0.0) return fail(Errc::kInsufficientData, "estimate_response_noise: no samples");
   if (std::isnan(sigma)) return fail(Errc::kOutOfRange, "estimate_response_noise: response beyond range");
   return sigma;
@@ -884,15 +892,7 @@ template <BlinkPixel P>
     return 1.4826 * (static_cast<double>(lo) + std::clamp(frac, 0.0, 1.0)) * static_cast<double>(Q);
   };
   // Bin widths as in the histogram path; (kBins - 1) Q fits A (8 bits: 2047 * 16 = 32752).
-  double sigma = 0.0;
-  if constexpr (sizeof(P) == 1) {
-    sigma = robust_sigma(std::integral_constant<std::uint32_t, 2>{});
-    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
-  } else {
-    sigma = robust_sigma(std::integral_constant<std::uint32_t, 16>{});
-    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 512>{});
-    if (std::isnan(sigma)) sigma = robust_sigma(std::integral_constant<std::uint32_t, 8192>{});
-  }
+  const double sigma = detail::over_bin_widths<P>(robust_sigma);
   if (std::isnan(sigma)) return fail(Errc::kOutOfRange, "estimate_response_noise: response beyond range");
   return sigma;
 }
