@@ -649,10 +649,10 @@ namespace detail {
 /// The first implementation of estimate_response_noise(): the sampled |R| / Q counted into a
 /// fixed histogram of 2048 bins, the rows filtered again for each coarser bin width. Used when no
 /// sample workspace is given (or it is too small); the reference the sample path is tested against.
+/// The input checks of both noise-estimate paths.
 template <BlinkPixel P>
-[[nodiscard]] Result<double> estimate_response_noise_histogram(ImageView<const P> img, Field field, int rows,
-                                                               BlinkRowBuffers<P> buf,
-                                                               int column_step = 2) noexcept {
+[[nodiscard]] Status check_noise_inputs(ImageView<const P> img, int rows, BlinkRowBuffers<P> buf,
+                                        int column_step) noexcept {
   TROCAR_TRY(check_frame(img));
   if (rows < 1) return fail(Errc::kInvalidArgument, "estimate_response_noise: rows must be >= 1");
   if (column_step < 1)
@@ -660,6 +660,14 @@ template <BlinkPixel P>
   if (static_cast<int>(buf.vertical.size()) < img.width() + 36 ||
       static_cast<int>(buf.response.size()) < img.width() + 36)
     return fail(Errc::kInvalidArgument, "estimate_response_noise: row buffers too small");
+  return ok();
+}
+
+template <BlinkPixel P>
+[[nodiscard]] Result<double> estimate_response_noise_histogram(ImageView<const P> img, Field field, int rows,
+                                                               BlinkRowBuffers<P> buf,
+                                                               int column_step = 2) noexcept {
+  TROCAR_TRY(detail::check_noise_inputs<P>(img, rows, buf, column_step));
   constexpr int kBins = 2048;
   std::array<std::uint32_t, kBins> hist;
   const int field_rows = img.height() / 2;
@@ -843,13 +851,7 @@ template <BlinkPixel P>
                                                      BlinkRowBuffers<P> buf, int column_step,
                                                      std::span<BlinkAcc<P>> samples) noexcept {
   using A = BlinkAcc<P>;
-  TROCAR_TRY(check_frame(img));
-  if (rows < 1) return fail(Errc::kInvalidArgument, "estimate_response_noise: rows must be >= 1");
-  if (column_step < 1)
-    return fail(Errc::kInvalidArgument, "estimate_response_noise: column_step must be >= 1");
-  if (static_cast<int>(buf.vertical.size()) < img.width() + 36 ||
-      static_cast<int>(buf.response.size()) < img.width() + 36)
-    return fail(Errc::kInvalidArgument, "estimate_response_noise: row buffers too small");
+  TROCAR_TRY(detail::check_noise_inputs<P>(img, rows, buf, column_step));
   const int field_rows = img.height() / 2;
   const int nrows = std::min(rows, field_rows);
   if (samples.size() < estimate_response_noise_samples(img.width(), nrows, column_step) ||
