@@ -332,7 +332,8 @@ TEST(BlinkFilter, NoiseSampleLoopsAgreeWithTheirGenericBuild) {
   // The dispatched row and counting loops (AVX2 on x86-64 when the CPU has it) against the same
   // templates compiled for the base target.
   std::mt19937 rng(17);
-  for (int w : {8, 13, 64, 333, 1920}) {
+  // Widths around the 8-bit step-4 kernel's vector step (eight samples read 36 columns).
+  for (int w : {8, 13, 36, 37, 39, 40, 41, 44, 64, 333, 1920}) {
     const auto bg = [](double x, double y) { return 100.0 + 20.0 * std::sin(0.1 * x + 0.2 * y); };
     const auto img = test::render<std::uint8_t>(w, 12, bg, bg, 8.0, static_cast<unsigned>(w));
     Bufs<std::uint8_t> b1(w), b2(w);

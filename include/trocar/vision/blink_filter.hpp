@@ -797,6 +797,55 @@ template <class A>
 __attribute__((target("avx2"))) std::uint32_t count_below_avx2(const A* s, std::uint32_t n, A t) noexcept {
   return count_below_body<A>(s, n, t);
 }
+/// noise_row() for 8-bit frames and a column step of 4 (the detector's step at 1080p), in AVX2. The
+/// taps in the other order: first the horizontal taps of each of the five input rows at the
+/// sampled columns x = 2 + 4 i only (the window is bytes 4 i .. 4 i + 4: maddubs by 1 4 6 4 on the
+/// dword of bytes 4 i .. 4 i + 3, plus byte 4 i + 4), then the vertical taps, in int32. The
+/// filter is separable and exact in integers, so the values are those of noise_row_body(), with a
+/// quarter of its horizontal work and no strided gather. The windows stay inside the row
+/// (x - 2 >= 0, x + 2 <= width - 1): no column reflection.
+[[gnu::target("avx2")]] inline int noise_row_step4_avx2(ImageView<const std::uint8_t> img, int y,
+                                                        std::int16_t* __restrict out) noexcept {
+  const int W = img.width();
+  const int H = img.height();
+  const int n = W <= 4 ? 0 : (W - 5) / 4 + 1;  // x = 2 + 4 i <= W - 3
+  const std::uint8_t* r[5];
+  for (int k = 0; k < 5; ++k) r[k] = img.row(reflect101(y + k - 2, H));
+  const __m256i taps = _mm256_set1_epi32(0x04060401);  // bytes 1, 4, 6, 4
+  const __m256i ones = _mm256_set1_epi16(1);
+  const __m256i low = _mm256_set1_epi32(0xFF);
+  int i = 0;
+  // Eight samples per step; they read bytes 4 i .. 4 i + 35 of each row.
+  for (; i + 8 <= n && 4 * i + 36 <= W; i += 8) {
+    __m256i h[5];
+    for (int k = 0; k < 5; ++k) {
+      const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r[k] + 4 * i));
+      const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r[k] + 4 * i + 4));
+      h[k] =
+          _mm256_add_epi32(_mm256_madd_epi16(_mm256_maddubs_epi16(a, taps), ones), _mm256_and_si256(b, low));
+    }
+    const __m256i outer = _mm256_add_epi32(h[0], h[4]);
+    const __m256i inner = _mm256_add_epi32(h[1], h[3]);
+    const __m256i centre3 = _mm256_add_epi32(h[2], _mm256_add_epi32(h[2], h[2]));
+    const __m256i resp =
+        _mm256_sub_epi32(_mm256_add_epi32(outer, _mm256_slli_epi32(centre3, 1)), _mm256_slli_epi32(inner, 2));
+    // |R| <= 32640 fits int16: the saturating pack is exact. Lanes 0-3 and 4-7 from qwords 0 and 2.
+    const __m256i a = _mm256_abs_epi32(resp);
+    const __m256i packed = _mm256_permute4x64_epi64(_mm256_packs_epi32(a, a), 0x08);
+    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i), _mm256_castsi256_si128(packed));
+  }
+  for (; i < n; ++i) {
+    const int x = 2 + 4 * i;
+    std::int32_t h[5];
+    for (int k = 0; k < 5; ++k) {
+      const std::uint8_t* p = r[k] + x;
+      h[k] = (std::int32_t{p[-2]} + p[2]) + 4 * (std::int32_t{p[-1]} + p[1]) + 6 * std::int32_t{p[0]};
+    }
+    const std::int32_t v = (h[0] + h[4]) + 6 * h[2] - 4 * (h[1] + h[3]);
+    out[i] = static_cast<std::int16_t>(v < 0 ? -v : v);
+  }
+  return n;
+}
 #endif
 template <class P>
 int noise_row_generic(ImageView<const P> img, int y, BlinkRowBuffers<P> buf, int step,
@@ -811,7 +860,11 @@ std::uint32_t count_below_generic(const A* s, std::uint32_t n, A t) noexcept {
 template <class P>
 int noise_row(ImageView<const P> img, int y, BlinkRowBuffers<P> buf, int step, BlinkAcc<P>* out) noexcept {
 #ifdef TROCAR_BLINK_AVX2_DISPATCH
-  if (cpu_has_avx2()) return noise_row_avx2<P>(img, y, buf, step, out);
+  if (cpu_has_avx2()) {
+    if constexpr (std::is_same_v<std::remove_const_t<P>, std::uint8_t>)
+      if (step == 4) return noise_row_step4_avx2(ImageView<const std::uint8_t>(img), y, out);
+    return noise_row_avx2<P>(img, y, buf, step, out);
+  }
 #endif
   return noise_row_generic<P>(img, y, buf, step, out);
 }
