@@ -276,9 +276,30 @@ void compare_noise_paths(std::mt19937& rng, int& cases, int& coarse) {
           << w << "x" << h << " rows " << rows << " step " << step << " noise " << noise << ": " << *ref
           << " vs " << *got;
       // The fine bins (8 bits: 2, 16 bits: 16) end at 2047 Q: beyond, a coarser bin was used.
-      const double fine_end = 1.4826 * 2047.0 * (sizeof(P) == 1 ? 2.0 : 16.0);
+      const double fine_q = sizeof(P) == 1 ? 2.0 : 16.0;
+      const double fine_end = 1.4826 * 2047.0 * fine_q;
       if (*ref >= fine_end) ++coarse;
       ++cases;
+      // A search started from any hint gives the same double; the hint returned is the fine bin
+      // (-1 when the median lay beyond the fine bins), and starting from it gives it again.
+      std::uniform_int_distribution<int> hint_d(-3, 2100);
+      for (int start : {-1, 0, 1, 2046, 2047, 1 << 20, hint_d(rng), hint_d(rng)}) {
+        int hint = start;
+        const auto hinted =
+            estimate_response_noise<P>(img, f, rows, b.get(), step, std::span(samples), &hint);
+        ASSERT_TRUE(hinted) << start;
+        EXPECT_EQ(std::bit_cast<std::uint64_t>(*ref), std::bit_cast<std::uint64_t>(*hinted)) << start;
+        if (*ref >= fine_end) {
+          EXPECT_EQ(hint, -1);
+        } else {
+          EXPECT_NEAR(hint, *ref / (1.4826 * fine_q) - 0.5, 0.5 + 1e-9) << start;
+        }
+        const int back = hint;
+        const auto again = estimate_response_noise<P>(img, f, rows, b.get(), step, std::span(samples), &hint);
+        ASSERT_TRUE(again);
+        EXPECT_EQ(std::bit_cast<std::uint64_t>(*ref), std::bit_cast<std::uint64_t>(*again));
+        EXPECT_EQ(hint, back);
+      }
     }
     // A workspace one sample too small: the histogram path, the same result.
     if (!samples.empty()) {

@@ -899,10 +899,17 @@ std::uint32_t count_below(const A* s, std::uint32_t n, A t) noexcept {
 /// below and its own count are those of a 2048-bin histogram, so the result is the same double as
 /// without the workspace (then: a fixed histogram, rows filtered again for a coarser bin width).
 /// No allocation either way.
+///
+/// `bin_hint` (optional, sample path only): where the search for the median bin of the finest bin
+/// width starts, and on return that bin (-1 when it was not found there). With the last frame's
+/// bin, which video noise keeps, the search takes 2 counting passes instead of 11; from a wrong
+/// or out-of-range hint it gallops (at most twice as many passes). The result is the same double
+/// with any hint or none: the hint only decides which counts are taken.
 template <BlinkPixel P>
 [[nodiscard]] Result<double> estimate_response_noise(ImageView<const P> img, Field field, int rows,
                                                      BlinkRowBuffers<P> buf, int column_step,
-                                                     std::span<BlinkAcc<P>> samples) noexcept {
+                                                     std::span<BlinkAcc<P>> samples,
+                                                     int* bin_hint = nullptr) noexcept {
   using A = BlinkAcc<P>;
   TROCAR_TRY(detail::check_noise_inputs<P>(img, rows, buf, column_step));
   const int field_rows = img.height() / 2;
@@ -926,10 +933,50 @@ template <BlinkPixel P>
   // The histogram's median bin with bins min(|R| / Q, kBins - 1): the first bin b whose count
   // below b + 1, C(b + 1) = #{|R| < (b + 1) Q} (b + 1 < kBins), reaches half. NaN when it is the
   // last bin (a coarser bin is needed).
+  bool finest = true;  // the first call: the bin width bin_hint refers to
   const auto robust_sigma = [&]<std::uint32_t Q>(std::integral_constant<std::uint32_t, Q>) noexcept {
     const std::uint32_t half = (total + 1) / 2;
-    int lo = 0, hi = kBins - 1;            // the bin lies in [lo, hi]
-    std::uint32_t c_lo = 0, c_hi = total;  // C(lo), C(hi + 1)
+    int lo = 0, hi = kBins - 1;               // the bin lies in [lo, hi]
+    std::uint32_t c_lo = 0, c_hi = total;     // C(lo), C(hi + 1)
+    const auto count = [&](int b) noexcept {  // C(b), 0 < b < kBins
+      return detail::count_below<A>(s, total, static_cast<A>(static_cast<std::uint32_t>(b) * Q));
+    };
+    const bool hinted = finest && bin_hint != nullptr && *bin_hint >= 0 && *bin_hint < kBins - 1;
+    if (hinted) {
+      // The bin is >= h exactly when C(h) < half. Gallop from h in that direction, keeping the
+      // invariant (c_lo = C(lo), c_hi = C(hi + 1)); the bisection below finishes.
+      const int h = *bin_hint;
+      const std::uint32_t c = h == 0 ? 0u : count(h);
+      if (c < half) {
+        lo = h;
+        c_lo = c;
+        for (int step = 1; lo < hi; step *= 2) {
+          const int t = std::min(h + step, kBins - 1);
+          const std::uint32_t ct = count(t);
+          if (ct >= half) {
+            hi = t - 1;
+            c_hi = ct;
+            break;
+          }
+          lo = t;
+          c_lo = ct;
+        }
+      } else {
+        hi = h - 1;
+        c_hi = c;
+        for (int step = 1; lo < hi; step *= 2) {
+          const int t = std::max(h - step, 1);
+          const std::uint32_t ct = count(t);
+          if (ct < half) {
+            lo = t;
+            c_lo = ct;
+            break;
+          }
+          hi = t - 1;
+          c_hi = ct;
+        }
+      }
+    }
     while (lo < hi) {
       const int mid = (lo + hi) / 2;
       const std::uint32_t c =
@@ -942,6 +989,8 @@ template <BlinkPixel P>
         c_lo = c;
       }
     }
+    if (finest && bin_hint != nullptr) *bin_hint = lo < kBins - 1 ? lo : -1;
+    finest = false;
     if (lo >= kBins - 1) return std::numeric_limits<double>::quiet_NaN();
     const double frac = (static_cast<double>(half - c_lo) - 0.5) / static_cast<double>(c_hi - c_lo);
     return 1.4826 * (static_cast<double>(lo) + std::clamp(frac, 0.0, 1.0)) * static_cast<double>(Q);

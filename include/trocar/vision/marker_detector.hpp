@@ -481,8 +481,9 @@ class MarkerDetector {
         thr_[static_cast<std::size_t>(f)] = given;
         continue;
       }
+      // The last estimate's median bin starts the search (same result, 2 counting passes, not 11).
       auto s = estimate_response_noise<Pixel>(frame, static_cast<Field>(f), cfg_.noise_rows, buffers(), step,
-                                              std::span<A>(noise_));
+                                              std::span<A>(noise_), &noise_bin_[static_cast<std::size_t>(f)]);
       sigma_[static_cast<std::size_t>(f)] = s ? *s : 0.0;
       const double t = std::max(cfg_.threshold_sigmas * sigma_[static_cast<std::size_t>(f)],
                                 cfg_.min_amplitude * kBlinkLitGain);
@@ -1981,6 +1982,7 @@ class MarkerDetector {
   bool tracking_{false};
   bool have_noise_{false};
   int full_since_noise_{0}, noise_w_{0}, noise_h_{0};  // noise_every bookkeeping
+  std::array<int, 2> noise_bin_{-1, -1};               // per field: the last noise estimate's median bin
   std::array<double, 2> sigma_{0.0, 0.0};
   std::array<std::int32_t, 2> thr_{1, 1};
   MarkerStats stats_{};
