@@ -301,6 +301,26 @@ void compare_noise_paths(std::mt19937& rng, int& cases, int& coarse) {
         EXPECT_EQ(hint, back);
       }
     }
+    // Both fields at once (8 bits at step 4: the two rows filtered together): the same doubles and
+    // errors as one call per field.
+    {
+      std::vector<BlinkAcc<P>> se(samples.size()), so(samples.size());
+      std::uniform_int_distribution<int> hd2(-1, 2100);
+      std::array<int, 2> hints{hd2(rng), hd2(rng)};
+      const auto both =
+          estimate_response_noise_fields<P>(img, rows, b.get(), step, std::span(se), std::span(so), &hints);
+      for (Field f : {Field::Even, Field::Odd}) {
+        const auto one = estimate_response_noise<P>(img, f, rows, b.get(), step, std::span(samples));
+        const auto& two = both[static_cast<std::size_t>(first_row(f))];
+        ASSERT_EQ(static_cast<bool>(one), static_cast<bool>(two)) << w << "x" << h << " step " << step;
+        if (one) {
+          EXPECT_EQ(std::bit_cast<std::uint64_t>(*one), std::bit_cast<std::uint64_t>(*two))
+              << w << "x" << h << " step " << step;
+        } else {
+          EXPECT_EQ(one.code(), two.code());
+        }
+      }
+    }
     // A workspace one sample too small: the histogram path, the same result.
     if (!samples.empty()) {
       const auto ref = detail::estimate_response_noise_histogram<P>(img, Field::Even, rows, b.get(), step);

@@ -646,9 +646,12 @@ template <class A, std::uint32_t Q>
 
 namespace detail {
 
-/// The first implementation of estimate_response_noise(): the sampled |R| / Q counted into a
-/// fixed histogram of 2048 bins, the rows filtered again for each coarser bin width. Used when no
-/// sample workspace is given (or it is too small); the reference the sample path is tested against.
+/// The k-th of the nrows rows of `field` the noise estimate samples (the histogram path's rows).
+inline int noise_sample_row(int k, int nrows, int field_rows, Field field) noexcept {
+  const int fr = static_cast<int>((static_cast<std::int64_t>(2 * k + 1) * field_rows) / (2 * nrows));
+  return 2 * fr + first_row(field);
+}
+
 /// The input checks of both noise-estimate paths.
 template <BlinkPixel P>
 [[nodiscard]] Status check_noise_inputs(ImageView<const P> img, int rows, BlinkRowBuffers<P> buf,
@@ -663,6 +666,9 @@ template <BlinkPixel P>
   return ok();
 }
 
+/// The first implementation of estimate_response_noise(): the sampled |R| / Q counted into a
+/// fixed histogram of 2048 bins, the rows filtered again for each coarser bin width. Used when no
+/// sample workspace is given (or it is too small); the reference the sample path is tested against.
 template <BlinkPixel P>
 [[nodiscard]] Result<double> estimate_response_noise_histogram(ImageView<const P> img, Field field, int rows,
                                                                BlinkRowBuffers<P> buf,
@@ -676,17 +682,13 @@ template <BlinkPixel P>
     bool push(int, int, std::int32_t) noexcept { return true; }
   } none;
   const std::int32_t never = static_cast<std::int32_t>(std::numeric_limits<BlinkAcc<P>>::max());
-  const auto sample_row = [&](int k) noexcept {
-    const int fr = static_cast<int>((static_cast<std::int64_t>(2 * k + 1) * field_rows) / (2 * nrows));
-    return 2 * fr + first_row(field);
-  };
   // 1.4826 * the median of |R| from a histogram of bin width Q; NaN when the median lies in the
   // last bin (|R| beyond the histogram's range: a coarser bin is needed).
   const auto robust_sigma = [&]<std::uint32_t Q>(std::integral_constant<std::uint32_t, Q>) noexcept {
     hist.fill(0);
     std::uint32_t total = 0;
     for (int k = 0; k < nrows; ++k) {
-      const int y = sample_row(k);
+      const int y = noise_sample_row(k, nrows, field_rows, field);
       blink_scan<P>(img, Rect{0, y, img.width(), 1}, never, never, buf, none);
       total += detail::histogram_abs<BlinkAcc<P>, Q>(buf.response.data(), 2, img.width() - 2, column_step,
                                                      hist.data(), kBins);
@@ -804,6 +806,52 @@ __attribute__((target("avx2"))) std::uint32_t count_below_avx2(const A* s, std::
 /// filter is separable and exact in integers, so the values are those of noise_row_body(), with a
 /// quarter of its horizontal work and no strided gather. The windows stay inside the row
 /// (x - 2 >= 0, x + 2 <= width - 1): no column reflection.
+/// The horizontal taps at x = 2 + 4 i .. 2 + 4 (i + 7) of the 8-bit row r, in int32: maddubs by
+/// 1 4 6 4 on the dwords of bytes 4 i .. 4 i + 31, plus the bytes 4 i + 4, 4 i + 8, ... (the low
+/// byte of each dword loaded 4 bytes on). Reads bytes 4 i .. 4 i + 35.
+__attribute__((target("avx2"), always_inline)) inline __m256i noise_htaps8_avx2(const std::uint8_t* r,
+                                                                                int i) noexcept {
+  const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r + 4 * i));
+  const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r + 4 * i + 4));
+  const __m256i taps = _mm256_set1_epi32(0x04060401);  // bytes 1, 4, 6, 4
+  return _mm256_add_epi32(_mm256_madd_epi16(_mm256_maddubs_epi16(a, taps), _mm256_set1_epi16(1)),
+                          _mm256_and_si256(b, _mm256_set1_epi32(0xFF)));
+}
+
+/// |R| from the horizontal taps h0 .. h4 of the five input rows (int32), stored as 8 int16 at out.
+__attribute__((target("avx2"), always_inline)) inline void noise_vtaps8_avx2(__m256i h0, __m256i h1,
+                                                                             __m256i h2, __m256i h3,
+                                                                             __m256i h4,
+                                                                             std::int16_t* out) noexcept {
+  const __m256i outer = _mm256_add_epi32(h0, h4);
+  const __m256i inner = _mm256_add_epi32(h1, h3);
+  const __m256i centre3 = _mm256_add_epi32(h2, _mm256_add_epi32(h2, h2));
+  const __m256i resp =
+      _mm256_sub_epi32(_mm256_add_epi32(outer, _mm256_slli_epi32(centre3, 1)), _mm256_slli_epi32(inner, 2));
+  // |R| <= 32640 fits int16: the saturating pack is exact. Lanes 0-3 and 4-7 from qwords 0 and 2.
+  const __m256i a = _mm256_abs_epi32(resp);
+  const __m256i packed = _mm256_permute4x64_epi64(_mm256_packs_epi32(a, a), 0x08);
+  _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm256_castsi256_si128(packed));
+}
+
+/// |R| of the row whose five input rows are r[0..4], at x = 2 + 4 i, scalar.
+inline std::int16_t noise_sample8(const std::uint8_t* const* r, int i) noexcept {
+  const int x = 2 + 4 * i;
+  std::int32_t h[5];
+  for (int k = 0; k < 5; ++k) {
+    const std::uint8_t* p = r[k] + x;
+    h[k] = (std::int32_t{p[-2]} + p[2]) + 4 * (std::int32_t{p[-1]} + p[1]) + 6 * std::int32_t{p[0]};
+  }
+  const std::int32_t v = (h[0] + h[4]) + 6 * h[2] - 4 * (h[1] + h[3]);
+  return static_cast<std::int16_t>(v < 0 ? -v : v);
+}
+
+/// noise_row() for 8-bit frames and a column step of 4 (the detector's step at 1080p), in AVX2. The
+/// taps in the other order: first the horizontal taps of each of the five input rows at the
+/// sampled columns x = 2 + 4 i only (noise_htaps8_avx2()), then the vertical taps, in int32. The
+/// filter is separable and exact in integers, so the values are those of noise_row_body(), with a
+/// quarter of its horizontal work and no strided gather. The windows stay inside the row
+/// (x - 2 >= 0, x + 2 <= width - 1): no column reflection.
 [[gnu::target("avx2")]] inline int noise_row_step4_avx2(ImageView<const std::uint8_t> img, int y,
                                                         std::int16_t* __restrict out) noexcept {
   const int W = img.width();
@@ -811,38 +859,35 @@ __attribute__((target("avx2"))) std::uint32_t count_below_avx2(const A* s, std::
   const int n = W <= 4 ? 0 : (W - 5) / 4 + 1;  // x = 2 + 4 i <= W - 3
   const std::uint8_t* r[5];
   for (int k = 0; k < 5; ++k) r[k] = img.row(reflect101(y + k - 2, H));
-  const __m256i taps = _mm256_set1_epi32(0x04060401);  // bytes 1, 4, 6, 4
-  const __m256i ones = _mm256_set1_epi16(1);
-  const __m256i low = _mm256_set1_epi32(0xFF);
   int i = 0;
-  // Eight samples per step; they read bytes 4 i .. 4 i + 35 of each row.
+  for (; i + 8 <= n && 4 * i + 36 <= W; i += 8)
+    noise_vtaps8_avx2(noise_htaps8_avx2(r[0], i), noise_htaps8_avx2(r[1], i), noise_htaps8_avx2(r[2], i),
+                      noise_htaps8_avx2(r[3], i), noise_htaps8_avx2(r[4], i), out + i);
+  for (; i < n; ++i) out[i] = noise_sample8(r, i);
+  return n;
+}
+
+/// noise_row_step4_avx2() of the rows y and y + 1 together (y + 1 < height): their input rows
+/// y - 2 .. y + 2 and y - 1 .. y + 3 share four, whose horizontal taps are taken once. Returns
+/// the samples per row.
+[[gnu::target("avx2")]] inline int noise_rows_step4_pair_avx2(ImageView<const std::uint8_t> img, int y,
+                                                              std::int16_t* __restrict out0,
+                                                              std::int16_t* __restrict out1) noexcept {
+  const int W = img.width();
+  const int H = img.height();
+  const int n = W <= 4 ? 0 : (W - 5) / 4 + 1;
+  const std::uint8_t* r[6];
+  for (int k = 0; k < 6; ++k) r[k] = img.row(reflect101(y + k - 2, H));
+  int i = 0;
   for (; i + 8 <= n && 4 * i + 36 <= W; i += 8) {
-    __m256i h[5];
-    for (int k = 0; k < 5; ++k) {
-      const __m256i a = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r[k] + 4 * i));
-      const __m256i b = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(r[k] + 4 * i + 4));
-      h[k] =
-          _mm256_add_epi32(_mm256_madd_epi16(_mm256_maddubs_epi16(a, taps), ones), _mm256_and_si256(b, low));
-    }
-    const __m256i outer = _mm256_add_epi32(h[0], h[4]);
-    const __m256i inner = _mm256_add_epi32(h[1], h[3]);
-    const __m256i centre3 = _mm256_add_epi32(h[2], _mm256_add_epi32(h[2], h[2]));
-    const __m256i resp =
-        _mm256_sub_epi32(_mm256_add_epi32(outer, _mm256_slli_epi32(centre3, 1)), _mm256_slli_epi32(inner, 2));
-    // |R| <= 32640 fits int16: the saturating pack is exact. Lanes 0-3 and 4-7 from qwords 0 and 2.
-    const __m256i a = _mm256_abs_epi32(resp);
-    const __m256i packed = _mm256_permute4x64_epi64(_mm256_packs_epi32(a, a), 0x08);
-    _mm_storeu_si128(reinterpret_cast<__m128i*>(out + i), _mm256_castsi256_si128(packed));
+    const __m256i h1 = noise_htaps8_avx2(r[1], i), h2 = noise_htaps8_avx2(r[2], i);
+    const __m256i h3 = noise_htaps8_avx2(r[3], i), h4 = noise_htaps8_avx2(r[4], i);
+    noise_vtaps8_avx2(noise_htaps8_avx2(r[0], i), h1, h2, h3, h4, out0 + i);
+    noise_vtaps8_avx2(h1, h2, h3, h4, noise_htaps8_avx2(r[5], i), out1 + i);
   }
   for (; i < n; ++i) {
-    const int x = 2 + 4 * i;
-    std::int32_t h[5];
-    for (int k = 0; k < 5; ++k) {
-      const std::uint8_t* p = r[k] + x;
-      h[k] = (std::int32_t{p[-2]} + p[2]) + 4 * (std::int32_t{p[-1]} + p[1]) + 6 * std::int32_t{p[0]};
-    }
-    const std::int32_t v = (h[0] + h[4]) + 6 * h[2] - 4 * (h[1] + h[3]);
-    out[i] = static_cast<std::int16_t>(v < 0 ? -v : v);
+    out0[i] = noise_sample8(r, i);
+    out1[i] = noise_sample8(r + 1, i);
   }
   return n;
 }
@@ -878,58 +923,15 @@ std::uint32_t count_below(const A* s, std::uint32_t n, A t) noexcept {
 
 }  // namespace detail
 
-/// Size of the sample workspace estimate_response_noise() needs for a frame `width` pixels wide,
-/// `rows` rows per field and a column step `column_step` (>= 1): rows * the columns 2, 2 + step,
-/// ... below width - 2.
-[[nodiscard]] constexpr std::size_t estimate_response_noise_samples(int width, int rows,
-                                                                    int column_step) noexcept {
-  if (width <= 4 || rows < 1 || column_step < 1) return 0;
-  return static_cast<std::size_t>(rows) * static_cast<std::size_t>((width - 5) / column_step + 1);
-}
+namespace detail {
 
-/// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the
-/// field spread over the frame (every `column_step`-th column, from column 2), the median bin of
-/// width Q interpolated linearly. Returns the standard deviation of the response (pixel noise
-/// sigma * kBlinkNoiseGain for white noise). The estimate's relative standard error is about
-/// 1.2 / sqrt(n) for n independent samples (responses two or more columns apart are nearly so).
-///
-/// With a workspace `samples` of at least estimate_response_noise_samples(width, min(rows,
-/// height / 2), column_step) elements, the sampled |R| are stored once and the median bin b is
-/// found by bisection on the counts below b Q (11 vectorised counting passes); the bin's count
-/// below and its own count are those of a 2048-bin histogram, so the result is the same double as
-/// without the workspace (then: a fixed histogram, rows filtered again for a coarser bin width).
-/// No allocation either way.
-///
-/// `bin_hint` (optional, sample path only): where the search for the median bin of the finest bin
-/// width starts, and on return that bin (-1 when it was not found there). With the last frame's
-/// bin, which video noise keeps, the search takes 2 counting passes instead of 11; from a wrong
-/// or out-of-range hint it gallops (at most twice as many passes). The result is the same double
-/// with any hint or none: the hint only decides which counts are taken.
+/// estimate_response_noise() from the sampled |R| s[0, total): the median bin's search.
 template <BlinkPixel P>
-[[nodiscard]] Result<double> estimate_response_noise(ImageView<const P> img, Field field, int rows,
-                                                     BlinkRowBuffers<P> buf, int column_step,
-                                                     std::span<BlinkAcc<P>> samples,
-                                                     int* bin_hint = nullptr) noexcept {
+[[nodiscard]] Result<double> noise_from_samples(const BlinkAcc<P>* s, std::uint32_t total,
+                                                int* bin_hint) noexcept {
   using A = BlinkAcc<P>;
-  TROCAR_TRY(detail::check_noise_inputs<P>(img, rows, buf, column_step));
-  const int field_rows = img.height() / 2;
-  const int nrows = std::min(rows, field_rows);
-  if (samples.size() < estimate_response_noise_samples(img.width(), nrows, column_step) ||
-      samples.size() > std::numeric_limits<std::uint32_t>::max())
-    return detail::estimate_response_noise_histogram<P>(img, field, rows, buf, column_step);
-  std::uint32_t total = 0;
-  // The same rows as the histogram path.
-  const auto sample_row = [&](int k) noexcept {
-    const int fr = static_cast<int>((static_cast<std::int64_t>(2 * k + 1) * field_rows) / (2 * nrows));
-    return 2 * fr + first_row(field);
-  };
-  for (int k = 0; k < nrows; ++k) {
-    total += static_cast<std::uint32_t>(
-        detail::noise_row<P>(img, sample_row(k), buf, column_step, samples.data() + total));
-  }
   if (total == 0) return fail(Errc::kInsufficientData, "estimate_response_noise: no samples");
   constexpr int kBins = 2048;
-  const A* s = samples.data();
   // The histogram's median bin with bins min(|R| / Q, kBins - 1): the first bin b whose count
   // below b + 1, C(b + 1) = #{|R| < (b + 1) Q} (b + 1 < kBins), reaches half. NaN when it is the
   // last bin (a coarser bin is needed).
@@ -939,7 +941,7 @@ template <BlinkPixel P>
     int lo = 0, hi = kBins - 1;               // the bin lies in [lo, hi]
     std::uint32_t c_lo = 0, c_hi = total;     // C(lo), C(hi + 1)
     const auto count = [&](int b) noexcept {  // C(b), 0 < b < kBins
-      return detail::count_below<A>(s, total, static_cast<A>(static_cast<std::uint32_t>(b) * Q));
+      return count_below<A>(s, total, static_cast<A>(static_cast<std::uint32_t>(b) * Q));
     };
     const bool hinted = finest && bin_hint != nullptr && *bin_hint >= 0 && *bin_hint < kBins - 1;
     if (hinted) {
@@ -980,7 +982,7 @@ template <BlinkPixel P>
     while (lo < hi) {
       const int mid = (lo + hi) / 2;
       const std::uint32_t c =
-          detail::count_below<A>(s, total, static_cast<A>(static_cast<std::uint32_t>(mid + 1) * Q));
+          count_below<A>(s, total, static_cast<A>(static_cast<std::uint32_t>(mid + 1) * Q));
       if (c >= half) {
         hi = mid;
         c_hi = c;
@@ -996,9 +998,98 @@ template <BlinkPixel P>
     return 1.4826 * (static_cast<double>(lo) + std::clamp(frac, 0.0, 1.0)) * static_cast<double>(Q);
   };
   // Bin widths as in the histogram path; (kBins - 1) Q fits A (8 bits: 2047 * 16 = 32752).
-  const double sigma = detail::over_bin_widths<P>(robust_sigma);
+  const double sigma = over_bin_widths<P>(robust_sigma);
   if (std::isnan(sigma)) return fail(Errc::kOutOfRange, "estimate_response_noise: response beyond range");
   return sigma;
+}
+
+}  // namespace detail
+
+/// Size of the sample workspace estimate_response_noise() needs for a frame `width` pixels wide,
+/// `rows` rows per field and a column step `column_step` (>= 1): rows * the columns 2, 2 + step,
+/// ... below width - 2.
+[[nodiscard]] constexpr std::size_t estimate_response_noise_samples(int width, int rows,
+                                                                    int column_step) noexcept {
+  if (width <= 4 || rows < 1 || column_step < 1) return 0;
+  return static_cast<std::size_t>(rows) * static_cast<std::size_t>((width - 5) / column_step + 1);
+}
+
+/// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the
+/// field spread over the frame (every `column_step`-th column, from column 2), the median bin of
+/// width Q interpolated linearly. Returns the standard deviation of the response (pixel noise
+/// sigma * kBlinkNoiseGain for white noise). The estimate's relative standard error is about
+/// 1.2 / sqrt(n) for n independent samples (responses two or more columns apart are nearly so).
+///
+/// With a workspace `samples` of at least estimate_response_noise_samples(width, min(rows,
+/// height / 2), column_step) elements, the sampled |R| are stored once and the median bin b is
+/// found by bisection on the counts below b Q (11 vectorised counting passes); the bin's count
+/// below and its own count are those of a 2048-bin histogram, so the result is the same double as
+/// without the workspace (then: a fixed histogram, rows filtered again for a coarser bin width).
+/// No allocation either way.
+///
+/// `bin_hint` (optional, sample path only): where the search for the median bin of the finest bin
+/// width starts, and on return that bin (-1 when it was not found there). With the last frame's
+/// bin, which video noise keeps, the search takes 2 counting passes instead of 11; from a wrong
+/// or out-of-range hint it gallops (at most twice as many passes). The result is the same double
+/// with any hint or none: the hint only decides which counts are taken.
+template <BlinkPixel P>
+[[nodiscard]] Result<double> estimate_response_noise(ImageView<const P> img, Field field, int rows,
+                                                     BlinkRowBuffers<P> buf, int column_step,
+                                                     std::span<BlinkAcc<P>> samples,
+                                                     int* bin_hint = nullptr) noexcept {
+  TROCAR_TRY(detail::check_noise_inputs<P>(img, rows, buf, column_step));
+  const int field_rows = img.height() / 2;
+  const int nrows = std::min(rows, field_rows);
+  if (samples.size() < estimate_response_noise_samples(img.width(), nrows, column_step) ||
+      samples.size() > std::numeric_limits<std::uint32_t>::max())
+    return detail::estimate_response_noise_histogram<P>(img, field, rows, buf, column_step);
+  std::uint32_t total = 0;
+  for (int k = 0; k < nrows; ++k) {
+    total += static_cast<std::uint32_t>(
+        detail::noise_row<P>(img, detail::noise_sample_row(k, nrows, field_rows, field), buf, column_step,
+                             samples.data() + total));
+  }
+  return detail::noise_from_samples<P>(samples.data(), total, bin_hint);
+}
+
+/// estimate_response_noise() of both fields at once: index 0 the even field (workspace
+/// `samples_even`, hint (*bin_hints)[0]), index 1 the odd one. The k-th sampled rows of the two
+/// fields are neighbours (2 fr and 2 fr + 1) and share four of their five input rows: on 8-bit
+/// frames at a column step of 4 (with AVX2) the two are filtered together and those rows' taps
+/// are taken once; otherwise this is two calls. The same doubles and errors as two calls of
+/// estimate_response_noise() with the same arguments.
+template <BlinkPixel P>
+[[nodiscard]] std::array<Result<double>, 2> estimate_response_noise_fields(
+    ImageView<const P> img, int rows, BlinkRowBuffers<P> buf, int column_step,
+    std::span<BlinkAcc<P>> samples_even, std::span<BlinkAcc<P>> samples_odd,
+    std::array<int, 2>* bin_hints = nullptr) noexcept {
+  int* const hint0 = bin_hints != nullptr ? bin_hints->data() : nullptr;
+  int* const hint1 = bin_hints != nullptr ? bin_hints->data() + 1 : nullptr;
+  bool joint = false;
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  if constexpr (std::is_same_v<std::remove_const_t<P>, std::uint8_t>)
+    joint = column_step == 4 && detail::cpu_has_avx2();
+#endif
+  const int nrows = std::min(rows, img.height() / 2);
+  const std::size_t need = estimate_response_noise_samples(img.width(), nrows, column_step);
+  if (!joint || !detail::check_noise_inputs<P>(img, rows, buf, column_step) || samples_even.size() < need ||
+      samples_odd.size() < need || need > std::numeric_limits<std::uint32_t>::max())
+    return {estimate_response_noise<P>(img, Field::Even, rows, buf, column_step, samples_even, hint0),
+            estimate_response_noise<P>(img, Field::Odd, rows, buf, column_step, samples_odd, hint1)};
+  std::uint32_t total = 0;
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  if constexpr (std::is_same_v<std::remove_const_t<P>, std::uint8_t>) {
+    const int field_rows = img.height() / 2;
+    for (int k = 0; k < nrows; ++k) {
+      // The even field's row y, the odd field's row y + 1 (< height: the height is even).
+      const int y = detail::noise_sample_row(k, nrows, field_rows, Field::Even);
+      total += static_cast<std::uint32_t>(detail::noise_rows_step4_pair_avx2(
+          ImageView<const std::uint8_t>(img), y, samples_even.data() + total, samples_odd.data() + total));
+    }
+  }
+#endif
+  return {detail::noise_from_samples<P>(samples_even.data(), total, hint0),
+          detail::noise_from_samples<P>(samples_odd.data(), total, hint1)};
 }
 
 /// estimate_response_noise() without a sample workspace (the histogram path).

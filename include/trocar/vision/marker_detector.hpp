@@ -445,7 +445,8 @@ class MarkerDetector {
       if (rej_.size() < w + 1) rej_.resize(w + 1);
       const std::size_t ns = estimate_response_noise_samples(
           frame.width(), std::min(cfg_.noise_rows, frame.height() / 2), noise_step(frame.width()));
-      if (noise_.size() < ns) noise_.resize(ns);
+      if (noise_.size() < 2 * ns)
+        noise_.resize(2 * ns);  // both fields' samples (estimate_response_noise_fields)
       if (stage_.size() < 2 * w) stage_.resize(2 * w);
       if (cand_.size() < cap) {
         cand_.resize(cap);
@@ -475,15 +476,27 @@ class MarkerDetector {
 
   void estimate_thresholds(ImageView<const Pixel> frame) noexcept {
     const int step = noise_step(frame.width());
+    const std::span<A> half0 = std::span<A>(noise_).first(noise_.size() / 2);
+    const std::span<A> half1 = std::span<A>(noise_).subspan(noise_.size() / 2);
+    // Both fields in one pass when both thresholds come from the noise. The last estimate's median
+    // bin starts each search (the same result, 2 counting passes instead of 11).
+    const auto given = [&](int f) noexcept { return f == 0 ? cfg_.threshold_even : cfg_.threshold_odd; };
+    const auto one = [&](int f) noexcept -> Result<double> {
+      if (given(f) > 0) return fail(Errc::kInvalidArgument, "threshold given");  // not used
+      return estimate_response_noise<Pixel>(frame, static_cast<Field>(f), cfg_.noise_rows, buffers(), step,
+                                            half0, &noise_bin_[static_cast<std::size_t>(f)]);
+    };
+    const std::array<Result<double>, 2> est =
+        given(0) <= 0 && given(1) <= 0
+            ? estimate_response_noise_fields<Pixel>(frame, cfg_.noise_rows, buffers(), step, half0, half1,
+                                                    &noise_bin_)
+            : std::array<Result<double>, 2>{one(0), one(1)};
     for (int f = 0; f < 2; ++f) {
-      const std::int32_t given = f == 0 ? cfg_.threshold_even : cfg_.threshold_odd;
-      if (given > 0) {
-        thr_[static_cast<std::size_t>(f)] = given;
+      if (given(f) > 0) {
+        thr_[static_cast<std::size_t>(f)] = given(f);
         continue;
       }
-      // The last estimate's median bin starts the search (same result, 2 counting passes, not 11).
-      auto s = estimate_response_noise<Pixel>(frame, static_cast<Field>(f), cfg_.noise_rows, buffers(), step,
-                                              std::span<A>(noise_), &noise_bin_[static_cast<std::size_t>(f)]);
+      const Result<double>& s = est[static_cast<std::size_t>(f)];
       sigma_[static_cast<std::size_t>(f)] = s ? *s : 0.0;
       const double t = std::max(cfg_.threshold_sigmas * sigma_[static_cast<std::size_t>(f)],
                                 cfg_.min_amplitude * kBlinkLitGain);
