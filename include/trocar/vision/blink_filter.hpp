@@ -468,25 +468,51 @@ __attribute__((target("avx2"), always_inline)) inline ScreenPairAvx2 screen_pair
   return {_mm256_subs_epu8(s0, a0), _mm256_subs_epu8(s1, a1)};
 }
 
-/// The hits of chunk j (columns c .. c + 31) of both rows, refined by the exact V, and their
-/// marks. Out of line: the hot loop keeps only its own registers.
-[[gnu::noinline, gnu::target("avx2")]] inline void screen_pair_hits_avx2(
-    const std::uint8_t* const* q, int c, int j, std::uint8_t level0, std::uint8_t level1, std::int32_t vthr0,
-    std::int32_t vthr1, int nb, std::uint64_t* marks0, std::uint64_t* marks1) noexcept {
-  const ScreenPairAvx2 d = screen_pair_chunk_avx2(q[0] + c, q[1] + c, q[2] + c, q[3] + c, q[4] + c, q[5] + c,
-                                                  _mm256_set1_epi8(static_cast<char>(level0)),
-                                                  _mm256_set1_epi8(static_cast<char>(level1)));
-  const __m256i z = _mm256_setzero_si256();
-  const auto m0 = static_cast<std::uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi8(d.d0, z)));
-  const auto m1 = static_cast<std::uint32_t>(_mm256_movemask_epi8(_mm256_cmpeq_epi8(d.d1, z)));
-  if (m0 != 0) {
-    const std::uint32_t h = screen_refine<std::uint8_t>(q, c, m0, vthr0);
-    if (h != 0) screen_mark(marks0, j, h, nb);
-  }
-  if (m1 != 0) {
-    const std::uint32_t h = screen_refine<std::uint8_t>(q + 1, c, m1, vthr1);
-    if (h != 0) screen_mark(marks1, j, h, nb);
-  }
+/// 16 bytes from p widened to int16.
+__attribute__((target("avx2"), always_inline)) inline __m256i screen_widen_avx2(
+    const std::uint8_t* p) noexcept {
+  return _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p)));
+}
+
+/// The exact vertical response V = (r0 + r4) + 6 r2 - 4 (r1 + r3) of 16 columns in int16 (|V| <=
+/// 8 * 255) from the 8-bit rows at p0 .. p4.
+__attribute__((target("avx2"), always_inline)) inline __m256i screen_exact16_avx2(
+    const std::uint8_t* p0, const std::uint8_t* p1, const std::uint8_t* p2, const std::uint8_t* p3,
+    const std::uint8_t* p4) noexcept {
+  const __m256i outer = _mm256_add_epi16(screen_widen_avx2(p0), screen_widen_avx2(p4));
+  const __m256i inner = _mm256_add_epi16(screen_widen_avx2(p1), screen_widen_avx2(p3));
+  const __m256i centre = _mm256_mullo_epi16(screen_widen_avx2(p2), _mm256_set1_epi16(6));
+  return _mm256_sub_epi16(_mm256_add_epi16(outer, centre), _mm256_slli_epi16(inner, 2));
+}
+
+/// Bit i set where V of column c + i (i < 32) of the rows q[0..4] exceeds vthr (>= 0): what
+/// screen_refine() gives on the columns the bound lets through (the bound never misses one).
+__attribute__((target("avx2"), always_inline)) inline std::uint32_t screen_exact32_avx2(
+    const std::uint8_t* const* q, int c, std::int32_t vthr) noexcept {
+  const __m256i t = _mm256_set1_epi16(static_cast<std::int16_t>(std::min<std::int32_t>(vthr, 32767)));
+  const __m256i lo =
+      _mm256_cmpgt_epi16(screen_exact16_avx2(q[0] + c, q[1] + c, q[2] + c, q[3] + c, q[4] + c), t);
+  const __m256i hi = _mm256_cmpgt_epi16(
+      screen_exact16_avx2(q[0] + c + 16, q[1] + c + 16, q[2] + c + 16, q[3] + c + 16, q[4] + c + 16), t);
+  // packs interleaves the 128-bit lanes; the permute restores column order.
+  return static_cast<std::uint32_t>(
+      _mm256_movemask_epi8(_mm256_permute4x64_epi64(_mm256_packs_epi16(lo, hi), 0xD8)));
+}
+
+/// The hits of chunk j (columns c .. c + 31) of both rows and their marks: the columns whose exact
+/// V exceeds the row's vthr, for the whole chunk in int16 (cheaper than recomputing the bound and
+/// refining each column it let through: on a noisy frame a chunk with a hit has several, and
+/// the scalar refinement's branches were unpredictable). Out of line: the hot loop keeps only its
+/// own registers.
+[[gnu::noinline, gnu::target("avx2")]] inline void screen_pair_hits_avx2(const std::uint8_t* const* q, int c,
+                                                                         int j, std::int32_t vthr0,
+                                                                         std::int32_t vthr1, int nb,
+                                                                         std::uint64_t* marks0,
+                                                                         std::uint64_t* marks1) noexcept {
+  const std::uint32_t h0 = screen_exact32_avx2(q, c, vthr0);
+  const std::uint32_t h1 = screen_exact32_avx2(q + 1, c, vthr1);
+  if (h0 != 0) screen_mark(marks0, j, h0, nb);
+  if (h1 != 0) screen_mark(marks1, j, h1, nb);
 }
 
 template <class P>
@@ -525,12 +551,11 @@ __attribute__((target("avx2"))) void screen_pair_avx2(ImageView<const P> img, in
                                                       p4 + c + 32, p5 + c + 32, lv0, lv1);
       const __m256i m = _mm256_min_epu8(_mm256_min_epu8(a.d0, a.d1), _mm256_min_epu8(b.d0, b.d1));
       if (_mm256_movemask_epi8(_mm256_cmpeq_epi8(m, z)) != 0) [[unlikely]] {
-        screen_pair_hits_avx2(q, c, j, level0, level1, vthr0, vthr1, ch.nb, marks0, marks1);
-        screen_pair_hits_avx2(q, c + 32, j + 1, level0, level1, vthr0, vthr1, ch.nb, marks0, marks1);
+        screen_pair_hits_avx2(q, c, j, vthr0, vthr1, ch.nb, marks0, marks1);
+        screen_pair_hits_avx2(q, c + 32, j + 1, vthr0, vthr1, ch.nb, marks0, marks1);
       }
     }
-    if (j < ch.j_hi)
-      screen_pair_hits_avx2(q, x0 + 32 * j, j, level0, level1, vthr0, vthr1, ch.nb, marks0, marks1);
+    if (j < ch.j_hi) screen_pair_hits_avx2(q, x0 + 32 * j, j, vthr0, vthr1, ch.nb, marks0, marks1);
     screen_pair_edges<P>(ch, q, q + 1, img.width(), x0, level0, level1, vthr0, vthr1, marks0, marks1);
   } else {
     screen_pair_generic<P>(img, y, x0, width, level0, level1, vthr0, vthr1, marks0, marks1);
