@@ -199,7 +199,7 @@ template <class P, class Sink, bool kAvx2 = false>
     // Per block, the pixels above the threshold as a bit mask, taken by their set bits (no branch
     // per pixel: a marker's candidates are unpredictable for the branch predictor). With AVX2 and
     // int16 a whole block's mask comes from three vector instructions.
-    constexpr bool kMasks = kAvx2 && sizeof(A) == 2;
+    [[maybe_unused]] constexpr bool kMasks = kAvx2 && sizeof(A) == 2;
     for (int b = 0; b < n; b += kBlock) {
       const int len = std::min(kBlock, n - b);
       std::uint32_t m = 0;
