@@ -3,6 +3,7 @@
 // matching, connectedComponentsWithStats) and the memory floor (memcpy of the frame). One thread.
 #include <benchmark/benchmark.h>
 
+#include <array>
 #include <cstring>
 #include <map>
 #include <opencv2/core.hpp>
@@ -131,19 +132,29 @@ void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
 // The detector's noise estimate alone (both fields, 16 rows each, the detector's column step):
 // `samples` true is the detector's path (the sampled |R| stored, the median bin by counting),
 // false the histogram path (detail::estimate_response_noise_histogram).
-void BM_NoiseEstimate(benchmark::State& st, int w, int h, bool samples) {
+/// The noise estimate of both fields: `mode` 0 the histogram path, 1 one call per field with a
+/// sample workspace, 2 as the detector calls it (both fields at once, the last median bins as
+/// hints).
+void BM_NoiseEstimate(benchmark::State& st, int w, int h, int mode) {
   const auto& img = frame(w, h);
   const int step = 2 * std::max(1, w / (2 * 480));
   std::vector<BlinkAcc<std::uint8_t>> v(static_cast<std::size_t>(w) + 64), r(v.size()),
-      s(estimate_response_noise_samples(w, 16, step));
+      s(estimate_response_noise_samples(w, 16, step)), s2(s.size());
   const BlinkRowBuffers<std::uint8_t> buf{std::span(v), std::span(r)};
+  std::array<int, 2> hints{-1, -1};
   double sum = 0.0;
   for (auto _ : st) {
-    for (Field f : {Field::Even, Field::Odd}) {
-      const auto sigma =
-          samples ? estimate_response_noise<std::uint8_t>(img.cview(), f, 16, buf, step, std::span(s))
-                  : estimate_response_noise<std::uint8_t>(img.cview(), f, 16, buf, step);
-      sum += *sigma;
+    if (mode == 2) {
+      const auto both = estimate_response_noise_fields<std::uint8_t>(img.cview(), 16, buf, step, std::span(s),
+                                                                     std::span(s2), &hints);
+      sum += *both[0] + *both[1];
+    } else {
+      for (Field f : {Field::Even, Field::Odd}) {
+        const auto sigma =
+            mode == 1 ? estimate_response_noise<std::uint8_t>(img.cview(), f, 16, buf, step, std::span(s))
+                      : estimate_response_noise<std::uint8_t>(img.cview(), f, 16, buf, step);
+        sum += *sigma;
+      }
     }
     benchmark::DoNotOptimize(sum);
   }
@@ -201,8 +212,9 @@ BENCHMARK_CAPTURE(BM_Detect_Roi, 1920x1080, 1920, 1080)->Unit(benchmark::kMicros
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
-BENCHMARK_CAPTURE(BM_NoiseEstimate, 1920x1080, 1920, 1080, true)->Unit(benchmark::kMicrosecond);
-BENCHMARK_CAPTURE(BM_NoiseEstimate, histogram_1920x1080, 1920, 1080, false)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_NoiseEstimate, 1920x1080, 1920, 1080, 1)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_NoiseEstimate, fields_1920x1080, 1920, 1080, 2)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_NoiseEstimate, histogram_1920x1080, 1920, 1080, 0)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_ReadFrame, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Memcpy, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Memcpy, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
