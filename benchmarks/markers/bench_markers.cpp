@@ -4,6 +4,7 @@
 #include <benchmark/benchmark.h>
 
 #include <array>
+#include <chrono>
 #include <cstring>
 #include <map>
 #include <opencv2/core.hpp>
@@ -81,6 +82,35 @@ void BM_Detect(benchmark::State& st, int w, int h, bool heavy_motion = false, bo
   st.counters["candidates"] = first->stats.candidates;
   st.counters["combing"] = first->stats.combing_dropped;
   st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
+}
+
+/// BM_Detect and BM_Memcpy interleaved, one detection and one copy per iteration, each timed on
+/// its own: both see the same machine load, so their ratio (counter `detect_over_memcpy`) holds on
+/// a shared machine where the two benchmarks run seconds apart and their times drift by 10-25 %.
+void BM_DetectOverMemcpy(benchmark::State& st, int w, int h) {
+  const auto& img = frame(w, h);
+  auto det = *MarkerDetector<std::uint8_t>::create(bench_config());
+  std::vector<std::uint8_t> dst(static_cast<std::size_t>(w) * static_cast<std::size_t>(h));
+  (void)det.detect(img.cview());
+  using Clock = std::chrono::steady_clock;
+  Clock::duration td{}, tm{};
+  for (auto _ : st) {
+    const auto t0 = Clock::now();
+    auto d = det.detect(img.cview());
+    benchmark::DoNotOptimize(d);
+    const auto t1 = Clock::now();
+    std::memcpy(dst.data(), img.data(), dst.size());
+    benchmark::DoNotOptimize(dst.data());
+    benchmark::ClobberMemory();
+    const auto t2 = Clock::now();
+    td += t1 - t0;
+    tm += t2 - t1;
+  }
+  const double n = static_cast<double>(st.iterations());
+  st.counters["detect_us"] = std::chrono::duration<double, std::micro>(td).count() / n;
+  st.counters["memcpy_us"] = std::chrono::duration<double, std::micro>(tm).count() / n;
+  st.counters["detect_over_memcpy"] =
+      std::chrono::duration<double>(td).count() / std::chrono::duration<double>(tm).count();
 }
 
 void BM_Detect_Roi(benchmark::State& st, int w, int h) {
@@ -197,6 +227,7 @@ void BM_Memcpy(benchmark::State& st, int w, int h) {
 BENCHMARK_CAPTURE(BM_Detect, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_DetectOverMemcpy, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect, motion_768x572, 768, 572, true)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect, motion_1920x1080, 1920, 1080, true)->Unit(benchmark::kMicrosecond);
 // The exact path (every row filtered): screen_rows off.
