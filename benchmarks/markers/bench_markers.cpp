@@ -159,12 +159,10 @@ void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
   st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
 }
 
-// The detector's noise estimate alone (both fields, 16 rows each, the detector's column step):
-// `samples` true is the detector's path (the sampled |R| stored, the median bin by counting),
-// false the histogram path (detail::estimate_response_noise_histogram).
-/// The noise estimate of both fields: `mode` 0 the histogram path, 1 one call per field with a
-/// sample workspace, 2 as the detector calls it (both fields at once, the last median bins as
-/// hints).
+/// The detector's noise estimate alone (both fields, 16 rows each, the detector's column step):
+/// `mode` 0 the histogram path (detail::estimate_response_noise_histogram), 1 one call per field
+/// with a sample workspace, 2 as the detector calls it (both fields at once, the last median bins
+/// as hints).
 void BM_NoiseEstimate(benchmark::State& st, int w, int h, int mode) {
   const auto& img = frame(w, h);
   const int step = 2 * std::max(1, w / (2 * 480));

@@ -369,6 +369,66 @@ TEST(BlinkFilter, NoiseEstimateTakesAnyColumnStep) {
   }
 }
 
+TEST(BlinkFilter, NoiseEstimateFieldsEqualsTwoCallsOnEveryInput) {
+  // Both fields at once against one call per field: values, error codes and returned hints, with
+  // bad arguments, workspaces one sample short, shared or overlapping, and row buffers too small.
+  const auto bg = [](double x, double y) { return 100.0 + 20.0 * std::sin(0.05 * x + 0.03 * y); };
+  int compared = 0, errors = 0;
+  for (int w : {8, 40, 1920}) {
+    for (int h : {8, 64}) {
+      const auto img = test::render<std::uint8_t>(w, h, bg, bg, 3.0, static_cast<unsigned>(w + h));
+      Bufs<std::uint8_t> b(w);
+      std::vector<std::int16_t> sv(static_cast<std::size_t>(w) + 35), sr(sv.size());
+      const BlinkRowBuffers<std::uint8_t> small{std::span(sv), std::span(sr)};
+      for (int rows : {0, 1, 16}) {
+        for (int step : {0, 1, 4}) {
+          const std::size_t need = estimate_response_noise_samples(w, std::min(rows, h / 2), step);
+          std::vector<std::int16_t> pool(2 * need + 8);
+          const std::span<std::int16_t> all(pool);
+          const std::size_t short_n = need > 0 ? need - 1 : 0;
+          const std::array<std::array<std::span<std::int16_t>, 2>, 5> spaces{
+              {{all.subspan(0, need), all.subspan(need, need)},       // disjoint
+               {all.subspan(0, need), all.subspan(0, need)},          // the same span
+               {all.subspan(0, need + 4), all.subspan(4, need)},      // overlapping
+               {all.subspan(0, short_n), all.subspan(need, need)},    // even one short
+               {all.subspan(0, need), all.subspan(need, short_n)}}};  // odd one short
+          for (const auto& ws : spaces) {
+            for (const BlinkRowBuffers<std::uint8_t>& buf : {b.get(), small}) {
+              for (int hint : {-1, 3, 2000}) {
+                int h0 = hint, h1 = hint;
+                std::array<int, 2> hh{hint, hint};
+                const auto r0 = estimate_response_noise<std::uint8_t>(img.cview(), Field::Even, rows, buf,
+                                                                      step, ws[0], &h0);
+                const auto r1 = estimate_response_noise<std::uint8_t>(img.cview(), Field::Odd, rows, buf,
+                                                                      step, ws[1], &h1);
+                const auto both = estimate_response_noise_fields<std::uint8_t>(img.cview(), rows, buf, step,
+                                                                               ws[0], ws[1], &hh);
+                for (int f = 0; f < 2; ++f) {
+                  const auto& one = f == 0 ? r0 : r1;
+                  const auto& two = both[static_cast<std::size_t>(f)];
+                  ASSERT_EQ(static_cast<bool>(one), static_cast<bool>(two))
+                      << w << "x" << h << " " << rows << " " << step;
+                  if (one) {
+                    EXPECT_EQ(std::bit_cast<std::uint64_t>(*one), std::bit_cast<std::uint64_t>(*two));
+                    ++compared;
+                  } else {
+                    EXPECT_EQ(one.code(), two.code());
+                    ++errors;
+                  }
+                }
+                EXPECT_EQ(hh[0], h0);
+                EXPECT_EQ(hh[1], h1);
+              }
+            }
+          }
+        }
+      }
+    }
+  }
+  EXPECT_GT(compared, 100);
+  EXPECT_GT(errors, 100);
+}
+
 TEST(BlinkFilter, NoiseSampleLoopsAgreeWithTheirGenericBuild) {
   // The dispatched row and counting loops (AVX2 on x86-64 when the CPU has it) against the same
   // templates compiled for the base target.
@@ -394,6 +454,30 @@ TEST(BlinkFilter, NoiseSampleLoopsAgreeWithTheirGenericBuild) {
       }
     }
   }
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  // The two-row kernel of estimate_response_noise_fields() (8 bits, step 4): rows y and y + 1, the
+  // top and bottom rows included, every sample against the reference response.
+  if (detail::cpu_has_avx2()) {
+    for (int w : {8, 13, 36, 37, 39, 40, 41, 44, 64, 333, 1920}) {
+      const auto bg = [](double x, double y) { return 120.0 + 30.0 * std::sin(0.13 * x + 0.4 * y); };
+      const auto img = test::render<std::uint8_t>(w, 12, bg, bg, 9.0, static_cast<unsigned>(w) + 1);
+      for (int y : {0, 1, 2, 5, 9, 10}) {
+        std::vector<std::int16_t> s0(static_cast<std::size_t>(w)), s1(s0.size());
+        const int n = detail::noise_rows_step4_pair_avx2(img.cview(), y, s0.data(), s1.data());
+        ASSERT_EQ(static_cast<std::size_t>(n), estimate_response_noise_samples(w, 1, 4));
+        for (int i = 0; i < n; ++i) {
+          const int x = 2 + 4 * i;
+          ASSERT_EQ(s0[static_cast<std::size_t>(i)],
+                    std::abs(blink_response_at<std::uint8_t>(img.cview(), x, y)))
+              << w << " " << y << " " << x;
+          ASSERT_EQ(s1[static_cast<std::size_t>(i)],
+                    std::abs(blink_response_at<std::uint8_t>(img.cview(), x, y + 1)))
+              << w << " " << y + 1 << " " << x;
+        }
+      }
+    }
+  }
+#endif
   std::uniform_int_distribution<int> v16(0, 32767);
   std::vector<std::int16_t> a(70000);
   for (auto& x : a) x = static_cast<std::int16_t>(v16(rng));

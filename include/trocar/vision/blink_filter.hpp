@@ -11,6 +11,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
+#include <functional>
 #include <limits>
 #include <span>
 #include <type_traits>
@@ -1081,8 +1082,8 @@ template <BlinkPixel P>
 /// `samples_even`, hint (*bin_hints)[0]), index 1 the odd one. The k-th sampled rows of the two
 /// fields are neighbours (2 fr and 2 fr + 1) and share four of their five input rows: on 8-bit
 /// frames at a column step of 4 (with AVX2) the two are filtered together and those rows' taps
-/// are taken once; otherwise this is two calls. The same doubles and errors as two calls of
-/// estimate_response_noise() with the same arguments.
+/// are taken once; otherwise (also when the two workspaces overlap) this is two calls. The same
+/// doubles, errors and hints as two calls of estimate_response_noise() with the same arguments.
 template <BlinkPixel P>
 [[nodiscard]] std::array<Result<double>, 2> estimate_response_noise_fields(
     ImageView<const P> img, int rows, BlinkRowBuffers<P> buf, int column_step,
@@ -1097,8 +1098,14 @@ template <BlinkPixel P>
 #endif
   const int nrows = std::min(rows, img.height() / 2);
   const std::size_t need = estimate_response_noise_samples(img.width(), nrows, column_step);
+  constexpr std::size_t kMaxSamples = std::numeric_limits<std::uint32_t>::max();
+  // std::less: a total order on pointers into unrelated arrays (the built-in < is unspecified there).
+  const std::less<const BlinkAcc<P>*> before;
+  const bool overlap = before(samples_even.data(), samples_odd.data() + samples_odd.size()) &&
+                       before(samples_odd.data(), samples_even.data() + samples_even.size());
   if (!joint || !detail::check_noise_inputs<P>(img, rows, buf, column_step) || samples_even.size() < need ||
-      samples_odd.size() < need || need > std::numeric_limits<std::uint32_t>::max())
+      samples_odd.size() < need || samples_even.size() > kMaxSamples || samples_odd.size() > kMaxSamples ||
+      overlap)
     return {estimate_response_noise<P>(img, Field::Even, rows, buf, column_step, samples_even, hint0),
             estimate_response_noise<P>(img, Field::Odd, rows, buf, column_step, samples_odd, hint1)};
   std::uint32_t total = 0;
