@@ -746,12 +746,18 @@ template <BlinkPixel P>
 
 namespace detail {
 
+/// The noise estimate's sampled columns of a row `width` wide: x = 2, 2 + step, ... <= width - 3
+/// (the filter's window inside the row). Their number.
+[[nodiscard]] constexpr int noise_columns(int width, int step) noexcept {
+  return width <= 4 ? 0 : (width - 5) / step + 1;
+}
+
 /// out[i] = |r[2 + i step]| for 2 + i step < width - 2 (step = S when S > 0); returns their number.
 template <class A, int S>
 [[gnu::always_inline]] inline int gather_abs(const A* __restrict r, int width, int step,
                                              A* __restrict out) noexcept {
   const int s = S > 0 ? S : step;
-  const int n = width <= 4 ? 0 : (width - 5) / s + 1;  // x = 2 + i s <= width - 3
+  const int n = noise_columns(width, s);
   // |R| <= kBlinkMaxResponse fits A.
   for (int i = 0; i < n; ++i) {
     const std::int32_t v = r[2 + s * i];
@@ -825,13 +831,6 @@ template <class A>
 __attribute__((target("avx2"))) std::uint32_t count_below_avx2(const A* s, std::uint32_t n, A t) noexcept {
   return count_below_body<A>(s, n, t);
 }
-/// noise_row() for 8-bit frames and a column step of 4 (the detector's step at 1080p), in AVX2. The
-/// taps in the other order: first the horizontal taps of each of the five input rows at the
-/// sampled columns x = 2 + 4 i only (the window is bytes 4 i .. 4 i + 4: maddubs by 1 4 6 4 on the
-/// dword of bytes 4 i .. 4 i + 3, plus byte 4 i + 4), then the vertical taps, in int32. The
-/// filter is separable and exact in integers, so the values are those of noise_row_body(), with a
-/// quarter of its horizontal work and no strided gather. The windows stay inside the row
-/// (x - 2 >= 0, x + 2 <= width - 1): no column reflection.
 /// The horizontal taps at x = 2 + 4 i .. 2 + 4 (i + 7) of the 8-bit row r, in int32: maddubs by
 /// 1 4 6 4 on the dwords of bytes 4 i .. 4 i + 31, plus the bytes 4 i + 4, 4 i + 8, ... (the low
 /// byte of each dword loaded 4 bytes on). Reads bytes 4 i .. 4 i + 35.
@@ -882,7 +881,7 @@ inline std::int16_t noise_sample8(const std::uint8_t* const* r, int i) noexcept 
                                                         std::int16_t* __restrict out) noexcept {
   const int W = img.width();
   const int H = img.height();
-  const int n = W <= 4 ? 0 : (W - 5) / 4 + 1;  // x = 2 + 4 i <= W - 3
+  const int n = noise_columns(W, 4);
   const std::uint8_t* r[5];
   for (int k = 0; k < 5; ++k) r[k] = img.row(reflect101(y + k - 2, H));
   int i = 0;
@@ -901,7 +900,7 @@ inline std::int16_t noise_sample8(const std::uint8_t* const* r, int i) noexcept 
                                                               std::int16_t* __restrict out1) noexcept {
   const int W = img.width();
   const int H = img.height();
-  const int n = W <= 4 ? 0 : (W - 5) / 4 + 1;
+  const int n = noise_columns(W, 4);
   const std::uint8_t* r[6];
   for (int k = 0; k < 6; ++k) r[k] = img.row(reflect101(y + k - 2, H));
   int i = 0;
@@ -966,7 +965,7 @@ template <BlinkPixel P>
     const std::uint32_t half = (total + 1) / 2;
     int lo = 0, hi = kBins - 1;               // the bin lies in [lo, hi]
     std::uint32_t c_lo = 0, c_hi = total;     // C(lo), C(hi + 1)
-    const auto count = [&](int b) noexcept {  // C(b), 0 < b < kBins
+    const auto count = [&](int b) noexcept {  // C(b), 0 < b <= kBins - 1
       return count_below<A>(s, total, static_cast<A>(static_cast<std::uint32_t>(b) * Q));
     };
     const bool hinted = finest && bin_hint != nullptr && *bin_hint >= 0 && *bin_hint < kBins - 1;
@@ -1007,8 +1006,7 @@ template <BlinkPixel P>
     }
     while (lo < hi) {
       const int mid = (lo + hi) / 2;
-      const std::uint32_t c =
-          count_below<A>(s, total, static_cast<A>(static_cast<std::uint32_t>(mid + 1) * Q));
+      const std::uint32_t c = count(mid + 1);
       if (c >= half) {
         hi = mid;
         c_hi = c;
@@ -1036,8 +1034,8 @@ template <BlinkPixel P>
 /// ... below width - 2.
 [[nodiscard]] constexpr std::size_t estimate_response_noise_samples(int width, int rows,
                                                                     int column_step) noexcept {
-  if (width <= 4 || rows < 1 || column_step < 1) return 0;
-  return static_cast<std::size_t>(rows) * static_cast<std::size_t>((width - 5) / column_step + 1);
+  if (rows < 1 || column_step < 1) return 0;
+  return static_cast<std::size_t>(rows) * static_cast<std::size_t>(detail::noise_columns(width, column_step));
 }
 
 /// Robust noise level of the response on one field: 1.4826 * median |R| over `rows` rows of the
