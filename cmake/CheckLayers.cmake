@@ -1,7 +1,7 @@
 # Checks DESIGN.md's layering: a header may include trocar headers of its own layer or of layers
 # below it only; OpenCV only in trocar/opencv/ or *_opencv.hpp, Ceres only in *_ceres.hpp.
 # Writes the include graph between layers as Graphviz (OUTPUT) to show the order.
-set(_layers core geometry vision calib control gaze hw sim opencv)
+set(_layers core hw geometry vision calib control gaze sim opencv)
 file(GLOB_RECURSE _headers RELATIVE ${SOURCE_DIR}/include ${SOURCE_DIR}/include/trocar/*.hpp)
 set(_errors "")
 set(_edges "")

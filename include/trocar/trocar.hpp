@@ -3,7 +3,6 @@
 #pragma once
 
 #include "trocar/control/interaction.hpp"
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
@@ -13,6 +12,7 @@
 #include "trocar/geometry/ellipse.hpp"
 #include "trocar/geometry/line.hpp"
 #include "trocar/hw/concepts.hpp"
+#include "trocar/hw/types.hpp"
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/devices.hpp"
 #include "trocar/sim/endoscope.hpp"

@@ -4,8 +4,8 @@
 #pragma once
 
 #include <cstdint>
-#include <trocar/core/hw_types.hpp>
 #include <trocar/core/types.hpp>
+#include <trocar/hw/types.hpp>
 #include <trocar/sim/eye_tracker.hpp>
 #include <trocar/sim/mirror.hpp>
 #include <trocar/sim/random.hpp>

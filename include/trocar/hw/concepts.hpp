@@ -1,14 +1,14 @@
 // The hardware contract: C++20 concepts that a user's device drivers implement so that trocar's
-// algorithms can drive them. Data types are in trocar/core/hw_types.hpp; units are SI (s, m,
+// algorithms can drive them. Data types are in trocar/hw/types.hpp; units are SI (s, m,
 // rad), gaze in normalised screen coordinates. trocar/sim has a simulated device for each.
 #pragma once
 
 #include <concepts>
 #include <optional>
 
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/types.hpp"
 
 namespace trocar::hw {
 

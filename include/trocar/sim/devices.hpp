@@ -7,9 +7,9 @@
 #include <atomic>
 #include <cstdint>
 
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/concepts.hpp"
 
 namespace trocar::sim {
 
@@ -172,5 +172,8 @@ class MarkerStrobe {
                                            detail::CopyableAtomic<bool>(true)};
   detail::CopyableAtomic<bool> fault_{false};
 };
+
+static_assert(hw::Laser<Laser>);
+static_assert(hw::MarkerStrobe<MarkerStrobe>);
 
 }  // namespace trocar::sim

@@ -15,10 +15,10 @@
 #include <utility>
 #include <vector>
 
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
+#include "trocar/hw/concepts.hpp"
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/noise.hpp"
 #include "trocar/sim/organ.hpp"
@@ -837,5 +837,7 @@ class SimInterlacedCamera {
   FrameTruth truth_{};
   std::uint64_t sequence_{0};
 };
+
+static_assert(hw::InterlacedCamera<SimInterlacedCamera>);
 
 }  // namespace trocar::sim

@@ -11,9 +11,9 @@
 #include <utility>
 #include <vector>
 
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/concepts.hpp"
 #include "trocar/sim/random.hpp"
 
 namespace trocar::sim {
@@ -441,5 +441,7 @@ class EyeTracker {
   std::uint64_t skipped_{0};
   GazeTruth last_truth_{};
 };
+
+static_assert(hw::EyeTracker<EyeTracker>);
 
 }  // namespace trocar::sim

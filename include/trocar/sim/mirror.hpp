@@ -7,10 +7,10 @@
 #include <cmath>
 #include <cstdint>
 
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/concepts.hpp"
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/devices.hpp"
 #include "trocar/sim/organ.hpp"
@@ -351,5 +351,7 @@ class MirrorRig {
   if (!right) return right.error();
   return MirrorRig::create(*mirror, Vec3<double>(-0.03, 0.0, 0.0), *organ, *left, *right, options);
 }
+
+static_assert(hw::SteeringMirror<SteeringMirror>);
 
 }  // namespace trocar::sim

@@ -8,10 +8,10 @@
 #include <cmath>
 #include <cstdint>
 
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/concepts.hpp"
 #include "trocar/sim/devices.hpp"
 #include "trocar/sim/organ.hpp"
 
@@ -368,5 +368,7 @@ struct ToolAxisHit {
   h.d = hit->t + robot.depth();
   return h;
 }
+
+static_assert(hw::RcmVelocityRobot<RcmRobot>);
 
 }  // namespace trocar::sim

@@ -1,6 +1,6 @@
 // Plain data exchanged with hardware: interlaced frames, RCM velocity screws and limits, mirror
-// limits and gaze samples. They live in core so that every layer can use them; the device
-// concepts that produce and consume them are in trocar/hw/concepts.hpp. Units are SI (s, m, rad).
+// limits and gaze samples (no paper equation). Layer hw, directly above core, beside the device
+// concepts that produce and consume them (trocar/hw/concepts.hpp). Units are SI (s, m, rad).
 #pragma once
 
 #include <cstdint>
