@@ -40,8 +40,8 @@ struct MinimalStrobe {
 
 struct MinimalRobot {
   hw::RcmVelocity last;
-  Status send(const hw::RcmVelocity& v) {
-    last = v;
+  Status send(const hw::RcmCommand& c) {
+    last = hw::rcm_velocity(c);
     return ok();
   }
   void stop() noexcept { last = {}; }
@@ -50,7 +50,7 @@ struct MinimalRobot {
 };
 
 struct RobotWhoseStopMayThrow {
-  Status send(const hw::RcmVelocity&) { return ok(); }
+  Status send(const hw::RcmCommand&) { return ok(); }
   void stop() {}
   [[nodiscard]] hw::RcmLimits limits() const { return {}; }
   [[nodiscard]] double period_s() const { return 0.02; }
@@ -82,6 +82,13 @@ static_assert(hw::InterlacedCamera<MinimalCamera>);
 static_assert(hw::MarkerStrobe<MinimalStrobe>);
 static_assert(hw::RcmVelocityRobot<MinimalRobot>);
 static_assert(!hw::RcmVelocityRobot<RobotWhoseStopMayThrow>, "stop() must be noexcept");
+struct RobotTakingRawVelocities {
+  Status send(const hw::RcmVelocity&) { return ok(); }
+  void stop() noexcept {}
+  [[nodiscard]] hw::RcmLimits limits() const { return {}; }
+  [[nodiscard]] double period_s() const { return 0.02; }
+};
+static_assert(!hw::RcmVelocityRobot<RobotTakingRawVelocities>, "a raw velocity must not reach a device");
 static_assert(hw::SteeringMirror<MinimalMirror>);
 static_assert(hw::EyeTracker<MinimalEyeTracker>);
 static_assert(hw::Laser<MinimalLaser>);
@@ -90,15 +97,17 @@ static_assert(!hw::InterlacedCamera<MinimalLaser>);
 
 // A generic function written against a concept, as trocar's algorithms are.
 template <hw::RcmVelocityRobot R>
-Status send_twice(R& robot, const hw::RcmVelocity& v) {
-  TROCAR_TRY(robot.send(v));
-  return robot.send(v);
+Status send_twice(R& robot, CommandGate<4>& gate, const hw::RcmVelocity& v) {
+  TROCAR_TRY(robot.send(gate.check(hw::to_vector(v))));
+  return robot.send(gate.check(hw::to_vector(v)));
 }
 
 TEST(Concepts, GenericCodeDrivesAMinimalDevice) {
   MinimalRobot robot;
-  ASSERT_TRUE(send_twice(robot, hw::RcmVelocity{0.1, -0.1, 0.001, 0.0}));
-  EXPECT_DOUBLE_EQ(robot.last.wx, 0.1);
+  auto gate = CommandGate<4>::create(hw::command_limits(robot.limits()), robot.period_s());
+  ASSERT_TRUE(gate);
+  ASSERT_TRUE(send_twice(robot, *gate, hw::RcmVelocity{0.01, -0.01, 0.001, 0.0}));
+  EXPECT_DOUBLE_EQ(robot.last.wx, 0.01);
   robot.stop();
   EXPECT_DOUBLE_EQ(robot.last.wx, 0.0);
 

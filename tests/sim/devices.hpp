@@ -4,6 +4,7 @@
 #pragma once
 
 #include <cstdint>
+#include <trocar/core/command.hpp>
 #include <trocar/core/types.hpp>
 #include <trocar/hw/types.hpp>
 #include <trocar/sim/eye_tracker.hpp>
@@ -18,6 +19,17 @@ inline hw::RcmVelocity random_rcm_command(sim::Rng& rng, const hw::RcmLimits& l,
   return hw::RcmVelocity{
       rng.uniform(-over, over) * l.max_angular_rate, rng.uniform(-over, over) * l.max_angular_rate,
       rng.uniform(-over, over) * l.max_insertion_speed, rng.uniform(-over, over) * l.max_roll_rate};
+}
+
+/// `v` through a gate so wide (1e12 per axis, per second) that any finite test command passes
+/// unchanged: the robot's own saturation is what these tests look at. A non-finite command comes
+/// out as a stop (kNotFinite), as from any gate.
+inline hw::RcmCommand pass(const hw::RcmVelocity& v) noexcept {
+  CommandLimits<4> wide;
+  wide.max_velocity = Vec4<double>::Constant(1e12);
+  wide.max_acceleration = Vec4<double>::Constant(1e12);
+  auto gate = CommandGate<4>::create(wide, 1.0);
+  return (*gate).check(hw::to_vector(v));
 }
 
 /// A random point of the square [-r, r]^2 (mirror joint positions or rates).

@@ -210,7 +210,7 @@ TEST(SimConstruction, RobotRejectsBadPeriodLimitsAndState) {
   EXPECT_TRUE(mentions(no_speed.error(), "limits"));
   EXPECT_FALSE(with([](sim::RcmRobotConfig& c) { c.limits.max_insertion_accel = -1.0; }));
   EXPECT_FALSE(with([](sim::RcmRobotConfig& c) { c.limits.max_roll_rate = kNaN; }));
-  EXPECT_FALSE(with([](sim::RcmRobotConfig& c) { c.max_roll_accel = 0.0; }));
+  EXPECT_FALSE(with([](sim::RcmRobotConfig& c) { c.limits.max_roll_accel = 0.0; }));
   EXPECT_FALSE(with([](sim::RcmRobotConfig& c) { c.limits.max_depth = c.limits.min_depth; }));
   EXPECT_EQ(with([](sim::RcmRobotConfig& c) { c.depth = 0.5; }).code(), Errc::kOutOfRange);
   EXPECT_EQ(with([](sim::RcmRobotConfig& c) { c.depth = kNaN; }).code(), Errc::kOutOfRange);

@@ -7,10 +7,12 @@
 #include <cmath>
 #include <limits>
 #include <thread>
+#include <trocar/core/command.hpp>
 #include <trocar/sim/camera.hpp>
 #include <trocar/sim/organ.hpp>
 #include <trocar/sim/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
+#include <type_traits>
 
 #include "alloc_counter.hpp"
 #include "devices.hpp"
@@ -53,16 +55,19 @@ TEST(SimRcmRobot, ToolPassesThroughTheTrocarInEveryState) {
       if (rng.bernoulli(0.01)) {
         v.wy = std::numeric_limits<double>::quiet_NaN();
         ++nan_commands;
-        EXPECT_EQ(r.send(v).code(), Errc::kNotFinite);
+        // The gate turns it into a stop: the robot halts at once.
+        ASSERT_TRUE(r.send(test::pass(v)));
+        EXPECT_EQ(r.last_stop_reason(), StopReason::kNotFinite);
+        EXPECT_EQ(r.velocity().wx, 0.0);
         continue;
       }
       if (rng.bernoulli(0.01)) {
         r.stop();
         ++stops;
       }
-      ASSERT_TRUE(r.send(v));
+      ASSERT_TRUE(r.send(test::pass(v)));
     } else {
-      ASSERT_TRUE(r.send(r.command()));
+      ASSERT_TRUE(r.send(test::pass(r.command())));
     }
     const double d = trocar_to_tool_line(r);
     max_dist = std::max(max_dist, d);
@@ -95,9 +100,9 @@ TEST(SimRcmRobot, VelocityAndAccelerationLimitsHold) {
   for (int i = 0; i < 10000; ++i) {
     if (i % 7 == 0) {
       const hw::RcmVelocity v = test::random_rcm_command(rng, l, 3.0);
-      ASSERT_TRUE(r.send(v));
+      ASSERT_TRUE(r.send(test::pass(v)));
     } else {
-      ASSERT_TRUE(r.send(r.command()));
+      ASSERT_TRUE(r.send(test::pass(r.command())));
     }
     const hw::RcmVelocity v = r.velocity();
     saturated += r.saturated();
@@ -109,7 +114,7 @@ TEST(SimRcmRobot, VelocityAndAccelerationLimitsHold) {
       ASSERT_LE(std::abs(v.wx - prev.wx), l.max_angular_accel * dt + tol) << i;
       ASSERT_LE(std::abs(v.wy - prev.wy), l.max_angular_accel * dt + tol) << i;
       ASSERT_LE(std::abs(v.vz - prev.vz), l.max_insertion_accel * dt + tol) << i;
-      ASSERT_LE(std::abs(v.roll_rate - prev.roll_rate), r.config().max_roll_accel * dt + tol) << i;
+      ASSERT_LE(std::abs(v.roll_rate - prev.roll_rate), l.max_roll_accel * dt + tol) << i;
       ++checked;
     }
     prev = v;
@@ -128,11 +133,11 @@ TEST(SimRcmRobot, SaturationKeepsTheDirectionAndRampsAtTheAccelerationLimit) {
   const double dt = r.period_s();
   // wx = 4 * max, wy = 2 * max: scaled by 1/4, so wy reaches half of max.
   const hw::RcmVelocity cmd{4 * l.max_angular_rate, 2 * l.max_angular_rate, 0.0, 0.0};
-  ASSERT_TRUE(r.send(cmd));
+  ASSERT_TRUE(r.send(test::pass(cmd)));
   EXPECT_TRUE(r.saturated());
   EXPECT_NEAR(r.velocity().wx, l.max_angular_accel * dt, 1e-12);  // one period of ramp
   const int ramp = static_cast<int>(std::ceil(l.max_angular_rate / (l.max_angular_accel * dt)));
-  for (int i = 1; i < ramp + 2; ++i) ASSERT_TRUE(r.send(cmd));
+  for (int i = 1; i < ramp + 2; ++i) ASSERT_TRUE(r.send(test::pass(cmd)));
   EXPECT_NEAR(r.velocity().wx, l.max_angular_rate, 1e-12);
   EXPECT_NEAR(r.velocity().wy, 0.5 * l.max_angular_rate, 1e-12);
 }
@@ -144,7 +149,7 @@ TEST(SimRcmRobot, TipMovesAsEquation12) {
   ASSERT_TRUE(robot);
   sim::RcmRobot& r = *robot;
   const hw::RcmVelocity cmd{0.12, -0.07, 0.004, 0.3};
-  ASSERT_TRUE(r.send(cmd));
+  ASSERT_TRUE(r.send(test::pass(cmd)));
   EXPECT_EQ(r.time_s(), 0.0);                              // no motion without step()
   for (int i = 0; i < 50; ++i) ASSERT_TRUE(r.step(0.01));  // reach the commanded velocity
   ASSERT_NEAR(r.velocity().wx, cmd.wx, 1e-12);
@@ -176,7 +181,7 @@ TEST(SimRcmRobot, PointedOrganPointMovesAsEquation14) {
       sim::Organ<double>::plane(r.tip() + 0.06 * axis, -(axis + Vec3<double>(0.2, -0.1, 0.0)).normalized());
   ASSERT_TRUE(organ);
   const hw::RcmVelocity cmd{0.1, 0.05, 0.003, 0.0};
-  ASSERT_TRUE(r.send(cmd));
+  ASSERT_TRUE(r.send(test::pass(cmd)));
   for (int i = 0; i < 50; ++i) ASSERT_TRUE(r.step(0.01));
   const auto h0 = sim::tool_axis_hit(r, *organ);
   ASSERT_TRUE(h0);
@@ -206,7 +211,7 @@ TEST(SimRcmRobot, DepthIsBrakedInsideItsRange) {
   sim::RcmRobot& r = *robot;
   double prev_vz = 0.0;
   for (int i = 0; i < 500; ++i) {
-    ASSERT_TRUE(r.send(hw::RcmVelocity{0.0, 0.0, 1.0, 0.0}));  // push deeper, saturated
+    ASSERT_TRUE(r.send(test::pass(hw::RcmVelocity{0.0, 0.0, 1.0, 0.0})));  // push deeper, saturated
     ASSERT_LE(r.depth(), 0.22);
     if (!r.hit_limit()) {
       ASSERT_LE(std::abs(r.velocity().vz - prev_vz), r.limits().max_insertion_accel * r.period_s() + 1e-12);
@@ -217,7 +222,7 @@ TEST(SimRcmRobot, DepthIsBrakedInsideItsRange) {
   EXPECT_NEAR(r.velocity().vz, 0.0, 1e-3);
   EXPECT_LE(r.limit_hits(), 5u);
   // And back out to min_depth = 0.
-  for (int i = 0; i < 2000; ++i) ASSERT_TRUE(r.send(hw::RcmVelocity{0.0, 0.0, -1.0, 0.0}));
+  for (int i = 0; i < 2000; ++i) ASSERT_TRUE(r.send(test::pass(hw::RcmVelocity{0.0, 0.0, -1.0, 0.0})));
   EXPECT_GE(r.depth(), 0.0);
   EXPECT_NEAR(r.depth(), 0.0, 1e-3);
 }
@@ -229,7 +234,7 @@ TEST(SimRcmRobot, TiltConeIsAHardStop) {
   ASSERT_TRUE(robot);
   sim::RcmRobot& r = *robot;
   for (int i = 0; i < 400; ++i) {
-    ASSERT_TRUE(r.send(hw::RcmVelocity{0.5, 0.0, 0.0, 0.2}));
+    ASSERT_TRUE(r.send(test::pass(hw::RcmVelocity{0.5, 0.0, 0.0, 0.2})));
     ASSERT_LE(r.tilt(), 0.4 + 1e-12);
     ASSERT_LT(trocar_to_tool_line(r), 1e-9);
   }
@@ -257,7 +262,7 @@ TEST(SimRcmRobot, TiltConeKeepsTheTangentialMotion) {
   int on_rim = 0;
   double az_prev = az0, slide = 0.0;
   for (int i = 0; i < 50; ++i) {  // 1 s
-    ASSERT_TRUE(r.send(cmd));
+    ASSERT_TRUE(r.send(test::pass(cmd)));
     ASSERT_LE(r.tilt(), 0.4 + 1e-12);
     ASSERT_LT(trocar_to_tool_line(r), 1e-9);
     if (r.hit_limit()) {
@@ -276,9 +281,9 @@ TEST(SimRcmRobot, TiltConeKeepsTheTangentialMotion) {
   EXPECT_GT(std::abs(azimuth() - az0), 0.3);
   // A purely outward command on the rim does not move the axis at all.
   sim::RcmRobot r2 = *sim::RcmRobot::create(c);
-  for (int i = 0; i < 30; ++i) ASSERT_TRUE(r2.send(hw::RcmVelocity{0.3, 0.0, 0.0, 0.0}));
+  for (int i = 0; i < 30; ++i) ASSERT_TRUE(r2.send(test::pass(hw::RcmVelocity{0.3, 0.0, 0.0, 0.0})));
   const Vec3<double> a_before = r2.tool_axis();
-  ASSERT_TRUE(r2.send(hw::RcmVelocity{0.3, 0.0, 0.0, 0.0}));
+  ASSERT_TRUE(r2.send(test::pass(hw::RcmVelocity{0.3, 0.0, 0.0, 0.0})));
   EXPECT_TRUE(r2.hit_limit());
   EXPECT_LT((r2.tool_axis() - a_before).norm(), 1e-9);
 }
@@ -288,37 +293,40 @@ TEST(SimRcmRobot, BadCommandsBrakeAndStopHaltsAtOnce) {
   ASSERT_TRUE(robot);
   sim::RcmRobot& r = *robot;
   const hw::RcmVelocity go{0.3, 0.0, 0.01, 0.0};
-  for (int i = 0; i < 30; ++i) ASSERT_TRUE(r.send(go));
+  for (int i = 0; i < 30; ++i) ASSERT_TRUE(r.send(test::pass(go)));
   ASSERT_NEAR(r.velocity().wx, 0.3, 1e-12);
 
-  // A NaN command is refused and replaced by zero: the robot decelerates at the limit.
-  const Status s = r.send(hw::RcmVelocity{std::numeric_limits<double>::infinity(), 0.0, 0.0, 0.0});
-  EXPECT_EQ(s.code(), Errc::kNotFinite);
-  EXPECT_NEAR(r.velocity().wx, 0.3 - r.limits().max_angular_accel * r.period_s(), 1e-12);
+  // An infinite command becomes a stop at the gate: the robot halts at once and says why.
+  const Status s =
+      r.send(test::pass(hw::RcmVelocity{std::numeric_limits<double>::infinity(), 0.0, 0.0, 0.0}));
+  EXPECT_TRUE(s);
+  EXPECT_EQ(r.velocity().wx, 0.0);
   EXPECT_EQ(r.command().wx, 0.0);
-  for (int i = 0; i < 10; ++i) ASSERT_TRUE(r.send(r.command()));
+  EXPECT_EQ(r.last_stop_reason(), StopReason::kNotFinite);
+  EXPECT_EQ(r.stop_commands(), 1u);
+  for (int i = 0; i < 10; ++i) ASSERT_TRUE(r.send(test::pass(r.command())));
   EXPECT_EQ(r.velocity().wx, 0.0);
   EXPECT_TRUE(std::isfinite(r.tip().norm()));
 
   // stop() halts at once, from any thread; a later send resumes.
-  for (int i = 0; i < 30; ++i) ASSERT_TRUE(r.send(go));
+  for (int i = 0; i < 30; ++i) ASSERT_TRUE(r.send(test::pass(go)));
   std::thread t([&r] { r.stop(); });
   t.join();
   EXPECT_EQ(r.velocity().wx, 0.0);
   EXPECT_EQ(r.command().wx, 0.0);
   const Pose3d before = r.T_world_tool();
-  ASSERT_TRUE(r.send(hw::RcmVelocity{}));
+  ASSERT_TRUE(r.send(test::pass(hw::RcmVelocity{})));
   EXPECT_LT((r.T_world_tool().matrix() - before.matrix()).norm(), 1e-15);
-  ASSERT_TRUE(r.send(go));
+  ASSERT_TRUE(r.send(test::pass(go)));
   EXPECT_NEAR(r.velocity().wx, r.limits().max_angular_accel * r.period_s(), 1e-12);
   EXPECT_EQ(r.stop_count(), 1u);
 
   // An injected fault fails send() and brakes.
   r.set_fault(true);
-  EXPECT_EQ(r.send(go).code(), Errc::kDeviceError);
+  EXPECT_EQ(r.send(test::pass(go)).code(), Errc::kDeviceError);
   EXPECT_EQ(r.command().wx, 0.0);
   r.set_fault(false);
-  EXPECT_TRUE(r.send(go));
+  EXPECT_TRUE(r.send(test::pass(go)));
 }
 
 TEST(SimRcmRobot, ClosedLoopCentresThePointedSpotInTheImage) {
@@ -348,7 +356,7 @@ TEST(SimRcmRobot, ClosedLoopCentresThePointedSpotInTheImage) {
     sim::RcmRobot probe = *created;
     const Vec2<double> uv0 = pixel(probe);
     for (int i = 0; i < N; ++i)
-      ASSERT_TRUE(probe.send(k == 0 ? hw::RcmVelocity{w, 0, 0, 0} : hw::RcmVelocity{0, w, 0, 0}));
+      ASSERT_TRUE(probe.send(test::pass(k == 0 ? hw::RcmVelocity{w, 0, 0, 0} : hw::RcmVelocity{0, w, 0, 0})));
     J.col(k) = (pixel(probe) - uv0) / (w * (N * dt - 0.5 * dt));
   }
   ASSERT_GT(std::abs(J.determinant()), 1e3);
@@ -360,7 +368,7 @@ TEST(SimRcmRobot, ClosedLoopCentresThePointedSpotInTheImage) {
     const Vec2<double> e = pixel(r) - target;
     err = e.norm();
     const Vec2<double> wxy = -1.5 * J_inv * e;
-    ASSERT_TRUE(r.send(hw::RcmVelocity{wxy.x(), wxy.y(), 0.0, 0.0}));
+    ASSERT_TRUE(r.send(test::pass(hw::RcmVelocity{wxy.x(), wxy.y(), 0.0, 0.0})));
     ASSERT_LT(trocar_to_tool_line(r), 1e-9);
   }
   EXPECT_LT(err, 0.05);                // pixels: converged (8 s at 50 Hz)
@@ -375,13 +383,73 @@ TEST(SimRcmRobot, ControlCycleAllocatesNothing) {
   double sink = 0.0;
   test::AllocationCounter counter;
   for (int i = 0; i < 2000; ++i) {
-    const Status s =
-        r.send(hw::RcmVelocity{rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-0.05, 0.05), 0.1});
+    const Status s = r.send(
+        test::pass(hw::RcmVelocity{rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-0.05, 0.05), 0.1}));
     if (i % 100 == 0) r.stop();
     sink += r.T_world_tool().translation().x() + r.tip().y() + r.tilt() + (s ? 0.0 : 1.0);
   }
   EXPECT_EQ(counter.count(), 0u);
   EXPECT_TRUE(std::isfinite(sink));
+}
+
+// A raw velocity cannot reach the robot: send() takes only what a CommandGate made.
+template <class R, class V>
+concept Accepts = requires(R& r, const V& v) {
+  r.send(v);
+};
+static_assert(Accepts<sim::RcmRobot, hw::RcmCommand>);
+static_assert(!Accepts<sim::RcmRobot, hw::RcmVelocity>);
+static_assert(!Accepts<sim::RcmRobot, Vec4<double>>);
+static_assert(!std::is_default_constructible_v<hw::RcmCommand>);
+static_assert(!std::is_constructible_v<hw::RcmCommand, Vec4<double>>);
+
+TEST(SimRcmRobot, ReceivesOnlyGateOutputsInAFuzzedLoop) {
+  // A fuzzed control law (NaN, infinities, 1e30, denormals, sign flips, huge steps) behind the
+  // gate built from the robot's own limits: every command the robot received is the gate's
+  // output, finite, within the velocity limits and within the acceleration limits of the one
+  // before, or a stop; the robot then never has to saturate.
+  auto robot = sim::RcmRobot::create(tilted_config());
+  ASSERT_TRUE(robot);
+  sim::RcmRobot& r = *robot;
+  const CommandLimits<4> lim = hw::command_limits(r.limits());
+  auto gate = CommandGate<4>::create(lim, r.period_s());
+  ASSERT_TRUE(gate);
+  sim::Rng rng(11);
+  const double inf = std::numeric_limits<double>::infinity();
+  const double specials[] = {std::numeric_limits<double>::quiet_NaN(),  inf,     -inf, 1e30, -1e30,
+                             std::numeric_limits<double>::denorm_min(), -1e-310, 0.0};
+  Vec4<double> prev = Vec4<double>::Zero();
+  int stops = 0, saturated = 0;
+  for (int i = 0; i < 5000; ++i) {
+    Vec4<double> raw;
+    for (int k = 0; k < 4; ++k) raw(k) = rng.uniform(-3.0, 3.0) * lim.max_velocity(k);
+    if (i % 2 == 1) raw = -raw;  // sign flip every cycle
+    if (rng.bernoulli(0.05)) raw(static_cast<int>(rng.uniform(0.0, 3.999))) = specials[i % 8];
+    const hw::RcmCommand c = (*gate).check(raw);
+    ASSERT_TRUE(r.send(c));
+    ASSERT_TRUE(r.last_received().has_value());
+    const hw::RcmCommand& got = *r.last_received();
+    ASSERT_EQ(got.velocity(), c.velocity());
+    ASSERT_EQ(got.is_stop(), c.is_stop());
+    ASSERT_TRUE(got.velocity().allFinite());
+    ASSERT_TRUE((got.velocity().cwiseAbs().array() <= lim.max_velocity.array()).all());
+    if (got.is_stop()) {
+      ++stops;
+      ASSERT_EQ(got.velocity(), Vec4<double>::Zero());
+    } else {
+      const Vec4<double> dv = (got.velocity() - prev).cwiseAbs();
+      ASSERT_TRUE((dv.array() <= lim.max_acceleration.array() * r.period_s() * (1.0 + 1e-12)).all()) << i;
+      // Within the robot's own limits already: the robot does not saturate what it gets.
+      ASSERT_FALSE(r.saturated()) << i;
+      saturated += got.saturated() ? 1 : 0;
+    }
+    prev = got.velocity();
+  }
+  EXPECT_EQ(r.command_count(), 5000u);
+  EXPECT_EQ(r.stop_commands(), static_cast<std::uint64_t>(stops));
+  EXPECT_GT(stops, 50);  // about 5 % * 5/8 of the cycles carried NaN or infinity
+  EXPECT_GT(saturated, 2500);
+  EXPECT_EQ(r.last_stop_reason(), StopReason::kNotFinite);
 }
 
 }  // namespace

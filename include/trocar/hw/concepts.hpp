@@ -35,13 +35,14 @@ concept MarkerStrobe = requires(M& m, const M& cm, MarkerGroup g, bool on) {
   { m.set_enabled(g, on) } -> std::same_as<Status>;
 };
 
-/// A velocity-controlled robot holding an instrument through a trocar. send() takes an
-/// RcmVelocity (rad/s, m/s), is called once per control period (period_s(), seconds) from the
-/// control thread and must return within that period; it may saturate to limits(). stop() is
-/// noexcept, may be called from any thread and brings the robot to rest.
+/// A velocity-controlled robot holding an instrument through a trocar. send() takes only an
+/// RcmCommand made by a CommandGate<4> (wx, wy in rad/s, vz in m/s, roll rate in rad/s; a raw
+/// velocity cannot reach the device), is called once per control period (period_s(), seconds)
+/// from the control thread and must return within that period; a stop command brakes to rest.
+/// stop() is noexcept, may be called from any thread and brings the robot to rest.
 template <class R>
-concept RcmVelocityRobot = requires(R& r, const R& cr, const RcmVelocity& v) {
-  { r.send(v) } -> std::same_as<Status>;
+concept RcmVelocityRobot = requires(R& r, const R& cr, const RcmCommand& c) {
+  { r.send(c) } -> std::same_as<Status>;
   { r.stop() }
   noexcept;
   { cr.limits() } -> std::convertible_to<RcmLimits>;

@@ -5,6 +5,7 @@
 
 #include <cstdint>
 
+#include "trocar/core/command.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/types.hpp"
 
@@ -41,9 +42,35 @@ struct RcmLimits {
   double max_roll_rate{1.0};         ///< bound on |roll_rate|, rad/s
   double max_angular_accel{5.0};     ///< bound on the rate of change of wx, wy, rad/s^2
   double max_insertion_accel{0.2};   ///< bound on the rate of change of vz, m/s^2
+  double max_roll_accel{10.0};       ///< bound on the rate of change of roll_rate, rad/s^2
   double min_depth{0.0};             ///< insertion depth range, m
   double max_depth{0.3};
 };
+
+/// The checked command an RCM robot accepts: (wx, wy, vz, roll_rate), the order of RcmVelocity.
+using RcmCommand = CheckedCommand<4>;
+
+/// An RcmVelocity as the 4-vector a CommandGate<4> checks: (wx, wy, vz, roll_rate).
+[[nodiscard]] inline Vec4<double> to_vector(const RcmVelocity& v) noexcept {
+  return Vec4<double>(v.wx, v.wy, v.vz, v.roll_rate);
+}
+
+/// The velocity a checked RCM command carries, by component.
+[[nodiscard]] inline RcmVelocity rcm_velocity(const RcmCommand& c) noexcept {
+  const Vec4<double>& v = c.velocity();
+  return RcmVelocity{v(0), v(1), v(2), v(3)};
+}
+
+/// The gate limits that match an RCM robot's own: (angular, angular, insertion, roll) rates and
+/// accelerations.
+[[nodiscard]] inline CommandLimits<4> command_limits(const RcmLimits& l) noexcept {
+  CommandLimits<4> c;
+  c.max_velocity =
+      Vec4<double>(l.max_angular_rate, l.max_angular_rate, l.max_insertion_speed, l.max_roll_rate);
+  c.max_acceleration =
+      Vec4<double>(l.max_angular_accel, l.max_angular_accel, l.max_insertion_accel, l.max_roll_accel);
+  return c;
+}
 
 /// Limits of a 2-DoF steering mirror, per axis.
 struct MirrorLimits {

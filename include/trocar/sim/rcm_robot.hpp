@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <optional>
 
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
@@ -23,8 +24,6 @@ struct RcmRobotConfig {
   double period_s{0.02};
   /// Velocity, acceleration and insertion-depth limits.
   hw::RcmLimits limits{};
-  /// Bound on the rate of change of the roll rate, rad/s^2 (RcmLimits has no field for it).
-  double max_roll_accel{10.0};
   /// Largest angle between the tool axis and the trocar's z axis (rad, in (0, pi/2]): a hard
   /// mechanical stop of the trocar.
   double max_tilt{1.3};
@@ -63,8 +62,7 @@ class RcmRobot {
     if (!std::isfinite(config.period_s) || !(config.period_s > 0.0))
       return fail(Errc::kInvalidArgument, "RcmRobot: the control period must be positive and finite");
     if (!positive(l.max_angular_rate) || !positive(l.max_insertion_speed) || !positive(l.max_roll_rate) ||
-        !positive(l.max_angular_accel) || !positive(l.max_insertion_accel) ||
-        !positive(config.max_roll_accel))
+        !positive(l.max_angular_accel) || !positive(l.max_insertion_accel) || !positive(l.max_roll_accel))
       return fail(Errc::kInvalidArgument,
                   "RcmRobot: velocity and acceleration limits must be positive and finite");
     if (!std::isfinite(l.min_depth) || !std::isfinite(l.max_depth) || !(l.min_depth >= 0.0) ||
@@ -94,21 +92,25 @@ class RcmRobot {
 
   // ---- hw::RcmVelocityRobot ------------------------------------------------------------------
 
-  /// Command a velocity screw; advances one period when advance_on_send. A non-finite command is
-  /// refused (Errc::kNotFinite) and replaced by a zero command, so the robot brakes instead of
-  /// keeping a stale one; while a fault is injected, send() fails with kDeviceError and the robot
-  /// brakes likewise.
-  Status send(const hw::RcmVelocity& v) noexcept {
+  /// Command a checked velocity screw (see hw::RcmCommand); advances one period when
+  /// advance_on_send. A stop command brakes at once, like stop(), and is counted in
+  /// stop_commands(); while a fault is injected, send() fails with kDeviceError and the robot
+  /// brakes to a zero command at its acceleration limits. The robot still saturates what it
+  /// receives to its own limits (a gate may be configured wider than the robot).
+  Status send(const hw::RcmCommand& c) noexcept {
     apply_pending_stop();
     Status status = ok();
-    if (!std::isfinite(v.wx) || !std::isfinite(v.wy) || !std::isfinite(v.vz) || !std::isfinite(v.roll_rate)) {
+    last_received_ = c;
+    if (c.is_stop()) {
+      velocity_ = {};
       command_ = {};
-      status = fail(Errc::kNotFinite, "RcmRobot: non-finite velocity command, braking");
+      last_stop_reason_ = c.stop_reason();
+      ++stop_commands_;
     } else if (fault_.load()) {
       command_ = {};
       status = fail(Errc::kDeviceError, "RcmRobot: device fault, braking");
     } else {
-      command_ = v;
+      command_ = hw::rcm_velocity(c);
     }
     ++commands_;
     if (config_.advance_on_send) (void)step(config_.period_s);
@@ -165,7 +167,7 @@ class RcmRobot {
     v1.wx = approach(v0.wx, target.wx, l.max_angular_accel * dt);
     v1.wy = approach(v0.wy, target.wy, l.max_angular_accel * dt);
     v1.vz = approach(v0.vz, target.vz, a_z * dt);
-    v1.roll_rate = approach(v0.roll_rate, target.roll_rate, config_.max_roll_accel * dt);
+    v1.roll_rate = approach(v0.roll_rate, target.roll_rate, l.max_roll_accel * dt);
 
     // 4. Integrate with the mean velocity over the step (exact for the piecewise-linear profile
     // of the depth; second order for the rotation).
@@ -249,9 +251,14 @@ class RcmRobot {
   /// True when the last step hit a hard stop (depth range or tilt cone).
   [[nodiscard]] bool hit_limit() const noexcept { return hit_limit_; }
   [[nodiscard]] std::uint64_t limit_hits() const noexcept { return limit_hits_; }
-  /// Number of stop() calls and of send() calls so far.
+  /// Number of stop() calls, of send() calls and of stop commands received so far.
   [[nodiscard]] std::uint64_t stop_count() const noexcept { return stops_.load(); }
   [[nodiscard]] std::uint64_t command_count() const noexcept { return commands_; }
+  [[nodiscard]] std::uint64_t stop_commands() const noexcept { return stop_commands_; }
+  /// The reason of the last stop command received (kNone before the first).
+  [[nodiscard]] StopReason last_stop_reason() const noexcept { return last_stop_reason_; }
+  /// The last command received by send(), exactly as the gate made it (empty before the first).
+  [[nodiscard]] const std::optional<hw::RcmCommand>& last_received() const noexcept { return last_received_; }
   /// Inject (true) or clear a device fault: while set, send() fails with kDeviceError.
   void set_fault(bool fault) noexcept { fault_.store(fault); }
   [[nodiscard]] const RcmRobotConfig& config() const noexcept { return config_; }
@@ -338,6 +345,9 @@ class RcmRobot {
   bool hit_limit_{false};
   std::uint64_t limit_hits_{0};
   std::uint64_t commands_{0};
+  std::uint64_t stop_commands_{0};
+  StopReason last_stop_reason_{StopReason::kNone};
+  std::optional<hw::RcmCommand> last_received_{};
   detail::CopyableAtomic<bool> stop_pending_{false};
   detail::CopyableAtomic<std::uint64_t> stops_{0};
   detail::CopyableAtomic<bool> fault_{false};
