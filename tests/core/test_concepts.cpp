@@ -45,6 +45,11 @@ struct MinimalRobot {
     return ok();
   }
   void stop() noexcept { last = {}; }
+  [[nodiscard]] hw::RcmState state() const {
+    hw::RcmState s;
+    s.velocity = last;
+    return s;
+  }
   [[nodiscard]] hw::RcmLimits limits() const { return {}; }
   [[nodiscard]] double period_s() const { return 0.02; }
 };
@@ -52,13 +57,14 @@ struct MinimalRobot {
 struct RobotWhoseStopMayThrow {
   Status send(const hw::RcmCommand&) { return ok(); }
   void stop() {}
+  [[nodiscard]] hw::RcmState state() const { return {}; }
   [[nodiscard]] hw::RcmLimits limits() const { return {}; }
   [[nodiscard]] double period_s() const { return 0.02; }
 };
 
 struct MinimalMirror {
   Vec2<double> q = Vec2<double>::Zero();
-  Status command_velocity(const Vec2<double>&) { return ok(); }
+  Status command_velocity(const CheckedCommand<2>&) { return ok(); }
   [[nodiscard]] Vec2<double> joint_positions() const { return q; }
   [[nodiscard]] hw::MirrorLimits limits() const { return {}; }
 };
@@ -66,6 +72,7 @@ struct MinimalMirror {
 struct MinimalEyeTracker {
   std::optional<hw::GazeSample> poll() { return std::nullopt; }
   [[nodiscard]] double rate_hz() const { return 60.0; }
+  [[nodiscard]] bool connected() const { return true; }
 };
 
 struct MinimalLaser {
@@ -74,8 +81,74 @@ struct MinimalLaser {
     firing = true;
     return ok();
   }
+  Status pulse(double) { return fire(); }
+  Status set_power(double w) {
+    if (!(w >= 0.0 && w <= 1.0)) return fail(Errc::kOutOfRange, "MinimalLaser: power outside [0, 1] W");
+    power = w;
+    return ok();
+  }
   void off() noexcept { firing = false; }
   [[nodiscard]] bool is_firing() const { return firing; }
+  [[nodiscard]] bool interlock_closed() const { return true; }
+  [[nodiscard]] double power_w() const { return power; }
+  [[nodiscard]] double max_power_w() const { return 1.0; }
+  double power = 0.1;
+};
+
+struct MinimalClock {
+  double t = 0.0;
+  [[nodiscard]] double now() const noexcept { return t; }
+};
+struct ClockThatMayThrow {
+  [[nodiscard]] double now() const { return 0.0; }
+};
+
+struct MinimalJointRobot {
+  static constexpr int kJoints = 3;
+  Vec3<double> q = Vec3<double>::Zero();
+  Status send(const CheckedCommand<3>& c) {
+    q += 0.02 * c.velocity();
+    return ok();
+  }
+  void stop() noexcept {}
+  [[nodiscard]] hw::JointState<3> state() const {
+    hw::JointState<3> s;
+    s.position = q;
+    return s;
+  }
+  [[nodiscard]] hw::JointLimits<3> joint_limits() const { return {}; }
+  [[nodiscard]] double period_s() const { return 0.02; }
+};
+
+struct MinimalArm {
+  Status send(const hw::TwistCommand&) { return ok(); }
+  void stop() noexcept {}
+  [[nodiscard]] hw::CartesianState state() const { return {}; }
+  [[nodiscard]] CommandLimits<6> limits() const { return {}; }
+  [[nodiscard]] double period_s() const { return 0.01; }
+};
+
+template <class Pixel>
+struct MinimalProgressiveCamera {
+  using pixel_type = Pixel;
+  std::vector<Pixel> pixels = std::vector<Pixel>(4 * 3);
+  Result<hw::Frame<Pixel>> grab() {
+    hw::Frame<Pixel> f;
+    f.image = ImageView<const Pixel>(pixels.data(), 4, 3);
+    return f;
+  }
+  [[nodiscard]] hw::Intrinsics<double> intrinsics() const { return {}; }
+};
+
+struct MinimalStereo {
+  using pixel_type = std::uint16_t;
+  Result<hw::StereoFrame<std::uint16_t>> grab() { return hw::StereoFrame<std::uint16_t>{}; }
+  [[nodiscard]] hw::StereoCalibration calibration() const { return {}; }
+};
+
+struct MinimalPoseTracker {
+  std::optional<hw::PoseSample> poll() { return hw::PoseSample{}; }
+  [[nodiscard]] double rate_hz() const { return 100.0; }
 };
 
 static_assert(hw::InterlacedCamera<MinimalCamera>);
@@ -85,6 +158,7 @@ static_assert(!hw::RcmVelocityRobot<RobotWhoseStopMayThrow>, "stop() must be noe
 struct RobotTakingRawVelocities {
   Status send(const hw::RcmVelocity&) { return ok(); }
   void stop() noexcept {}
+  [[nodiscard]] hw::RcmState state() const { return {}; }
   [[nodiscard]] hw::RcmLimits limits() const { return {}; }
   [[nodiscard]] double period_s() const { return 0.02; }
 };
@@ -93,6 +167,20 @@ static_assert(hw::SteeringMirror<MinimalMirror>);
 static_assert(hw::EyeTracker<MinimalEyeTracker>);
 static_assert(hw::Laser<MinimalLaser>);
 static_assert(!hw::Laser<MinimalEyeTracker>);
+static_assert(hw::Clock<MinimalClock>);
+static_assert(!hw::Clock<ClockThatMayThrow>, "now() must be noexcept");
+static_assert(hw::JointVelocityRobot<MinimalJointRobot>);
+static_assert(!hw::JointVelocityRobot<MinimalRobot>);
+static_assert(hw::CartesianArm<MinimalArm>);
+static_assert(!hw::CartesianArm<MinimalJointRobot>);
+static_assert(hw::ProgressiveCamera<MinimalProgressiveCamera<std::uint8_t>>);
+static_assert(hw::ProgressiveCamera<MinimalProgressiveCamera<hw::Rgb8>>);
+static_assert(hw::ProgressiveCamera<MinimalProgressiveCamera<float>>);
+static_assert(!hw::ProgressiveCamera<MinimalProgressiveCamera<int>>, "int is no camera pixel");
+static_assert(!hw::ProgressiveCamera<MinimalCamera>, "an interlaced camera is not progressive");
+static_assert(hw::StereoCamera<MinimalStereo>);
+static_assert(hw::PoseTracker<MinimalPoseTracker>);
+static_assert(!hw::PoseTracker<MinimalEyeTracker>);
 static_assert(!hw::InterlacedCamera<MinimalLaser>);
 
 // A generic function written against a concept, as trocar's algorithms are.
@@ -117,6 +205,27 @@ TEST(Concepts, GenericCodeDrivesAMinimalDevice) {
   ASSERT_TRUE(f1 && f2);
   EXPECT_EQ(f2->sequence, f1->sequence + 1);
   EXPECT_EQ(f1->image.field(f1->first_field).height(), 3);
+}
+
+// A joint-space loop written against the concept, every command through the gate.
+template <hw::JointVelocityRobot R>
+Status drive(R& robot, const Eigen::Matrix<double, R::kJoints, 1>& raw, int cycles) {
+  auto gate = CommandGate<R::kJoints>::create(hw::command_limits(robot.joint_limits()), robot.period_s());
+  if (!gate) return gate.error();
+  for (int i = 0; i < cycles; ++i) TROCAR_TRY(robot.send((*gate).check(raw)));
+  return ok();
+}
+
+TEST(Concepts, GenericJointLoopSendsOnlyCheckedRates) {
+  MinimalJointRobot robot;
+  // 5 rad/s asked, 1 rad/s allowed, 10 rad/s^2: after the 0.1 s ramp each cycle moves 0.02 rad.
+  ASSERT_TRUE(drive(robot, Vec3<double>(5.0, 0.0, 0.0), 50));
+  EXPECT_GT(robot.state().position.x(), 0.0);
+  EXPECT_LE(robot.state().position.x(), 50 * 0.02 * 1.0 + 1e-12);
+  EXPECT_EQ(robot.state().position.y(), 0.0);
+  MinimalLaser laser;
+  EXPECT_EQ(laser.set_power(3.0).code(), Errc::kOutOfRange);
+  EXPECT_DOUBLE_EQ(laser.power_w(), 0.1);
 }
 
 }  // namespace

@@ -32,6 +32,15 @@ inline hw::RcmCommand pass(const hw::RcmVelocity& v) noexcept {
   return (*gate).check(hw::to_vector(v));
 }
 
+/// Mirror joint rates through a gate as wide as pass()'s.
+inline CheckedCommand<2> pass(const Vec2<double>& qdot) noexcept {
+  CommandLimits<2> wide;
+  wide.max_velocity = Vec2<double>::Constant(1e12);
+  wide.max_acceleration = Vec2<double>::Constant(1e12);
+  auto gate = CommandGate<2>::create(wide, 1.0);
+  return (*gate).check(qdot);
+}
+
 /// A random point of the square [-r, r]^2 (mirror joint positions or rates).
 inline Vec2<double> random_in_square(sim::Rng& rng, double r) {
   const Vec2<double> q(rng.uniform(-r, r), rng.uniform(-r, r));

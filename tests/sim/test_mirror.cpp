@@ -69,7 +69,8 @@ TEST(SimMirror, JointAndRateLimitsHold) {
   Vec2<double> prev = m.joint_positions();
   for (int i = 0; i < 5000; ++i) {
     if (i % 10 == 0) {
-      ASSERT_TRUE(m.command_velocity(test::random_in_square(rng, 3.0) * l.max_rate));
+      ASSERT_TRUE(
+          m.command_velocity(test::pass(Vec2<double>(test::random_in_square(rng, 3.0) * l.max_rate))));
     }
     ASSERT_TRUE(m.step(dt));
     const Vec2<double> q = m.joint_positions();
@@ -81,13 +82,15 @@ TEST(SimMirror, JointAndRateLimitsHold) {
   }
   EXPECT_GT(at_limit, 100);
   // A held command stops at the limit exactly.
-  ASSERT_TRUE(m.command_velocity(Vec2<double>(10.0, -10.0)));
+  ASSERT_TRUE(m.command_velocity(test::pass(Vec2<double>(10.0, -10.0))));
   EXPECT_TRUE(m.saturated());
   for (int i = 0; i < 100; ++i) ASSERT_TRUE(m.step(dt));
   EXPECT_EQ(m.joint_positions(), Vec2<double>(l.max_angle, -l.max_angle));
   EXPECT_EQ(m.joint_velocities(), Vec2<double>::Zero());
-  // Non-finite commands stop the mirror.
-  EXPECT_EQ(m.command_velocity(Vec2<double>(std::nan(""), 0.0)).code(), Errc::kNotFinite);
+  // Non-finite commands become stops at the gate and stop the mirror.
+  const CheckedCommand<2> nan_cmd = test::pass(Vec2<double>(std::nan(""), 0.0));
+  EXPECT_TRUE(nan_cmd.is_stop());
+  EXPECT_TRUE(m.command_velocity(nan_cmd));
   EXPECT_EQ(m.commanded_velocity(), Vec2<double>::Zero());
   EXPECT_FALSE(m.step(0.0));
 }
@@ -234,8 +237,8 @@ TEST(SimMirror, NoiseStreamIsIndependentOfVisibility) {
   int blind_frames = 0;
   for (int i = 0; i < 200; ++i) {
     const Vec2<double> qdot(0.02 * std::sin(0.1 * i), 0.02 * std::cos(0.07 * i));
-    ASSERT_TRUE(normal->mirror().command_velocity(qdot));
-    ASSERT_TRUE(blind->mirror().command_velocity(qdot));
+    ASSERT_TRUE(normal->mirror().command_velocity(test::pass(Vec2<double>(qdot))));
+    ASSERT_TRUE(blind->mirror().command_velocity(test::pass(Vec2<double>(qdot))));
     const sim::MirrorObservation a = normal->observe(), b = blind->observe();
     ASSERT_TRUE(a.view[0].visible);
     blind_frames += !b.view[0].visible;
@@ -322,7 +325,8 @@ TEST(SimMirror, ClosedLoopSteersTheSpotToATargetPixel) {
   for (int i = 0; i < 100; ++i) {
     const sim::MirrorObservation o = rig->observe();
     ASSERT_TRUE(o.view[0].visible);
-    ASSERT_TRUE(rig->mirror().command_velocity(-2.0 * J_inv * (o.view[0].measured - target)));
+    ASSERT_TRUE(rig->mirror().command_velocity(
+        test::pass(Vec2<double>(-2.0 * J_inv * (o.view[0].measured - target)))));
     ASSERT_TRUE(rig->advance_frame());
   }
   // After 4 s (8 time constants) only the noise is left: within a few noise sigmas.
@@ -339,7 +343,7 @@ TEST(SimMirror, ClosedLoopCycleAllocatesNothing) {
     const sim::MirrorObservation o = rig->observe();
     // A crude proportional law towards the image centre of camera 0, just to move the mirror.
     const Vec2<double> e = o.view[0].measured - Vec2<double>(319.5, 239.5);
-    (void)rig->mirror().command_velocity(Vec2<double>(-1e-4 * e.y(), 1e-4 * e.x()));
+    (void)rig->mirror().command_velocity(test::pass(Vec2<double>(-1e-4 * e.y(), 1e-4 * e.x())));
     (void)rig->advance_frame();
     sink += o.spot_world.x();
   }

@@ -1,38 +1,28 @@
 // Simulated pinhole camera with optional radial distortion (k1, k2), used as ground truth by
-// tests, examples and benchmarks. Camera frame: x right, y down, z forward (u right, v down,
-// pixel centres at integers). z_p [u v 1]^T = A [x y z]^T as in Krupa et al. eq. 15.
+// tests, examples and benchmarks, and progressive mono/colour and stereo cameras built on it. Camera frame: x
+// right, y down, z forward (u right, v down, pixel centres at integers). z_p [u v 1]^T = A [x y z]^T as in
+// Krupa et al. eq. 15.
 #pragma once
 
 #include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <utility>
 
+#include "trocar/core/image.hpp"
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/camera.hpp"
+#include "trocar/hw/types.hpp"
+#include "trocar/sim/clock.hpp"
 
 namespace trocar::sim {
 
-/// Intrinsic parameters: focal lengths and principal point in pixels, skew, radial distortion
-/// on normalised coordinates (x_d = x (1 + k1 r^2 + k2 r^4)) and the image size.
+/// Intrinsic parameters (hw::Intrinsics): focal lengths and principal point in pixels, skew,
+/// radial distortion on normalised coordinates (x_d = x (1 + k1 r^2 + k2 r^4)) and the image size.
 template <Scalar S>
-struct Intrinsics {
-  S fx{800};
-  S fy{800};
-  S cx{383.5};
-  S cy{285.5};
-  S skew{0};
-  S k1{0};
-  S k2{0};
-  int width{768};
-  int height{572};
-
-  /// The upper-triangular matrix A of the camera parameters.
-  [[nodiscard]] Mat3<S> A() const {
-    Mat3<S> a;
-    a << fx, skew, cx, S(0), fy, cy, S(0), S(0), S(1);
-    return a;
-  }
-  [[nodiscard]] bool distorted() const noexcept { return k1 != S(0) || k2 != S(0); }
-};
+using Intrinsics = hw::Intrinsics<S>;
 
 /// PAL (768 x 572) intrinsics for a horizontal field of view `hfov` (radians), square pixels.
 template <Scalar S>
@@ -158,5 +148,125 @@ template <Scalar S>
   R.col(2) = z;
   return se3::make_pose<S>(R, eye);
 }
+
+/// A simulated progressive camera (hw::ProgressiveCamera), mono or colour: each grab() draws up
+/// to kMaxPoints world points as filled squares of half-size `spot_half_px` on a uniform
+/// background, stamped with the SimClock it was given (or frame_period_s * sequence without one).
+/// The image is allocated at construction; grab() allocates nothing.
+template <hw::CameraPixel Pixel>
+class ProgressiveCamera {
+ public:
+  using pixel_type = Pixel;
+  static constexpr std::size_t kMaxPoints = 32;
+
+  ProgressiveCamera(const PinholeCamera<double>& camera, const SimClock* clock = nullptr,
+                    double frame_period_s = 0.04)
+      : camera_(camera), clock_(clock), period_(frame_period_s), image_(camera.width(), camera.height()) {}
+
+  Result<hw::Frame<Pixel>> grab() noexcept {
+    if (fault_) return fail(Errc::kDeviceError, "ProgressiveCamera: device fault");
+    ImageView<Pixel> v = image_.view();
+    for (int y = 0; y < v.height(); ++y) {
+      Pixel* row = v.row(y);
+      for (int x = 0; x < v.width(); ++x) row[x] = background;
+    }
+    for (std::size_t k = 0; k < n_points_; ++k) {
+      const Vec3<double> p = points_.col(static_cast<Eigen::Index>(k));
+      const auto uv = camera_.project(p);
+      if (!uv) continue;
+      const int u0 = static_cast<int>(std::lround(uv->x())), v0 = static_cast<int>(std::lround(uv->y()));
+      for (int y = std::max(0, v0 - spot_half_px); y <= std::min(v.height() - 1, v0 + spot_half_px); ++y)
+        for (int x = std::max(0, u0 - spot_half_px); x <= std::min(v.width() - 1, u0 + spot_half_px); ++x)
+          v.row(y)[x] = spot;
+    }
+    hw::Frame<Pixel> f;
+    f.image = image_.cview();
+    f.timestamp_s = clock_ != nullptr ? clock_->now() : period_ * static_cast<double>(sequence_);
+    f.sequence = sequence_++;
+    return f;
+  }
+  [[nodiscard]] const hw::Intrinsics<double>& intrinsics() const noexcept { return camera_.intrinsics(); }
+
+  /// The world points to draw (at most kMaxPoints; the rest are ignored).
+  void set_points(const Vec3<double>* p_world, std::size_t n) noexcept {
+    n_points_ = std::min(n, kMaxPoints);
+    for (std::size_t k = 0; k < n_points_; ++k) points_.col(static_cast<Eigen::Index>(k)) = p_world[k];
+  }
+  [[nodiscard]] PinholeCamera<double>& camera() noexcept { return camera_; }
+  [[nodiscard]] const PinholeCamera<double>& camera() const noexcept { return camera_; }
+  /// Inject (true) or clear a device fault: grab() fails with kDeviceError while set.
+  void set_fault(bool fault) noexcept { fault_ = fault; }
+
+  Pixel background{};  ///< background value
+  Pixel spot{};        ///< value of the drawn points
+  int spot_half_px{1};
+
+ private:
+  PinholeCamera<double> camera_;
+  const SimClock* clock_;
+  double period_;
+  Image<Pixel> image_;
+  Eigen::Matrix<double, 3, static_cast<int>(kMaxPoints)> points_{
+      Eigen::Matrix<double, 3, static_cast<int>(kMaxPoints)>::Zero()};
+  std::size_t n_points_{0};
+  std::uint64_t sequence_{0};
+  bool fault_{false};
+};
+
+/// A simulated stereo pair (hw::StereoCamera): two ProgressiveCameras exposed together, the right
+/// one at T_left_right from the left. Moving the rig moves both (set_pose of the left camera).
+template <hw::CameraPixel Pixel>
+class StereoPair {
+ public:
+  using pixel_type = Pixel;
+
+  /// Checked construction: both intrinsics valid, T_left_right and T_world_left finite.
+  [[nodiscard]] static Result<StereoPair> create(const hw::StereoCalibration& calib,
+                                                 const Pose3d& T_world_left, const SimClock* clock = nullptr,
+                                                 double frame_period_s = 0.04) {
+    if (!calib.T_left_right.matrix().allFinite())
+      return fail(Errc::kNotFinite, "StereoPair: non-finite T_left_right");
+    auto left = PinholeCamera<double>::create(calib.left, T_world_left);
+    if (!left) return left.error();
+    auto right = PinholeCamera<double>::create(calib.right, T_world_left * calib.T_left_right);
+    if (!right) return right.error();
+    return StereoPair(calib, ProgressiveCamera<Pixel>(*left, clock, frame_period_s),
+                      ProgressiveCamera<Pixel>(*right, clock, frame_period_s));
+  }
+
+  Result<hw::StereoFrame<Pixel>> grab() noexcept {
+    hw::StereoFrame<Pixel> f;
+    auto l = left_.grab();
+    if (!l) return l.error();
+    auto r = right_.grab();
+    if (!r) return r.error();
+    f.left = *l;
+    f.right = *r;
+    return f;
+  }
+  [[nodiscard]] const hw::StereoCalibration& calibration() const noexcept { return calib_; }
+  /// Draw the same world points in both cameras.
+  void set_points(const Vec3<double>* p_world, std::size_t n) noexcept {
+    left_.set_points(p_world, n);
+    right_.set_points(p_world, n);
+  }
+  void set_pose(const Pose3d& T_world_left) {
+    left_.camera().set_pose(T_world_left);
+    right_.camera().set_pose(T_world_left * calib_.T_left_right);
+  }
+  [[nodiscard]] ProgressiveCamera<Pixel>& left() noexcept { return left_; }
+  [[nodiscard]] ProgressiveCamera<Pixel>& right() noexcept { return right_; }
+
+ private:
+  StereoPair(const hw::StereoCalibration& c, ProgressiveCamera<Pixel> l, ProgressiveCamera<Pixel> r)
+      : calib_(c), left_(std::move(l)), right_(std::move(r)) {}
+  hw::StereoCalibration calib_;
+  ProgressiveCamera<Pixel> left_;
+  ProgressiveCamera<Pixel> right_;
+};
+
+static_assert(hw::ProgressiveCamera<ProgressiveCamera<std::uint8_t>>);
+static_assert(hw::ProgressiveCamera<ProgressiveCamera<hw::Rgb8>>);
+static_assert(hw::StereoCamera<StereoPair<std::uint8_t>>);
 
 }  // namespace trocar::sim

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <atomic>
+#include <cmath>
 #include <cstdint>
 
 #include "trocar/core/result.hpp"
@@ -62,7 +63,9 @@ class Laser {
  public:
   /// A laser that is off, with its interlock closed (ready to fire).
   Laser() noexcept = default;
-  explicit Laser(bool interlock_closed) noexcept : state_(interlock_closed ? kClosed : std::uint8_t(0)) {}
+  explicit Laser(bool interlock_closed, double max_power_w = 2.0) noexcept
+      : state_(interlock_closed ? kClosed : std::uint8_t(0)),
+        max_power_(std::isfinite(max_power_w) && max_power_w > 0.0 ? max_power_w : 2.0) {}
 
   /// Switch the beam on; refused while the interlock is open or a fault is injected. The check
   /// and the switch are one compare-and-swap on the state word.
@@ -77,6 +80,39 @@ class Laser {
     fire_count_.fetch_add(1);
     return ok();
   }
+  /// Fire for `duration_s` seconds (positive, finite) of simulated time: advance() switches the
+  /// beam off when the pulse is over. Refused like fire().
+  Status pulse(double duration_s) noexcept {
+    if (!std::isfinite(duration_s) || !(duration_s > 0.0))
+      return fail(Errc::kInvalidArgument, "Laser: the pulse duration must be positive and finite");
+    TROCAR_TRY(fire());
+    pulse_left_.store(duration_s);
+    return ok();
+  }
+  /// Output power for the next shots, in [0, max_power_w()] watts.
+  Status set_power(double watts) noexcept {
+    if (!std::isfinite(watts) || watts < 0.0 || watts > max_power_)
+      return fail(Errc::kOutOfRange, "Laser: power outside [0, max_power_w]");
+    power_.store(watts);
+    return ok();
+  }
+  [[nodiscard]] double power_w() const noexcept { return power_.load(); }
+  [[nodiscard]] double max_power_w() const noexcept { return max_power_; }
+  /// Simulated time passes (dt > 0): a running pulse ends when its duration is used up.
+  void advance(double dt) noexcept {
+    if (!std::isfinite(dt) || !(dt > 0.0)) return;
+    const double left = pulse_left_.load();
+    if (!(left > 0.0)) return;
+    if (left <= dt) {
+      pulse_left_.store(0.0);
+      off();
+    } else {
+      pulse_left_.store(left - dt);
+    }
+  }
+  /// Time left of the running pulse (0 for a continuous beam or when off), s.
+  [[nodiscard]] double pulse_remaining_s() const noexcept { return is_firing() ? pulse_left_.load() : 0.0; }
+
   /// Switch the beam off (always succeeds).
   void off() noexcept {
     update([](std::uint8_t s) { return static_cast<std::uint8_t>(s & ~kFiring); });
@@ -119,6 +155,9 @@ class Laser {
 
   detail::CopyableAtomic<std::uint8_t> state_{kClosed};
   detail::CopyableAtomic<std::uint64_t> fire_count_{0};
+  double max_power_{2.0};
+  detail::CopyableAtomic<double> power_{0.5};
+  detail::CopyableAtomic<double> pulse_left_{0.0};
 };
 
 /// The marker strobe of Krupa et al.: each group (laser spots, LEDs) is lit in one video field

@@ -154,6 +154,10 @@ class EyeTracker {
   /// is bounded by max_backlog slots and the script's length, whatever the clock did.
   std::optional<hw::GazeSample> poll() noexcept {
     skip_overflowed_slots();
+    if (!link_up_) {  // the slots pass unseen while the link is down
+      while (next_timestamp() <= now_ + 1e-12) (void)next_slot();
+      return std::nullopt;
+    }
     while (next_timestamp() <= now_ + 1e-12) {
       GazeSlot s = next_slot();
       if (s.sample) {
@@ -164,6 +168,15 @@ class EyeTracker {
     return std::nullopt;
   }
   [[nodiscard]] double rate_hz() const noexcept { return config_.rate_hz; }
+  /// False while the link is down: set_connected(false), or a scripted GazeEvent::ConnectionLost
+  /// segment at the last produced slot.
+  [[nodiscard]] bool connected() const noexcept {
+    return link_up_ && seg_.event != GazeEvent::ConnectionLost;
+  }
+
+  /// Take the link down (false) or up: while down, poll() returns nothing and the slots it
+  /// passes are lost.
+  void set_connected(bool up) noexcept { link_up_ = up; }
 
   // ---- simulation ------------------------------------------------------------------------------
 
@@ -440,6 +453,7 @@ class EyeTracker {
   std::uint64_t missing_{0};
   std::uint64_t skipped_{0};
   GazeTruth last_truth_{};
+  bool link_up_{true};
 };
 
 static_assert(hw::EyeTracker<EyeTracker>);

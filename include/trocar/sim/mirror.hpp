@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdint>
 
+#include "trocar/core/command.hpp"
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
@@ -61,13 +62,15 @@ class SteeringMirror {
 
   // ---- hw::SteeringMirror ----------------------------------------------------------------------
 
-  /// Set the joint rates (rad/s), each clamped to +-max_rate, held until the next command. A
-  /// non-finite command is refused (kNotFinite) and the mirror is stopped.
-  Status command_velocity(const Vec2<double>& qdot) noexcept {
-    if (!qdot.allFinite()) {
+  /// Set the joint rates (rad/s) from a checked command, each clamped to +-max_rate, held until
+  /// the next command; a stop command stops both axes.
+  Status command_velocity(const CheckedCommand<2>& c) noexcept {
+    if (c.is_stop()) {
       qdot_cmd_.setZero();
-      return fail(Errc::kNotFinite, "SteeringMirror: non-finite joint rate command, stopping");
+      saturated_ = false;
+      return ok();
     }
+    const Vec2<double>& qdot = c.velocity();
     const double r = config_.limits.max_rate;
     qdot_cmd_ = Vec2<double>(std::clamp(qdot.x(), -r, r), std::clamp(qdot.y(), -r, r));
     saturated_ = qdot_cmd_ != qdot;

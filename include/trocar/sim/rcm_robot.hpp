@@ -13,6 +13,7 @@
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
 #include "trocar/hw/concepts.hpp"
+#include "trocar/sim/clock.hpp"
 #include "trocar/sim/devices.hpp"
 #include "trocar/sim/organ.hpp"
 
@@ -36,6 +37,8 @@ struct RcmRobotConfig {
   /// When true, send() stores the command and advances the robot by one period; when false,
   /// the caller advances it with step(dt).
   bool advance_on_send{true};
+  /// Time base of state().timestamp_s (the simulated time since construction when null).
+  const SimClock* clock{nullptr};
 };
 
 /// A velocity-controlled robot that holds an instrument through a trocar point O_Q. Its state is
@@ -132,6 +135,23 @@ class RcmRobot {
 
   [[nodiscard]] const hw::RcmLimits& limits() const noexcept { return config_.limits; }
   [[nodiscard]] double period_s() const noexcept { return config_.period_s; }
+  /// Pose, RCM coordinates, actual velocity, saturation of the last step and fault, stamped with
+  /// the configured SimClock (or the simulated time without one).
+  [[nodiscard]] hw::RcmState state() const noexcept {
+    hw::RcmState s;
+    s.timestamp_s = config_.clock != nullptr ? config_.clock->now() : time_;
+    s.T_world_trocar = config_.T_world_trocar;
+    s.T_world_tool = T_world_tool();
+    const Vec3<double> a = q_world_trocar_.conjugate() * tool_axis();
+    s.coordinates.tilt = std::atan2(std::hypot(a.x(), a.y()), a.z());
+    s.coordinates.azimuth = std::atan2(a.y(), a.x());
+    s.coordinates.depth = depth_;
+    s.coordinates.roll = roll_;
+    s.velocity = velocity();
+    s.saturated = saturated_;
+    s.fault = fault_.load() ? hw::Fault::kDevice : hw::Fault::kNone;
+    return s;
+  }
 
   // ---- simulation ------------------------------------------------------------------------------
 

@@ -1,0 +1,1 @@
+trocar_add_benchmark(bench_command SOURCES bench_command.cpp)
