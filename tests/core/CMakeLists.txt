@@ -1,2 +1,2 @@
 trocar_add_test(test_core LABELS core SOURCES test_result.cpp test_image.cpp test_ring_buffer.cpp
-                test_lie.cpp test_concepts.cpp)
+                test_lie.cpp test_concepts.cpp test_random.cpp test_ransac.cpp)

@@ -8,7 +8,7 @@
 #include <trocar/geometry/line.hpp>
 #include <vector>
 
-#include <trocar/sim/random.hpp>
+#include <trocar/core/random.hpp>
 #include "alloc_counter.hpp"
 #include "scene.hpp"
 
@@ -142,7 +142,7 @@ TEST(Depth, GradientMatchesNumericalDifferentiation) {
   }
 }
 
-g::AxisImage<double> add_noise(const g::AxisImage<double>& im, trocar::sim::Rng& rng, double sigma) {
+g::AxisImage<double> add_noise(const g::AxisImage<double>& im, trocar::Rng& rng, double sigma) {
   g::AxisImage<double> r = im;
   for (Vec2<double>* p : {&r.spot, &r.led1, &r.led2, &r.led3})
     *p += sigma * Vec2<double>(rng.normal(), rng.normal());
@@ -150,14 +150,14 @@ g::AxisImage<double> add_noise(const g::AxisImage<double>& im, trocar::sim::Rng&
 }
 
 // Normalised errors z = (d0_hat - d0) / sigma_d0 under 0.5 px noise on every point: unit variance.
-// The noise comes from sim::Rng (the same stream on every standard library). With n trials the
+// The noise comes from Rng (the same stream on every standard library). With n trials the
 // mean of z^2 has standard deviation sqrt(2 / n) (chi-square with one degree of freedom per
 // trial, to first order); the bound is 3.5 of those (two-sided 5e-4 per scene, 2e-3 over five),
 // plus 0.03 for the second-order bias at sigma_d0 <= 0.1 d0. A sigma_d0 wrong by 20 % gives a
 // mean of 1/1.44 = 0.69 or 1/0.64 = 1.56: far outside the bound, as checked below.
 TEST(Depth, PropagatedSigmaAgreesWithMonteCarlo) {
   std::mt19937 rng(24);
-  trocar::sim::Rng noise(24);
+  trocar::Rng noise(24);
   constexpr int n = 4000;
   const double bound = 3.5 * std::sqrt(2.0 / n) + 0.03;
   EXPECT_LT(bound, 0.5 * (1.0 - 1.0 / 1.44));  // the test would catch a 20 % error in sigma
@@ -580,7 +580,7 @@ namespace {
 // result bit for bit, and so does the refitting path beyond kIncisionFitStack poses.
 TEST(IncisionImage, FitsOnceAndAgreesWithCallerFitsForAnyNumberOfPoses) {
   std::mt19937 rng(62);
-  trocar::sim::Rng noise(62);
+  trocar::Rng noise(62);
   ToolScene s = random_scene(rng, 15.0);
   std::vector<g::AxisImage<double>> poses;
   for (const auto& im : pivoted_images(s, rng, 0.04, 20.0, g::kIncisionFitStack + 8))

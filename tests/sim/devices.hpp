@@ -8,20 +8,20 @@
 #include <trocar/core/types.hpp>
 #include <trocar/sim/eye_tracker.hpp>
 #include <trocar/sim/mirror.hpp>
-#include <trocar/sim/random.hpp>
+#include <trocar/core/random.hpp>
 
 namespace trocar::test {
 
 /// A random RCM command up to `over` times the limits: wx, wy, vz and the roll rate, drawn in that
 /// order, each uniform in [-over, over] times its own limit.
-inline hw::RcmVelocity random_rcm_command(sim::Rng& rng, const hw::RcmLimits& l, double over) {
+inline hw::RcmVelocity random_rcm_command(Rng& rng, const hw::RcmLimits& l, double over) {
   return hw::RcmVelocity{
       rng.uniform(-over, over) * l.max_angular_rate, rng.uniform(-over, over) * l.max_angular_rate,
       rng.uniform(-over, over) * l.max_insertion_speed, rng.uniform(-over, over) * l.max_roll_rate};
 }
 
 /// A random point of the square [-r, r]^2 (mirror joint positions or rates).
-inline Vec2<double> random_in_square(sim::Rng& rng, double r) {
+inline Vec2<double> random_in_square(Rng& rng, double r) {
   const Vec2<double> q(rng.uniform(-r, r), rng.uniform(-r, r));
   return q;
 }

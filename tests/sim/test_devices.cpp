@@ -13,7 +13,7 @@
 #include <trocar/sim/devices.hpp>
 #include <trocar/sim/eye_tracker.hpp>
 #include <trocar/sim/mirror.hpp>
-#include <trocar/sim/random.hpp>
+#include <trocar/core/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 
 namespace {
@@ -287,7 +287,7 @@ TEST(SimConstruction, EyeTrackerRejectsBadConfig) {
 // ---- Rng ---------------------------------------------------------------------------------------
 
 TEST(SimRng, DeterministicWithTheRightMoments) {
-  sim::Rng a(42), b(42), c(43);
+  Rng a(42), b(42), c(43);
   bool differs = false;
   double sum = 0.0, sum2 = 0.0, usum = 0.0;
   constexpr int n = 200000;

@@ -7,7 +7,7 @@
 #include <cmath>
 #include <numbers>
 #include <trocar/sim/mirror.hpp>
-#include <trocar/sim/random.hpp>
+#include <trocar/core/random.hpp>
 
 #include "alloc_counter.hpp"
 #include "devices.hpp"
@@ -22,7 +22,7 @@ TEST(SimMirror, ReflectionLawAtEveryJointPosition) {
   const sim::SteeringMirror& m = rig->mirror();
   const double qmax = m.limits().max_angle;
   const Vec3<double> d = rig->laser_direction();
-  sim::Rng rng(5);
+  Rng rng(5);
   for (int i = 0; i < 2000; ++i) {
     const Vec2<double> q = test::random_in_square(rng, qmax);
     const Vec3<double> n = m.T_world_mirror().linear() * sim::SteeringMirror::normal_mirror(q);
@@ -63,7 +63,7 @@ TEST(SimMirror, JointAndRateLimitsHold) {
   sim::SteeringMirror& m = *created;
   const hw::MirrorLimits l = m.limits();
   EXPECT_NEAR(l.max_angle, 1.5 * std::numbers::pi / 180.0, 1e-5);
-  sim::Rng rng(9);
+  Rng rng(9);
   const double dt = 0.04;
   int at_limit = 0;
   Vec2<double> prev = m.joint_positions();
@@ -97,7 +97,7 @@ TEST(SimMirror, SpotLiesOnBeamAndOrganAndProjectsAsTheCameraMatrixSays) {
     auto rig = sim::make_default_mirror_rig(shape);
     ASSERT_TRUE(rig);
     const double qmax = rig->mirror().limits().max_angle;
-    sim::Rng rng(21);
+    Rng rng(21);
     int visible = 0;
     for (int i = 0; i < 300; ++i) {
       const Vec2<double> q = test::random_in_square(rng, qmax);

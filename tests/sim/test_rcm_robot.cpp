@@ -9,7 +9,7 @@
 #include <thread>
 #include <trocar/sim/camera.hpp>
 #include <trocar/sim/organ.hpp>
-#include <trocar/sim/random.hpp>
+#include <trocar/core/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 
 #include "alloc_counter.hpp"
@@ -43,7 +43,7 @@ TEST(SimRcmRobot, ToolPassesThroughTheTrocarInEveryState) {
   ASSERT_TRUE(robot);
   sim::RcmRobot& r = *robot;
   const hw::RcmLimits& l = r.limits();
-  sim::Rng rng(7);
+  Rng rng(7);
   int stops = 0, nan_commands = 0;
   double max_dist = 0.0;
   for (int i = 0; i < 20000; ++i) {
@@ -89,7 +89,7 @@ TEST(SimRcmRobot, VelocityAndAccelerationLimitsHold) {
   sim::RcmRobot& r = *robot;
   const hw::RcmLimits& l = r.limits();
   const double dt = r.period_s(), tol = 1e-12;
-  sim::Rng rng(11);
+  Rng rng(11);
   hw::RcmVelocity prev = r.velocity();
   int checked = 0, saturated = 0;
   for (int i = 0; i < 10000; ++i) {
@@ -371,7 +371,7 @@ TEST(SimRcmRobot, ControlCycleAllocatesNothing) {
   auto robot = sim::RcmRobot::create(tilted_config());
   ASSERT_TRUE(robot);
   sim::RcmRobot& r = *robot;
-  sim::Rng rng(3);
+  Rng rng(3);
   double sink = 0.0;
   test::AllocationCounter counter;
   for (int i = 0; i < 2000; ++i) {

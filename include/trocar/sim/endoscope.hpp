@@ -22,7 +22,7 @@
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/noise.hpp"
 #include "trocar/sim/organ.hpp"
-#include "trocar/sim/random.hpp"
+#include "trocar/core/random.hpp"
 
 namespace trocar::sim {
 

@@ -14,7 +14,7 @@
 #include "trocar/core/hw_types.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
-#include "trocar/sim/random.hpp"
+#include "trocar/core/random.hpp"
 
 namespace trocar::sim {
 

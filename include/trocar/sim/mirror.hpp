@@ -14,7 +14,7 @@
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/devices.hpp"
 #include "trocar/sim/organ.hpp"
-#include "trocar/sim/random.hpp"
+#include "trocar/core/random.hpp"
 
 namespace trocar::sim {
 

@@ -7,7 +7,7 @@
 #include <cstdint>
 #include <cstring>
 #include <vector>
-#include "trocar/sim/random.hpp"
+#include "trocar/core/random.hpp"
 
 namespace trocar::sim {
 
