@@ -8,8 +8,8 @@
 #include <Eigen/Geometry>
 #include <Eigen/SVD>
 #include <algorithm>
-#include <cstdio>
 #include <cmath>
+#include <cstdio>
 #include <numbers>
 #include <optional>
 #include <trocar/core/lie.hpp>
@@ -51,7 +51,8 @@ struct LineProblem {
   std::optional<Line2> fit(std::span<const Datum> s) const { return through(s[0], s[1]); }
   double residual(const Line2& l, const Datum& p) const { return std::abs(l.n.dot(p) + l.c); }
   // Total least squares: the normal is the scatter matrix's minor axis.
-  std::optional<Line2> refit(std::span<const Datum> data, std::span<const std::size_t> in, const Line2&) const {
+  std::optional<Line2> refit(std::span<const Datum> data, std::span<const std::size_t> in,
+                             const Line2&) const {
     if (in.size() < 2) return std::nullopt;
     Eigen::Vector2d mean = Eigen::Vector2d::Zero();
     for (std::size_t i : in) mean += data[i];
@@ -119,10 +120,11 @@ struct Stats {
 };
 
 void print(const char* what, const Stats& st) {
-  std::printf("%s: worst model chi2 %.2f, recall %.4f (>= %.4f), precision >= %.4f, rms/sigma %.4f, "
-              "hypotheses %.1f, required %.1f, failures %d\n",
-              what, st.worst_model_chi2, st.mean_recall, st.min_recall, st.min_precision, st.mean_rms_over_sigma,
-              st.mean_hypotheses, st.mean_required, st.failures);
+  std::printf(
+      "%s: worst model chi2 %.2f, recall %.4f (>= %.4f), precision >= %.4f, rms/sigma %.4f, "
+      "hypotheses %.1f, required %.1f, failures %d\n",
+      what, st.worst_model_chi2, st.mean_recall, st.min_recall, st.min_precision, st.mean_rms_over_sigma,
+      st.mean_hypotheses, st.mean_required, st.failures);
 }
 
 Stats run_lines(double outlier_ratio, int trials, std::uint64_t seed) {
@@ -159,7 +161,8 @@ Stats run_lines(double outlier_ratio, int trials, std::uint64_t seed) {
       n_est = -n_est;
       c_est = -c_est;
     }
-    const double dphi = std::asin(std::clamp(n_est.x() * s.truth.n.y() - n_est.y() * s.truth.n.x(), -1.0, 1.0));
+    const double dphi =
+        std::asin(std::clamp(n_est.x() * s.truth.n.y() - n_est.y() * s.truth.n.x(), -1.0, 1.0));
     const Eigen::Vector2d centroid = s.origin + t_mean * s.dir;
     const double doff = n_est.dot(centroid) + c_est;
     const double chi_phi = dphi * dphi * stt / (sigma * sigma);
@@ -275,7 +278,8 @@ struct RigidProblem {
     return kabsch(s, all);
   }
   double residual(const Model& T, const Pair3& d) const { return (T * d.a - d.b).norm(); }
-  std::optional<Model> refit(std::span<const Pair3> data, std::span<const std::size_t> in, const Model&) const {
+  std::optional<Model> refit(std::span<const Pair3> data, std::span<const std::size_t> in,
+                             const Model&) const {
     return kabsch(data, in);
   }
 };
@@ -371,7 +375,9 @@ void expect_rigid_stats(const Stats& st) {
   EXPECT_NEAR(st.mean_rms_over_sigma, std::sqrt(3.0) * 0.99, 0.04);
 }
 
-TEST(Ransac, RigidTransformsWith30PercentOutliers) { expect_rigid_stats(run_rigid(0.3, 100, 33)); }
+TEST(Ransac, RigidTransformsWith30PercentOutliers) {
+  expect_rigid_stats(run_rigid(0.3, 100, 33));
+}
 
 TEST(Ransac, RigidTransformsWith60PercentOutliers) {
   const Stats high = run_rigid(0.6, 100, 63);
@@ -456,7 +462,8 @@ TEST(Ransac, NoAllocationWithAReservedWorkspace) {
   for (int k = 0; k < 5; ++k) {
     const auto r = trocar::ransac(RigidProblem{}, std::span<const Pair3>(s.data), opt, rng, ws);
     inliers += r ? r->inlier_count : 0;
-    const auto l = trocar::ransac(LineProblem{}, std::span<const Eigen::Vector2d>(ls.data), line_opt, rng, ws);
+    const auto l =
+        trocar::ransac(LineProblem{}, std::span<const Eigen::Vector2d>(ls.data), line_opt, rng, ws);
     inliers += l ? l->inlier_count : 0;
   }
   EXPECT_EQ(counter.count(), 0u);

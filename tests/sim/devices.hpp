@@ -5,10 +5,10 @@
 
 #include <cstdint>
 #include <trocar/core/hw_types.hpp>
+#include <trocar/core/random.hpp>
 #include <trocar/core/types.hpp>
 #include <trocar/sim/eye_tracker.hpp>
 #include <trocar/sim/mirror.hpp>
-#include <trocar/core/random.hpp>
 
 namespace trocar::test {
 

@@ -8,12 +8,12 @@
 #include <limits>
 #include <string_view>
 #include <thread>
+#include <trocar/core/random.hpp>
 #include <trocar/hw/concepts.hpp>
 #include <trocar/sim/camera.hpp>
 #include <trocar/sim/devices.hpp>
 #include <trocar/sim/eye_tracker.hpp>
 #include <trocar/sim/mirror.hpp>
-#include <trocar/core/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 
 namespace {

@@ -6,8 +6,8 @@
 
 #include <cmath>
 #include <numbers>
-#include <trocar/sim/mirror.hpp>
 #include <trocar/core/random.hpp>
+#include <trocar/sim/mirror.hpp>
 
 #include "alloc_counter.hpp"
 #include "devices.hpp"

@@ -7,9 +7,9 @@
 #include <cmath>
 #include <limits>
 #include <thread>
+#include <trocar/core/random.hpp>
 #include <trocar/sim/camera.hpp>
 #include <trocar/sim/organ.hpp>
-#include <trocar/core/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 
 #include "alloc_counter.hpp"

@@ -1,6 +1,6 @@
-// Small Lie-group helpers on Eigen: skew, SO(3) and SE(3) exp/log, and frame conventions.
-// Frames: T_a_b maps points of frame b into frame a (p_a = T_a_b * p_b); T_a_c = T_a_b * T_b_c.
-// A twist is (v, w): linear part first, as in Sophus; se3::exp(xi) = exp([w]x, V v).
+// Small Lie-group helpers on Eigen, for float, double and ceres::Jet: skew, SO(3) and SE(3)
+// exp/log, frame conventions. No paper. Frames: T_a_b maps points of frame b into frame a
+// (p_a = T_a_b * p_b); T_a_c = T_a_b * T_b_c. A twist is (v, w), linear part first (as Sophus).
 #pragma once
 
 #include <Eigen/Core>
@@ -37,20 +37,29 @@ template <class Derived>
 
 namespace so3 {
 
+// Every function below is written for ceres::Jet as well as float and double: math on S is
+// called unqualified after `using std::...` (argument-dependent lookup finds ceres::sin), the
+// small-angle branches test theta^2 (sqrt has no derivative at 0) and use Taylor series whose
+// derivatives match the closed form's to rounding, and no branch computes 1 - cos or
+// theta - sin theta where they cancel.
+
 /// Rotation matrix exp([w]x) (Rodrigues), accurate near w = 0.
 template <Scalar S>
 [[nodiscard]] Mat3<S> exp(const Vec3<S>& w) noexcept {
+  using std::sin;
+  using std::sqrt;
   const S theta2 = w.squaredNorm();
-  const S theta = std::sqrt(theta2);
   const Mat3<S> W = skew(w);
   S a;
   S b;
-  if (theta < S(1e-4)) {
+  if (theta2 < S(1e-8)) {  // theta < 1e-4: the dropped terms are below theta^4 / 120
     a = S(1) - theta2 / S(6);
     b = S(0.5) - theta2 / S(24);
   } else {
-    a = std::sin(theta) / theta;
-    b = (S(1) - std::cos(theta)) / theta2;
+    const S theta = sqrt(theta2);
+    const S s = sin(theta / S(2));
+    a = sin(theta) / theta;
+    b = S(2) * s * s / theta2;  // (1 - cos theta) / theta^2 without the cancellation
   }
   return Mat3<S>::Identity() + a * W + b * W * W;
 }
@@ -58,31 +67,42 @@ template <Scalar S>
 /// Rotation vector w with exp(w) = R, |w| in [0, pi]. R must be a rotation matrix.
 template <Scalar S>
 [[nodiscard]] Vec3<S> log(const Mat3<S>& R) noexcept {
+  using std::atan2;
+  using std::sqrt;
   // The quaternion route is stable at every angle, including theta near pi.
   Eigen::Quaternion<S> q(R);
   q.normalize();
   if (q.w() < S(0)) q.coeffs() = -q.coeffs();
   const Vec3<S> v = q.vec();
-  const S sin_half = v.norm();
-  if (sin_half < S(1e-8)) return S(2) * v / q.w();  // small angle: w ~ 2 v
-  const S theta = S(2) * std::atan2(sin_half, q.w());
+  const S sin2 = v.squaredNorm();
+  const S c = q.w();
+  if (sin2 < S(1e-16)) {
+    // sin(theta / 2) < 1e-8: 2 atan2(s, c) / s = 2 / c - 2 s^2 / (3 c^3) + O(s^4).
+    return v * (S(2) / c - S(2) * sin2 / (S(3) * c * c * c));
+  }
+  const S sin_half = sqrt(sin2);
+  const S theta = S(2) * atan2(sin_half, c);
   return v * (theta / sin_half);
 }
 
 /// Left Jacobian V(w) of SO(3): the map from a twist's linear part to the translation of exp.
 template <Scalar S>
 [[nodiscard]] Mat3<S> left_jacobian(const Vec3<S>& w) noexcept {
+  using std::sin;
+  using std::sqrt;
   const S theta2 = w.squaredNorm();
-  const S theta = std::sqrt(theta2);
   const Mat3<S> W = skew(w);
   S b;
   S c;
-  if (theta < S(1e-4)) {
-    b = S(0.5) - theta2 / S(24);
-    c = S(1) / S(6) - theta2 / S(120);
+  if (theta2 < S(1e-2)) {  // theta < 0.1: series to theta^8, truncation below 1e-19
+    const S t4 = theta2 * theta2;
+    b = S(0.5) - theta2 / S(24) + t4 / S(720) - t4 * theta2 / S(40320) + t4 * t4 / S(3628800);
+    c = S(1) / S(6) - theta2 / S(120) + t4 / S(5040) - t4 * theta2 / S(362880) + t4 * t4 / S(39916800);
   } else {
-    b = (S(1) - std::cos(theta)) / theta2;
-    c = (theta - std::sin(theta)) / (theta2 * theta);
+    const S theta = sqrt(theta2);
+    const S s = sin(theta / S(2));
+    b = S(2) * s * s / theta2;
+    c = (theta - sin(theta)) / (theta2 * theta);
   }
   return Mat3<S>::Identity() + b * W + c * W * W;
 }
@@ -90,15 +110,19 @@ template <Scalar S>
 /// Inverse of left_jacobian(w).
 template <Scalar S>
 [[nodiscard]] Mat3<S> left_jacobian_inverse(const Vec3<S>& w) noexcept {
+  using std::cos;
+  using std::sin;
+  using std::sqrt;
   const S theta2 = w.squaredNorm();
-  const S theta = std::sqrt(theta2);
   const Mat3<S> W = skew(w);
   S e;
-  if (theta < S(1e-4)) {
-    e = S(1) / S(12) + theta2 / S(720);
+  if (theta2 < S(1e-2)) {  // (1 - (theta/2) cot(theta/2)) / theta^2, series to theta^8
+    const S t4 = theta2 * theta2;
+    e = S(1) / S(12) + theta2 / S(720) + t4 / S(30240) + t4 * theta2 / S(1209600) + t4 * t4 / S(47900160);
   } else {
+    const S theta = sqrt(theta2);
     const S half = theta / S(2);
-    e = (S(1) - half * std::cos(half) / std::sin(half)) / theta2;
+    e = (S(1) - half * cos(half) / sin(half)) / theta2;
   }
   return Mat3<S>::Identity() - S(0.5) * W + e * W * W;
 }

@@ -29,7 +29,7 @@ concept RansacProblem = requires(const P& p, std::span<const typename P::Datum> 
   typename P::Model;
   requires std::convertible_to<decltype(P::kSampleSize), std::size_t>;
   requires(P::kSampleSize >= 1);
-  { static_cast<bool>(p.fit(sample)) };
+  {static_cast<bool>(p.fit(sample))};
   { *p.fit(sample) } -> std::convertible_to<typename P::Model>;
   { p.residual(m, d) } -> std::convertible_to<double>;
 };
@@ -37,10 +37,10 @@ concept RansacProblem = requires(const P& p, std::span<const typename P::Datum> 
 /// Optional: `p.refit(data, inlier_indices, model)` fits on all inliers (optional-like result);
 /// a refit is kept while it lowers the truncated quadratic cost, else the previous model stays.
 template <class P>
-concept RansacRefit = RansacProblem<P> && requires(const P& p, std::span<const typename P::Datum> data,
-                                                   std::span<const std::size_t> inliers,
-                                                   const typename P::Model& m) {
-  { static_cast<bool>(p.refit(data, inliers, m)) };
+concept RansacRefit = RansacProblem<P> &&
+    requires(const P& p, std::span<const typename P::Datum> data, std::span<const std::size_t> inliers,
+             const typename P::Model& m) {
+  {static_cast<bool>(p.refit(data, inliers, m))};
   { *p.refit(data, inliers, m) } -> std::convertible_to<typename P::Model>;
 };
 
@@ -53,11 +53,11 @@ concept RansacDegeneracy = RansacProblem<P> && requires(const P& p, std::span<co
 
 /// RANSAC settings.
 struct RansacOptions {
-  double threshold{1.0};           ///< inlier if residual <= threshold (residual units), > 0
-  double confidence{0.99};         ///< probability of drawing one all-inlier sample, in (0, 1)
+  double threshold{1.0};             ///< inlier if residual <= threshold (residual units), > 0
+  double confidence{0.99};           ///< probability of drawing one all-inlier sample, in (0, 1)
   std::size_t max_iterations{1000};  ///< samples drawn at most (degenerate ones included), >= 1
-  std::size_t min_iterations{1};   ///< hypotheses tested at least, <= max_iterations
-  bool refit{true};                ///< refit on all inliers when the problem can (RansacRefit)
+  std::size_t min_iterations{1};     ///< hypotheses tested at least, <= max_iterations
+  bool refit{true};                  ///< refit on all inliers when the problem can (RansacRefit)
 };
 
 /// Buffers RANSAC writes its inlier set into. Size it once with reserve(n) and reuse it: then
@@ -80,13 +80,13 @@ struct RansacResult {
   std::span<const std::size_t> inliers;  ///< indices of the inliers, increasing
   std::span<const std::uint8_t> mask;    ///< 1 for an inlier, one entry per datum
   std::size_t inlier_count{0};
-  double rms{0.0};              ///< RMS of the inliers' residuals under `model`
-  std::size_t iterations{0};    ///< samples drawn (degenerate and failed ones included)
-  std::size_t hypotheses{0};    ///< samples that produced a model
-  std::size_t degenerate{0};    ///< samples skipped by the degeneracy test
-  std::size_t failed_fits{0};   ///< samples whose fit returned no model
+  double rms{0.0};                     ///< RMS of the inliers' residuals under `model`
+  std::size_t iterations{0};           ///< samples drawn (degenerate and failed ones included)
+  std::size_t hypotheses{0};           ///< samples that produced a model
+  std::size_t degenerate{0};           ///< samples skipped by the degeneracy test
+  std::size_t failed_fits{0};          ///< samples whose fit returned no model
   std::size_t required_iterations{0};  ///< the adaptive count at the end, log(1-p)/log(1-w^s)
-  bool refined{false};          ///< the model came from the refit on all inliers
+  bool refined{false};                 ///< the model came from the refit on all inliers
 };
 
 /// Hypotheses needed to draw one all-inlier sample of size s with probability `confidence` when
@@ -213,7 +213,8 @@ template <RansacProblem P>
     }
   }
   out.required_iterations = required;
-  if (!have || best_count < s) return fail(Errc::kNotConverged, "ransac: no model with a minimal sample of inliers");
+  if (!have || best_count < s)
+    return fail(Errc::kNotConverged, "ransac: no model with a minimal sample of inliers");
 
   double sq = 0.0;
   std::size_t count = detail::ransac_collect(problem, out.model, data, opt.threshold, ws, sq);

@@ -11,7 +11,7 @@
 
 namespace trocar {
 
-namespace detail {
+namespace scalar_detail {
 // Unqualified calls below find std:: functions for built-in types and, by argument-dependent
 // lookup, the overloads of a user type's own namespace (ceres::sqrt for ceres::Jet).
 using std::atan2;
@@ -20,29 +20,32 @@ using std::sin;
 using std::sqrt;
 
 template <class T>
+concept RealArithmetic = requires(const T a, const T b, T c) {
+  T(1.0);
+  { a + b } -> std::convertible_to<T>;
+  { a - b } -> std::convertible_to<T>;
+  { a* b } -> std::convertible_to<T>;
+  { a / b } -> std::convertible_to<T>;
+  { -a } -> std::convertible_to<T>;
+  { a < b } -> std::convertible_to<bool>;
+  c += a;
+  { sqrt(a) } -> std::convertible_to<T>;
+  { sin(a) } -> std::convertible_to<T>;
+  { cos(a) } -> std::convertible_to<T>;
+  { atan2(a, b) } -> std::convertible_to<T>;
+};
+
+template <class T>
 concept RealField = !std::is_integral_v<T> && !std::is_pointer_v<T> && !Eigen::NumTraits<T>::IsInteger &&
                     !Eigen::NumTraits<T>::IsComplex && std::same_as<typename Eigen::NumTraits<T>::Real, T> &&
-                    requires(const T a, const T b, T c) {
-                      { T(1.0) };
-                      { a + b } -> std::convertible_to<T>;
-                      { a - b } -> std::convertible_to<T>;
-                      { a * b } -> std::convertible_to<T>;
-                      { a / b } -> std::convertible_to<T>;
-                      { -a } -> std::convertible_to<T>;
-                      { a < b } -> std::convertible_to<bool>;
-                      { c += a };
-                      { sqrt(a) } -> std::convertible_to<T>;
-                      { sin(a) } -> std::convertible_to<T>;
-                      { cos(a) } -> std::convertible_to<T>;
-                      { atan2(a, b) } -> std::convertible_to<T>;
-                    };
-}  // namespace detail
+                    RealArithmetic<T>;
+}  // namespace scalar_detail
 
 /// A real scalar that trocar's numeric templates accept: float, double, and any type Eigen knows as
 /// a real (non-integer, non-complex) scalar with field arithmetic, ordering and sqrt/sin/cos/atan2
 /// found by argument-dependent lookup, e.g. ceres::Jet<T, N>. Core names no Ceres header.
 template <class T>
-concept Scalar = std::floating_point<T> || detail::RealField<T>;
+concept Scalar = std::floating_point<T> || scalar_detail::RealField<T>;
 
 /// A pixel type that trocar's per-pixel code accepts (possibly const-qualified).
 template <class T>

@@ -18,11 +18,11 @@
 #include "trocar/core/hw_types.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/lie.hpp"
+#include "trocar/core/random.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/noise.hpp"
 #include "trocar/sim/organ.hpp"
-#include "trocar/core/random.hpp"
 
 namespace trocar::sim {
 

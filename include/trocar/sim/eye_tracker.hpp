@@ -12,9 +12,9 @@
 #include <vector>
 
 #include "trocar/core/hw_types.hpp"
+#include "trocar/core/random.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
-#include "trocar/core/random.hpp"
 
 namespace trocar::sim {
 

@@ -9,12 +9,12 @@
 
 #include "trocar/core/hw_types.hpp"
 #include "trocar/core/lie.hpp"
+#include "trocar/core/random.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/devices.hpp"
 #include "trocar/sim/organ.hpp"
-#include "trocar/core/random.hpp"
 
 namespace trocar::sim {
 
