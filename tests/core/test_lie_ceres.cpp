@@ -1,7 +1,9 @@
 // ceres::Jet through trocar's own SO(3)/SE(3) code: Scalar admits Jets, AutoDiffCostFunction
 // Jacobians of pose residuals match the analytic Jacobian (-[R p]x J_l(w) for a rotated point,
 // the identity for log(exp(xi))) and central differences in double, at zero, near-zero, moderate
-// and near-pi rotations; a small Ceres solve recovers a pose through se3::exp.
+// and near-pi rotations; a small Ceres solve recovers a pose through se3::exp. Jets also go through
+// the geometry templates a cost would use: cross-ratio depth (Krupa 2003 eq. (2)), line fitting and
+// line intersection.
 #include <gtest/gtest.h>
 
 #include <ceres/autodiff_cost_function.h>
@@ -15,12 +17,15 @@
 #include <trocar/core/lie.hpp>
 #include <trocar/core/random.hpp>
 #include <trocar/core/types.hpp>
+#include <trocar/geometry/cross_ratio.hpp>
+#include <trocar/geometry/line.hpp>
 #include <vector>
 
 namespace {
 
 using trocar::Mat3;
 using trocar::Pose3;
+using trocar::Vec2;
 using trocar::Vec3;
 using trocar::Vec6;
 namespace so3 = trocar::so3;
@@ -200,6 +205,64 @@ TEST(LieCeres, SolvesAPoseThroughSe3Exp) {
   EXPECT_LT(summary.iterations.size(), 20u);
   const Vec6<double> est = Eigen::Map<const Vec6<double>>(xi);
   EXPECT_LT((est - truth).norm(), 1e-9) << summary.BriefReport();
+}
+
+// ---- geometry -----------------------------------------------------------------------------------
+
+namespace g = trocar::geometry;
+
+// d0(tau) of eq. (2) through trocar's cross-ratio code; d d0 / d tau = alpha (beta - 1) / (tau - beta)^2.
+struct DepthOfTau {
+  template <class S>
+  bool operator()(const S* tau, S* d0) const {
+    const auto spacing = g::LedSpacing<S>::create(S(0.02), S(0.05));
+    if (!spacing) return false;
+    const auto d = g::depth_from_cross_ratio<S>(tau[0], *spacing);
+    if (!d) return false;
+    d0[0] = *d;
+    return true;
+  }
+};
+
+TEST(GeometryJets, CrossRatioDepthMatchesTheAnalyticDerivative) {
+  const double alpha = 0.05, beta = 0.05 / 0.02;
+  for (double tau : {1.01, 1.5, 2.4}) {
+    Eigen::Matrix<double, 1, 1> x(tau), r;
+    const auto J = autodiff_jacobian<1, 1>(DepthOfTau{}, x, &r);
+    EXPECT_NEAR(r(0), alpha * (1 - tau) / (tau - beta), 1e-15);
+    const double analytic = alpha * (beta - 1) / ((tau - beta) * (tau - beta));
+    EXPECT_NEAR(J(0, 0), analytic, 1e-12 * std::abs(analytic));
+  }
+}
+
+// The least-squares meeting point of a fitted line (through 4 points) and a line through 2 points.
+struct FitAndIntersect {
+  template <class S>
+  bool operator()(const S* x, S* r) const {
+    std::array<Vec2<S>, 4> pts;
+    for (int i = 0; i < 4; ++i) pts[static_cast<std::size_t>(i)] = Vec2<S>(x[2 * i], x[2 * i + 1]);
+    const auto fit = g::fit_line<S>(std::span<const Vec2<S>>(pts));
+    const auto other = g::Line2<S>::through(Vec2<S>(x[8], x[9]), Vec2<S>(x[10], x[11]));
+    if (!fit || !other) return false;
+    const auto p = g::intersect<S>(fit->line, *other);
+    if (!p) return false;
+    r[0] = (*p)(0);
+    r[1] = (*p)(1);
+    r[2] = fit->rms_residual;
+    return true;
+  }
+};
+
+TEST(GeometryJets, LineFitAndIntersectionMatchCentralDifferences) {
+  Eigen::Matrix<double, 12, 1> x;
+  x << 10, 20.3, 30, 41.1, 50, 59.6, 70, 80.4,  // four noisy points near v = u + 10
+      100, 0, 0, 100;                           // the line u + v = 100
+  Eigen::Matrix<double, 3, 1> r;
+  const auto J = autodiff_jacobian<3, 12>(FitAndIntersect{}, x, &r);
+  const Eigen::Matrix<double, 3, 12> Jn = central_difference<3, 12>(FitAndIntersect{}, x, 1e-5);
+  EXPECT_TRUE(J.allFinite());
+  EXPECT_LT((Eigen::Matrix<double, 3, 12>(J) - Jn).norm(), 1e-6 * Jn.norm());
+  EXPECT_GT(Jn.norm(), 0.1);  // the point moves with the data
 }
 
 }  // namespace

@@ -32,12 +32,13 @@ namespace trocar::geometry {
 /// its origin do not matter. kDegenerate when two of the points coincide.
 template <Scalar S>
 [[nodiscard]] Result<S> cross_ratio(S s, S s1, S s2, S s3) noexcept {
-  if (!std::isfinite(s) || !std::isfinite(s1) || !std::isfinite(s2) || !std::isfinite(s3))
+  using std::isfinite;  // ADL finds ceres::isfinite for a Jet
+  if (!isfinite(s) || !isfinite(s1) || !isfinite(s2) || !isfinite(s3))
     return fail(Errc::kNotFinite, "cross_ratio: non-finite coordinate");
   if (s == s1 || s == s2 || s == s3 || s1 == s2 || s1 == s3 || s2 == s3)
     return fail(Errc::kDegenerate, "cross_ratio: two of the four points coincide");
   const S tau = ((s2 - s) * (s3 - s1)) / ((s2 - s1) * (s3 - s));
-  if (!std::isfinite(tau)) return fail(Errc::kNotFinite, "cross_ratio: overflow");
+  if (!isfinite(tau)) return fail(Errc::kNotFinite, "cross_ratio: overflow");
   return tau;
 }
 
@@ -74,8 +75,8 @@ class LedSpacing {
  public:
   /// Checked construction: finite, 0 < p1p2 < p1p3.
   [[nodiscard]] static Result<LedSpacing> create(S p1p2, S p1p3) noexcept {
-    if (!std::isfinite(p1p2) || !std::isfinite(p1p3))
-      return fail(Errc::kNotFinite, "LedSpacing: non-finite spacing");
+    using std::isfinite;  // ADL finds ceres::isfinite for a Jet
+    if (!isfinite(p1p2) || !isfinite(p1p3)) return fail(Errc::kNotFinite, "LedSpacing: non-finite spacing");
     if (!(p1p2 > S(0)) || !(p1p3 > p1p2))
       return fail(Errc::kInvalidArgument, "LedSpacing: need 0 < |P1P2| < |P1P3|");
     return LedSpacing(p1p2, p1p3);
@@ -97,13 +98,14 @@ class LedSpacing {
 /// the spot at infinity, tau <= 1 a spot at or behind the first LED).
 template <Scalar S>
 [[nodiscard]] Result<S> depth_from_cross_ratio(S tau, const LedSpacing<S>& spacing) noexcept {
-  if (!std::isfinite(tau)) return fail(Errc::kNotFinite, "depth_from_cross_ratio: non-finite tau");
+  using std::isfinite;  // ADL finds ceres::isfinite for a Jet
+  if (!isfinite(tau)) return fail(Errc::kNotFinite, "depth_from_cross_ratio: non-finite tau");
   if (!(tau < spacing.beta()))
     return fail(Errc::kDegenerate, "depth_from_cross_ratio: tau >= beta (spot at infinity)");
   if (!(tau > S(1)))
     return fail(Errc::kDegenerate, "depth_from_cross_ratio: tau <= 1 (spot not beyond LED 1)");
   const S d0 = spacing.alpha() * (S(1) - tau) / (tau - spacing.beta());
-  if (!std::isfinite(d0)) return fail(Errc::kNotFinite, "depth_from_cross_ratio: overflow");
+  if (!isfinite(d0)) return fail(Errc::kNotFinite, "depth_from_cross_ratio: overflow");
   return d0;
 }
 
@@ -111,11 +113,12 @@ template <Scalar S>
 /// kDegenerate when the result is not a positive finite distance.
 template <Scalar S>
 [[nodiscard]] Result<S> insertion_from_cross_ratio(S mu, const LedSpacing<S>& spacing) noexcept {
-  if (!std::isfinite(mu)) return fail(Errc::kNotFinite, "insertion_from_cross_ratio: non-finite mu");
+  using std::isfinite;  // ADL finds ceres::isfinite for a Jet
+  if (!isfinite(mu)) return fail(Errc::kNotFinite, "insertion_from_cross_ratio: non-finite mu");
   const S beta = spacing.beta();
   const S den = mu * (S(1) - beta) + beta;
   const S d2 = spacing.alpha() / den;
-  if (!std::isfinite(d2) || !(d2 > S(0)))
+  if (!isfinite(d2) || !(d2 > S(0)))
     return fail(Errc::kDegenerate, "insertion_from_cross_ratio: mu gives no positive finite d2");
   return d2;
 }

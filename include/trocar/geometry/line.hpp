@@ -35,9 +35,11 @@ struct Line2 {
 
   /// The line a u + b v + c = 0 (coefficients need not be normalised).
   [[nodiscard]] static Result<Line2> from_coefficients(S a, S b, S c) noexcept {
-    if (!std::isfinite(a) || !std::isfinite(b) || !std::isfinite(c))
+    using std::hypot;
+    using std::isfinite;
+    if (!isfinite(a) || !isfinite(b) || !isfinite(c))
       return fail(Errc::kNotFinite, "Line2::from_coefficients: non-finite coefficient");
-    const S len = std::hypot(a, b);
+    const S len = hypot(a, b);
     if (!(len > S(0))) return fail(Errc::kDegenerate, "Line2::from_coefficients: a and b are both zero");
     Line2 l;
     l.normal = Vec2<S>(a, b) / len;
@@ -80,6 +82,10 @@ struct LineFit {
 template <Scalar S>
 [[nodiscard]] Result<LineFit<S>> fit_line(std::span<const Vec2<S>> points,
                                           std::span<const S> weights = {}) noexcept {
+  using std::abs;
+  using std::hypot;
+  using std::isfinite;
+  using std::sqrt;
   if (points.size() < 2) return fail(Errc::kInsufficientData, "fit_line: need at least two points");
   if (!weights.empty() && weights.size() != points.size())
     return fail(Errc::kInvalidArgument, "fit_line: one weight per point");
@@ -87,8 +93,7 @@ template <Scalar S>
   Vec2<S> m = Vec2<S>::Zero();
   for (std::size_t i = 0; i < points.size(); ++i) {
     const S w = weights.empty() ? S(1) : weights[i];
-    if (!points[i].allFinite() || !std::isfinite(w))
-      return fail(Errc::kNotFinite, "fit_line: non-finite input");
+    if (!points[i].allFinite() || !isfinite(w)) return fail(Errc::kNotFinite, "fit_line: non-finite input");
     if (w < S(0)) return fail(Errc::kInvalidArgument, "fit_line: negative weight");
     W += w;
     m += w * points[i];
@@ -104,12 +109,12 @@ template <Scalar S>
     syy += w * q.y() * q.y();
   }
   const S half_trace = S(0.5) * (sxx + syy);
-  const S root = std::hypot(S(0.5) * (sxx - syy), sxy);
+  const S root = hypot(S(0.5) * (sxx - syy), sxy);
   const S lmax = half_trace + root;
   const S lmin = half_trace - root < S(0) ? S(0) : half_trace - root;
   // Coincident points, or a scatter without a dominant direction (relative to the precision).
   if (!(lmax > S(0))) return fail(Errc::kDegenerate, "fit_line: all points coincide");
-  if (!(root > S(64) * std::numeric_limits<S>::epsilon() * lmax))
+  if (!(root > S(64) * Eigen::NumTraits<S>::epsilon() * lmax))
     return fail(Errc::kDegenerate, "fit_line: the points have no dominant direction");
   // Eigenvector of lambda_max: either column of (S - lambda_min I), whichever is longer.
   const Vec2<S> c0(sxx - lmin, sxy), c1(sxy, syy - lmin);
@@ -120,9 +125,8 @@ template <Scalar S>
   f.centroid = m;
   f.weight_sum = W;
   f.spread = lmax;
-  f.rms_residual = std::sqrt(lmin / W);
-  for (const Vec2<S>& p : points)
-    f.max_residual = std::max(f.max_residual, std::abs(f.line.signed_distance(p)));
+  f.rms_residual = sqrt(lmin / W);
+  for (const Vec2<S>& p : points) f.max_residual = std::max(f.max_residual, abs(f.line.signed_distance(p)));
   return f;
 }
 
@@ -159,14 +163,16 @@ struct NormalEquations {
   std::size_t count{0};
 
   [[nodiscard]] Status add(const Line2<S>& l, S w) noexcept {
-    if (!l.normal.allFinite() || !std::isfinite(l.offset) || !std::isfinite(w))
+    using std::isfinite;
+    using std::sqrt;
+    if (!l.normal.allFinite() || !isfinite(l.offset) || !isfinite(w))
       return fail(Errc::kNotFinite, "intersect_lines: non-finite line or weight");
     if (w < S(0)) return fail(Errc::kInvalidArgument, "intersect_lines: negative weight");
     if (w == S(0)) return ok();
     const S n2 = l.normal.squaredNorm();
     if (!(n2 > S(0))) return fail(Errc::kInvalidArgument, "intersect_lines: a line has a zero normal");
     // Normalise here so that lines built by hand with non-unit normals still work.
-    const S inv = S(1) / std::sqrt(n2);
+    const S inv = S(1) / sqrt(n2);
     const Vec2<S> n = l.normal * inv;
     M += w * n * n.transpose();
     b -= w * (l.offset * inv) * n;
@@ -177,14 +183,17 @@ struct NormalEquations {
 
   /// Point, covariance and conditioning (chi2 and rms are left to the caller).
   [[nodiscard]] Result<LineIntersection<S>> solve(const IntersectionOptions<S>& options) const noexcept {
+    using std::atan;
+    using std::hypot;
+    using std::sqrt;
     if (count < 2) return fail(Errc::kInsufficientData, "intersect_lines: need at least two lines");
     const S half_trace = S(0.5) * (M(0, 0) + M(1, 1));
-    const S root = std::hypot(S(0.5) * (M(0, 0) - M(1, 1)), M(0, 1));
+    const S root = hypot(S(0.5) * (M(0, 0) - M(1, 1)), M(0, 1));
     const S lmax = half_trace + root;
     const S lmin = half_trace - root;
     if (!(lmax > S(0)) || !(lmin > S(0)))
       return fail(Errc::kDegenerate, "intersect_lines: the lines are parallel");
-    const S angle = S(2) * std::atan(std::sqrt(lmin / lmax));
+    const S angle = S(2) * atan(sqrt(lmin / lmax));
     if (!(angle >= options.min_angle))
       return fail(Errc::kDegenerate, "intersect_lines: the lines are nearly parallel (ill-conditioned)");
     const S det = M(0, 0) * M(1, 1) - M(0, 1) * M(1, 0);
@@ -213,6 +222,7 @@ template <Scalar S>
 [[nodiscard]] Result<LineIntersection<S>> intersect_lines(
     std::span<const Line2<S>> lines, std::span<const S> weights = {},
     const IntersectionOptions<S>& options = {}) noexcept {
+  using std::sqrt;
   if (!weights.empty() && weights.size() != lines.size())
     return fail(Errc::kInvalidArgument, "intersect_lines: one weight per line");
   detail::NormalEquations<S> ne;
@@ -226,7 +236,7 @@ template <Scalar S>
     const S res = lines[i].signed_distance(r->point) / lines[i].normal.norm();
     r->chi2 += w * res * res;
   }
-  r->rms_residual = std::sqrt(r->chi2 / ne.W);
+  r->rms_residual = sqrt(r->chi2 / ne.W);
   return r;
 }
 
