@@ -30,6 +30,16 @@ if(NOT TROCAR_SANITIZE)
                    -P ${PROJECT_SOURCE_DIR}/cmake/CheckLayers.cmake)
   set_tests_properties(package_layering PROPERTIES LABELS "package")
 
+  # docs/papers.md lists every equation, figure and table a header cites, in the one citation form;
+  # the self-test feeds the check a fixture with one wrong citation per line.
+  add_test(NAME package_papers
+           COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR} -P ${PROJECT_SOURCE_DIR}/cmake/CheckPapers.cmake)
+  add_test(NAME package_papers_selftest
+           COMMAND ${CMAKE_COMMAND} -DFIXTURE=${CMAKE_CURRENT_SOURCE_DIR}/papers/fixture
+                   -DCHECK=${PROJECT_SOURCE_DIR}/cmake/CheckPapers.cmake
+                   -P ${CMAKE_CURRENT_SOURCE_DIR}/papers/selftest.cmake)
+  set_tests_properties(package_papers package_papers_selftest PROPERTIES LABELS "package")
+
   find_program(TROCAR_DOXYGEN doxygen)
   if(TROCAR_DOXYGEN)
     add_test(NAME package_doxygen COMMAND ${TROCAR_DOXYGEN} ${PROJECT_SOURCE_DIR}/docs/Doxyfile

@@ -1,6 +1,6 @@
-// The laparoscope interaction matrix of Krupa et al. 2003 (Appendix, eq. 12-17): how the image
+// The laparoscope interaction matrix of Krupa 2003 (Appendix, eq. (12)-(17)): how the image
 // (u_p, v_p) of the laser spot moves with the instrument's rotation (omega_x, omega_y) about the
-// incision point and the rate of d = d0 + d2, and its reduced 2x2 part J_omega (eq. 6).
+// incision point and the rate of d = d0 + d2, and its reduced 2x2 part J_omega (eq. (6)).
 #pragma once
 
 #include <cmath>
@@ -17,13 +17,13 @@ namespace trocar::control {
 // kept here, and in DESIGN.md's frame naming (T_a_b maps b into a) it is R_cam_tool, the rotation
 // of T_cam_tool, e.g. (T_world_cam.inverse() * T_world_tool).linear(). (omega_x, omega_y)
 // is the instrument's angular velocity relative to the (motionless) incision point and camera,
-// expressed in R_L, so that R_CL(t + dt) = R_CL(t) exp([omega]x dt). Then (eq. 14)
+// expressed in R_L, so that R_CL(t + dt) = R_CL(t) exp([omega]x dt). Then (eq. (14))
 //     dP/dt (in R_C) = R_CL (d omega_y, -d omega_x, d_dot)^T
-// and, with z_p [u_p v_p 1]^T = A P (eq. 15),
-//     J_S = (1 / z_p) ([a1; a2] R_CL - (u_p, v_p)^T r3) [[0, d, 0], [-d, 0, 0], [0, 0, 1]]   (eq. 17)
+// and, with z_p [u_p v_p 1]^T = A P (eq. (15)),
+//     J_S = (1 / z_p) ([a1; a2] R_CL - (u_p, v_p)^T r3) [[0, d, 0], [-d, 0, 0], [0, 0, 1]]   (eq. (17))
 // with a1, a2 the first two rows of A and r3 the third row of R_CL.
 
-/// J_S of eq. 17, mapping (omega_x, omega_y, d_dot) to (u_p_dot, v_p_dot) in px/s.
+/// J_S of eq. (17), mapping (omega_x, omega_y, d_dot) to (u_p_dot, v_p_dot) in px/s.
 /// A: camera matrix (upper triangular, last row (0, 0, 1) within 1e-9, 1e-4 in float); R_CL: rotation
 /// instrument -> camera (the paper's R_CL; R_cam_tool in DESIGN.md's naming, T_cam_tool.linear()); d:
 /// distance from the incision point to the spot P (m); z_p: depth of P in the camera frame (m, > 0); p: the
@@ -53,7 +53,7 @@ template <Scalar S>
   return J;
 }
 
-/// J_omega = J_2x2 of eq. 6: the first two columns of J_S, mapping (omega_x, omega_y) to the
+/// J_omega = J_2x2 of eq. (6): the first two columns of J_S, mapping (omega_x, omega_y) to the
 /// image velocity of the spot at constant d. Same arguments and errors as laparoscope_interaction.
 template <Scalar S>
 [[nodiscard]] Result<Mat2<S>> laparoscope_rotation_jacobian(const Mat3<S>& A, const Mat3<S>& R_CL, S d, S z_p,

@@ -1,6 +1,6 @@
-// Projective depth along the instrument axis from a cross ratio (Krupa et al. 2003, §IV.A):
-// the cross ratio of four collinear points (eq. 1), the organ-to-tool depth d0 (eq. 2), the
-// insertion depth d2 from the incision point image o_q (eq. 3-4), first-order σ_d0 and Fig. 8.
+// Projective depth along the instrument axis from a cross ratio (Krupa 2003 §IV.A):
+// the cross ratio of four collinear points (eq. (1)), the organ-to-tool depth d0 (eq. (2)), the
+// insertion depth d2 from the incision point image o_q (eq. (3)-(4)), first-order σ_d0 and Fig. 8.
 #pragma once
 
 #include <cmath>
@@ -18,16 +18,16 @@ namespace trocar::geometry {
 // the incision point, the points are met in the order
 //     P (laser spot on the organ), P1 (LED nearest the tip), P2, P3, O_Q (incision point).
 // Distances such as P1P2 are signed, measured positively in the direction P1 -> P2. Then
-//     tau = (PP2 / P1P2) / (PP3 / P1P3)                  (eq. 1)
-//     d0  = PP1 = alpha (1 - tau) / (tau - beta)          (eq. 2), alpha = P1P3, beta = P1P3 / P1P2
-//     mu  = (P1P3 / P2P3) / (P1O_Q / P2O_Q)               (eq. 3)
-//     d2  = P1O_Q = (alpha / (1 - beta)) / (mu + beta / (1 - beta))   (eq. 4)
+//     tau = (PP2 / P1P2) / (PP3 / P1P3)                  (eq. (1))
+//     d0  = PP1 = alpha (1 - tau) / (tau - beta)          (eq. (2)), alpha = P1P3, beta = P1P3 / P1P2
+//     mu  = (P1P3 / P2P3) / (P1O_Q / P2O_Q)               (eq. (3))
+//     d2  = P1O_Q = (alpha / (1 - beta)) / (mu + beta / (1 - beta))   (eq. (4))
 // and d0, d2 > 0 in the real configuration; 1 < tau < beta, tau -> 1 as the tip touches the organ
 // and tau -> beta as the spot recedes to infinity. P1 is taken as the tool tip O_L (so that
-// d = d0 + d2 is the incision-point-to-organ distance of eq. 14); an LED set back from the tip by
+// d = d0 + d2 is the incision-point-to-organ distance of eq. (14)); an LED set back from the tip by
 // e gives d0 + e from these formulas.
 
-/// The cross ratio of eq. 1 from signed coordinates s, s1, s2, s3 of P, P1, P2, P3 along a line:
+/// The cross ratio of eq. (1) from signed coordinates s, s1, s2, s3 of P, P1, P2, P3 along a line:
 /// tau = ((s2 - s) / (s2 - s1)) / ((s3 - s) / (s3 - s1)). The direction of the coordinate axis and
 /// its origin do not matter. kDegenerate when two of the points coincide.
 template <Scalar S>
@@ -42,7 +42,7 @@ template <Scalar S>
   return tau;
 }
 
-/// The cross ratio of eq. 1 of four collinear points in 2-D or 3-D (P, P1, P2, P3), from their
+/// The cross ratio of eq. (1) of four collinear points in 2-D or 3-D (P, P1, P2, P3), from their
 /// coordinates along the direction P1 -> P3. kDegenerate when P1 = P3, when a point lies farther
 /// than rel_tolerance |P1P3| from the line P1P3, or when two points coincide.
 template <Scalar S, int N>
@@ -83,9 +83,9 @@ class LedSpacing {
   }
   [[nodiscard]] S p1p2() const noexcept { return p1p2_; }
   [[nodiscard]] S p1p3() const noexcept { return p1p3_; }
-  /// alpha = P1P3 of eq. 2 (metres).
+  /// alpha = P1P3 of eq. (2) (metres).
   [[nodiscard]] S alpha() const noexcept { return p1p3_; }
-  /// beta = P1P3 / P1P2 of eq. 2 (> 1).
+  /// beta = P1P3 / P1P2 of eq. (2) (> 1).
   [[nodiscard]] S beta() const noexcept { return p1p3_ / p1p2_; }
 
  private:
@@ -94,7 +94,7 @@ class LedSpacing {
   S p1p3_;
 };
 
-/// Eq. 2: d0 = alpha (1 - tau) / (tau - beta). kDegenerate unless 1 < tau < beta (tau = beta is
+/// Krupa 2003 eq. (2): d0 = alpha (1 - tau) / (tau - beta). kDegenerate unless 1 < tau < beta (tau = beta is
 /// the spot at infinity, tau <= 1 a spot at or behind the first LED).
 template <Scalar S>
 [[nodiscard]] Result<S> depth_from_cross_ratio(S tau, const LedSpacing<S>& spacing) noexcept {
@@ -109,7 +109,7 @@ template <Scalar S>
   return d0;
 }
 
-/// Eq. 4: d2 = (alpha / (1 - beta)) / (mu + beta / (1 - beta)) = alpha / (mu (1 - beta) + beta).
+/// Krupa 2003 eq. (4): d2 = (alpha / (1 - beta)) / (mu + beta / (1 - beta)) = alpha / (mu (1 - beta) + beta).
 /// kDegenerate when the result is not a positive finite distance.
 template <Scalar S>
 [[nodiscard]] Result<S> insertion_from_cross_ratio(S mu, const LedSpacing<S>& spacing) noexcept {
@@ -153,11 +153,11 @@ struct DepthOptions {
   S max_depth{S(1)};
 };
 
-/// A depth measurement (eq. 1-2) and its checks.
+/// A depth measurement (eq. (1)-(2)) and its checks.
 template <Scalar S>
 struct DepthMeasurement {
   S d0{S(0)};                   ///< organ-to-tool depth |PP1|, metres
-  S tau{S(1)};                  ///< the image cross ratio of eq. 1
+  S tau{S(1)};                  ///< the image cross ratio of eq. (1)
   S spot_line_distance{S(0)};   ///< distance of p from the LED line, px
   S spot_line_tolerance{S(0)};  ///< the scaled tolerance it was checked against, px
   S led_line_residual{S(0)};    ///< largest distance of an LED from its fitted line, px
@@ -173,11 +173,11 @@ struct DepthUncertainty {
   Eigen::Matrix<S, 8, 1> gradient{Eigen::Matrix<S, 8, 1>::Zero()};
 };
 
-/// The insertion depth of eq. 3-4 and its checks.
+/// The insertion depth of eq. (3)-(4) and its checks.
 template <Scalar S>
 struct InsertionMeasurement {
   S d2{S(0)};                ///< insertion depth |P1 O_Q|, metres
-  S mu{S(1)};                ///< the image cross ratio of eq. 3
+  S mu{S(1)};                ///< the image cross ratio of eq. (3)
   S oq_line_distance{S(0)};  ///< distance of o_q from the LED line, px
   /// True when o_q lies on the spot side of p1: the axis image wrapped through image infinity,
   /// which happens exactly when O_Q is behind the camera (its image is then still valid).
@@ -284,9 +284,9 @@ template <Scalar S>
 
 }  // namespace detail
 
-/// The depth d0 = |PP1| between the organ and the tool (eq. 1-2) from one image measurement.
+/// The depth d0 = |PP1| between the organ and the tool (eq. (1)-(2)) from one image measurement.
 /// Fits a line to p1, p2, p3, takes the points' coordinates along it (directed p1 -> p3) and
-/// evaluates eq. 2 in a form free of cancellation. Errors: kNotFinite; kDegenerate for LEDs off
+/// evaluates eq. (2) in a form free of cancellation. Errors: kNotFinite; kDegenerate for LEDs off
 /// their line (options.max_line_distance), the spot off it (options.max_spot_line_distance,
 /// scaled with the distance from the LEDs), coincident points (options.min_separation),
 /// points out of the order p, p1, p2, p3, or tau >= beta; kOutOfRange for d0 > options.max_depth.
@@ -353,7 +353,7 @@ template <Scalar S>
   return depth_uncertainty<S>(image, spacing, sigma_px, sigma_px, options);
 }
 
-/// The insertion depth d2 = |P1 O_Q| (eq. 3-4) from the LED images and o_q, the image of the
+/// The insertion depth d2 = |P1 O_Q| (eq. (3)-(4)) from the LED images and o_q, the image of the
 /// incision point (for example intersect_lines() over several tool poses). O_Q lies beyond P3 on
 /// the tool (d2 > alpha = |P1P3|), so o_q must lie on the arc of the axis image that starts at p3,
 /// leads away from p2 and ends at the vanishing point of the axis. Two cases are accepted:
@@ -382,7 +382,7 @@ template <Scalar S>
       std::abs(sq - s3) < options.min_separation)
     return fail(Errc::kDegenerate, "measure_insertion: o_q coincides with an LED image");
   // Between p1 and p3 the projective map from the image line to the tool axis gives
-  // 0 < d2 < alpha: O_Q between the LEDs, which the tool cannot be. Refuse it before eq. 4.
+  // 0 < d2 < alpha: O_Q between the LEDs, which the tool cannot be. Refuse it before eq. (4).
   if (sq > s1 && sq < s3)
     return fail(Errc::kDegenerate,
                 "measure_insertion: o_q lies between the LED images p1 and p3 (O_Q must be beyond P3)");
@@ -460,7 +460,7 @@ template <Scalar S>
 }
 
 /// o_q, the image of the incision point, from the tool axis imaged at two or more poses about
-/// it (Krupa et al. §IV.A: O_Q is motionless, so the axis images meet at o_q). Each pose's axis is
+/// it (Krupa 2003 §IV.A: O_Q is motionless, so the axis images meet at o_q). Each pose's axis is
 /// the total-least-squares line through its LED images (and the spot when include_spot); the
 /// lines are intersected once with equal weights, then again with each line weighted by the
 /// inverse variance of its offset at that first estimate, for isotropic point noise sigma_px.
@@ -512,7 +512,7 @@ struct SensitivityScene {
   AxisImage<S> image;
 };
 
-/// Builds the scene of a Fig. 8 configuration and projects it with the pinhole matrix A (eq. 15).
+/// Builds the scene of a Fig. 8 configuration and projects it with the pinhole matrix A (eq. (15)).
 /// kInvalidArgument for a non-positive d0 or dC or a non-finite angle; kNotVisible when an LED
 /// would be behind the camera.
 template <Scalar S>

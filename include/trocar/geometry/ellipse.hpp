@@ -1,6 +1,6 @@
 // Ellipse fitting to 2-D points: the direct least-squares fit in Halir and Flusser's numerically
 // stable form (with centring and scaling) and a geometric, orthogonal-distance refinement (LM)
-// that reports the RMS residual and the parameters' covariance (Krupa et al. 2003, Sec. III, Fig. 6).
+// that reports the RMS residual and the parameters' covariance (Krupa 2003 §III, Fig. 6).
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -35,7 +35,7 @@ struct Ellipse {
   int point_count{0};  ///< number of points fitted
   int iterations{0};   ///< Levenberg-Marquardt iterations (0 for the direct fit)
 
-  /// Minor/major semi-axis ratio b / a in (0, 1] (the roll feature of Krupa et al. Sec. IV).
+  /// Minor/major semi-axis ratio b / a in (0, 1] (the roll feature of Krupa 2003 §IV).
   [[nodiscard]] S axis_ratio() const noexcept { return b / a; }
   /// Standard deviation of the centre along its worst direction (sqrt of the largest eigenvalue).
   [[nodiscard]] S center_sigma() const noexcept {

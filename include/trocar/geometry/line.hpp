@@ -1,6 +1,6 @@
 // 2-D lines in the image: construction, total-least-squares fitting and the weighted
 // least-squares intersection of several lines with its conditioning. Used for o_q, the image of
-// the incision point, as the meeting point of the tool-axis images (Krupa et al. 2003, §IV.A).
+// the incision point, as the meeting point of the tool-axis images (Krupa 2003 §IV.A).
 #pragma once
 
 #include <algorithm>

@@ -1,4 +1,4 @@
-// cv::Mat adapters for the blinking-marker detector (Krupa et al. 2003 §III): views of 8/16-bit
+// cv::Mat adapters for the blinking-marker detector (Krupa 2003 §III): views of 8/16-bit
 // single-channel Mats, detection and display removal on Mats, and an annotated drawing.
 #pragma once
 

@@ -1,6 +1,6 @@
 // Simulated pinhole camera with optional radial distortion (k1, k2), used as ground truth by
 // tests, examples and benchmarks. Camera frame: x right, y down, z forward (u right, v down,
-// pixel centres at integers). z_p [u v 1]^T = A [x y z]^T as in Krupa et al. eq. 15.
+// pixel centres at integers). z_p [u v 1]^T = A [x y z]^T as in Krupa 2003 eq. (15).
 #pragma once
 
 #include <cmath>

@@ -1,6 +1,6 @@
 // Simulated small devices: a laser source with an interlock (hw::Laser) and the marker strobe
-// that lights Krupa et al.'s markers in alternate video fields (hw::MarkerStrobe; §III-A: laser
-// spots in the even field, CMS LEDs in the odd one, synchronised to the vertical blank, §V-A).
+// that lights the markers of Krupa 2003 in alternate video fields (hw::MarkerStrobe; §III: laser
+// spots in the even field, CMS LEDs in the odd one, synchronised to the vertical blank, §V.A).
 // Both are safe to switch from another thread, as the concepts require.
 #pragma once
 
@@ -121,7 +121,7 @@ class Laser {
   detail::CopyableAtomic<std::uint64_t> fire_count_{0};
 };
 
-/// The marker strobe of Krupa et al.: each group (laser spots, LEDs) is lit in one video field
+/// The marker strobe of Krupa 2003: each group (laser spots, LEDs) is lit in one video field
 /// and dark in the other. By default the lasers are lit in the even field and the LEDs in the odd
 /// one; each group's field can be set independently (both in one field is allowed, to simulate a
 /// mis-wired strobe). set_enabled() and set_lit_field() may be called from any thread and both

@@ -1,4 +1,4 @@
-// Simulated interlaced endoscope scene (Krupa et al. §II–III): a textured, breathing organ lit from
+// Simulated interlaced endoscope scene (Krupa 2003 §II, §III): a textured, breathing organ lit from
 // the endoscope tip (saturated highlight at the image centre, speckles), an instrument in a
 // laser-pointing holder (4 beams, 3 LEDs on the tool axis) whose markers are drawn only in their own
 // field, marker-less metal instruments, and sensor noise. Each field is rendered at its own time, so
@@ -26,7 +26,7 @@
 
 namespace trocar::sim {
 
-/// The laser-pointing instrument holder: four beams around the tool axis (Krupa et al. Fig. 2).
+/// The laser-pointing instrument holder: four beams around the tool axis (Krupa 2003 Fig. 2).
 struct LaserHolder {
   double head_offset{-0.06};  ///< position of the collimators along the tool z axis from the tip, m
   double radius{0.004};       ///< distance of the beam origins from the axis, m

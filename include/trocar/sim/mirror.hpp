@@ -1,6 +1,6 @@
 // Simulated 2-DoF steering mirror (two single-axis units in series with a common pivot, +-1.5
-// degrees, as the S-334 of Tamadazte et al. §V-A) reflecting a fixed laser beam, and a rig that
-// casts the reflected beam on an organ watched by two 640x480 25 fps cameras (ground truth for eq. 6).
+// degrees, as the S-334 of Tamadazte 2014 §V.A) reflecting a fixed laser beam, and a rig that
+// casts the reflected beam on an organ watched by two 640x480 25 fps cameras (ground truth for eq. (6)).
 #pragma once
 
 #include <algorithm>
@@ -160,11 +160,11 @@ struct MirrorObservation {
   bool beam_on{false};                              ///< the laser is firing
   bool reflected{false};                            ///< the beam meets the mirror's reflecting face
   Vec3<double> beam_world{Vec3<double>::UnitZ()};   ///< unit reflected direction, world
-  Vec3<double> beam_mirror{Vec3<double>::UnitZ()};  ///< the same in the mirror frame (Tamadazte's 0z)
+  Vec3<double> beam_mirror{Vec3<double>::UnitZ()};  ///< the same in the mirror frame (0z of eq. (6))
   bool hit{false};                                  ///< the reflected beam meets the organ
   Vec3<double> spot_world{Vec3<double>::Zero()};    ///< 3-D spot P (world), when hit
   Vec3<double> spot_normal{Vec3<double>::UnitZ()};  ///< organ normal at the spot
-  double distance{0.0};                             ///< d: pivot to spot (m), when hit (eq. 6)
+  double distance{0.0};                             ///< d: pivot to spot (m), when hit (eq. (6))
   SpotView view[2];                                 ///< left (0) and right (1) camera
 };
 
@@ -177,7 +177,7 @@ struct MirrorRigOptions {
 };
 
 /// A steering mirror, a fixed laser aimed at its pivot, an organ and two cameras: the set-up of
-/// Tamadazte et al. (Fig. 2, §V-A). The rig reports the ground truth of the laser spot: reflected
+/// Tamadazte 2014 Fig. 2 and §V.A. The rig reports the ground truth of the laser spot: reflected
 /// direction, 3-D spot, image points and visibility in both cameras. step() and observe() are
 /// noexcept and allocation-free.
 class MirrorRig {
@@ -311,7 +311,7 @@ class MirrorRig {
   Rng rng_;
 };
 
-/// A ready-made rig like Tamadazte et al.'s test bench, in metres: the mirror pivot at the world
+/// A ready-made rig like the test bench of Tamadazte 2014 §V.A, in metres: the mirror pivot at the world
 /// origin, the laser arriving along +x, the beam reflected along +z at rest onto `organ` (a plane
 /// or the 5 mm hills about 50 mm away), two 640x480 cameras 38 mm apart beside the mirror, looking
 /// at the spot region. With `organ_shape` Ellipsoid the organ is a cavity wall around the spot.

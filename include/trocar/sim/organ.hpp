@@ -1,5 +1,5 @@
 // Simulated organ surfaces with ray casting and breathing: a plane, an ellipsoid (the abdominal
-// cavity model of Krupa et al. §IV.C) and a plane with 5 mm hills (Tamadazte's 3-D phantom).
+// cavity model of Krupa 2003 §IV.C) and a plane with 5 mm hills (the phantom of Tamadazte 2014 §V.C).
 // Breathing is a periodic rigid displacement d(t) = A sin(2 pi t / T + phase) along a direction.
 #pragma once
 

@@ -1,6 +1,6 @@
 // Simulated velocity-controlled robot holding an instrument through a trocar (remote centre of
-// motion), in the frames of Krupa et al.'s Appendix: R_Q at the incision point, R_L at the tool
-// tip with z along the tool axis; the tip moves at (d2 wy, -d2 wx, d2') in R_L (eq. 12).
+// motion), in the frames of the Krupa 2003 Appendix: R_Q at the incision point, R_L at the tool
+// tip with z along the tool axis; the tip moves at (d2 wy, -d2 wx, d2') in R_L (eq. (12)).
 #pragma once
 
 #include <Eigen/Geometry>
@@ -237,7 +237,7 @@ class RcmRobot {
   [[nodiscard]] hw::RcmVelocity command() const noexcept {
     return stop_pending_.load() ? hw::RcmVelocity{} : command_;
   }
-  /// Velocity of the tip relative to R_Q, expressed in R_L (eq. 12): (d2 wy, -d2 wx, d2').
+  /// Velocity of the tip relative to R_Q, expressed in R_L (Krupa 2003 eq. (12)): (d2 wy, -d2 wx, d2').
   [[nodiscard]] Vec3<double> tip_velocity_tool() const noexcept {
     const hw::RcmVelocity v = velocity();
     return Vec3<double>(depth_ * v.wy, -depth_ * v.wx, v.vz);
@@ -343,9 +343,9 @@ class RcmRobot {
   detail::CopyableAtomic<bool> fault_{false};
 };
 
-/// Where the tool axis meets an organ: Krupa et al.'s point P (the laser spots' centre, collinear
+/// Where the tool axis meets an organ: the point P of Krupa 2003 (the laser spots' centre, collinear
 /// with the tool axis), the depth d0 from the tip to P and the distance d = d0 + d2 from the
-/// incision point (eq. 14).
+/// incision point (eq. (14)).
 struct ToolAxisHit {
   Vec3<double> point{Vec3<double>::Zero()};    ///< P in the world
   Vec3<double> normal{Vec3<double>::UnitZ()};  ///< organ normal at P

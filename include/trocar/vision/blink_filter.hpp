@@ -1,4 +1,4 @@
-// The 5x5 vertical high-pass "blink" filter of Krupa et al. 2003 §III (Fig. 3): separable,
+// The 5x5 vertical high-pass "blink" filter of Krupa 2003 §III (Fig. 3): separable,
 // vertical [1 -4 6 -4 1] (zero response to constant, linear and quadratic vertical content, maximal
 // at the vertical Nyquist frequency) times horizontal [1 4 6 4 1]; positive response = the row's field is
 // lit.

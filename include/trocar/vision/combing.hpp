@@ -1,4 +1,4 @@
-// Motion-artifact (interlace combing) suppression of Krupa et al. 2003 §III (Fig. 4): a detected
+// Motion-artifact (interlace combing) suppression of Krupa 2003 §III (Fig. 4): a detected
 // pixel whose horizontal pattern is explained by the other field's lines under some motion is
 // combing, not a blinking marker. Extended here to vertical and sub-pixel motion and to clipping.
 #pragma once

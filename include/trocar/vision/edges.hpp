@@ -1,4 +1,4 @@
-// LED contours (Krupa et al. 2003, Sec. III): gradient, non-maxima suppression by gradient
+// LED contours (Krupa 2003 §III): gradient, non-maxima suppression by gradient
 // magnitude and direction (1-pixel-wide edges), hysteresis with two thresholds, edge tracking into
 // ordered chains with sub-pixel positions, and merging of chains by mutual favorite pairing.
 #pragma once

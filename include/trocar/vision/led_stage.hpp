@@ -1,6 +1,6 @@
-// The LED stage (Krupa et al. 2003, Sec. III, Fig. 6): from the marker detector's LED blobs and the
+// The LED stage (Krupa 2003 §III, Fig. 6): from the marker detector's LED blobs and the
 // high-pass filtered LED field to three fitted ellipses p1, p2, p3 ordered along the tool axis, with
-// a collinearity residual, and the roll feature (minor/major semi-axis ratio, Sec. IV).
+// a collinearity residual, and the roll feature (minor/major semi-axis ratio, §IV).
 #pragma once
 
 #include <Eigen/Core>
@@ -28,7 +28,7 @@ struct RollFeature {
   S sigma{0};  ///< its standard deviation from the ellipses' covariances (first order), > 0
 };
 
-/// The roll feature of a set of ellipses (Krupa et al. Sec. IV: the slow roll servo regulates it).
+/// The roll feature of a set of ellipses (Krupa 2003 §IV: the slow roll servo regulates it).
 /// kEmptyInput for no ellipse, kInsufficientData when an ellipse has no covariance (fitted without
 /// quality or from 5 points: its uncertainty is unknown).
 template <Scalar S>
@@ -64,7 +64,7 @@ template <Scalar S>
 struct LedStageConfig {
   EdgeConfig edges{};  ///< edge detection on each LED's region of interest
   int roi_margin{4};   ///< frame pixels added around each blob's bounding box
-  /// The S/N safety test of Sec. III: fewer detected pixels in an LED returns Errc::kSafetyStop.
+  /// The S/N safety test of §III: fewer detected pixels in an LED returns Errc::kSafetyStop.
   int min_pixels{8};
   int min_contour_points{10};                 ///< a shorter longest contour chain returns Errc::kNotVisible
   geometry::EllipseFitOptions<double> fit{};  ///< ellipse fit (geometric by default)
@@ -83,7 +83,7 @@ struct LedEllipses {
   Vec2<double> axis{1.0, 0.0};                      ///< unit direction p1 -> p3 (least-squares line)
   double collinearity_rms{0};                       ///< RMS distance of p1, p2, p3 from their line, pixels
   double collinearity_ratio{0};                     ///< collinearity_rms / |p3 - p1|
-  RollFeature<double> roll{};                       ///< minor/major semi-axis ratio (Sec. IV)
+  RollFeature<double> roll{};                       ///< minor/major semi-axis ratio (§IV)
 };
 
 /// From the detector's LED blobs to three ellipses. The image is the detector's high-pass filter

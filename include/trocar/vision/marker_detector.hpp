@@ -1,4 +1,4 @@
-// Blinking-marker detector of Krupa et al. 2003 §III: blink filter with per-field thresholds,
+// Blinking-marker detector of Krupa 2003 §III: blink filter with per-field thresholds,
 // combing suppression, sparse blob labelling per field, laser-spot centre of mass, the S/N safety
 // check (min pixels per marker), a temporal low-pass on feature coordinates and ROI tracking.
 #pragma once

@@ -1,4 +1,4 @@
-// Marker removal for display (Krupa et al. 2003 §III, last paragraph): every pixel of a detected
+// Marker removal for display (Krupa 2003 §III, last paragraph): every pixel of a detected
 // marker lies on its lit field's rows; it is replaced by the mean of the two neighbouring lines of
 // the other field, which the marker's light does not touch, so the surgeon sees no blinking.
 #pragma once
