@@ -1,15 +1,15 @@
 # Checks that docs/papers.md lists every equation, figure and table the public headers cite, and
 # that citations have the one form of the project: `Krupa 2003 eq. (9)`, `eq. (12)-(17)`,
-# `eq. (2), (3)`, `Fig. 8`, `Table I`, `§IV.A`. A reference without a paper in front of it belongs
+# `eq. (2), (3)`, `eqs. (2) and (3)`, `Fig. 8`, `Figs. 8-9`, `Table I`, `Tables I and II`, `§IV.A`. A reference without a paper in front of it belongs
 # to the paper named last before it in the same header. Run with -DSOURCE_DIR=<repo> -P.
 set(_known "Krupa 2003" "Agustinos 2014" "Tamadazte 2014" "Gras 2016")
 set(_name "Krupa|Agustinos|Tamadazte|Gras")
-set(_eq "[Ee]qs?\\. \\([0-9]+\\)([ ]*(-|,|and)[ ]*\\([0-9]+\\))*")
-set(_fig "Figs?\\. [0-9]+([ ]*(-|,|and)[ ]*[0-9]+)*")
-set(_table "Tables? [IVX]+")
+set(_eq "[Ee]qs?\\. \\([0-9]+\\)([ ]*[-,][ ]*\\([0-9]+\\)|[ ]*–[ ]*\\([0-9]+\\)|[ ]+and[ ]+\\([0-9]+\\))*")
+set(_fig "Figs?\\. [0-9]+([ ]*[-,][ ]*[0-9]+|[ ]*–[ ]*[0-9]+|[ ]+and[ ]+[0-9]+)*")
+set(_table "Tables? [IVX]+([ ]*,[ ]*[IVX]+|[ ]+and[ ]+[IVX]+)*")
 # Tokens, tried left to right at each position: a paper (with or without its year), a
 # well-formed reference, or one of the old forms that must be rewritten.
-set(_token "(${_name})( et al\\.( [0-9][0-9][0-9][0-9])?| [0-9][0-9][0-9][0-9])?|${_eq}|${_fig}|${_table}|[Ee]qs?\\. ?[0-9]+|Sec\\. [IVX]+|§[IVX]+-[A-Z]")
+set(_token "(${_name})( et al\\.( [0-9][0-9][0-9][0-9])?| [0-9][0-9][0-9][0-9])?|${_eq}|${_fig}|${_table}|[Ee]qs?\\. ?[0-9]+|[Ee]quations? \\(?[0-9]+|Figure [0-9]+|Sec\\. [IVX]+|§[IVX]+-[A-Z]")
 
 # _trocar_lines(<file> <out>): the file's lines as a list, exact line numbers (file(STRINGS) would
 # split at semicolons and treat brackets specially; neither occurs in a citation).
@@ -27,8 +27,12 @@ endfunction()
 # "eq. (12);eq. (13);eq. (14);eq. (17)", "Fig. 8" gives "Fig. 8", "Table II" gives "Table II".
 function(_trocar_expand ref out)
   set(_keys "")
-  if(ref MATCHES "^Tables? ([IVX]+)$")
-    list(APPEND _keys "Table ${CMAKE_MATCH_1}")
+  string(REPLACE "–" "-" ref "${ref}")  # an en dash is a range too
+  if(ref MATCHES "^Tables? (.*)$")
+    string(REGEX MATCHALL "[IVX]+" _romans "${CMAKE_MATCH_1}")
+    foreach(_r IN LISTS _romans)
+      list(APPEND _keys "Table ${_r}")
+    endforeach()
   else()
     if(ref MATCHES "^[Ee]q")
       set(_fmt "eq. (@)")
@@ -140,8 +144,10 @@ foreach(_h IN LISTS _headers)
             string(APPEND _errors "${_h}:${_n}: '${_tok}': unknown paper or year (known: ${_known})\n")
           endif()
         endif()
-      elseif(_tok MATCHES "^[Ee]qs?\\. ?[0-9]")
+      elseif(_tok MATCHES "^[Ee]qs?\\. ?[0-9]|^[Ee]quation")
         string(APPEND _errors "${_h}:${_n}: '${_tok}': write equations as 'eq. (N)'\n")
+      elseif(_tok MATCHES "^Figure")
+        string(APPEND _errors "${_h}:${_n}: '${_tok}': write figures as 'Fig. N'\n")
       elseif(_tok MATCHES "^Sec\\. |^§[IVX]+-")
         string(APPEND _errors "${_h}:${_n}: '${_tok}': write sections as '§IV.A'\n")
       else()

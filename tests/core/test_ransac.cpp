@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <numbers>
 #include <optional>
 #include <trocar/core/lie.hpp>
@@ -285,6 +286,22 @@ TEST(Ransac, DegenerateSamplesAreSkippedAndCounted) {
   EXPECT_EQ(ok->inlier_count, 20u);
   EXPECT_NEAR(std::abs(ok->model.n.y()), 1.0, 1e-12);
   EXPECT_NEAR(ok->rms, 0.0, 1e-12);
+}
+
+TEST(Ransac, NonFiniteDataAreNeverInliers) {
+  Rng scene_rng(6);
+  LineScene s = make_line_scene(scene_rng, 100, 0.3, 0.005);
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (std::size_t i = 0; i < 10; ++i) s.data[i * 7] = Eigen::Vector2d(nan, 0.1 * static_cast<double>(i));
+  trocar::RansacWorkspace ws;
+  Rng rng(7);
+  trocar::RansacOptions opt;
+  opt.threshold = 0.015;
+  const auto r = trocar::ransac(LineProblem{}, std::span<const Eigen::Vector2d>(s.data), opt, rng, ws);
+  ASSERT_TRUE(r);
+  for (std::size_t i : r->inliers) EXPECT_TRUE(s.data[i].allFinite()) << i;
+  EXPECT_TRUE(r->model.n.allFinite() && std::isfinite(r->model.c) && std::isfinite(r->rms));
+  EXPECT_GT(r->inlier_count, 55u);  // 70 inliers, 10 of them (at most) replaced by NaN
 }
 
 TEST(Ransac, NoAllocationWithAReservedWorkspace) {

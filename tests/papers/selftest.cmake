@@ -21,18 +21,24 @@ foreach(_want
     "cites.hpp:12: 'Krupa 2002': unknown paper"
     "cites.hpp:13: 'eq. \\(3\\)' without a paper"
     "cites.hpp:14: cites Krupa 2003 eq. \\(99\\)"
+    "cites.hpp:15: cites Krupa 2003 eq. \\(18\\)"
+    "cites.hpp:15: cites Krupa 2003 eq. \\(19\\)"
+    "cites.hpp:15: cites Krupa 2003 eq. \\(8\\)"
+    "cites.hpp:16: cites Krupa 2003 Table III"
+    "cites.hpp:16: 'equation 3': write equations"
+    "cites.hpp:16: 'Figure 8': write figures"
     "'tests/missing_test.cpp' does not exist"
     "'trocar/fake/gone.hpp' does not exist")
   if(NOT _all MATCHES "${_want}")
     string(APPEND _fail "not reported: ${_want}\n")
   endif()
 endforeach()
-foreach(_line 4 5)
+foreach(_line 4 5 17)
   if(_all MATCHES "cites.hpp:${_line}:")
     string(APPEND _fail "a listed citation on line ${_line} was reported\n")
   endif()
 endforeach()
-if(_all MATCHES "cites Krupa 2003 eq. \\(1[2-7]\\)")
+if(_all MATCHES "cites Krupa 2003 eq. \\(1[2-7]\\)" OR _all MATCHES "cites Krupa 2003 Table I,")
   string(APPEND _fail "a listed equation of a range was reported\n")
 endif()
 if(_fail)

@@ -155,7 +155,8 @@ std::size_t ransac_collect(const P& p, const typename P::Model& m, std::span<con
 /// is refit on its inliers (up to three passes) while the MSAC cost sum min(r^2, threshold^2)
 /// falls. Errors: kInvalidArgument for bad
 /// options, kInsufficientData for fewer data than a sample, kNotConverged when no hypothesis had
-/// kSampleSize inliers. Allocates only to grow `ws` past its capacity.
+/// kSampleSize inliers. Allocates only to grow `ws` past its capacity. Datum and Model must be
+/// default-constructible and copyable without allocation, and P's functions must not throw.
 template <RansacProblem P>
 [[nodiscard]] Result<RansacResult<typename P::Model>> ransac(const P& problem,
                                                              std::span<const typename P::Datum> data,
