@@ -8,9 +8,9 @@
 #include <limits>
 #include <thread>
 #include <trocar/core/command.hpp>
+#include <trocar/core/random.hpp>
 #include <trocar/sim/camera.hpp>
 #include <trocar/sim/organ.hpp>
-#include <trocar/sim/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 #include <type_traits>
 
@@ -45,7 +45,7 @@ TEST(SimRcmRobot, ToolPassesThroughTheTrocarInEveryState) {
   ASSERT_TRUE(robot);
   sim::RcmRobot& r = *robot;
   const hw::RcmLimits& l = r.limits();
-  sim::Rng rng(7);
+  Rng rng(7);
   int stops = 0, nan_commands = 0;
   double max_dist = 0.0;
   for (int i = 0; i < 20000; ++i) {
@@ -94,7 +94,7 @@ TEST(SimRcmRobot, VelocityAndAccelerationLimitsHold) {
   sim::RcmRobot& r = *robot;
   const hw::RcmLimits& l = r.limits();
   const double dt = r.period_s(), tol = 1e-12;
-  sim::Rng rng(11);
+  Rng rng(11);
   hw::RcmVelocity prev = r.velocity();
   int checked = 0, saturated = 0;
   for (int i = 0; i < 10000; ++i) {
@@ -379,7 +379,7 @@ TEST(SimRcmRobot, ControlCycleAllocatesNothing) {
   auto robot = sim::RcmRobot::create(tilted_config());
   ASSERT_TRUE(robot);
   sim::RcmRobot& r = *robot;
-  sim::Rng rng(3);
+  Rng rng(3);
   double sink = 0.0;
   test::AllocationCounter counter;
   for (int i = 0; i < 2000; ++i) {
@@ -414,7 +414,7 @@ TEST(SimRcmRobot, ReceivesOnlyGateOutputsInAFuzzedLoop) {
   const CommandLimits<4> lim = hw::command_limits(r.limits());
   auto gate = CommandGate<4>::create(lim, r.period_s());
   ASSERT_TRUE(gate);
-  sim::Rng rng(11);
+  Rng rng(11);
   const double inf = std::numeric_limits<double>::infinity();
   const double specials[] = {std::numeric_limits<double>::quiet_NaN(),  inf,     -inf, 1e30, -1e30,
                              std::numeric_limits<double>::denorm_min(), -1e-310, 0.0};

@@ -16,7 +16,7 @@
 #include <trocar/sim/eye_tracker.hpp>
 #include <trocar/sim/joint_robot.hpp>
 #include <trocar/sim/pose_tracker.hpp>
-#include <trocar/sim/random.hpp>
+#include <trocar/core/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 #include <vector>
 
@@ -59,7 +59,7 @@ TEST(SimJointRobot, GateFedFuzzKeepsRangeAndLimitsAndIsStampedByTheClock) {
   sim::EndoscopeHolder& r = *robot;
   auto gate = CommandGate<3>::create(hw::command_limits(r.joint_limits()), r.period_s());
   ASSERT_TRUE(gate);
-  sim::Rng rng(21);
+  Rng rng(21);
   const hw::JointLimits<3> l = r.joint_limits();
   Vec3<double> prev = Vec3<double>::Zero();
   int at_bound = 0;
@@ -111,7 +111,7 @@ TEST(SimJointRobot, ControlCycleAllocatesNothing) {
   ASSERT_TRUE(robot);
   auto gate = CommandGate<6>::create(hw::command_limits((*robot).joint_limits()), (*robot).period_s());
   ASSERT_TRUE(gate);
-  sim::Rng rng(4);
+  Rng rng(4);
   double sink = 0.0;
   test::AllocationCounter counter;
   for (int i = 0; i < 1000; ++i) {

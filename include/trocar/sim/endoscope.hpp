@@ -1,4 +1,4 @@
-// Simulated interlaced endoscope scene (Krupa et al. §II–III): a textured, breathing organ lit from
+// Simulated interlaced endoscope scene (Krupa 2003 §II, §III): a textured, breathing organ lit from
 // the endoscope tip (saturated highlight at the image centre, speckles), an instrument in a
 // laser-pointing holder (4 beams, 3 LEDs on the tool axis) whose markers are drawn only in their own
 // field, marker-less metal instruments, and sensor noise. Each field is rendered at its own time, so
@@ -17,16 +17,16 @@
 
 #include "trocar/core/image.hpp"
 #include "trocar/core/lie.hpp"
+#include "trocar/core/random.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/hw/concepts.hpp"
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/noise.hpp"
 #include "trocar/sim/organ.hpp"
-#include "trocar/sim/random.hpp"
 
 namespace trocar::sim {
 
-/// The laser-pointing instrument holder: four beams around the tool axis (Krupa et al. Fig. 2).
+/// The laser-pointing instrument holder: four beams around the tool axis (Krupa 2003 Fig. 2).
 struct LaserHolder {
   double head_offset{-0.06};  ///< position of the collimators along the tool z axis from the tip, m
   double radius{0.004};       ///< distance of the beam origins from the axis, m

@@ -1,4 +1,4 @@
-// Simulated binocular eye tracker (a Tobii X2-60 as in Gras and Yang §II-A: 60 Hz, normalised
+// Simulated binocular eye tracker (a Tobii X2-60 as in Gras 2016 §II.A: 60 Hz, normalised
 // screen coordinates): fixations with jitter, saccades, blinks, one-eye drop-outs, looking away
 // and missing samples, from a script or a seeded random process, with per-sample ground truth.
 #pragma once
@@ -11,10 +11,10 @@
 #include <utility>
 #include <vector>
 
+#include "trocar/core/random.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
 #include "trocar/hw/concepts.hpp"
-#include "trocar/sim/random.hpp"
 
 namespace trocar::sim {
 

@@ -11,7 +11,7 @@
 #include "trocar/core/result.hpp"
 #include "trocar/hw/tracker.hpp"
 #include "trocar/sim/clock.hpp"
-#include "trocar/sim/random.hpp"
+#include "trocar/core/random.hpp"
 
 namespace trocar::sim {
 
