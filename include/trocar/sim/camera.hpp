@@ -1,7 +1,6 @@
-// Simulated pinhole camera with optional radial distortion (k1, k2), used as ground truth by
-// tests, examples and benchmarks, and progressive mono/colour and stereo cameras built on it. Camera frame: x
-// right, y down, z forward (u right, v down, pixel centres at integers). z_p [u v 1]^T = A [x y z]^T as in
-// Krupa et al. eq. 15.
+// Simulated pinhole camera with radial distortion (k1, k2), z_p [u v 1]^T = A [x y z]^T as in
+// Krupa 2003 eq. (15) (x right, y down, z forward; pixel centres at integers), and progressive
+// mono/colour and stereo cameras built on it (hw::ProgressiveCamera, hw::StereoCamera).
 #pragma once
 
 #include <cmath>

@@ -1,7 +1,6 @@
-// Simulated small devices: a laser source with an interlock (hw::Laser) and the marker strobe
-// that lights Krupa et al.'s markers in alternate video fields (hw::MarkerStrobe; §III-A: laser
-// spots in the even field, CMS LEDs in the odd one, synchronised to the vertical blank, §V-A).
-// Both are safe to switch from another thread, as the concepts require.
+// Simulated small devices: a laser with interlock, power and pulses (hw::Laser) and the marker
+// strobe lighting the laser spots and LEDs in alternate fields, synchronised to the vertical
+// blank (hw::MarkerStrobe; Krupa 2003 §III). Both are safe to switch from another thread.
 #pragma once
 
 #include <atomic>

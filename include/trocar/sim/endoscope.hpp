@@ -1,8 +1,6 @@
-// Simulated interlaced endoscope scene (Krupa et al. §II–III): a textured, breathing organ lit from
-// the endoscope tip (saturated highlight at the image centre, speckles), an instrument in a
-// laser-pointing holder (4 beams, 3 LEDs on the tool axis) whose markers are drawn only in their own
-// field, marker-less metal instruments, and sensor noise. Each field is rendered at its own time, so
-// motion between the fields leaves real combing. Every frame reports its ground truth.
+// Simulated interlaced endoscope scene (Krupa 2003 §II, §III): a breathing textured organ lit from
+// the endoscope tip, an instrument in a laser-pointing holder whose 4 spots and 3 LEDs are drawn
+// only in their own field, marker-less instruments and noise, each field at its own time.
 #pragma once
 
 #include <algorithm>

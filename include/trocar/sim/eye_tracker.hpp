@@ -1,5 +1,5 @@
-// Simulated binocular eye tracker (a Tobii X2-60 as in Gras and Yang §II-A: 60 Hz, normalised
-// screen coordinates): fixations with jitter, saccades, blinks, one-eye drop-outs, looking away
+// Simulated binocular eye tracker (the Tobii X2-60 of Gras 2016 §II.A: 60 Hz, normalised screen
+// coordinates, connection status): fixations, saccades, blinks, one-eye drop-outs, looking away
 // and missing samples, from a script or a seeded random process, with per-sample ground truth.
 #pragma once
 

@@ -1,6 +1,6 @@
-// Simulated 2-DoF steering mirror (two single-axis units in series with a common pivot, +-1.5
-// degrees, as the S-334 of Tamadazte et al. §V-A) reflecting a fixed laser beam, and a rig that
-// casts the reflected beam on an organ watched by two 640x480 25 fps cameras (ground truth for eq. 6).
+// Simulated 2-DoF steering mirror (the S-334 of Tamadazte 2014 §V.A: two units in series, common
+// pivot, +-1.5 degrees) reflecting a fixed laser beam, and a rig casting the beam on an organ
+// watched by two 640x480 cameras (ground truth for Tamadazte 2014 eq. (6)).
 #pragma once
 
 #include <algorithm>

@@ -1,6 +1,6 @@
 // Simulated organ surfaces with ray casting and breathing: a plane, an ellipsoid (the abdominal
-// cavity model of Krupa et al. §IV.C) and a plane with 5 mm hills (Tamadazte's 3-D phantom).
-// Breathing is a periodic rigid displacement d(t) = A sin(2 pi t / T + phase) along a direction.
+// cavity model of Krupa 2003 §IV.C) and a plane with 5 mm hills (Tamadazte 2014 §V.A phantom);
+// breathing is a rigid displacement d(t) = A sin(2 pi t / T + phase) along a direction.
 #pragma once
 
 #include <cmath>

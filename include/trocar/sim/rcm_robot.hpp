@@ -1,6 +1,6 @@
-// Simulated velocity-controlled robot holding an instrument through a trocar (remote centre of
-// motion), in the frames of Krupa et al.'s Appendix: R_Q at the incision point, R_L at the tool
-// tip with z along the tool axis; the tip moves at (d2 wy, -d2 wx, d2') in R_L (eq. 12).
+// Simulated RCM robot holding an instrument through a trocar, in the frames of Krupa 2003 §II.A
+// and its Appendix (R_Q at the incision point, R_L at the tool tip): the tip moves at
+// (d2 wy, -d2 wx, d2') in R_L (Krupa 2003 eq. (12)); state readback (hw::RcmVelocityRobot).
 #pragma once
 
 #include <Eigen/Geometry>
