@@ -1,0 +1,301 @@
+// A general image-based visual servoing task for any M features and N degrees of freedom:
+// v = -lambda(|e|) L^+ e (the proportional law that Krupa 2003 eq. (7) specialises), with L current,
+// desired, their mean or estimated, an adaptive gain, a smooth start and a null-space secondary task.
+#pragma once
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
+#include <limits>
+
+#include "trocar/core/result.hpp"
+#include "trocar/core/types.hpp"
+
+namespace trocar::control {
+
+/// Which interaction matrix the law inverts.
+enum class InteractionChoice {
+  kCurrent,    ///< L(s) given at every cycle
+  kDesired,    ///< L(s*) given once with the set point (cached decomposition)
+  kMean,       ///< (L(s) + L(s*)) / 2
+  kEstimated,  ///< an estimate L_hat given at every cycle (e.g. from a Broyden or RLS estimator)
+};
+
+/// lambda(x) = (lambda_0 - lambda_inf) exp(-slope_0 x / (lambda_0 - lambda_inf)) + lambda_inf of
+/// x = |e|: lambda(0) = lambda_0, lambda(inf) = lambda_inf, lambda'(0) = -slope_0 (ViSP's
+/// vpAdaptiveGain). A constant gain has lambda_0 = lambda_inf.
+template <Scalar S>
+class AdaptiveGain {
+ public:
+  /// The constant gain lambda (1/s, > 0).
+  [[nodiscard]] static Result<AdaptiveGain> constant(S lambda) noexcept {
+    return create(lambda, lambda, S(0));
+  }
+
+  /// kInvalidArgument unless lambda_0 >= lambda_inf > 0 and slope_0 > 0 (slope_0 ignored when
+  /// lambda_0 == lambda_inf); kNotFinite for non-finite input.
+  [[nodiscard]] static Result<AdaptiveGain> create(S lambda_0, S lambda_inf, S slope_0) noexcept {
+    if (!std::isfinite(lambda_0) || !std::isfinite(lambda_inf) || !std::isfinite(slope_0))
+      return fail(Errc::kNotFinite, "AdaptiveGain: non-finite parameter");
+    if (!(lambda_inf > S(0)) || !(lambda_0 >= lambda_inf))
+      return fail(Errc::kInvalidArgument, "AdaptiveGain: need lambda_0 >= lambda_inf > 0");
+    AdaptiveGain g;
+    g.a_ = lambda_0 - lambda_inf;
+    g.c_ = lambda_inf;
+    if (g.a_ > S(0)) {
+      if (!(slope_0 > S(0))) return fail(Errc::kInvalidArgument, "AdaptiveGain: slope_0 must be > 0");
+      g.b_ = slope_0 / g.a_;
+    }
+    return g;
+  }
+
+  [[nodiscard]] S operator()(S x) const noexcept { return a_ > S(0) ? a_ * std::exp(-b_ * x) + c_ : c_; }
+  [[nodiscard]] S at_zero() const noexcept { return a_ + c_; }
+  [[nodiscard]] S at_infinity() const noexcept { return c_; }
+  [[nodiscard]] S slope_at_zero() const noexcept { return a_ * b_; }
+
+ private:
+  AdaptiveGain() = default;
+  S a_{0}, b_{0}, c_{S(0.5)};
+};
+
+/// Settings of IbvsTask.
+template <Scalar S>
+struct IbvsConfig {
+  InteractionChoice interaction{InteractionChoice::kCurrent};  ///< which L is inverted
+  AdaptiveGain<S> gain{*AdaptiveGain<S>::constant(S(0.5))};    ///< lambda(|e|) (1/s)
+  S smooth_start{S(0)};       ///< mu of the e(0) exp(-mu t) start term (1/s), >= 0; 0 = off
+  S rank_tolerance{S(1e-6)};  ///< sigma_i counts in the rank when > rank_tolerance sigma_max; in [1e-7, 1)
+  S damping{S(0)};            ///< delta of the damped pseudo-inverse (units of L), >= 0; 0 = plain L^+
+  int required_rank{-1};      ///< rank below which compute() fails when damping == 0; -1 = min(M, N)
+  S max_speed{S(0)};          ///< law-level bound on |v| (scaled uniformly), >= 0; 0 = none
+};
+
+/// What the last evaluation saw: the task's conditioning and the gain used.
+template <Scalar S, int M, int N>
+struct IbvsDiagnostics {
+  static constexpr int kK = M < N ? M : N;
+  Eigen::Matrix<S, kK, 1> singular_values{Eigen::Matrix<S, kK, 1>::Zero()};  ///< of L, descending
+  int rank{0};                                                               ///< sigma_i > tol sigma_max
+  S condition{std::numeric_limits<S>::infinity()};                           ///< sigma_max / sigma_min
+  S error_norm{0};                                                           ///< |e|
+  S gain{0};                                                                 ///< lambda(|e|)
+  bool bounded{false};                                                       ///< max_speed scaled v
+};
+
+/// v = -lambda(|e|) L^+ e + lambda(|e|) L^+_0 e(0) exp(-mu (t - t0)) + (I - L^+ L) q2_dot, with
+/// e = s - s*. Fixed-size (M features, N DoF); one compute() allocates nothing. The pseudo-inverse
+/// comes from the eigen-decomposition of the smaller Gram matrix (L^T L or L L^T), so singular values
+/// below about sqrt(eps) sigma_max are not resolved (rank_tolerance >= 1e-7).
+template <Scalar S, int M, int N>
+class IbvsTask {
+  static_assert(M > 0 && N > 0, "IbvsTask: fixed sizes only");
+
+ public:
+  using Features = Eigen::Matrix<S, M, 1>;
+  using Velocity = Eigen::Matrix<S, N, 1>;
+  using Interaction = Eigen::Matrix<S, M, N>;
+  using PseudoInverse = Eigen::Matrix<S, N, M>;
+  using Projector = Eigen::Matrix<S, N, N>;
+  using Diagnostics = IbvsDiagnostics<S, M, N>;
+  static constexpr int kK = Diagnostics::kK;
+
+  /// kInvalidArgument for settings out of range; kNotFinite for non-finite ones.
+  [[nodiscard]] static Result<IbvsTask> create(const IbvsConfig<S>& c) noexcept {
+    if (!std::isfinite(c.smooth_start) || !std::isfinite(c.rank_tolerance) || !std::isfinite(c.damping) ||
+        !std::isfinite(c.max_speed))
+      return fail(Errc::kNotFinite, "IbvsTask: non-finite setting");
+    if (!(c.smooth_start >= S(0)) || !(c.damping >= S(0)) || !(c.max_speed >= S(0)))
+      return fail(Errc::kInvalidArgument, "IbvsTask: smooth_start, damping and max_speed must be >= 0");
+    if (!(c.rank_tolerance >= S(1e-7)) || !(c.rank_tolerance < S(1)))
+      return fail(Errc::kInvalidArgument, "IbvsTask: rank_tolerance must be in [1e-7, 1)");
+    if (c.required_rank < -1 || c.required_rank > kK)
+      return fail(Errc::kInvalidArgument, "IbvsTask: required_rank must be -1 or in [0, min(M, N)]");
+    IbvsTask t;
+    t.c_ = c;
+    t.required_rank_ = c.required_rank < 0 ? kK : c.required_rank;
+    return t;
+  }
+
+  /// The set point s* and, for kDesired and kMean, L(s*) (ignored otherwise). kNotFinite for
+  /// non-finite input; for kDesired, the errors of the decomposition (kSingular when L(s*) is
+  /// rank-deficient and damping == 0). Restarts the smooth start.
+  Status set_desired(const Features& s_star, const Interaction& L_star = Interaction::Zero()) noexcept {
+    if (!s_star.allFinite() || !L_star.allFinite())
+      return fail(Errc::kNotFinite, "IbvsTask: non-finite set point");
+    if (c_.interaction == InteractionChoice::kDesired) {
+      TROCAR_TRY(decompose(L_star, desired_));
+      desired_ready_ = true;
+    }
+    s_star_ = s_star;
+    L_star_ = L_star;
+    has_desired_ = true;
+    restart();
+    return ok();
+  }
+
+  /// The next compute() takes its e(0) and t0 (smooth start).
+  void restart() noexcept { started_ = false; }
+
+  /// One cycle from the features s, the interaction matrix L (current or estimated; ignored for
+  /// kDesired), the time t (s) and an optional secondary velocity q2_dot projected on L's null space.
+  /// kInvalidArgument before set_desired or for t before the start; kNotFinite for non-finite input
+  /// or output; kSingular when rank(L) < required_rank and damping == 0.
+  [[nodiscard]] Result<Velocity> compute(const Features& s, const Interaction& L, S t,
+                                         const Velocity* q2_dot = nullptr) noexcept {
+    if (!has_desired_) return fail(Errc::kInvalidArgument, "IbvsTask: set_desired first");
+    if (!s.allFinite()) return fail(Errc::kNotFinite, "IbvsTask: non-finite features");
+    return compute_from_error(Features(s - s_star_), L, t, q2_dot);
+  }
+
+  /// As compute, with the error e given (for features whose difference is not s - s*, e.g. angles).
+  [[nodiscard]] Result<Velocity> compute_from_error(const Features& e, const Interaction& L, S t,
+                                                    const Velocity* q2_dot = nullptr) noexcept {
+    if (!e.allFinite() || !std::isfinite(t) || (q2_dot != nullptr && !q2_dot->allFinite()))
+      return fail(Errc::kNotFinite, "IbvsTask: non-finite input");
+    const Decomposition* dec = &current_;
+    switch (c_.interaction) {
+      case InteractionChoice::kDesired:
+        if (!desired_ready_) return fail(Errc::kInvalidArgument, "IbvsTask: set_desired first");
+        dec = &desired_;
+        break;
+      case InteractionChoice::kMean:
+        if (!has_desired_) return fail(Errc::kInvalidArgument, "IbvsTask: set_desired first");
+        if (!L.allFinite()) return fail(Errc::kNotFinite, "IbvsTask: non-finite interaction matrix");
+        TROCAR_TRY(decompose(Interaction((L + L_star_) / S(2)), current_));
+        break;
+      case InteractionChoice::kCurrent:
+      case InteractionChoice::kEstimated:
+        if (!L.allFinite()) return fail(Errc::kNotFinite, "IbvsTask: non-finite interaction matrix");
+        TROCAR_TRY(decompose(L, current_));
+        break;
+    }
+    const S en = e.norm();
+    const S lambda = c_.gain(en);
+    Velocity v1 = dec->pinv * e;
+    if (!started_) {
+      if (c_.smooth_start > S(0))
+        v1_start_ = v1;
+      else
+        v1_start_.setZero();
+      t0_ = t;
+      started_ = true;
+    }
+    if (!(t >= t0_)) return fail(Errc::kInvalidArgument, "IbvsTask: time before the start");
+    Velocity v = -lambda * v1;
+    if (c_.smooth_start > S(0)) v += lambda * std::exp(-c_.smooth_start * (t - t0_)) * v1_start_;
+    if (q2_dot != nullptr) v += dec->projector * (*q2_dot);
+    diag_.singular_values = dec->sigma;
+    diag_.rank = dec->rank;
+    diag_.condition = dec->condition;
+    diag_.error_norm = en;
+    diag_.gain = lambda;
+    diag_.bounded = false;
+    if (c_.max_speed > S(0)) {
+      const S n = v.norm();
+      if (n > c_.max_speed) {
+        v *= c_.max_speed / n;
+        diag_.bounded = true;
+      }
+    }
+    if (!v.allFinite()) return fail(Errc::kNotFinite, "IbvsTask: velocity overflow");
+    return v;
+  }
+
+  /// The task's conditioning and gain at the last successful compute().
+  [[nodiscard]] const Diagnostics& diagnostics() const noexcept { return diag_; }
+  /// L^+ (damped when damping > 0) and I - L^+ L (the exact null-space projector of the rank-r
+  /// part) of the last decomposition used.
+  [[nodiscard]] const PseudoInverse& pseudo_inverse() const noexcept { return last().pinv; }
+  [[nodiscard]] const Projector& null_space_projector() const noexcept { return last().projector; }
+  [[nodiscard]] const IbvsConfig<S>& config() const noexcept { return c_; }
+  [[nodiscard]] const Features& desired() const noexcept { return s_star_; }
+
+ private:
+  struct Decomposition {
+    PseudoInverse pinv{PseudoInverse::Zero()};
+    Projector projector{Projector::Identity()};
+    Eigen::Matrix<S, kK, 1> sigma{Eigen::Matrix<S, kK, 1>::Zero()};
+    int rank{0};
+    S condition{std::numeric_limits<S>::infinity()};
+  };
+
+  IbvsTask() = default;
+
+  [[nodiscard]] const Decomposition& last() const noexcept {
+    return c_.interaction == InteractionChoice::kDesired ? desired_ : current_;
+  }
+
+  // L = U Sigma V^T from the Gram matrix of the smaller side: with M >= N, L^T L = V Sigma^2 V^T and
+  // L^+ = V D V^T L^T; with M < N, L L^T = U Sigma^2 U^T and L^+ = L^T U D U^T; D_i = 1 / sigma_i^2
+  // on the rank (or sigma_i^2 / (sigma_i^2 + delta^2) / sigma_i^2 for all i when damped).
+  Status decompose(const Interaction& L, Decomposition& out) const noexcept {
+    using Gram = Eigen::Matrix<S, kK, kK>;
+    Gram G;
+    if constexpr (M >= N)
+      G.noalias() = L.transpose() * L;
+    else
+      G.noalias() = L * L.transpose();
+    Eigen::SelfAdjointEigenSolver<Gram> es;
+    es.compute(G);
+    if (es.info() != Eigen::Success) return fail(Errc::kNotConverged, "IbvsTask: eigen-decomposition failed");
+    // Eigen sorts eigenvalues ascending; report descending.
+    Eigen::Matrix<S, kK, 1> sigma;
+    for (int i = 0; i < kK; ++i) sigma(i) = std::sqrt(std::max(S(0), es.eigenvalues()(kK - 1 - i)));
+    const S smax = sigma(0);
+    int rank = 0;
+    for (int i = 0; i < kK; ++i)
+      if (sigma(i) > c_.rank_tolerance * smax && sigma(i) > S(0)) ++rank;
+    if (rank < required_rank_ && c_.damping == S(0))
+      return fail(Errc::kSingular, "IbvsTask: the interaction matrix is rank-deficient (use damping)");
+    Eigen::Matrix<S, kK, 1> D = Eigen::Matrix<S, kK, 1>::Zero();  // along eigenvectors, ascending order
+    Eigen::Matrix<S, kK, 1> P = Eigen::Matrix<S, kK, 1>::Zero();  // 1/sigma^2 on the rank, undamped
+    const S d2 = c_.damping * c_.damping;
+    for (int i = 0; i < kK; ++i) {
+      const S s2 = sigma(kK - 1 - i) * sigma(kK - 1 - i);
+      const bool in_rank = (kK - 1 - i) < rank;
+      if (in_rank) P(i) = S(1) / s2;
+      if (d2 > S(0))
+        D(i) = S(1) / (s2 + d2);
+      else if (in_rank)
+        D(i) = S(1) / s2;
+    }
+    const Gram& Q = es.eigenvectors();
+    if constexpr (M >= N) {
+      const Gram VD = Q * D.asDiagonal() * Q.transpose();
+      out.pinv.noalias() = VD * L.transpose();
+      // L^+ L on the rank = V_r V_r^T.
+      Gram Vr = Gram::Zero();
+      for (int i = 0; i < kK; ++i)
+        if (P(i) > S(0)) Vr.noalias() += Q.col(i) * Q.col(i).transpose();
+      out.projector = Projector::Identity() - Vr;
+    } else {
+      const Gram UD = Q * D.asDiagonal() * Q.transpose();
+      out.pinv.noalias() = L.transpose() * UD;
+      const Gram UP = Q * P.asDiagonal() * Q.transpose();
+      out.projector.noalias() = -(L.transpose() * UP * L);
+      out.projector += Projector::Identity();
+    }
+    out.sigma = sigma;
+    out.rank = rank;
+    out.condition = sigma(kK - 1) > S(0) ? smax / sigma(kK - 1) : std::numeric_limits<S>::infinity();
+    if (!out.pinv.allFinite() || !out.projector.allFinite())
+      return fail(Errc::kNotFinite, "IbvsTask: pseudo-inverse overflow");
+    return ok();
+  }
+
+  IbvsConfig<S> c_{};
+  int required_rank_{kK};
+  Features s_star_{Features::Zero()};
+  Interaction L_star_{Interaction::Zero()};
+  bool has_desired_{false};
+  bool desired_ready_{false};
+  Decomposition current_{};
+  Decomposition desired_{};
+  bool started_{false};
+  S t0_{0};
+  Velocity v1_start_{Velocity::Zero()};
+  Diagnostics diag_{};
+};
+
+}  // namespace trocar::control
