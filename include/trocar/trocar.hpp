@@ -2,7 +2,12 @@
 // and Ceres refinements (*_ceres.hpp) are included separately, with their CMake components.
 #pragma once
 
+#include "trocar/control/ibvs.hpp"
+#include "trocar/control/identification.hpp"
 #include "trocar/control/interaction.hpp"
+#include "trocar/control/jacobian_estimators.hpp"
+#include "trocar/control/jacobian_monitor.hpp"
+#include "trocar/control/multistage_law.hpp"
 #include "trocar/core/hw_types.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/lie.hpp"
