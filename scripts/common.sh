@@ -5,7 +5,7 @@ JOBS="${TROCAR_JOBS:-$(nproc 2>/dev/null || echo 2)}"
 
 # Debian/Ubuntu packages trocar needs to build its tests, examples and benchmarks.
 PACKAGES=(cmake g++ make libeigen3-dev libopencv-dev libceres-dev libgtest-dev libgmock-dev
-          libbenchmark-dev doxygen)
+          libbenchmark-dev doxygen python3-skimage)
 
 ensure_packages() {
   local missing=()
