@@ -3,6 +3,7 @@
 // matching, connectedComponentsWithStats) and the memory floor (memcpy of the frame). One thread.
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <array>
 #include <chrono>
 #include <cstring>
@@ -13,6 +14,7 @@
 #include <vector>
 
 #include "patterns.hpp"
+#include "real_scenes.hpp"
 #include "trocar/opencv/markers_opencv.hpp"
 #include "trocar/vision/combing.hpp"
 #include "trocar/vision/marker_detector.hpp"
@@ -126,24 +128,18 @@ void BM_Detect_Roi(benchmark::State& st, int w, int h) {
   st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
 }
 
-void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
-  cv::setNumThreads(1);
-  const auto& img = frame(w, h);
-  const cv::Mat src = cvx::as_mat<std::uint8_t>(img.cview());
-  // The thresholds and the matching are the detector's own, so only the plumbing differs.
-  auto det = *MarkerDetector<std::uint8_t>::create(bench_config());
-  const auto ref = det.detect(img.cview());
-  const std::int32_t thr[2] = {ref->stats.threshold[0], ref->stats.threshold[1]};
-  CombingParams cp = det.config().combing;
-  cp.tolerance = std::max(cp.tolerance, det.config().combing_sigmas * ref->stats.sigma[0] / kBlinkNoiseGain);
-  const cv::Mat kx = (cv::Mat_<float>(1, 5) << 1, 4, 6, 4, 1);
-  const cv::Mat ky = (cv::Mat_<float>(5, 1) << 1, -4, 6, -4, 1);
+/// The plain OpenCV way of one detection: sepFilter2D to 16 bit, compare per field with the
+/// detector's thresholds, the same matching (is_combing) per pixel above them,
+/// connectedComponentsWithStats. Returns the components found.
+struct OpenCvWay {
+  cv::Mat kx = (cv::Mat_<float>(1, 5) << 1, 4, 6, 4, 1);
+  cv::Mat ky = (cv::Mat_<float>(5, 1) << 1, -4, 6, -4, 1);
   cv::Mat resp, mask[2], labels, stats, centroids;
   std::vector<cv::Point> pts;
-  int found = 0;
-  for (auto _ : st) {
+  int operator()(const Image<std::uint8_t>& img, const std::int32_t thr[2], const CombingParams& cp) {
+    const cv::Mat src = cvx::as_mat<std::uint8_t>(img.cview());
     cv::sepFilter2D(src, resp, CV_16S, kx, ky, cv::Point(-1, -1), 0.0, cv::BORDER_REFLECT_101);
-    found = 0;
+    int found = 0;
     for (int f = 0; f < 2; ++f) {
       const cv::Mat field(resp.rows / 2, resp.cols, CV_16S, resp.ptr(f), resp.step[0] * 2);
       cv::compare(field, cv::Scalar(thr[f]), mask[f], cv::CMP_GT);
@@ -153,10 +149,84 @@ void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
           mask[f].at<std::uint8_t>(p) = 0;
       found += cv::connectedComponentsWithStats(mask[f], labels, stats, centroids, 8, CV_32S) - 1;
     }
+    return found;
+  }
+};
+
+/// The thresholds and the combing parameters the detector used on `img` (so that the OpenCV way
+/// differs in the plumbing only).
+void detector_settings(MarkerDetector<std::uint8_t>& det, const Image<std::uint8_t>& img, std::int32_t thr[2],
+                       CombingParams& cp) {
+  det.reset();
+  const auto ref = det.detect(img.cview());
+  thr[0] = ref ? ref->stats.threshold[0] : 1;
+  thr[1] = ref ? ref->stats.threshold[1] : 1;
+  cp = det.config().combing;
+  if (ref)
+    cp.tolerance =
+        std::max(cp.tolerance, det.config().combing_sigmas * ref->stats.sigma[0] / kBlinkNoiseGain);
+}
+
+void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
+  cv::setNumThreads(1);
+  const auto& img = frame(w, h);
+  auto det = *MarkerDetector<std::uint8_t>::create(bench_config());
+  std::int32_t thr[2];
+  CombingParams cp;
+  detector_settings(det, img, thr, cp);
+  OpenCvWay way;
+  int found = 0;
+  for (auto _ : st) {
+    found = way(img, thr, cp);
     benchmark::DoNotOptimize(found);
   }
   st.counters["components"] = found;
   st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);
+}
+
+/// The real-scene set of the tests (tests/markers/real_scenes.hpp: PAL frames from photographs,
+/// the scene moving 3-8 px between the fields, instruments, speculars): one iteration detects every
+/// frame once, each frame alone (reset(): single frames, the defaults). Counters: the median and the
+/// worst frame, each frame's time taken as its minimum over the iterations (robust to the load of
+/// a shared machine). `opencv` runs the OpenCV way with the detector's thresholds on the same frames.
+void BM_Detect_RealScene(benchmark::State& st, bool opencv) {
+  cv::setNumThreads(1);
+  const auto& set = test::real::real_scene_set(1);
+  if (set.empty()) {
+    st.SkipWithError("no photographs (package python3-skimage)");
+    return;
+  }
+  auto det = *MarkerDetector<std::uint8_t>::create(MarkerDetectorConfig{});
+  std::vector<std::array<std::int32_t, 2>> thr(set.size());
+  std::vector<CombingParams> cps(set.size());
+  for (std::size_t i = 0; i < set.size(); ++i) detector_settings(det, set[i].image, thr[i].data(), cps[i]);
+  OpenCvWay way;
+  using Clock = std::chrono::steady_clock;
+  std::vector<double> best(set.size(), 1e30);
+  int overflow = 0;
+  for (auto _ : st) {
+    overflow = 0;
+    for (std::size_t i = 0; i < set.size(); ++i) {
+      const auto t0 = Clock::now();
+      if (opencv) {
+        int n = way(set[i].image, thr[i].data(), cps[i]);
+        benchmark::DoNotOptimize(n);
+      } else {
+        det.reset();
+        auto d = det.detect(set[i].image.cview());
+        benchmark::DoNotOptimize(d);
+        overflow += d && d->stats.overflow ? 1 : 0;
+      }
+      best[i] = std::min(best[i], std::chrono::duration<double, std::micro>(Clock::now() - t0).count());
+    }
+  }
+  std::vector<double> sorted = best;
+  std::sort(sorted.begin(), sorted.end());
+  st.counters["frames"] = static_cast<double>(set.size());
+  st.counters["median_frame_us"] = sorted[sorted.size() / 2];
+  st.counters["worst_frame_us"] = sorted.back();
+  if (!opencv) st.counters["overflow_frames"] = overflow;
+  st.SetItemsProcessed(static_cast<std::int64_t>(st.iterations() * set.size()));
 }
 
 /// The detector's noise estimate alone (both fields, 16 rows each, the detector's column step):
@@ -241,6 +311,8 @@ BENCHMARK_CAPTURE(BM_Detect_Roi, 1920x1080, 1920, 1080)->Unit(benchmark::kMicros
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 768x572, 768, 572)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 1920x1080, 1920, 1080)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_Detect_OpenCV, 3840x2160, 3840, 2160)->Unit(benchmark::kMicrosecond);
+BENCHMARK_CAPTURE(BM_Detect_RealScene, trocar, false)->Unit(benchmark::kMillisecond);
+BENCHMARK_CAPTURE(BM_Detect_RealScene, opencv, true)->Unit(benchmark::kMillisecond);
 BENCHMARK_CAPTURE(BM_NoiseEstimate, 1920x1080, 1920, 1080, 1)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_NoiseEstimate, fields_1920x1080, 1920, 1080, 2)->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(BM_NoiseEstimate, histogram_1920x1080, 1920, 1080, 0)->Unit(benchmark::kMicrosecond);

@@ -139,7 +139,9 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
       if (x < 0 || y < 0 || x >= img.width() || y >= img.height()) return false;
       return img(x, y) >= 255;
     };
-    const auto score = [&](std::span<const vision::Blob> blobs, const auto& markers,
+    // `extent`: a marker's light reaches `extent` radii (2 for a laser's 1-sigma radius, 1 for an LED's
+    // disc).
+    const auto score = [&](std::span<const vision::Blob> blobs, const auto& markers, double extent,
                            CategoryQuality& cq_clear, CategoryQuality& cq_sat) {
       std::vector<bool> used(blobs.size(), false);
       for (const auto& m : markers) {
@@ -183,10 +185,11 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
         if (!blobs[i].snr_passed || used[i]) continue;
         // The category of a false blob: whether its own centre pixel is saturated.
         CategoryQuality& cq = saturated_at(blobs[i].centre, blobs[i].field) ? cq_sat : cq_clear;
-        // A passing blob is false unless it lies on a drawn (perhaps partly covered) marker.
+        // A passing blob is false unless it lies on a drawn (perhaps partly covered) marker: its
+        // centre inside the marker's light plus the filter's 2-px support.
         bool on_drawn = false;
         for (const auto& m : markers)
-          if (m.drawn && (blobs[i].centre - m.uv).norm() < std::max(4.0, 3.0 * m.radius_px)) on_drawn = true;
+          if (m.drawn && (blobs[i].centre - m.uv).norm() < extent * m.radius_px + 2.0) on_drawn = true;
         if (!on_drawn) {
           ++cq.false_markers;
           if (std::getenv("TROCAR_EVAL_VERBOSE"))
@@ -196,8 +199,8 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
         }
       }
     };
-    score(d->lasers, truth.lasers, q.cat[0], q.cat[2]);
-    score(d->leds, truth.leds, q.cat[1], q.cat[2]);
+    score(d->lasers, truth.lasers, 2.0, q.cat[0], q.cat[2]);
+    score(d->leds, truth.leds, 1.0, q.cat[1], q.cat[2]);
     if (truth.visible_lasers > 0) ++q.frames_with_visible_laser;
     auto c = d->laser_centre();
     if (!c) {

@@ -259,13 +259,16 @@ TEST(MarkerDetector, MovingInstrumentWithSpecularStripeCrossingLasers) {
         EXPECT_LT(nearest(*d, m), 1.0) << "pos " << pos << " spot " << i;
       }
     }
+    // A passing blob lies on a spot: its centroid inside the spot's disc (a spot the shaft partly
+    // covers shows its visible part, whose centroid stays within the radius), else it is false.
     for (const Blob& b : d->lasers) {
       if (!b.snr_passed) continue;
-      double best = 1e9;
-      for (int i = 0; i < 4; ++i)
-        best = std::min(best, std::hypot(b.centroid.x() - ms[static_cast<std::size_t>(i)].x,
-                                         b.centroid.y() - ms[static_cast<std::size_t>(i)].y));
-      EXPECT_LT(best, 10.0) << "false laser at " << b.centroid.transpose() << " pos " << pos;
+      double slack = 1e9;  // distance to the nearest spot minus that spot's radius
+      for (int i = 0; i < 4; ++i) {
+        const Marker& m = ms[static_cast<std::size_t>(i)];
+        slack = std::min(slack, std::hypot(b.centroid.x() - m.x, b.centroid.y() - m.y) - m.r);
+      }
+      EXPECT_LT(slack, 0.0) << "false laser at " << b.centroid.transpose() << " pos " << pos;
     }
     EXPECT_EQ(passing(d->leds), 3) << "pos " << pos;
   }
@@ -348,24 +351,38 @@ TEST(MarkerDetector, RoiTrackingFallsBackToTheFullFrame) {
   for (const Marker& m : ms) EXPECT_LT(nearest(*d3, m), 1.0);
 }
 
-TEST(MarkerDetector, LowPassReducesCentreJitter) {
+TEST(MarkerDetector, LowPassReducesCentreJitterByItsGain) {
+  // y_k = a x_k + (1 - a) y_{k-1} on independent jitter of variance s^2 has the steady variance
+  // a / (2 - a) s^2: 0.176 s^2 at a = 0.3 (0.43 at a = 0.6, 1 without filtering). Variances about
+  // the mean centre (the low-pass does not remove a bias); 160 frames after 10 to settle: the
+  // filtered series has ~30 independent samples, so the ratio is known to about +-25 %.
   MarkerDetectorConfig c;
   c.lowpass_alpha = 0.3;
   auto det = make_detector(c);
-  double raw2 = 0.0, filt2 = 0.0;
   const auto ms = standard_markers();
-  const Vec2<double> truth = 0.25 * (Vec2<double>(ms[0].x, ms[0].y) + Vec2<double>(ms[1].x, ms[1].y) +
-                                     Vec2<double>(ms[2].x, ms[2].y) + Vec2<double>(ms[3].x, ms[3].y));
-  for (unsigned s = 0; s < 20; ++s) {
+  std::vector<Vec2<double>> raw, filt;
+  for (unsigned s = 0; s < 170; ++s) {
     auto d = det.detect(frame_with(ms, 6.0, 500 + s).cview());
     ASSERT_TRUE(d);
     auto cc = d->laser_centre();
     ASSERT_TRUE(cc);
-    if (s < 5) continue;  // settle
-    raw2 += (cc->uv - truth).squaredNorm();
-    filt2 += (cc->uv_filtered - truth).squaredNorm();
+    if (s < 10) continue;  // settle
+    raw.push_back(cc->uv);
+    filt.push_back(cc->uv_filtered);
   }
-  EXPECT_LT(filt2, raw2);
+  const auto variance = [](const std::vector<Vec2<double>>& v) {
+    Vec2<double> m = Vec2<double>::Zero();
+    for (const auto& x : v) m += x;
+    m /= static_cast<double>(v.size());
+    double s2 = 0.0;
+    for (const auto& x : v) s2 += (x - m).squaredNorm();
+    return s2 / static_cast<double>(v.size() - 1);
+  };
+  const double ratio = variance(filt) / variance(raw);
+  const double expected = 0.3 / (2.0 - 0.3);
+  std::printf("low-pass variance ratio %.3f (expected %.3f)\n", ratio, expected);
+  EXPECT_GT(ratio, 0.6 * expected);
+  EXPECT_LT(ratio, 1.5 * expected);
 }
 
 TEST(MarkerDetector, NoAllocationAfterTheFirstFrameAndNoexcept) {

@@ -3,6 +3,7 @@
 // noise; a marker-less instrument sweeping across; hidden spots; the S/N stop; display removal.
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <cstdio>
 
 #include "sim_eval.hpp"
@@ -67,8 +68,14 @@ TEST(MarkersOnSim, MarkerlessInstrumentSweepingAcross) {
   const auto q = test::evaluate_on_sim(sc, kSideFrames, 5);
   test::print_quality(sc.name, q);
   // Spots are found and accurate; the instrument's edges leave (dis)occlusion combing that no
-  // resampling of the other field explains: false markers per frame are reported, not bounded here
-  // (docs/markers.md, "not done").
+  // resampling of the other field explains (temporal confirmation removes it, next test). Without
+  // it the false markers are bounded by their measured rate per frame (1.24 lasers, 1.34 LEDs, 0.12
+  // centred in saturation over 200 frames) plus three Poisson sigmas of the count.
+  const double rate[3] = {1.24, 1.34, 0.12};
+  for (int k = 0; k < 3; ++k) {
+    const double n = rate[k] * q.frames;
+    EXPECT_LE(q.cat[static_cast<std::size_t>(k)].false_markers, n + 3.0 * std::sqrt(n)) << k;
+  }
   EXPECT_GE(q.cat[0].recall(), 0.99);
   EXPECT_GE(q.cat[1].recall(), 0.99);
   EXPECT_LE(q.cat[0].quantile(0.5), 0.3);
@@ -94,8 +101,11 @@ TEST(MarkersOnSim, MarkerlessInstrumentWithTemporalConfirmation) {
   centre.errors = q.centre_errors;
   std::printf("laser centre with the instrument: median %.3f p95 %.3f max %.3f px\n", centre.quantile(0.5),
               centre.quantile(0.95), centre.quantile(1.0));
+  // Median: the four spots' centroid noise. The tail: frames where the instrument hides spots and
+  // the remembered pattern stands in for them (measured p95 0.74 px, max 2.3 px over 200 frames).
   EXPECT_LT(centre.quantile(0.5), 0.3);
-  EXPECT_LT(centre.quantile(1.0), 10.0);
+  EXPECT_LT(centre.quantile(0.95), 1.0);
+  EXPECT_LT(centre.quantile(1.0), 3.0);
 }
 
 TEST(MarkersOnSim, QualityScenarioOfTheIssue) {
