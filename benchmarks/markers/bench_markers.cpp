@@ -7,6 +7,7 @@
 #include <array>
 #include <chrono>
 #include <cstring>
+#include <ctime>
 #include <map>
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
@@ -187,7 +188,7 @@ void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
 /// The real-scene set of the tests (tests/markers/real_scenes.hpp: PAL frames from photographs,
 /// the scene moving 3-8 px between the fields, instruments, speculars): one iteration detects every
 /// frame once, each frame alone (reset(): single frames, the defaults). Counters: the median and the
-/// worst frame, each frame's time taken as its minimum over the iterations (robust to the load of
+/// worst frame, each frame's thread CPU time taken as its minimum over the iterations (robust to the load of
 /// a shared machine). `opencv` runs the OpenCV way with the detector's thresholds on the same frames.
 void BM_Detect_RealScene(benchmark::State& st, bool opencv) {
   cv::setNumThreads(1);
@@ -201,13 +202,18 @@ void BM_Detect_RealScene(benchmark::State& st, bool opencv) {
   std::vector<CombingParams> cps(set.size());
   for (std::size_t i = 0; i < set.size(); ++i) detector_settings(det, set[i].image, thr[i].data(), cps[i]);
   OpenCvWay way;
-  using Clock = std::chrono::steady_clock;
+  // Thread CPU time per frame: the wall clock of this shared machine counts other tenants' work.
+  const auto cpu_us = [] {
+    timespec ts{};
+    clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+    return 1e6 * static_cast<double>(ts.tv_sec) + 1e-3 * static_cast<double>(ts.tv_nsec);
+  };
   std::vector<double> best(set.size(), 1e30);
   int overflow = 0;
   for (auto _ : st) {
     overflow = 0;
     for (std::size_t i = 0; i < set.size(); ++i) {
-      const auto t0 = Clock::now();
+      const double t0 = cpu_us();
       if (opencv) {
         int n = way(set[i].image, thr[i].data(), cps[i]);
         benchmark::DoNotOptimize(n);
@@ -217,7 +223,7 @@ void BM_Detect_RealScene(benchmark::State& st, bool opencv) {
         benchmark::DoNotOptimize(d);
         overflow += d && d->stats.overflow ? 1 : 0;
       }
-      best[i] = std::min(best[i], std::chrono::duration<double, std::micro>(Clock::now() - t0).count());
+      best[i] = std::min(best[i], cpu_us() - t0);
     }
   }
   std::vector<double> sorted = best;

@@ -311,23 +311,34 @@ inline RealFrame make_frame(Category cat, int index, std::uint64_t seed = 1, int
     auto& b = base[static_cast<std::size_t>(f)];
     b.assign(static_cast<std::size_t>(w) * static_cast<std::size_t>(h), 0.0);
     const cv::Mat& t = tissue[static_cast<std::size_t>(f)];
+    const auto at = [&](int x, int y) -> double& {
+      return b[static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x)];
+    };
     for (int y = f; y < h; y += 2)
-      for (int x = 0; x < w; ++x) {
-        double v = t.at<float>(y, x);
-        for (const auto& s : spec) v += s.value(x, y, scene_shift(f));
-        if (tool) {
+      for (int x = 0; x < w; ++x) at(x, y) = t.at<float>(y, x);
+    for (const auto& s : spec) {  // within 7 sigma (the rest is below 1e-8 of the peak)
+      const Vec2<double> c = s.c + scene_shift(f);
+      const int r = static_cast<int>(std::ceil(7.0 * std::max(s.sx, s.sy)));
+      for (int y = std::max(0, static_cast<int>(c.y()) - r);
+           y <= std::min(h - 1, static_cast<int>(c.y()) + r); ++y) {
+        if ((y & 1) != f) continue;
+        for (int x = std::max(0, static_cast<int>(c.x()) - r);
+             x <= std::min(w - 1, static_cast<int>(c.x()) + r); ++x)
+          at(x, y) += s.value(x, y, scene_shift(f));
+      }
+    }
+    if (tool)
+      for (int y = f; y < h; y += 2)
+        for (int x = 0; x < w; ++x) {
           double metal = 0.0;
           const double c = detail::shaft_sample(shaft, shaft_shift(f), x, y, metal);
-          v = (1.0 - c) * v + c * metal;
+          if (c > 0.0) at(x, y) = (1.0 - c) * at(x, y) + c * metal;
         }
-        b[static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x)] = v;
-      }
   }
-  // Markers on their field, ground truth from the light they add after clipping.
-  auto& lit = base;  // markers are added in place; the truth is computed first
+  // Markers added on their field (in place), the truth from the light they add after clipping.
   for (const auto& l : lights) {
     const int f = l.laser ? 0 : 1;
-    auto& b = lit[static_cast<std::size_t>(f)];
+    auto& b = base[static_cast<std::size_t>(f)];
     const int r = static_cast<int>(std::ceil(l.disc ? l.size + 1.0 : 3.5 * l.size));
     double sw = 0.0, sx = 0.0, sy = 0.0, total = 0.0;
     for (int y = std::max(0, static_cast<int>(l.c.y()) - r);
@@ -362,7 +373,7 @@ inline RealFrame make_frame(Category cat, int index, std::uint64_t seed = 1, int
   fr.image.resize(w, h);
   std::normal_distribution<double> noise(0.0, fr.noise);
   for (int y = 0; y < h; ++y) {
-    const auto& b = lit[static_cast<std::size_t>(y & 1)];
+    const auto& b = base[static_cast<std::size_t>(y & 1)];
     for (int x = 0; x < w; ++x) {
       const double v =
           b[static_cast<std::size_t>(y) * static_cast<std::size_t>(w) + static_cast<std::size_t>(x)];

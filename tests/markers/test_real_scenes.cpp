@@ -34,15 +34,17 @@ TEST(RealScenes, SetIsVariedAndItsMotionWithinTheBudgetByOpticalFlow) {
   // The whole-scene motion between the fields, measured on the frame itself: DIS flow from the
   // even field (rows 2k) to the odd one (rows 2k+1); a frame shift (dx, dy) is a field flow of
   // (dx, (dy - 1) / 2). Median over the frame: the instrument and markers are a minority.
-  auto dis = cv::DISOpticalFlow::create(cv::DISOpticalFlow::PRESET_FAST);
+  auto dis = cv::DISOpticalFlow::create(cv::DISOpticalFlow::PRESET_MEDIUM);
   int measured = 0;
   double worst = 0.0;
-  for (std::size_t i = 0; i < set.size(); i += 6) {
+  for (std::size_t i = 0; i < set.size(); i += 4) {
     const auto& fr = set[i];
     const int w = fr.image.width(), h = fr.image.height();
     const cv::Mat full(h, w, CV_8U, const_cast<std::uint8_t*>(fr.image.data()));
-    const cv::Mat even(h / 2, w, CV_8U, full.data, full.step[0] * 2);
-    const cv::Mat odd(h / 2, w, CV_8U, full.data + full.step[0], full.step[0] * 2);
+    // The central half of the columns (the flow's cost on this shared machine), every row.
+    const int x0 = w / 4;
+    const cv::Mat even(h / 2, w / 2, CV_8U, full.data + x0, full.step[0] * 2);
+    const cv::Mat odd(h / 2, w / 2, CV_8U, full.data + full.step[0] + x0, full.step[0] * 2);
     cv::Mat flow;
     dis->calc(even.clone(), odd.clone(), flow);
     std::vector<float> fx, fy;
