@@ -35,8 +35,7 @@ TEST(RealScenes, SetIsVariedAndItsMotionWithinTheBudgetByOpticalFlow) {
   // even field (rows 2k) to the odd one (rows 2k+1); a frame shift (dx, dy) is a field flow of
   // (dx, (dy - 1) / 2). Median over the frame: the instrument and markers are a minority.
   auto dis = cv::DISOpticalFlow::create(cv::DISOpticalFlow::PRESET_MEDIUM);
-  int measured = 0;
-  double worst = 0.0;
+  std::vector<double> errors;  // |measured - generated shift| per frame
   for (std::size_t i = 0; i < set.size(); i += 4) {
     const auto& fr = set[i];
     const int w = fr.image.width(), h = fr.image.height();
@@ -61,11 +60,17 @@ TEST(RealScenes, SetIsVariedAndItsMotionWithinTheBudgetByOpticalFlow) {
     EXPECT_GE(std::abs(dx), 2.5) << fr.photo << " " << i;
     EXPECT_LE(std::abs(dx), 8.5) << fr.photo << " " << i;
     EXPECT_LE(std::abs(dy), 3.5) << fr.photo << " " << i;
-    worst = std::max(worst, (Vec2<double>(dx, dy) - fr.scene_shift).norm());
-    ++measured;
+    errors.push_back((Vec2<double>(dx, dy) - fr.scene_shift).norm());
   }
-  std::printf("optical flow on %d frames: worst |measured - generated| shift %.2f px\n", measured, worst);
-  EXPECT_LT(worst, 1.0);  // the generator moves the scene by what it says
+  // The generator moves the scene by what it says: the flow agrees within half a pixel on the
+  // median frame and within 1 px on 9 frames in 10 (an instrument or a textureless crop pulls the
+  // median flow of a few frames off).
+  std::sort(errors.begin(), errors.end());
+  const double median = errors[errors.size() / 2], p90 = errors[errors.size() * 9 / 10];
+  std::printf("optical flow on %zu frames: |measured - generated| shift median %.2f p90 %.2f max %.2f px\n",
+              errors.size(), median, p90, errors.back());
+  EXPECT_LT(median, 0.5);
+  EXPECT_LT(p90, 1.0);
 }
 
 TEST(RealScenes, GroundTruthIsTheVisibleCentroid) {
