@@ -36,7 +36,12 @@ TEST(RealScenes, SetIsVariedAndItsMotionWithinTheBudgetByOpticalFlow) {
   // (dx, (dy - 1) / 2). Median over the frame: the instrument and markers are a minority.
   auto dis = cv::DISOpticalFlow::create(cv::DISOpticalFlow::PRESET_MEDIUM);
   std::vector<double> errors;  // |measured - generated shift| per frame
-  for (std::size_t i = 0; i < set.size(); i += 4) {
+#ifdef TROCAR_MARKERS_SANITIZED
+  constexpr std::size_t kEvery = 12;  // the same check on fewer frames under the sanitizers
+#else
+  constexpr std::size_t kEvery = 4;
+#endif
+  for (std::size_t i = 0; i < set.size(); i += kEvery) {
     const auto& fr = set[i];
     const int w = fr.image.width(), h = fr.image.height();
     const cv::Mat full(h, w, CV_8U, const_cast<std::uint8_t*>(fr.image.data()));
