@@ -26,7 +26,7 @@ struct InterlacedFrame {
   std::uint64_t sequence{0};       ///< frame counter, increasing by one per frame
 };
 
-/// The two groups of blinking markers of Krupa et al.: laser spots and the LEDs on the tool tip.
+/// The two groups of blinking markers of Krupa 2003: laser spots and the LEDs on the tool tip.
 enum class MarkerGroup : std::uint8_t { Lasers = 0, Leds = 1 };
 
 /// Velocity screw of an instrument about its remote centre of motion (the trocar point),
