@@ -1,0 +1,7 @@
+set(_calib_sources test_hand_eye.cpp)
+set(_calib_libs trocar_opencv)
+if(TARGET trocar_ceres)
+  list(APPEND _calib_sources test_refine.cpp)
+  list(APPEND _calib_libs trocar_ceres)
+endif()
+trocar_add_test(test_calib LABELS calib SOURCES ${_calib_sources} LIBS ${_calib_libs})

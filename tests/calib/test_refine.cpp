@@ -1,0 +1,1 @@
+int calib_refine_placeholder = 0;
