@@ -2,6 +2,11 @@
 // and Ceres refinements (*_ceres.hpp) are included separately, with their CMake components.
 #pragma once
 
+#include "trocar/calib/base_to_base.hpp"
+#include "trocar/calib/grid_compensation.hpp"
+#include "trocar/calib/hand_eye.hpp"
+#include "trocar/calib/insertion_point.hpp"
+#include "trocar/calib/pivot.hpp"
 #include "trocar/control/interaction.hpp"
 #include "trocar/core/hw_types.hpp"
 #include "trocar/core/image.hpp"
@@ -12,6 +17,8 @@
 #include "trocar/geometry/cross_ratio.hpp"
 #include "trocar/geometry/ellipse.hpp"
 #include "trocar/geometry/line.hpp"
+#include "trocar/geometry/lines3d.hpp"
+#include "trocar/geometry/registration.hpp"
 #include "trocar/hw/concepts.hpp"
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/devices.hpp"

@@ -42,15 +42,22 @@ struct HandEyeScene {
   std::vector<Pose3d> T_base_flange, T_cam_target;  // measured (noisy)
   std::vector<Pose3d> T_base_flange_true, T_cam_target_true;
 
+  /// walk: each station rotated lo..hi from the previous one (a random walk); otherwise lo..hi
+  /// from one nominal station, with the target about 0.5 m in front of the camera.
   static HandEyeScene make(std::uint64_t seed, int n, double lo, double hi, double sigma_r = 0.0,
-                           double sigma_t = 0.0) {
+                           double sigma_t = 0.0, bool walk = true) {
     std::mt19937_64 rng(seed);
     HandEyeScene s;
     s.X = random_pose(rng, 10 * kDeg, 120 * kDeg, 0.1);
     s.Y = random_pose(rng, 0.0, 150 * kDeg, 1.0);
     Pose3d T = random_pose(rng, 0.0, 180 * kDeg, 0.5);
+    if (!walk) {  // nominal station: camera 0.5 m from the target along its z axis
+      const Pose3d T_cam_target0 = se3::make_pose<double>(Mat3<double>::Identity(), Vec3<double>(0, 0, 0.5));
+      T = s.Y * T_cam_target0.inverse() * s.X.inverse();
+    }
+    const Pose3d T0 = T;
     for (int i = 0; i < n; ++i) {
-      if (i > 0) T = T * random_pose(rng, lo, hi, 0.2);
+      if (i > 0) T = walk ? Pose3d(T * random_pose(rng, lo, hi, 0.2)) : Pose3d(T0 * random_pose(rng, lo, hi, 0.05));
       s.T_base_flange_true.push_back(T);
       s.T_cam_target_true.push_back(s.X.inverse() * T.inverse() * s.Y);
     }

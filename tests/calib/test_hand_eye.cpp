@@ -1,11 +1,10 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
-#include <opencv2/calib3d.hpp>
-#include <opencv2/core.hpp>
 #include <trocar/calib/hand_eye.hpp>
 #include <vector>
 
+#include "opencv_ref.hpp"
 #include "scene.hpp"
 
 namespace {
@@ -139,33 +138,6 @@ TEST(HandEye, SampledMotionsForLargeNStayAccurate) {
 
 // ---- cross-check with OpenCV -------------------------------------------------------------------
 
-Pose3d opencv_hand_eye(const HandEyeScene& s, cv::HandEyeCalibrationMethod method) {
-  std::vector<cv::Mat> Rg, tg, Rc, tc;
-  for (std::size_t i = 0; i < s.T_base_flange.size(); ++i) {
-    cv::Mat R(3, 3, CV_64F), t(3, 1, CV_64F), R2(3, 3, CV_64F), t2(3, 1, CV_64F);
-    for (int r = 0; r < 3; ++r) {
-      for (int c = 0; c < 3; ++c) {
-        R.at<double>(r, c) = s.T_base_flange[i].linear()(r, c);
-        R2.at<double>(r, c) = s.T_cam_target[i].linear()(r, c);
-      }
-      t.at<double>(r) = s.T_base_flange[i].translation()(r);
-      t2.at<double>(r) = s.T_cam_target[i].translation()(r);
-    }
-    Rg.push_back(R);
-    tg.push_back(t);
-    Rc.push_back(R2);
-    tc.push_back(t2);
-  }
-  cv::Mat R, t;
-  cv::calibrateHandEye(Rg, tg, Rc, tc, R, t, method);
-  Pose3d X = Pose3d::Identity();
-  for (int r = 0; r < 3; ++r) {
-    for (int c = 0; c < 3; ++c) X.linear()(r, c) = R.at<double>(r, c);
-    X.translation()(r) = t.at<double>(r);
-  }
-  return X;
-}
-
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
   return v[v.size() / 2];
@@ -189,7 +161,7 @@ TEST(HandEye, ClosedFormsWithinTenPercentOfOpenCV) {
         o.selection = MotionSelection::kAllPairs;  // as OpenCV does
         const auto r = calibrate_hand_eye(EyeInHandSamples<double>{s.T_base_flange, s.T_cam_target}, o);
         ASSERT_TRUE(r) << r.error().message;
-        const Pose3d Xcv = opencv_hand_eye(s, p.cv);
+        const Pose3d Xcv = trocar::test::opencv_hand_eye(s.T_base_flange, s.T_cam_target, p.cv);
         er_ours.push_back(rotation_error(r->T_flange_cam, s.X));
         et_ours.push_back(translation_error(r->T_flange_cam, s.X));
         er_cv.push_back(rotation_error(Xcv, s.X));

@@ -1,5 +1,5 @@
 // 3-D lines and the point closest to N of them in weighted least squares, with its conditioning:
-// the grid corners that the laser is aimed at from several poses (Gras 2016 §IV, before eq. (5)).
+// the grid corners that the laser is aimed at from several poses (Gras 2016 §III, before eq. (5)).
 #pragma once
 
 #include <Eigen/Eigenvalues>

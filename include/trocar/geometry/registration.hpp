@@ -1,5 +1,5 @@
 // Rigid (optionally similarity) registration of two point sets by SVD (Kabsch/Umeyama), giving
-// T_error of Gras 2016 §IV (after eq. (5)), and rotation averaging: chordal mean, then geodesic
+// T_error of Gras 2016 §III (after eq. (5)), and rotation averaging: chordal mean, then geodesic
 // (Karcher) refinement, used to combine the per-sample base-to-base transforms of Gras 2016 eq. (3).
 #pragma once
 
