@@ -74,15 +74,51 @@ void BM_HandEye_OpenCV(benchmark::State& state) {
 
 }  // namespace
 
-BENCHMARK(BM_HandEye<HandEyeMethod::kTsai>)->Name("BM_HandEyeTsai")->Arg(10)->Arg(100)->Arg(4000)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_HandEye<HandEyeMethod::kPark>)->Name("BM_HandEyePark")->Arg(10)->Arg(100)->Arg(4000)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_HandEye<HandEyeMethod::kDaniilidis>)->Name("BM_HandEyeDaniilidis")->Arg(10)->Arg(100)->Arg(4000)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_HandEye<HandEyeMethod::kLinearAXYB>)->Name("BM_HandEyeAXYB")->Arg(10)->Arg(100)->Arg(4000)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEye<HandEyeMethod::kTsai>)
+    ->Name("BM_HandEyeTsai")
+    ->Arg(10)
+    ->Arg(100)
+    ->Arg(4000)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEye<HandEyeMethod::kPark>)
+    ->Name("BM_HandEyePark")
+    ->Arg(10)
+    ->Arg(100)
+    ->Arg(4000)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEye<HandEyeMethod::kDaniilidis>)
+    ->Name("BM_HandEyeDaniilidis")
+    ->Arg(10)
+    ->Arg(100)
+    ->Arg(4000)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEye<HandEyeMethod::kLinearAXYB>)
+    ->Name("BM_HandEyeAXYB")
+    ->Arg(10)
+    ->Arg(100)
+    ->Arg(4000)
+    ->Unit(benchmark::kMillisecond);
 BENCHMARK(BM_HandEyeRefine)->Arg(10)->Arg(100)->Arg(4000)->Unit(benchmark::kMillisecond);
 // OpenCV forms all N(N-1)/2 pairs: skipped above N = 1000 (minutes at N = 4000).
-BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_TSAI>)->Name("BM_HandEyeTsai_OpenCV")->Arg(10)->Arg(100)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_PARK>)->Name("BM_HandEyePark_OpenCV")->Arg(10)->Arg(100)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_DANIILIDIS>)->Name("BM_HandEyeDaniilidis_OpenCV")->Arg(10)->Arg(100)->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_HORAUD>)->Name("BM_HandEyeHoraud_OpenCV")->Arg(10)->Arg(100)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_TSAI>)
+    ->Name("BM_HandEyeTsai_OpenCV")
+    ->Arg(10)
+    ->Arg(100)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_PARK>)
+    ->Name("BM_HandEyePark_OpenCV")
+    ->Arg(10)
+    ->Arg(100)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_DANIILIDIS>)
+    ->Name("BM_HandEyeDaniilidis_OpenCV")
+    ->Arg(10)
+    ->Arg(100)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_HORAUD>)
+    ->Name("BM_HandEyeHoraud_OpenCV")
+    ->Arg(10)
+    ->Arg(100)
+    ->Unit(benchmark::kMillisecond);
 
 BENCHMARK_MAIN();

@@ -57,7 +57,8 @@ struct HandEyeScene {
     }
     const Pose3d T0 = T;
     for (int i = 0; i < n; ++i) {
-      if (i > 0) T = walk ? Pose3d(T * random_pose(rng, lo, hi, 0.2)) : Pose3d(T0 * random_pose(rng, lo, hi, 0.05));
+      if (i > 0)
+        T = walk ? Pose3d(T * random_pose(rng, lo, hi, 0.2)) : Pose3d(T0 * random_pose(rng, lo, hi, 0.05));
       s.T_base_flange_true.push_back(T);
       s.T_cam_target_true.push_back(s.X.inverse() * T.inverse() * s.Y);
     }

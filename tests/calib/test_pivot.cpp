@@ -57,7 +57,8 @@ TEST(Pivot, ReachesTheNoiseFloorAndRejectsTenPercentGrossOutliers) {
     const auto d = calib::calibrate_pivot<double>(poses);
     ASSERT_TRUE(d);
     err_dirty.push_back((d->p_flange_tip - tip).norm());
-    for (int i = 0; i < 100; i += 10) EXPECT_NE(std::find(d->outliers.begin(), d->outliers.end(), i), d->outliers.end());
+    for (int i = 0; i < 100; i += 10)
+      EXPECT_NE(std::find(d->outliers.begin(), d->outliers.end(), i), d->outliers.end());
   }
   std::sort(err_clean.begin(), err_clean.end());
   std::sort(err_dirty.begin(), err_dirty.end());
@@ -72,8 +73,8 @@ TEST(Pivot, ReachesTheNoiseFloorAndRejectsTenPercentGrossOutliers) {
 TEST(Laser, DirectionOfEq4AndAxisWithTipOrigin) {
   std::mt19937_64 rng(4);
   const V3 p_base_pivot(0.5, 0.0, 0.1);
-  const Pose3d T_flange_laser = trocar::se3::make_pose<double>(
-      trocar::so3::exp<double>(V3(0.02, -0.03, 0.5)), V3(0.0, 0.01, 0.12));
+  const Pose3d T_flange_laser =
+      trocar::se3::make_pose<double>(trocar::so3::exp<double>(V3(0.02, -0.03, 0.5)), V3(0.0, 0.01, 0.12));
   const V3 d_laser = V3(0.03, -0.02, 1.0).normalized();  // not quite the laser's z axis
   std::vector<Pose3d> poses;
   for (int i = 0; i < 30; ++i) {
@@ -144,7 +145,8 @@ TEST(Registration, KabschUmeyamaAndRotationMean) {
   std::vector<Mat3<double>> Rs;
   const double sig = 2 * kDeg;
   std::normal_distribution<double> g(0.0, sig);
-  for (int i = 0; i < 400; ++i) Rs.push_back(T.linear() * trocar::so3::exp<double>(V3(g(rng), g(rng), g(rng))));
+  for (int i = 0; i < 400; ++i)
+    Rs.push_back(T.linear() * trocar::so3::exp<double>(V3(g(rng), g(rng), g(rng))));
   const auto m = geo::mean_rotation<double>(Rs);
   ASSERT_TRUE(m);
   EXPECT_LT(trocar::so3::angle_between<double>(m->R, T.linear()), 4 * sig / std::sqrt(400.0));
@@ -181,7 +183,7 @@ TEST(Grid, Eq5RebuildsTheGridAndCompensationRecoversTError) {
   const double w = 0.08, h = 0.05;
   auto grid_point = [&](const Vec2<double>& uv) { return V3(T_base_grid * V3(uv.x() * w, uv.y() * h, 0.0)); };
   const std::array<Vec2<double>, 4> corner_uv = {Vec2<double>(0, 0), Vec2<double>(0, 1), Vec2<double>(1, 1),
-                                                  Vec2<double>(1, 0)};
+                                                 Vec2<double>(1, 0)};
   // Laser lines through each corner from 5 directions, with 0.2 mm of aiming noise.
   std::array<std::vector<geo::Line3<double>>, 4> lines;
   std::normal_distribution<double> g(0.0, 0.2e-3);
@@ -225,7 +227,8 @@ TEST(InsertionPoint, Eq1FollowsTheCameraWithoutAllocating) {
   EXPECT_EQ(counter.count(), 0u);
   ASSERT_TRUE(p_now);
   EXPECT_LT((*p_now - (T_now * X).inverse() * p_base).norm(), 1e-12);
-  EXPECT_EQ(calib::update_insertion_point<double>(X, T_ref, T_now, V3(std::nan(""), 0, 0)).code(), Errc::kNotFinite);
+  EXPECT_EQ(calib::update_insertion_point<double>(X, T_ref, T_now, V3(std::nan(""), 0, 0)).code(),
+            Errc::kNotFinite);
 }
 
 }  // namespace

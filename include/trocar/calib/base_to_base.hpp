@@ -36,7 +36,8 @@ template <Scalar S>
                                                          const Pose3<S>& T_flange1_flange2,
                                                          S gate_sigmas = S(3)) {
   const std::size_t n = T_base1_flange1.size();
-  if (n != T_base2_flange2.size()) return fail(Errc::kInvalidArgument, "combine_base_to_base: lists differ in size");
+  if (n != T_base2_flange2.size())
+    return fail(Errc::kInvalidArgument, "combine_base_to_base: lists differ in size");
   if (n == 0) return fail(Errc::kEmptyInput, "combine_base_to_base: no samples");
   std::vector<Mat3<S>> R(n);
   std::vector<Vec3<S>> t(n);

@@ -64,7 +64,8 @@ template <Scalar S>
     const std::array<std::span<const geometry::Line3<S>>, 4>& corner_lines, std::span<const Vec2<S>> grid_uv,
     std::span<const Vec3<S>> p_stereo) {
   if (grid_uv.size() != p_stereo.size())
-    return fail(Errc::kInvalidArgument, "compensate_laser_targeting: one stereo point per grid point is needed");
+    return fail(Errc::kInvalidArgument,
+                "compensate_laser_targeting: one stereo point per grid point is needed");
   LaserCompensation<S> out;
   std::array<Vec3<S>, 4> corners;
   for (std::size_t k = 0; k < 4; ++k) {

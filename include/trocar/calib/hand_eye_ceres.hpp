@@ -29,10 +29,10 @@ struct HandEyeRefineOptions {
   double sigma_camera_rotation{0.5 * std::numbers::pi / 180.0};  ///< rad, of T_cam_target
   double sigma_camera_translation{0.5e-3};                       ///< m, of T_cam_target
   RobustLoss loss{RobustLoss::kCauchy};
-  double loss_scale{3.0};          ///< whitened residual norm where the loss starts to bend, > 0
-  double outlier_chi2{22.46};      ///< whitened squared norm above which a station is an outlier (6 dof, 99.9 %)
-  int max_iterations{50};          ///< Levenberg–Marquardt iterations per stage
-  bool compute_covariance{true};   ///< ceres::Covariance of X
+  double loss_scale{3.0};      ///< whitened residual norm where the loss starts to bend, > 0
+  double outlier_chi2{22.46};  ///< whitened squared norm above which a station is an outlier (6 dof, 99.9 %)
+  int max_iterations{50};      ///< Levenberg–Marquardt iterations per stage
+  bool compute_covariance{true};  ///< ceres::Covariance of X
 };
 
 /// What the refinement found and how sure it is.
@@ -55,9 +55,9 @@ namespace detail {
 
 /// Residual W (t_E, ω_E) of E = Y⁻¹ G X H with X = (R_X0 exp(x_ω), x_t), Y likewise.
 struct HandEyeStationCost {
-  Eigen::Matrix3d M;   // R_Y0ᵀ R_G R_X0
-  Eigen::Matrix3d RH;  // R_H
-  Eigen::Matrix3d RYG;  // R_Y0ᵀ R_G
+  Eigen::Matrix3d M;     // R_Y0ᵀ R_G R_X0
+  Eigen::Matrix3d RH;    // R_H
+  Eigen::Matrix3d RYG;   // R_Y0ᵀ R_G
   Eigen::Matrix3d RY0t;  // R_Y0ᵀ
   Eigen::Vector3d tH, tG;
   Eigen::Matrix3d RX0;
@@ -90,11 +90,13 @@ template <class Pose>
                                                               const Pose& X0, const Pose& Y0,
                                                               const HandEyeRefineOptions& o) {
   const std::size_t n = st.G.size();
-  if (st.H.size() != n) return fail(Errc::kInvalidArgument, "refine_hand_eye: robot and camera lists differ in size");
+  if (st.H.size() != n)
+    return fail(Errc::kInvalidArgument, "refine_hand_eye: robot and camera lists differ in size");
   if (n < 3) return fail(Errc::kInsufficientData, "refine_hand_eye: fewer than three stations");
   if (!(o.sigma_robot_rotation > 0) || !(o.sigma_robot_translation > 0) || !(o.sigma_camera_rotation > 0) ||
       !(o.sigma_camera_translation > 0) || !(o.loss_scale > 0) || o.max_iterations < 1)
-    return fail(Errc::kInvalidArgument, "refine_hand_eye: sigmas, loss_scale and max_iterations must be positive");
+    return fail(Errc::kInvalidArgument,
+                "refine_hand_eye: sigmas, loss_scale and max_iterations must be positive");
   if (!X0.matrix().allFinite() || !Y0.matrix().allFinite())
     return fail(Errc::kNotFinite, "refine_hand_eye: non-finite initial X or Y");
   Mat6<double> Sg = Mat6<double>::Zero(), Sh = Mat6<double>::Zero();
@@ -118,10 +120,12 @@ template <class Pose>
     // robot noise reaches the residual through Ad((X H)⁻¹) (eye-in-hand, G = T_base_flange) or
     // Ad(Y⁻¹) (eye-to-hand, G = T_flange_base perturbed on the left); camera noise directly.
     const Pose3d XH = X0 * st.H[i];
-    const Mat6<double> Ad = eye_in_hand ? se3::adjoint<double>(Pose3d(XH.inverse())) : se3::adjoint<double>(Pose3d(Y0.inverse()));
+    const Mat6<double> Ad =
+        eye_in_hand ? se3::adjoint<double>(Pose3d(XH.inverse())) : se3::adjoint<double>(Pose3d(Y0.inverse()));
     const Mat6<double> Sigma = Ad * Sg * Ad.transpose() + Sh;
     const Eigen::LLT<Mat6<double>> llt(Sigma);
-    if (llt.info() != Eigen::Success) return fail(Errc::kSingular, "refine_hand_eye: station covariance not positive");
+    if (llt.info() != Eigen::Success)
+      return fail(Errc::kSingular, "refine_hand_eye: station covariance not positive");
     auto* c = new HandEyeStationCost;
     c->M = RY0.transpose() * st.G[i].linear() * RX0;
     c->RH = st.H[i].linear();
@@ -214,17 +218,19 @@ template <class Pose>
 }  // namespace detail
 
 /// Refines an eye-in-hand calibration: X = T_flange_cam, Y = T_base_target.
-[[nodiscard]] inline Result<HandEyeRefinement<Pose3d>> refine_hand_eye(const EyeInHandSamples<double>& in,
-                                                                       const EyeInHandCalibration<double>& init,
-                                                                       const HandEyeRefineOptions& options = {}) {
-  return detail::refine_stations(detail::make_stations(in), true, init.T_flange_cam, init.T_base_target, options);
+[[nodiscard]] inline Result<HandEyeRefinement<Pose3d>> refine_hand_eye(
+    const EyeInHandSamples<double>& in, const EyeInHandCalibration<double>& init,
+    const HandEyeRefineOptions& options = {}) {
+  return detail::refine_stations(detail::make_stations(in), true, init.T_flange_cam, init.T_base_target,
+                                 options);
 }
 
 /// Refines an eye-to-hand calibration: X = T_base_cam, Y = T_flange_target.
-[[nodiscard]] inline Result<HandEyeRefinement<Pose3d>> refine_hand_eye(const EyeToHandSamples<double>& in,
-                                                                       const EyeToHandCalibration<double>& init,
-                                                                       const HandEyeRefineOptions& options = {}) {
-  return detail::refine_stations(detail::make_stations(in), false, init.T_base_cam, init.T_flange_target, options);
+[[nodiscard]] inline Result<HandEyeRefinement<Pose3d>> refine_hand_eye(
+    const EyeToHandSamples<double>& in, const EyeToHandCalibration<double>& init,
+    const HandEyeRefineOptions& options = {}) {
+  return detail::refine_stations(detail::make_stations(in), false, init.T_base_cam, init.T_flange_target,
+                                 options);
 }
 
 }  // namespace trocar::calib

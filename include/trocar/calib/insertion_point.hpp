@@ -10,7 +10,8 @@ namespace trocar::calib {
 /// Agustinos 2014 eq. (1) with frame names: p_cam_now = (T_base_flange_now X)⁻¹ (T_base_flange_ref X)
 /// p_cam_ref, X = T_flange_cam. Real-time safe: no allocation, no throw.
 template <Scalar S>
-[[nodiscard]] Result<Vec3<S>> update_insertion_point(const Pose3<S>& T_flange_cam, const Pose3<S>& T_base_flange_ref,
+[[nodiscard]] Result<Vec3<S>> update_insertion_point(const Pose3<S>& T_flange_cam,
+                                                     const Pose3<S>& T_base_flange_ref,
                                                      const Pose3<S>& T_base_flange_now,
                                                      const Vec3<S>& p_cam_ref) noexcept {
   if (!T_flange_cam.matrix().allFinite() || !T_base_flange_ref.matrix().allFinite() ||

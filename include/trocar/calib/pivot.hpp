@@ -69,7 +69,8 @@ template <Scalar S>
     out.condition = eig.eigenvalues()(0) / eig.eigenvalues()(5);
     if (!(out.condition >= o.min_condition))
       return fail(Errc::kDegenerate, "calibrate_pivot: the poses do not rotate about two axes");
-    const Vec6<S> x = eig.eigenvectors() * (eig.eigenvectors().transpose() * b).cwiseQuotient(eig.eigenvalues());
+    const Vec6<S> x =
+        eig.eigenvectors() * (eig.eigenvectors().transpose() * b).cwiseQuotient(eig.eigenvalues());
     out.p_flange_tip = x.template head<3>();
     out.p_base_pivot = x.template tail<3>();
     std::vector<S> inl_res;
@@ -158,7 +159,8 @@ struct LaserAxis {
 };
 
 template <Scalar S>
-[[nodiscard]] Result<LaserAxis<S>> laser_axis(std::span<const Pose3<S>> T_base_flange, const Vec3<S>& p_base_pivot,
+[[nodiscard]] Result<LaserAxis<S>> laser_axis(std::span<const Pose3<S>> T_base_flange,
+                                              const Vec3<S>& p_base_pivot,
                                               const Vec3<S>& p_flange_nominal_tip) noexcept {
   const std::size_t n = T_base_flange.size();
   if (n < 2) return fail(Errc::kInsufficientData, "laser_axis: fewer than two poses");
