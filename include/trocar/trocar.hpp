@@ -2,6 +2,11 @@
 // and Ceres refinements (*_ceres.hpp) are included separately, with their CMake components.
 #pragma once
 
+#include "trocar/calib/base_to_base.hpp"
+#include "trocar/calib/grid_compensation.hpp"
+#include "trocar/calib/hand_eye.hpp"
+#include "trocar/calib/insertion_point.hpp"
+#include "trocar/calib/pivot.hpp"
 #include "trocar/control/ibvs.hpp"
 #include "trocar/control/identification.hpp"
 #include "trocar/control/interaction.hpp"
@@ -19,6 +24,8 @@
 #include "trocar/geometry/cross_ratio.hpp"
 #include "trocar/geometry/ellipse.hpp"
 #include "trocar/geometry/line.hpp"
+#include "trocar/geometry/lines3d.hpp"
+#include "trocar/geometry/registration.hpp"
 #include "trocar/hw/camera.hpp"
 #include "trocar/hw/clock.hpp"
 #include "trocar/hw/concepts.hpp"
