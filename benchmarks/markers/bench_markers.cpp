@@ -72,13 +72,16 @@ void BM_Detect(benchmark::State& st, int w, int h, bool heavy_motion = false, bo
   const auto& img = frame(w, h, heavy_motion);
   auto det = *MarkerDetector<std::uint8_t>::create(bench_config(screen, noise_every, noise_row_samples));
   auto first = det.detect(img.cview());
-  if (!first || first->lasers.size() < 4) st.SkipWithError("detection failed");
+  // Counts taken now: the loop's detections make `first` stale (its blobs are no longer readable).
+  const std::size_t lasers = first ? first->passing_lasers()->size() : 0;
+  const std::size_t leds = first ? first->passing_leds()->size() : 0;
+  if (!first || lasers < 4) st.SkipWithError("detection failed");
   for (auto _ : st) {
     auto d = det.detect(img.cview());
     benchmark::DoNotOptimize(d);
   }
-  st.counters["lasers"] = static_cast<double>(first->lasers.size());
-  st.counters["leds"] = static_cast<double>(first->leds.size());
+  st.counters["lasers"] = static_cast<double>(lasers);
+  st.counters["leds"] = static_cast<double>(leds);
   st.counters["candidates"] = first->stats.candidates;
   st.counters["combing"] = first->stats.combing_dropped;
   st.SetBytesProcessed(static_cast<std::int64_t>(st.iterations()) * w * h);

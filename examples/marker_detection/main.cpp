@@ -67,12 +67,14 @@ int main() {
                  frames, t, d->stats.threshold[0], d->stats.threshold[1], d->stats.sigma[0],
                  d->stats.sigma[1]);
     std::fprintf(f, "candidates %d, removed as combing %d\n", d->stats.candidates, d->stats.combing_dropped);
-    for (const auto& b : d->lasers)
-      std::fprintf(f, "laser blob  (%7.2f, %7.2f) %4d px  S/N %s\n", b.centroid.x(), b.centroid.y(),
-                   b.pixel_count, b.snr_passed ? "ok" : "FAILED");
-    for (const auto& b : d->leds)
-      std::fprintf(f, "LED blob    (%7.2f, %7.2f) %4d px  S/N %s\n", b.centroid.x(), b.centroid.y(),
-                   b.pixel_count, b.snr_passed ? "ok" : "FAILED");
+    for (const auto& set : {*d->passing_lasers(), *d->rejected_lasers()})
+      for (const auto& b : set)
+        std::fprintf(f, "laser blob  (%7.2f, %7.2f) %4d px  S/N %s\n", b.centroid.x(), b.centroid.y(),
+                     b.pixel_count, b.snr_passed ? "ok" : "FAILED");
+    for (const auto& set : {*d->passing_leds(), *d->rejected_leds()})
+      for (const auto& b : set)
+        std::fprintf(f, "LED blob    (%7.2f, %7.2f) %4d px  S/N %s\n", b.centroid.x(), b.centroid.y(),
+                     b.pixel_count, b.snr_passed ? "ok" : "FAILED");
     for (const auto& m : truth.lasers)
       std::fprintf(f, "truth laser %d (%7.2f, %7.2f) r %.1f px %s\n", m.index, m.uv.x(), m.uv.y(),
                    m.radius_px, m.visible ? "visible" : "hidden");
@@ -85,6 +87,8 @@ int main() {
                    c->spots, truth.laser_centre_uv.x(), truth.laser_centre_uv.y());
     else
       std::fprintf(f, "laser centre: %s\n", c.error().message);
+    const auto leds = d->leds_for_servo();
+    std::fprintf(f, "LEDs for the servo: %s\n", leds ? "3 passing" : leds.error().message);
   }
   if (out) std::fclose(out);
   return 0;

@@ -169,6 +169,7 @@ inline BlobSet label_blobs(const Image<float>& field_img, Field field, float thr
     }
     blob.bbox = Rect{xmin, ymin, xmax - xmin + 1, ymax - ymin + 1};
     blob.pixel_count = e - b;
+    blob.snr_passed = blob.pixel_count >= 8;  // the detector's default S/N check (min_marker_pixels)
     blob.centroid = c / blob.response_sum;
     blob.pixels = std::span<const vision::BlobPixel>(out.pixels.data() + b, static_cast<std::size_t>(e - b));
     out.blobs.push_back(blob);

@@ -39,7 +39,7 @@ struct CategoryQuality {
 struct SimQuality {
   std::array<CategoryQuality, 3> cat{};  ///< lasers, LEDs, lasers whose centre pixel is saturated
   int frames{0};
-  int safety_stops{0};  ///< frames whose laser_centre() returned kSafetyStop
+  int safety_stops{0};  ///< frames with all four spots visible whose laser_centre() returned kSafetyStop
   int frames_with_visible_laser{0};
   std::vector<double> centre_errors;  ///< |centre - truth mean of visible spots| when all 4 are visible
 };
@@ -196,12 +196,13 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
         }
       }
     };
-    score(d->lasers, truth.lasers, q.cat[0], q.cat[2]);
-    score(d->leds, truth.leds, q.cat[1], q.cat[2]);
+    score(*d->passing_lasers(), truth.lasers, q.cat[0], q.cat[2]);
+    score(*d->passing_leds(), truth.leds, q.cat[1], q.cat[2]);
     if (truth.visible_lasers > 0) ++q.frames_with_visible_laser;
     auto c = d->laser_centre();
     if (!c) {
-      ++q.safety_stops;
+      // The paper's rule stops on any spot missing: a stop counts only when all four were visible.
+      if (truth.visible_lasers == 4) ++q.safety_stops;
     } else if (truth.visible_lasers == 4) {
       q.centre_errors.push_back((c->uv - truth.laser_centre_uv).norm());
     }

@@ -716,9 +716,11 @@ void expect_same_detection(const MarkerDetection& a, const MarkerDetection& b) {
   EXPECT_EQ(a.stats.blobs_dropped, b.stats.blobs_dropped);
   EXPECT_EQ(a.stats.blobs_elongated, b.stats.blobs_elongated);
   EXPECT_EQ(a.stats.threshold, b.stats.threshold);
-  for (int k = 0; k < 2; ++k) {
-    const auto& x = k == 0 ? a.lasers : a.leds;
-    const auto& y = k == 0 ? b.lasers : b.leds;
+  for (int k = 0; k < 4; ++k) {
+    const auto pick = [k](const MarkerDetection& d) {
+      return *(k == 0 ? d.passing_lasers() : k == 1 ? d.rejected_lasers() : k == 2 ? d.passing_leds() : d.rejected_leds());
+    };
+    const auto x = pick(a), y = pick(b);
     ASSERT_EQ(x.size(), y.size());
     for (std::size_t i = 0; i < x.size(); ++i) {
       EXPECT_EQ(x[i].pixel_count, y[i].pixel_count);

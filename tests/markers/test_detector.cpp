@@ -49,7 +49,7 @@ MarkerDetector<std::uint8_t> make_detector(MarkerDetectorConfig c = {}) {
 
 /// Distance from `m` to the nearest passing blob of the right field, or infinity.
 double nearest(const MarkerDetection& d, const Marker& m, Field laser_field = Field::Even) {
-  const auto& set = m.field == laser_field ? d.lasers : d.leds;
+  const auto set = *(m.field == laser_field ? d.passing_lasers() : d.passing_leds());
   double best = 1e9;
   for (const Blob& b : set)
     if (b.snr_passed) best = std::min(best, std::hypot(b.centroid.x() - m.x, b.centroid.y() - m.y));
@@ -75,8 +75,8 @@ TEST(MarkerDetector, NoiselessMarkersWithinHalfAPixel) {
   const auto img = frame_with(ms, 0.0, 1);
   auto d = det.detect(img.cview());
   ASSERT_TRUE(d);
-  EXPECT_EQ(passing(d->lasers), 4);
-  EXPECT_EQ(passing(d->leds), 3);
+  EXPECT_EQ(passing(*d->passing_lasers()), 4);
+  EXPECT_EQ(passing(*d->passing_leds()), 3);
   for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 0.5) << m.x << "," << m.y;
   auto c = d->laser_centre();
   ASSERT_TRUE(c);
@@ -106,8 +106,8 @@ TEST(MarkerDetector, NoisyMarkersWithinOnePixel) {
     const auto img = frame_with(ms, 3.0, 100 + s);
     auto d = det.detect(img.cview());
     ASSERT_TRUE(d);
-    EXPECT_EQ(passing(d->lasers), 4);
-    EXPECT_EQ(passing(d->leds), 3);
+    EXPECT_EQ(passing(*d->passing_lasers()), 4);
+    EXPECT_EQ(passing(*d->passing_leds()), 3);
     for (const Marker& m : ms) worst = std::max(worst, nearest(*d, m));
   }
   EXPECT_LT(worst, 1.0);
@@ -153,9 +153,9 @@ std::array<CombingCount, 4> count_combing(double noise) {
       for (std::size_t k = 0; k < dets.size(); ++k) {
         auto d = dets[k].detect(img.cview());
         EXPECT_TRUE(d);
-        for (const Blob& b : d->lasers) n[k].pixels += b.pixel_count;
-        for (const Blob& b : d->leds) n[k].pixels += b.pixel_count;
-        n[k].markers += passing(d->lasers) + passing(d->leds);
+        for (const auto& set : {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
+          for (const Blob& b : set) n[k].pixels += b.pixel_count;
+        n[k].markers += passing(*d->passing_lasers()) + passing(*d->passing_leds());
       }
     }
   }
@@ -186,13 +186,15 @@ TEST(MarkerDetector, MarkersSurviveMotionOfTheSceneAroundThem) {
     auto d = det.detect(img.cview());
     ASSERT_TRUE(d);
     for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0);
-    EXPECT_EQ(passing(d->lasers), 4);
-    EXPECT_EQ(passing(d->leds), 3);
+    EXPECT_EQ(passing(*d->passing_lasers()), 4);
+    EXPECT_EQ(passing(*d->passing_leds()), 3);
   }
 }
 
 TEST(MarkerDetector, HiddenSpotsKeepTheCentre) {
-  auto det = make_detector();
+  MarkerDetectorConfig cfg;
+  cfg.servo_min_lasers = 1;  // the remembered pattern stands in for hidden spots
+  auto det = make_detector(cfg);
   const auto all = standard_markers();
   const Vec2<double> truth = 0.25 * (Vec2<double>(all[0].x, all[0].y) + Vec2<double>(all[1].x, all[1].y) +
                                      Vec2<double>(all[2].x, all[2].y) + Vec2<double>(all[3].x, all[3].y));
@@ -230,8 +232,8 @@ TEST(MarkerDetector, LasersBesideSaturatedSpeculars) {
     auto d = det.detect(img.cview());
     ASSERT_TRUE(d);
     for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0) << "dx " << dx;
-    EXPECT_EQ(passing(d->lasers), 2) << "dx " << dx;
-    EXPECT_EQ(passing(d->leds), 0) << "dx " << dx;
+    EXPECT_EQ(passing(*d->passing_lasers()), 2) << "dx " << dx;
+    EXPECT_EQ(passing(*d->passing_leds()), 0) << "dx " << dx;
   }
 }
 
@@ -259,15 +261,14 @@ TEST(MarkerDetector, MovingInstrumentWithSpecularStripeCrossingLasers) {
         EXPECT_LT(nearest(*d, m), 1.0) << "pos " << pos << " spot " << i;
       }
     }
-    for (const Blob& b : d->lasers) {
-      if (!b.snr_passed) continue;
+    for (const Blob& b : *d->passing_lasers()) {
       double best = 1e9;
       for (int i = 0; i < 4; ++i)
         best = std::min(best, std::hypot(b.centroid.x() - ms[static_cast<std::size_t>(i)].x,
                                          b.centroid.y() - ms[static_cast<std::size_t>(i)].y));
       EXPECT_LT(best, 10.0) << "false laser at " << b.centroid.transpose() << " pos " << pos;
     }
-    EXPECT_EQ(passing(d->leds), 3) << "pos " << pos;
+    EXPECT_EQ(passing(*d->passing_leds()), 3) << "pos " << pos;
   }
 }
 
@@ -279,8 +280,8 @@ TEST(MarkerDetector, SmallFaintMarkers) {
     auto d = det.detect(frame_with(ms, 2.0, 40 + s).cview());
     ASSERT_TRUE(d);
     for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0) << s;
-    EXPECT_EQ(passing(d->lasers), 1);
-    EXPECT_EQ(passing(d->leds), 1);
+    EXPECT_EQ(passing(*d->passing_lasers()), 1);
+    EXPECT_EQ(passing(*d->passing_leds()), 1);
   }
 }
 
@@ -289,8 +290,8 @@ TEST(MarkerDetector, NoMarkersMeansNothingFoundAndTheSafetyCheckFails) {
   for (unsigned s = 0; s < 5; ++s) {
     auto d = det.detect(frame_with({}, 3.0, 70 + s, moving_object(4.0 + s, 0.5 * s)).cview());
     ASSERT_TRUE(d);
-    EXPECT_EQ(passing(d->lasers), 0);
-    EXPECT_EQ(passing(d->leds), 0);
+    EXPECT_EQ(passing(*d->passing_lasers()), 0);
+    EXPECT_EQ(passing(*d->passing_leds()), 0);
     EXPECT_EQ(d->laser_centre().code(), Errc::kSafetyStop);
     EXPECT_EQ(d->leds_for_servo().code(), Errc::kSafetyStop);
   }
@@ -302,8 +303,9 @@ TEST(MarkerDetector, FewPixelsFailTheSnrCheck) {
   auto det = make_detector(c);
   auto d = det.detect(frame_with(standard_markers(), 1.0, 5).cview());
   ASSERT_TRUE(d);
-  EXPECT_GE(d->leds.size(), 3u);
-  for (const Blob& b : d->leds) EXPECT_FALSE(b.snr_passed);
+  EXPECT_TRUE(d->passing_leds()->empty());
+  EXPECT_GE(d->rejected_leds()->size(), 3u);
+  for (const Blob& b : *d->rejected_leds()) EXPECT_FALSE(b.snr_passed);
   EXPECT_EQ(d->leds_for_servo().code(), Errc::kSafetyStop);
 }
 
@@ -314,8 +316,9 @@ TEST(MarkerDetector, RemovalLeavesNoNyquistEnergyWhereMarkersWere) {
   auto d = det.detect(img.cview());
   ASSERT_TRUE(d);
   const std::int32_t thr = std::min(d->stats.threshold[0], d->stats.threshold[1]);
-  std::vector<Blob> blobs(d->lasers.begin(), d->lasers.end());
-  blobs.insert(blobs.end(), d->leds.begin(), d->leds.end());
+  std::vector<Blob> blobs;
+  for (const auto& set : {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
+    blobs.insert(blobs.end(), set.begin(), set.end());
   ASSERT_TRUE(remove_markers<std::uint8_t>(img.view(), blobs));
   for (const Marker& m : ms) {
     std::int32_t peak = 0;
@@ -326,7 +329,7 @@ TEST(MarkerDetector, RemovalLeavesNoNyquistEnergyWhereMarkersWere) {
   }
   auto after = det.detect(img.cview());
   ASSERT_TRUE(after);
-  EXPECT_EQ(passing(after->lasers) + passing(after->leds), 0);
+  EXPECT_EQ(passing(*after->passing_lasers()) + passing(*after->passing_leds()), 0);
 }
 
 TEST(MarkerDetector, RoiTrackingFallsBackToTheFullFrame) {
@@ -337,7 +340,7 @@ TEST(MarkerDetector, RoiTrackingFallsBackToTheFullFrame) {
   auto d2 = det.detect(frame_with(standard_markers(3.0, 2.0), 2.0, 2).cview());
   ASSERT_TRUE(d2);
   EXPECT_FALSE(d2->stats.full_frame);
-  EXPECT_EQ(passing(d2->lasers), 4);
+  EXPECT_EQ(passing(*d2->passing_lasers()), 4);
   // One LED jumps out of its region: the ROI pass misses it, the full frame finds it.
   auto ms = standard_markers(3.0, 2.0);
   ms[6].x = 700.0;
@@ -393,8 +396,8 @@ TEST(MarkerDetector, SixteenBitFrames) {
   const auto img = frame_with<std::uint16_t>(ms, 2.0, 4, nullptr, 768, 572, 200.0);
   auto d = det->detect(img.cview());
   ASSERT_TRUE(d);
-  EXPECT_EQ(passing(d->lasers), 4);
-  EXPECT_EQ(passing(d->leds), 3);
+  EXPECT_EQ(passing(*d->passing_lasers()), 4);
+  EXPECT_EQ(passing(*d->passing_leds()), 3);
   for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0);
 }
 
@@ -460,8 +463,8 @@ TEST(MarkerDetector, MarkersNearTheSideBordersAreFound) {
   auto d = det.detect(img.cview());
   ASSERT_TRUE(d);
   for (const Marker& m : ms) EXPECT_LT(nearest(*d, m), 1.0) << m.x << "," << m.y;
-  EXPECT_EQ(passing(d->lasers), 2);
-  EXPECT_EQ(passing(d->leds), 1);
+  EXPECT_EQ(passing(*d->passing_lasers()), 2);
+  EXPECT_EQ(passing(*d->passing_leds()), 1);
   EXPECT_EQ(d->stats.blobs_border, 0);
   // The old behaviour (all border-band candidates dropped as combing) loses them.
   MarkerDetectorConfig off;
@@ -470,8 +473,8 @@ TEST(MarkerDetector, MarkersNearTheSideBordersAreFound) {
   auto d_off = det_off.detect(img.cview());
   ASSERT_TRUE(d_off);
   std::printf("markers near the side borders: %d of 3 found with border_blob_test, %d without\n",
-              passing(d->lasers) + passing(d->leds), passing(d_off->lasers) + passing(d_off->leds));
-  EXPECT_EQ(passing(d_off->lasers) + passing(d_off->leds), 0);
+              passing(*d->passing_lasers()) + passing(*d->passing_leds()), passing(*d_off->passing_lasers()) + passing(*d_off->passing_leds()));
+  EXPECT_EQ(passing(*d_off->passing_lasers()) + passing(*d_off->passing_leds()), 0);
 }
 
 // A spot cut by a side border (its light reaches column 0) has no measurable centre: the part
@@ -481,7 +484,9 @@ TEST(MarkerDetector, MarkersNearTheSideBordersAreFound) {
 // 0 (light there below a quarter of its peak) keeps an accurate centre and may be kept.
 TEST(MarkerDetector, SpotsCutByTheSideBorderCountAsHidden) {
   const auto lasers = standard_markers();  // 0-3 lasers, 4-6 LEDs
-  auto det = make_detector();
+  MarkerDetectorConfig cfg;
+  cfg.servo_min_lasers = 1;  // cut spots count as hidden: the remembered pattern stands in
+  auto det = make_detector(cfg);
   int cut_frames = 0, dropped_by_rule = 0;
   for (int k = 0; k < 24; ++k) {
     const double dx = 40.0 - 2.0 * k - 200.3;  // the pattern's left column at x = 40 .. -6
@@ -500,8 +505,7 @@ TEST(MarkerDetector, SpotsCutByTheSideBorderCountAsHidden) {
     ASSERT_TRUE(d);
     dropped_by_rule += d->stats.blobs_border;
     // Every reported spot is a whole one: within 1 px of a true centre.
-    for (const Blob& b : d->lasers) {
-      if (!b.snr_passed) continue;
+    for (const Blob& b : *d->passing_lasers()) {
       double best = 1e9;
       for (int i = 0; i < 4; ++i) {
         const Marker& m = ms[static_cast<std::size_t>(i)];
@@ -514,11 +518,11 @@ TEST(MarkerDetector, SpotsCutByTheSideBorderCountAsHidden) {
     EXPECT_LT((c->uv - truth).norm(), 1.0) << "frame " << k;
     if (cut > 0 && cut + clear == 4) {
       ++cut_frames;
-      EXPECT_EQ(passing(d->lasers), clear) << "frame " << k;
+      EXPECT_EQ(passing(*d->passing_lasers()), clear) << "frame " << k;
       EXPECT_EQ(c->spots, clear) << "frame " << k;
       EXPECT_TRUE(c->corrected) << "frame " << k;
     } else if (cut == 0 && clear == 4) {
-      EXPECT_EQ(passing(d->lasers), 4) << "frame " << k;
+      EXPECT_EQ(passing(*d->passing_lasers()), 4) << "frame " << k;
     }
   }
   std::printf(
@@ -548,7 +552,7 @@ TEST(MarkerDetector, CombingAtTheSideBordersIsSuppressed) {
           };
           auto d = det.detect(frame_with({}, 2.0, seed++, object).cview());
           ASSERT_TRUE(d);
-          markers += passing(d->lasers) + passing(d->leds);
+          markers += passing(*d->passing_lasers()) + passing(*d->passing_leds());
           candidates += d->stats.candidates;
           border_blobs += d->stats.blobs_border;
         }

@@ -182,9 +182,10 @@ TEST_P(ScreenedRows, GiveTheExactPathsMarkers) {
     auto b = exact->detect(img.cview());
     ASSERT_TRUE(a && b);
     EXPECT_LE(a->stats.candidates, b->stats.candidates);
-    for (const auto* list : {&b->lasers, &b->leds}) {
-      const auto& other = list == &b->lasers ? a->lasers : a->leds;
-      for (const auto& m : *list) {
+    for (const int k : {0, 1}) {
+      const auto list = *(k == 0 ? b->passing_lasers() : b->passing_leds());
+      const auto other = *(k == 0 ? a->passing_lasers() : a->passing_leds());
+      for (const auto& m : list) {
         if (!m.snr_passed) continue;
         bool same = false;
         for (const auto& n : other)
@@ -235,7 +236,7 @@ TEST(MarkersOnSim, TwelveBitDataInSixteenBitPixelsClipAtItsLevel) {
       for (const auto& bl : blobs) n += bl.snr_passed ? 1 : 0;
       return n;
     };
-    const int na = passing(a->lasers), nb = passing(b->lasers);
+    const int na = passing(*a->passing_lasers()), nb = passing(*b->passing_lasers());
     lasers8 += na;
     lasers16 += nb;
     differing += na != nb ? 1 : 0;
@@ -252,7 +253,9 @@ TEST(MarkersOnSim, HiddenSpotsKeepThePatternCentre) {
   ASSERT_TRUE(scene);
   const auto& K = scene->camera().intrinsics();
   Image<std::uint8_t> img(K.width, K.height);
-  auto det = vision::MarkerDetector<std::uint8_t>::create({});
+  vision::MarkerDetectorConfig cfg;
+  cfg.servo_min_lasers = 1;  // the remembered pattern stands in for the beams switched off
+  auto det = vision::MarkerDetector<std::uint8_t>::create(cfg);
   ASSERT_TRUE(det);
   double worst = 0.0;
   int evaluated = 0;
@@ -314,8 +317,8 @@ TEST(MarkersOnSim, RemovalLeavesNoNyquistEnergyAtTheMarkers) {
   auto d = det->detect(img.cview());
   ASSERT_TRUE(d);
   const std::int32_t thr = std::min(d->stats.threshold[0], d->stats.threshold[1]);
-  ASSERT_TRUE(vision::remove_markers<std::uint8_t>(img.view(), d->lasers));
-  ASSERT_TRUE(vision::remove_markers<std::uint8_t>(img.view(), d->leds));
+  for (const auto& set : {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
+    ASSERT_TRUE(vision::remove_markers<std::uint8_t>(img.view(), set));
   int checked = 0;
   const auto check = [&](const sim::MarkerTruth& m) {
     if (!m.visible) return;

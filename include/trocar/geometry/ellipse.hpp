@@ -7,6 +7,7 @@
 #include <Eigen/Core>
 #include <Eigen/Eigenvalues>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <numbers>
@@ -28,10 +29,15 @@ struct Ellipse {
   /// Implicit conic (A, B, C, D, E, F): A u^2 + B uv + C v^2 + D u + E v + F = 0, unit norm, A + C > 0.
   Eigen::Matrix<S, 6, 1> conic{Eigen::Matrix<S, 6, 1>::Zero()};
   S rms_residual{0};  ///< RMS orthogonal distance of the points to the ellipse, pixels
-  /// Covariance of (cx, cy, a, b, angle) from the residual-based noise estimate and the
-  /// orthogonal-distance Jacobian, sigma^2 (J^T J)^-1. The angle's variance is capped at
-  /// pi^2 / 12 (uniform angle) for circles, where it is undetermined.
+  /// Covariance of (cx, cy, a, b, angle), k sigma^2 (J^T J)^-1 with J the orthogonal-distance
+  /// Jacobian. sigma is EllipseFitOptions::noise_sigma when given (k = 1), else the residual
+  /// estimate with dof degrees of freedom and k = dof (20^(2/dof) - 1) / (2 ln 20) (66.6 at 1 dof,
+  /// 1.07 at 45, -> 1): the centre's chi^2(2) 95 % ellipse is then the exact 95 % region under
+  /// estimated noise (F distribution). The angle's variance is capped at pi^2 / 12 (uniform angle)
+  /// for circles, where it is undetermined.
   Eigen::Matrix<S, 5, 5> covariance{Eigen::Matrix<S, 5, 5>::Zero()};
+  S noise_sigma{0};    ///< the point noise sigma behind the covariance (given or estimated), pixels
+  int dof{0};          ///< residual degrees of freedom of the estimate (distinct points - 5); 0 if given
   int point_count{0};  ///< number of points fitted
   int iterations{0};   ///< Levenberg-Marquardt iterations (0 for the direct fit)
 
@@ -74,9 +80,21 @@ struct EllipseFitOptions {
   /// Also not determined when the semi-major axis exceeds this multiple of the points' spread
   /// (their RMS distance from the centroid; about 0.1 a for a 20-degree arc).
   S max_axis_to_spread{S(50)};
+  /// Short arcs: when the points cover less than min_arc_degrees of the fitted ellipse (eccentric
+  /// anomaly, in 5-degree bins) and the centre's standard deviation exceeds
+  /// short_arc_center_sigma_to_minor semi-minor axes, the fit returns kInsufficientData: there the
+  /// estimate is biased by more than its first-order covariance says (it covered the truth in
+  /// under 60 % of 90-degree arcs at 0.5-1 px noise). 0 disables.
+  S min_arc_degrees{S(150)};
+  S short_arc_center_sigma_to_minor{S(0.01)};
+  /// Known noise of the points (pixels, > 0), or 0: estimate it from the residual.
+  S noise_sigma{S(0)};
 };
 
 namespace detail {
+
+/// Distinct points are counted up to this many (an O(n kDistinctCap) scan without allocation).
+inline constexpr int kDistinctCap = 64;
 
 /// Foot point on the ellipse u^2/a^2 + v^2/b^2 = 1 (a >= b > 0) of (u, v), in the ellipse frame.
 /// Returns the signed distance (positive outside), the foot point and the unit outward normal.
@@ -148,8 +166,8 @@ struct GeometricEval {
   Eigen::Matrix<S, 5, 1> jtd{Eigen::Matrix<S, 5, 1>::Zero()};
 };
 
-template <Scalar S>
-inline GeometricEval<S> evaluate(std::span<const Vec2<S>> pts, const Eigen::Matrix<S, 5, 1>& th) noexcept {
+template <Scalar S, Scalar P = S>
+inline GeometricEval<S> evaluate(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th) noexcept {
   GeometricEval<S> ev;
   const S c = std::cos(th[4]), s = std::sin(th[4]);
   const S ia = S(1) / th[2], ib = S(1) / th[3];
@@ -157,8 +175,8 @@ inline GeometricEval<S> evaluate(std::span<const Vec2<S>> pts, const Eigen::Matr
   S h[15] = {};
   S g[5] = {};
   S cost = 0;
-  for (const Vec2<S>& p : pts) {
-    const S dx = p.x() - th[0], dy = p.y() - th[1];
+  for (const Vec2<P>& p : pts) {
+    const S dx = S(p.x()) - th[0], dy = S(p.y()) - th[1];
     const S u = c * dx + s * dy, v = -s * dx + c * dy;  // R^T (p - centre)
     const FootPoint<S> fp = foot_point(th[2], th[3], u, v);
     const S nu = fp.normal.x(), nv = fp.normal.y();
@@ -270,7 +288,7 @@ inline Ellipse<S> make_ellipse(const Eigen::Matrix<S, 5, 1>& th, int n) noexcept
 /// the ellipse is determined.
 template <Scalar S>
 inline Status fill_quality(Ellipse<S>& e, const GeometricEval<S>& ev, const EllipseFitOptions<S>& opt,
-                           S spread) noexcept {
+                           S spread, int distinct) noexcept {
   if (e.a > opt.max_axis_to_spread * spread)
     return fail(Errc::kInsufficientData,
                 "fit_ellipse: the arc does not determine the ellipse (run-away axis)");
@@ -280,8 +298,23 @@ inline Status fill_quality(Ellipse<S>& e, const GeometricEval<S>& ev, const Elli
   if (n <= 5)
     return fail(Errc::kInsufficientData,
                 "fit_ellipse: quality needs more than 5 points (no residual degree of freedom)");
+  // Five distinct points, however often repeated, are interpolated: a zero residual says nothing.
+  if (distinct <= 5 && !(opt.noise_sigma > S(0)))
+    return fail(Errc::kInsufficientData,
+                "fit_ellipse: quality needs more than 5 distinct points (no residual degree of freedom)");
   e.rms_residual = std::sqrt(ev.cost / S(n));
-  const S sigma2 = ev.cost / S(n - 5);
+  S sigma2;
+  if (opt.noise_sigma > S(0)) {
+    sigma2 = opt.noise_sigma * opt.noise_sigma;
+    e.dof = 0;
+  } else {
+    // Degrees of freedom from the distinct points (counted up to kDistinctCap, beyond it all n).
+    const int nu = (distinct < kDistinctCap ? distinct : n) - 5;
+    const S k = S(nu) * (std::pow(S(20), S(2) / S(nu)) - S(1)) / (S(2) * std::log(S(20)));
+    sigma2 = k * ev.cost / S(n - 5);
+    e.dof = nu;
+  }
+  e.noise_sigma = opt.noise_sigma > S(0) ? opt.noise_sigma : std::sqrt(ev.cost / S(n - 5));
   // Scale the columns so that the inverse is well conditioned whatever the units.
   Eigen::Matrix<S, 5, 1> scale;
   for (int i = 0; i < 5; ++i) scale[i] = ev.jtj(i, i) > S(0) ? S(1) / std::sqrt(ev.jtj(i, i)) : S(0);
@@ -331,15 +364,16 @@ struct Normalization {
 namespace detail {
 /// The direct fit's parameters (cx, cy, a, b, angle) and the RMS distance of the points from
 /// their centroid (their spread).
-template <Scalar S>
-inline Status direct_fit(std::span<const Vec2<S>> pts, Eigen::Matrix<S, 5, 1>& th, S& spread) noexcept {
+template <Scalar S, Scalar P = S>
+inline Status direct_fit(std::span<const Vec2<P>> pts, Eigen::Matrix<S, 5, 1>& th, S& spread,
+                         int& distinct) noexcept {
   const int n = static_cast<int>(pts.size());
   if (n < 5) return fail(Errc::kInsufficientData, "fit_ellipse: fewer than 5 points");
   // Pass 1: centroid and spread, about the first point for accuracy.
-  const Vec2<S> p0 = pts[0];
+  const Vec2<S> p0 = pts[0].template cast<S>();
   S sx = 0, sy = 0, sxx = 0, syy = 0;
-  for (const Vec2<S>& p : pts) {
-    const S x = p.x() - p0.x(), y = p.y() - p0.y();
+  for (const Vec2<P>& p : pts) {
+    const S x = S(p.x()) - p0.x(), y = S(p.y()) - p0.y();
     sx += x;
     sy += y;
     sxx += x * x;
@@ -355,12 +389,25 @@ inline Status direct_fit(std::span<const Vec2<S>> pts, Eigen::Matrix<S, 5, 1>& t
   const Vec2<S> mean(p0.x() + mx, p0.y() + my);
   const S scale = std::sqrt(var / S(2));
   const S inv_s = S(1) / scale;
+  // Distinct points (up to kDistinctCap): closer than a relative 1e-9 of the spread counts as one.
+  {
+    std::array<Vec2<S>, kDistinctCap> reps;
+    const S tol2 = S(1e-18) * var;
+    distinct = 0;
+    for (int i = 0; i < n && distinct < kDistinctCap; ++i) {
+      const Vec2<S> q = pts[static_cast<std::size_t>(i)].template cast<S>();
+      bool seen = false;
+      for (int k = 0; k < distinct && !seen; ++k)
+        seen = (reps[static_cast<std::size_t>(k)] - q).squaredNorm() <= tol2;
+      if (!seen) reps[static_cast<std::size_t>(distinct++)] = q;
+    }
+  }
 
   // Pass 2: moments of the normalised points up to degree 4.
   S m40 = 0, m31 = 0, m22 = 0, m13 = 0, m04 = 0, m30 = 0, m21 = 0, m12 = 0, m03 = 0, m20 = 0, m11 = 0,
     m02 = 0, m10 = 0, m01 = 0;
-  for (const Vec2<S>& p : pts) {
-    const S x = (p.x() - mean.x()) * inv_s, y = (p.y() - mean.y()) * inv_s;
+  for (const Vec2<P>& p : pts) {
+    const S x = (S(p.x()) - mean.x()) * inv_s, y = (S(p.y()) - mean.y()) * inv_s;
     const S xx = x * x, xy = x * y, yy = y * y;
     m40 += xx * xx;
     m31 += xx * xy;
@@ -449,17 +496,7 @@ inline Status direct_fit(std::span<const Vec2<S>> pts, Eigen::Matrix<S, 5, 1>& t
 template <Scalar S>
 [[nodiscard]] Result<Ellipse<S>> fit_ellipse_direct(std::span<const Vec2<S>> pts,
                                                     const EllipseFitOptions<S>& opt = {},
-                                                    bool quality = true) noexcept {
-  Eigen::Matrix<S, 5, 1> th;
-  S spread = 0;
-  TROCAR_TRY(detail::direct_fit(pts, th, spread));
-  Ellipse<S> e = detail::make_ellipse(th, static_cast<int>(pts.size()));
-  if (quality) {
-    const detail::GeometricEval<S> ev = detail::evaluate(pts, th);
-    TROCAR_TRY(detail::fill_quality(e, ev, opt, spread));
-  }
-  return e;
-}
+                                                    bool quality = true) noexcept;
 
 /// Geometric (orthogonal-distance, maximum-likelihood under isotropic Gaussian noise) fit:
 /// Levenberg-Marquardt on (cx, cy, a, b, angle) from the direct fit. The distance Jacobian uses
@@ -469,11 +506,109 @@ template <Scalar S>
 /// away to an ever longer ellipse). No allocation.
 template <Scalar S>
 [[nodiscard]] Result<Ellipse<S>> fit_ellipse_geometric(std::span<const Vec2<S>> pts,
-                                                       const EllipseFitOptions<S>& opt = {}) noexcept {
+                                                       const EllipseFitOptions<S>& opt = {}) noexcept;
+
+namespace detail {
+
+/// Options in the working precision W.
+template <Scalar W, Scalar S>
+inline EllipseFitOptions<W> options_as(const EllipseFitOptions<S>& o) noexcept {
+  EllipseFitOptions<W> r;
+  r.method = o.method;
+  r.direct_quality = o.direct_quality;
+  r.max_iterations = o.max_iterations;
+  r.step_tolerance = W(o.step_tolerance);
+  r.max_center_sigma_ratio = W(o.max_center_sigma_ratio);
+  r.max_axis_to_spread = W(o.max_axis_to_spread);
+  r.min_arc_degrees = W(o.min_arc_degrees);
+  r.short_arc_center_sigma_to_minor = W(o.short_arc_center_sigma_to_minor);
+  r.noise_sigma = W(o.noise_sigma);
+  return r;
+}
+
+/// An ellipse in another precision.
+template <Scalar S, Scalar W>
+inline Ellipse<S> ellipse_as(const Ellipse<W>& e) noexcept {
+  Ellipse<S> r;
+  r.center = e.center.template cast<S>();
+  r.a = S(e.a);
+  r.b = S(e.b);
+  r.angle = S(e.angle);
+  r.conic = e.conic.template cast<S>();
+  r.rms_residual = S(e.rms_residual);
+  r.covariance = e.covariance.template cast<S>();
+  r.noise_sigma = S(e.noise_sigma);
+  r.dof = e.dof;
+  r.point_count = e.point_count;
+  r.iterations = e.iterations;
+  return r;
+}
+
+/// The arc the points cover on the ellipse th, degrees: 360 minus the largest run of empty
+/// 5-degree bins of eccentric anomaly.
+template <Scalar S, Scalar P>
+inline S arc_extent_degrees(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th) noexcept {
+  constexpr int kBins = 72;
+  std::array<bool, kBins> hit{};
+  const S c = std::cos(th[4]), s = std::sin(th[4]);
+  const S two_pi = S(2) * std::numbers::pi_v<S>;
+  for (const Vec2<P>& p : pts) {
+    const S dx = S(p.x()) - th[0], dy = S(p.y()) - th[1];
+    const S t = std::atan2((-s * dx + c * dy) / th[3], (c * dx + s * dy) / th[2]);  // (-pi, pi]
+    const int k = std::clamp(static_cast<int>((t + std::numbers::pi_v<S>) / two_pi * S(kBins)), 0, kBins - 1);
+    hit[static_cast<std::size_t>(k)] = true;
+  }
+  int start = -1;
+  for (int k = 0; k < kBins && start < 0; ++k)
+    if (hit[static_cast<std::size_t>(k)]) start = k;
+  if (start < 0) return S(0);
+  int gap = 0, run = 0;
+  for (int i = 1; i <= kBins; ++i) {  // circular scan from a hit bin
+    if (hit[static_cast<std::size_t>((start + i) % kBins)]) {
+      gap = std::max(gap, run);
+      run = 0;
+    } else {
+      ++run;
+    }
+  }
+  return S(360) - S(360) / S(kBins) * S(gap);
+}
+
+/// kInsufficientData for a short, noisy arc (see EllipseFitOptions::min_arc_degrees).
+template <Scalar S, Scalar P>
+inline Status check_arc(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th, const Ellipse<S>& e,
+                        const EllipseFitOptions<S>& opt) noexcept {
+  if (!(opt.min_arc_degrees > S(0)) || e.center_sigma() <= opt.short_arc_center_sigma_to_minor * e.b)
+    return ok();
+  if (arc_extent_degrees(pts, th) < opt.min_arc_degrees)
+    return fail(Errc::kInsufficientData,
+                "fit_ellipse: the arc is too short for its noise (covariance unreliable below min_arc_degrees)");
+  return ok();
+}
+
+template <Scalar S, Scalar P>
+inline Result<Ellipse<S>> fit_direct(std::span<const Vec2<P>> pts, const EllipseFitOptions<S>& opt,
+                                     bool quality) noexcept {
+  Eigen::Matrix<S, 5, 1> th;
+  S spread = 0;
+  int distinct = 0;
+  TROCAR_TRY(detail::direct_fit(pts, th, spread, distinct));
+  Ellipse<S> e = detail::make_ellipse(th, static_cast<int>(pts.size()));
+  if (quality) {
+    const detail::GeometricEval<S> ev = detail::evaluate(pts, th);
+    TROCAR_TRY(detail::fill_quality(e, ev, opt, spread, distinct));
+    TROCAR_TRY(detail::check_arc(pts, th, e, opt));
+  }
+  return e;
+}
+
+template <Scalar S, Scalar P>
+inline Result<Ellipse<S>> fit_geometric(std::span<const Vec2<P>> pts, const EllipseFitOptions<S>& opt) noexcept {
   const int n = static_cast<int>(pts.size());
   Eigen::Matrix<S, 5, 1> th;
   S spread = 0;  // to detect a run-away towards an infinitely long ellipse
-  TROCAR_TRY(detail::direct_fit(pts, th, spread));
+  int distinct = 0;
+  TROCAR_TRY(detail::direct_fit(pts, th, spread, distinct));
   detail::GeometricEval<S> ev = detail::evaluate(pts, th);
   // Gauss-Newton steps first (lambda = 0): the direct fit starts close, and damping would freeze
   // the ill-conditioned directions of short arcs. Marquardt damping only after a failed step.
@@ -525,8 +660,38 @@ template <Scalar S>
   if (!th.allFinite()) return fail(Errc::kNotFinite, "fit_ellipse: non-finite result");
   Ellipse<S> e = detail::make_ellipse(th, n);
   e.iterations = it;
-  TROCAR_TRY(detail::fill_quality(e, ev, opt, spread));
+  TROCAR_TRY(detail::fill_quality(e, ev, opt, spread, distinct));
+  TROCAR_TRY(detail::check_arc(pts, th, e, opt));
   return e;
+}
+
+}  // namespace detail
+
+// Both precisions compute in double: float's 24 bits cannot separate the conic of a short arc
+// (the direct fit's scatter matrix is nearly singular there).
+template <Scalar S>
+Result<Ellipse<S>> fit_ellipse_direct(std::span<const Vec2<S>> pts, const EllipseFitOptions<S>& opt,
+                                      bool quality) noexcept {
+  if constexpr (std::is_same_v<S, double>) {
+    return detail::fit_direct<double, S>(pts, opt, quality);
+  } else {
+    auto r = detail::fit_direct<double, S>(pts, detail::options_as<double>(opt), quality);
+    if (!r) return r.error();
+    return detail::ellipse_as<S>(*r);
+  }
+}
+
+template <Scalar S>
+Result<Ellipse<S>> fit_ellipse_geometric(std::span<const Vec2<S>> pts, const EllipseFitOptions<S>& opt) noexcept {
+  if constexpr (std::is_same_v<S, double>) {
+    return detail::fit_geometric<double, S>(pts, opt);
+  } else {
+    EllipseFitOptions<double> o = detail::options_as<double>(opt);
+    o.step_tolerance = std::min(o.step_tolerance, 1e-10);  // the float default is float's, not double's
+    auto r = detail::fit_geometric<double, S>(pts, o);
+    if (!r) return r.error();
+    return detail::ellipse_as<S>(*r);
+  }
 }
 
 /// Fit an ellipse with the method of `opt` (geometric by default). See fit_ellipse_direct() and

@@ -54,17 +54,22 @@ template <vision::BlinkPixel P>
   return det.detect(*v);
 }
 
-/// Removes the detected markers (lasers and LEDs) from a Mat in place, for display.
+/// Removes the detected markers (lasers and LEDs, passing or not) from a Mat in place, for
+/// display. kSafetyStop when the detection is stale (its detector has run again).
 template <vision::BlinkPixel P>
 Status remove_markers(cv::Mat& frame, const vision::MarkerDetection& d, int margin = 2) noexcept {
   auto v = as_mutable_view<P>(frame);
   if (!v) return v.error();
-  TROCAR_TRY(vision::remove_markers<P>(*v, d.lasers, margin));
-  return vision::remove_markers<P>(*v, d.leds, margin);
+  for (const auto& set : {d.passing_lasers(), d.rejected_lasers(), d.passing_leds(), d.rejected_leds()}) {
+    if (!set) return set.error();
+    TROCAR_TRY(vision::remove_markers<P>(*v, *set, margin));
+  }
+  return ok();
 }
 
 /// An 8-bit BGR drawing of the detection: laser spots in green, LEDs in orange (bounding boxes,
-/// centroids), blobs that failed the S/N check in red, the lasers' centre as a cross.
+/// centroids), blobs that failed the S/N check in red, the lasers' centre as a cross. A stale
+/// detection draws no blobs.
 inline cv::Mat draw_detection(const cv::Mat& gray8, const vision::MarkerDetection& d) {
   cv::Mat bgr;
   cv::cvtColor(gray8, bgr, cv::COLOR_GRAY2BGR);
@@ -73,8 +78,10 @@ inline cv::Mat draw_detection(const cv::Mat& gray8, const vision::MarkerDetectio
     cv::rectangle(bgr, cv::Rect(b.bbox.x - 2, b.bbox.y - 2, b.bbox.width + 4, b.bbox.height + 4), c, 1);
     cv::circle(bgr, cv::Point2d(b.centroid.x(), b.centroid.y()), 1, c, -1);
   };
-  for (const vision::Blob& b : d.lasers) box(b, cv::Scalar(0, 220, 0));
-  for (const vision::Blob& b : d.leds) box(b, cv::Scalar(0, 160, 255));
+  for (const auto& set : {d.passing_lasers(), d.rejected_lasers()})
+    for (const vision::Blob& b : set.value_or(std::span<const vision::Blob>{})) box(b, cv::Scalar(0, 220, 0));
+  for (const auto& set : {d.passing_leds(), d.rejected_leds()})
+    for (const vision::Blob& b : set.value_or(std::span<const vision::Blob>{})) box(b, cv::Scalar(0, 160, 255));
   const auto& c = d.laser_centre_unchecked();
   if (c.spots > 0) {
     const cv::Point2d p(c.uv.x(), c.uv.y());

@@ -1,6 +1,7 @@
 // The hand-over type between the marker detector and later stages (LED contours, tracking): a
 // connected set of detected pixels of one field, with its bounding box and weighted centroid.
-// Pixel lists are non-owning spans into the detector's workspace (valid until its next frame).
+// Pixel lists are non-owning spans into the detector's workspace: valid while the MarkerDetection
+// that handed the blob out is current() (until the detector's next frame, reset or destruction).
 #pragma once
 
 #include <cstdint>
@@ -28,6 +29,7 @@ struct Blob {
   Vec2<double> centre{0.0, 0.0};        ///< refined centre (Gaussian fit of a laser spot; else = centroid)
   double elongation{1.0};               ///< sqrt of the ratio of the principal second moments
   bool snr_passed{false};               ///< the S/N check: at least the detector's min_marker_pixels pixels
+  bool unconfirmed{false};              ///< failed only the temporal confirmation (nothing near it last frame)
 };
 
 }  // namespace trocar::vision

@@ -110,12 +110,26 @@ class LedStage {
     fixed_ = true;
   }
 
-  /// Errors: fewer than 3 blobs (kNotVisible), a blob of another field (kInvalidArgument), an LED
-  /// below min_pixels (kSafetyStop), no usable contour (kNotVisible), an ellipse fit error (its
+  /// The settings' ranges: min_pixels >= 1, roi_margin in [0, 1024], min_contour_points >= 6 (an
+  /// ellipse's quality needs 6), max_collinearity_ratio in (0, 1], a finite non-zero axis_hint.
+  [[nodiscard]] static Status check(const LedStageConfig& cfg) noexcept {
+    if (cfg.min_pixels < 1 || cfg.roi_margin < 0 || cfg.roi_margin > 1024 || cfg.min_contour_points < 6)
+      return fail(Errc::kInvalidArgument,
+                  "LedStage: min_pixels >= 1, roi_margin in [0, 1024], min_contour_points >= 6");
+    if (!(cfg.max_collinearity_ratio > 0.0 && cfg.max_collinearity_ratio <= 1.0))
+      return fail(Errc::kInvalidArgument, "LedStage: max_collinearity_ratio must be in (0, 1]");
+    if (cfg.axis_hint && !(cfg.axis_hint->allFinite() && cfg.axis_hint->squaredNorm() > 0.0))
+      return fail(Errc::kInvalidArgument, "LedStage: axis_hint must be finite and non-zero");
+    return ok();
+  }
+
+  /// Errors: invalid settings (kInvalidArgument, see check()), fewer than 3 blobs (kNotVisible), a blob of another field (kInvalidArgument), an LED
+  /// that failed the detector's S/N check (Blob::snr_passed) or is below min_pixels (kSafetyStop), no usable contour (kNotVisible), an ellipse fit error (its
   /// code), coincident or non-collinear centres (kDegenerate).
   [[nodiscard]] Result<LedEllipses> process(ImageView<const float> led_field, Field field,
                                             std::span<const Blob> blobs,
                                             const LedStageConfig& cfg = {}) noexcept {
+    TROCAR_TRY(check(cfg));
     if (led_field.empty()) return fail(Errc::kEmptyInput, "LedStage: empty LED field image");
     if (blobs.size() < 3) return fail(Errc::kNotVisible, "LedStage: fewer than 3 LED blobs");
     // The three largest blobs are the LEDs.
@@ -135,12 +149,15 @@ class LedStage {
         pick[static_cast<std::size_t>(pos)] = i;
       }
     }
+    for (int k = 0; k < 3; ++k) {  // every LED's S/N verdict before any work on one of them
+      const Blob& b = blobs[static_cast<std::size_t>(pick[static_cast<std::size_t>(k)])];
+      if (!b.snr_passed || b.pixel_count < cfg.min_pixels)
+        return fail(Errc::kSafetyStop,
+                    "LedStage: an LED failed the detector's S/N check or has fewer than min_pixels pixels");
+    }
     std::array<geometry::Ellipse<double>, 3> fits{};
     for (int k = 0; k < 3; ++k) {
       const Blob& b = blobs[static_cast<std::size_t>(pick[static_cast<std::size_t>(k)])];
-      if (b.pixel_count < cfg.min_pixels)
-        return fail(Errc::kSafetyStop,
-                    "LedStage: an LED has fewer detected pixels than min_pixels (S/N test)");
       auto fit = fit_blob(led_field, field, b, cfg, contours_[static_cast<std::size_t>(k)]);
       if (!fit) return fit.error();
       fits[static_cast<std::size_t>(k)] = *fit;

@@ -5,10 +5,12 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <bit>
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <memory>
 #include <new>
 #include <numbers>
 #include <span>
@@ -16,6 +18,7 @@
 
 #include <Eigen/Cholesky>
 
+#include "trocar/core/hw_types.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
@@ -80,6 +83,11 @@ struct MarkerDetectorConfig {
                                ///< moving object's (dis)occlusion
   double occlusion_fraction{0.35};  ///< tolerance of that test, as a fraction of the blob's amplitude
   int min_marker_pixels{8};         ///< the S/N check: a marker with fewer pixels fails it
+  /// The servo's rule (Krupa 2003 §III): laser_centre() stops unless this many laser spots passed
+  /// the S/N check. 0 (default): all expected_lasers, the paper's rule; 1..expected_lasers lets the
+  /// remembered pattern stand in for hidden spots. More passing blobs than expected always stop.
+  int servo_min_lasers{0};
+  Field first_field{Field::Even};  ///< the field the camera exposes first (checked by detect(InterlacedFrame))
   /// Laser spots merged with combing (a spot partly under a moving instrument's edge): a laser
   /// blob that is elongated, or whose spot fit leaves much of it outside the spot, is refitted as
   /// a round Gaussian on a plane (the lit field's own intensity) around its roundest bright bump,
@@ -157,37 +165,147 @@ struct MarkerStats {
   bool overflow{false};      ///< more candidates than capacity (detection unreliable)
 };
 
-/// One frame's detection. Spans point into the detector's workspace: valid until its next frame.
-/// The servo reads the markers only through laser_centre() and leds(), which return
-/// Errc::kSafetyStop when the S/N check failed, so a failed check cannot go unnoticed.
+namespace detail {
+/// The detector's frame counter, watched (weakly) by its detections. A copied detector counts on
+/// its own, so a detection never takes a copy's frames for its own detector's.
+class DetectionGeneration {
+ public:
+  DetectionGeneration() = default;
+  DetectionGeneration(const DetectionGeneration&) : p_(std::make_shared<std::atomic<std::uint64_t>>(0)) {}
+  DetectionGeneration& operator=(const DetectionGeneration& o) {
+    if (this != &o) p_ = std::make_shared<std::atomic<std::uint64_t>>(0);
+    return *this;
+  }
+  DetectionGeneration(DetectionGeneration&&) noexcept = default;
+  DetectionGeneration& operator=(DetectionGeneration&&) noexcept = default;
+  ~DetectionGeneration() = default;
+  /// Allocates the counter (at the detector's creation); false when out of memory.
+  [[nodiscard]] bool init() noexcept {
+    try {
+      p_ = std::make_shared<std::atomic<std::uint64_t>>(0);
+    } catch (...) {
+      return false;
+    }
+    return true;
+  }
+  /// Invalidates every detection handed out so far.
+  void bump() noexcept {
+    if (p_) p_->fetch_add(1, std::memory_order_acq_rel);
+  }
+  [[nodiscard]] std::weak_ptr<const std::atomic<std::uint64_t>> watch() const noexcept { return p_; }
+  [[nodiscard]] std::uint64_t value() const noexcept { return p_ ? p_->load(std::memory_order_acquire) : 0; }
+
+ private:
+  std::shared_ptr<std::atomic<std::uint64_t>> p_;
+};
+}  // namespace detail
+
+/// One frame's detection: a view into its detector's workspace, valid until that detector's next
+/// detect() or reset(), its destruction or its reassignment. Every accessor checks this (a frame
+/// counter shared with the detector) and returns Errc::kSafetyStop on a stale detection, so a kept
+/// detection cannot dangle silently; a span it returned is valid as long as the detection.
+/// The servo reads markers only through laser_centre(), lasers_for_servo() and leds_for_servo():
+/// they stop (kSafetyStop) unless every expected marker passed its S/N check (Krupa 2003 §III), no
+/// surplus blob passed it and the candidates did not overflow. Blobs that failed are reachable only
+/// through rejected_lasers() and rejected_leds(), for display and logging.
 struct MarkerDetection {
-  std::span<const Blob> lasers;  ///< blobs on the laser field (largest response first), with snr_passed
-  std::span<const Blob> leds;    ///< blobs on the LED field, for the contour stage
   MarkerStats stats{};
 
-  /// The laser centre for control; kSafetyStop when no spot passed the S/N check or the frame overflowed.
+  /// True while the detection still describes its detector's workspace.
+  [[nodiscard]] bool current() const noexcept {
+    const auto g = gen_.lock();
+    return g && g->load(std::memory_order_acquire) == gen_value_;
+  }
+  /// The laser centre for control; kSafetyStop when stale, on overflow, when fewer than the
+  /// required spots (config servo_min_lasers, default all expected) or more than expected passed.
   [[nodiscard]] Result<LaserCentre> laser_centre() const noexcept {
-    if (stats.overflow) return fail(Errc::kSafetyStop, "markers: candidate overflow, detection unreliable");
-    if (!centre_valid_ || centre_.spots == 0)
-      return fail(Errc::kSafetyStop, "markers: no laser spot passed the S/N check");
+    TROCAR_TRY(laser_status());
+    if (!centre_valid_) return fail(Errc::kSafetyStop, "markers: non-finite laser centre");
     return centre_;
   }
-  /// The LED blobs for control; kSafetyStop unless the expected number of LEDs passed the S/N check.
-  [[nodiscard]] Result<std::span<const Blob>> leds_for_servo() const noexcept {
-    if (stats.overflow) return fail(Errc::kSafetyStop, "markers: candidate overflow, detection unreliable");
-    if (led_passed_ < expected_leds_) return fail(Errc::kSafetyStop, "markers: an LED failed the S/N check");
-    return leds.first(static_cast<std::size_t>(led_passed_));
+  /// The passing laser spots for control (largest response first), under laser_centre()'s rule.
+  [[nodiscard]] Result<std::span<const Blob>> lasers_for_servo() const noexcept {
+    TROCAR_TRY(laser_status());
+    return std::span<const Blob>(las_, static_cast<std::size_t>(las_pass_));
   }
-  /// The centre without the safety check: for display and logging only.
+  /// The LED blobs for control: exactly expected_leds passing blobs, else kSafetyStop.
+  [[nodiscard]] Result<std::span<const Blob>> leds_for_servo() const noexcept {
+    TROCAR_TRY(common_status());
+    if (led_pass_ < expected_leds_) {
+      if (first_frame_ && led_unconfirmed_ > 0)
+        return fail(Errc::kSafetyStop, "markers: LEDs unconfirmed: temporal confirmation needs a previous frame");
+      if (led_pass_ + led_unconfirmed_ >= expected_leds_)
+        return fail(Errc::kSafetyStop, "markers: an LED is unconfirmed (nothing near it in the previous frame)");
+      return fail(Errc::kSafetyStop, "markers: an expected LED failed the S/N check (too few pixels, or not seen)");
+    }
+    if (led_pass_ > expected_leds_)
+      return fail(Errc::kSafetyStop, "markers: surplus LED blobs passed the S/N check (more than expected_leds)");
+    return std::span<const Blob>(led_, static_cast<std::size_t>(led_pass_));
+  }
+  /// Both groups' verdict: ok when laser_centre() and leds_for_servo() both succeed.
+  [[nodiscard]] Status servo_status() const noexcept {
+    TROCAR_TRY(laser_centre());
+    TROCAR_TRY(leds_for_servo());
+    return ok();
+  }
+  /// Every blob that passed the S/N check, whatever their number (display, evaluation; not a servo:
+  /// it bypasses the count rules). kSafetyStop when stale.
+  [[nodiscard]] Result<std::span<const Blob>> passing_lasers() const noexcept {
+    if (!current()) return stale();
+    return std::span<const Blob>(las_, static_cast<std::size_t>(las_pass_));
+  }
+  [[nodiscard]] Result<std::span<const Blob>> passing_leds() const noexcept {
+    if (!current()) return stale();
+    return std::span<const Blob>(led_, static_cast<std::size_t>(led_pass_));
+  }
+  /// The blobs kept that failed the S/N check (or its temporal confirmation): display and logging.
+  [[nodiscard]] Result<std::span<const Blob>> rejected_lasers() const noexcept {
+    if (!current()) return stale();
+    return std::span<const Blob>(las_ + las_pass_, static_cast<std::size_t>(n_las_ - las_pass_));
+  }
+  [[nodiscard]] Result<std::span<const Blob>> rejected_leds() const noexcept {
+    if (!current()) return stale();
+    return std::span<const Blob>(led_ + led_pass_, static_cast<std::size_t>(n_led_ - led_pass_));
+  }
+  /// The centre without the safety check (a copy, never stale): for display and logging only.
   [[nodiscard]] const LaserCentre& laser_centre_unchecked() const noexcept { return centre_; }
 
  private:
   template <BlinkPixel>
   friend class MarkerDetector;
+  static Failure stale() noexcept {
+    return fail(Errc::kSafetyStop, "markers: stale detection (its detector ran again, was reset or destroyed)");
+  }
+  [[nodiscard]] Status common_status() const noexcept {
+    if (!current()) return stale();
+    if (stats.overflow) return fail(Errc::kSafetyStop, "markers: candidate overflow, detection unreliable");
+    return ok();
+  }
+  [[nodiscard]] Status laser_status() const noexcept {
+    TROCAR_TRY(common_status());
+    if (las_pass_ < min_lasers_) {
+      if (first_frame_ && las_unconfirmed_ > 0)
+        return fail(Errc::kSafetyStop,
+                    "markers: laser spots unconfirmed: temporal confirmation needs a previous frame");
+      if (las_pass_ + las_unconfirmed_ >= min_lasers_)
+        return fail(Errc::kSafetyStop, "markers: a laser spot is unconfirmed (nothing near it in the previous frame)");
+      return fail(Errc::kSafetyStop,
+                  "markers: an expected laser spot failed the S/N check (too few pixels, or not seen)");
+    }
+    if (las_pass_ > expected_lasers_)
+      return fail(Errc::kSafetyStop, "markers: surplus laser spots passed the S/N check (more than expected_lasers)");
+    return ok();
+  }
+  const Blob* las_{nullptr};  // passing first, then rejected
+  const Blob* led_{nullptr};
+  int n_las_{0}, las_pass_{0}, las_unconfirmed_{0};
+  int n_led_{0}, led_pass_{0}, led_unconfirmed_{0};
+  int expected_lasers_{1}, min_lasers_{1}, expected_leds_{0};
+  bool first_frame_{false};  // the first frame after reset() (confirmation has no history)
   LaserCentre centre_{};
   bool centre_valid_{false};
-  int led_passed_{0};
-  int expected_leds_{0};
+  std::weak_ptr<const std::atomic<std::uint64_t>> gen_{};
+  std::uint64_t gen_value_{0};
 };
 
 /// First-order low-pass on a feature coordinate: y += alpha (x - y); restarts after a loss.
@@ -298,6 +416,7 @@ class MarkerDetector {
     MarkerDetector d;
     d.cfg_ = c;
     d.lowpass_ = FeatureLowPass(c.lowpass_alpha);
+    if (!d.gen_.init()) return fail(Errc::kDeviceError, "MarkerDetector: out of memory");
     return d;
   }
 
@@ -353,6 +472,11 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_candidates must be >= 0");
     if (c.noise_every < 1 || c.noise_every > 100000)
       return fail(Errc::kInvalidArgument, "MarkerDetector: noise_every must be in [1, 100000]");
+    if (c.servo_min_lasers < 0 || c.servo_min_lasers > c.expected_lasers)
+      return fail(Errc::kInvalidArgument, "MarkerDetector: servo_min_lasers must be in [0, expected_lasers]");
+    const auto valid_field = [](Field f) noexcept { return f == Field::Even || f == Field::Odd; };
+    if (!valid_field(c.laser_field) || !valid_field(c.first_field))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: laser_field and first_field must be Even or Odd");
     return ok();
   }
 
@@ -361,6 +485,7 @@ class MarkerDetector {
   /// Detects the markers in a whole interlaced frame (using ROIs around the last detections when
   /// enabled, with fall-back to the full frame).
   [[nodiscard]] Result<MarkerDetection> detect(ImageView<const Pixel> frame) noexcept {
+    gen_.bump();
     TROCAR_TRY(check_frame(frame));
     TROCAR_TRY(prepare(frame));
     const bool try_roi = cfg_.use_roi && tracking_ && frames_since_full_ + 1 < cfg_.full_frame_every &&
@@ -382,6 +507,7 @@ class MarkerDetector {
   /// Detects the markers inside `roi` only (frame coordinates; the filter still reads the rows
   /// around it). kOutOfRange when the region is not inside the frame.
   [[nodiscard]] Result<MarkerDetection> detect(ImageView<const Pixel> frame, const Rect& roi) noexcept {
+    gen_.bump();
     TROCAR_TRY(check_frame(frame));
     if (roi.empty()) return fail(Errc::kEmptyInput, "MarkerDetector: empty region of interest");
     if (!frame.rect().contains(roi))
@@ -391,9 +517,38 @@ class MarkerDetector {
     return finish();
   }
 
+  /// Detects the markers in a grabbed frame after checking its field parity: the frame's
+  /// first_field must be the configuration's, else kSafetyStop and reset() (a field swap puts every
+  /// marker into the other field).
+  [[nodiscard]] Result<MarkerDetection> detect(const hw::InterlacedFrame<Pixel>& frame) noexcept {
+    if (frame.first_field != cfg_.first_field) {
+      reset();
+      return fail(Errc::kSafetyStop, "MarkerDetector: field parity flipped (frame's first_field is not the configured one)");
+    }
+    return detect(frame.image);
+  }
+
+  /// As detect(frame), and the strobe's lit fields must be the configuration's (lasers in
+  /// laser_field, LEDs in the other one when expected_leds > 0), else kSafetyStop and reset().
+  template <class Strobe>
+    requires requires(const Strobe& m) {
+      { m.lit_field(hw::MarkerGroup::Lasers) } -> std::same_as<Field>;
+    }
+  [[nodiscard]] Result<MarkerDetection> detect(const hw::InterlacedFrame<Pixel>& frame,
+                                               const Strobe& strobe) noexcept {
+    if (strobe.lit_field(hw::MarkerGroup::Lasers) != cfg_.laser_field ||
+        (cfg_.expected_leds > 0 && strobe.lit_field(hw::MarkerGroup::Leds) != other(cfg_.laser_field))) {
+      reset();
+      return fail(Errc::kSafetyStop, "MarkerDetector: field parity flipped (strobe's lit field is not the configured one)");
+    }
+    return detect(frame);
+  }
+
   /// Forgets the tracking state (ROIs, low-pass, remembered laser pattern, confirmation history, the noise
-  /// estimate).
+  /// estimate). Earlier detections become stale.
   void reset() noexcept {
+    gen_.bump();
+    frames_since_reset_ = 0;
     tracking_ = false;
     have_noise_ = false;  // a new source may have another noise level: estimate on the next frame
     lowpass_.reset();
@@ -1197,6 +1352,7 @@ class MarkerDetector {
         }
         if (!near && b.snr_passed) {
           b.snr_passed = false;
+          b.unconfirmed = true;
           ++stats_.blobs_unconfirmed;
         }
       }
@@ -1914,34 +2070,39 @@ class MarkerDetector {
         n_mem_[f] = w;
       }
     }
+    // Passing blobs first in each field (stable, in place: no buffer, unlike stable_partition), so
+    // that the detection's spans hold passing and failing blobs apart.
+    const auto passing_first = [](Blob* arr, int n) noexcept {
+      int w = 0;
+      for (int i = 0; i < n; ++i)
+        if (arr[i].snr_passed) std::rotate(arr + w++, arr + i, arr + i + 1);
+      return w;
+    };
+    Blob* las = blobs_.data();
+    Blob* led = blobs_.data() + cfg_.max_blobs_per_field;
+    const int lp = passing_first(las, n_las_);
+    const int ep = passing_first(led, n_led_);
     MarkerDetection d;
-    d.lasers = std::span<const Blob>(blobs_.data(), static_cast<std::size_t>(n_las_));
-    d.leds =
-        std::span<const Blob>(blobs_.data() + cfg_.max_blobs_per_field, static_cast<std::size_t>(n_led_));
-    d.stats = stats_;
+    d.las_ = las;
+    d.led_ = led;
+    d.n_las_ = n_las_;
+    d.n_led_ = n_led_;
+    d.las_pass_ = lp;
+    d.led_pass_ = ep;
+    for (int i = lp; i < n_las_; ++i) d.las_unconfirmed_ += las[i].unconfirmed ? 1 : 0;
+    for (int i = ep; i < n_led_; ++i) d.led_unconfirmed_ += led[i].unconfirmed ? 1 : 0;
+    d.expected_lasers_ = cfg_.expected_lasers;
+    d.min_lasers_ = cfg_.servo_min_lasers > 0 ? cfg_.servo_min_lasers : cfg_.expected_lasers;
     d.expected_leds_ = cfg_.expected_leds;
+    d.first_frame_ = frames_since_reset_ == 0;
+    frames_since_reset_ = frames_since_reset_ < 2 ? frames_since_reset_ + 1 : 2;
+    d.gen_ = gen_.watch();
+    d.gen_value_ = gen_.value();
+    d.stats = stats_;
     // Laser centre from the spots that passed the S/N check (at most expected_lasers, largest first).
     std::array<Vec2<double>, LaserPattern::kMax> spots{};
     int ns = 0;
-    for (const Blob& b : d.lasers) {
-      if (b.snr_passed && ns < cfg_.expected_lasers) spots[static_cast<std::size_t>(ns++)] = b.centre;
-    }
-    int lp = 0;
-    for (const Blob& b : d.lasers) lp += b.snr_passed ? 1 : 0;
-    int ep = 0;
-    for (const Blob& b : d.leds) ep += b.snr_passed ? 1 : 0;
-    // Passing LEDs first (stable), so leds_for_servo() hands on exactly the passing ones.
-    {
-      Blob* led = blobs_.data() + cfg_.max_blobs_per_field;
-      int w = 0;
-      for (int i = 0; i < n_led_; ++i)
-        if (led[i].snr_passed) {
-          std::rotate(led + w, led + i, led + i + 1);  // in place, no buffer (unlike stable_partition)
-          ++w;
-        }
-    }
-    d.led_passed_ = std::min(ep, cfg_.expected_leds > 0 ? cfg_.expected_leds : ep);
-    if (cfg_.expected_leds > 0 && ep > cfg_.expected_leds) d.led_passed_ = cfg_.expected_leds;
+    for (int i = 0; i < lp && ns < cfg_.expected_lasers; ++i) spots[static_cast<std::size_t>(ns++)] = las[i].centre;
     if (ns > 0) {
       bool corrected = false;
       const Vec2<double> c =
@@ -1958,12 +2119,10 @@ class MarkerDetector {
     }
     // Tracking state for the next frame's ROIs.
     n_prev_ = 0;
-    for (const Blob& b : d.lasers)
-      if (b.snr_passed && n_prev_ < static_cast<int>(prev_boxes_.size()))
-        prev_boxes_[static_cast<std::size_t>(n_prev_++)] = b.bbox;
-    for (const Blob& b : d.leds)
-      if (b.snr_passed && n_prev_ < static_cast<int>(prev_boxes_.size()))
-        prev_boxes_[static_cast<std::size_t>(n_prev_++)] = b.bbox;
+    for (int i = 0; i < lp && n_prev_ < static_cast<int>(prev_boxes_.size()); ++i)
+      prev_boxes_[static_cast<std::size_t>(n_prev_++)] = las[i].bbox;
+    for (int i = 0; i < ep && n_prev_ < static_cast<int>(prev_boxes_.size()); ++i)
+      prev_boxes_[static_cast<std::size_t>(n_prev_++)] = led[i].bbox;
     last_laser_passed_ = lp;
     last_led_passed_ = ep;
     tracking_ = n_prev_ > 0 && !stats_.overflow && lp >= std::min(1, cfg_.expected_lasers);
@@ -1999,6 +2158,8 @@ class MarkerDetector {
   std::array<double, 2> sigma_{0.0, 0.0};
   std::array<std::int32_t, 2> thr_{1, 1};
   MarkerStats stats_{};
+  detail::DetectionGeneration gen_{};  // invalidates earlier detections (detect, reset)
+  int frames_since_reset_{0};          // 0: the next detection is the first after reset()
   FeatureLowPass lowpass_{0.6};
   LaserPattern pattern_{};
   static constexpr int kHist = 64;
