@@ -7,6 +7,7 @@
 #include <numbers>
 #include <opencv2/imgproc.hpp>
 #include <random>
+#include <string_view>
 #include <trocar/geometry/ellipse.hpp>
 #include <vector>
 
@@ -404,3 +405,140 @@ TEST(FitEllipse, FivePointsGiveNoQuality) {
   pts.push_back(truth.point(6.1));
   EXPECT_TRUE(trocar::geometry::fit_ellipse<double>(pts));
 }
+
+namespace {
+
+// Share of returned fits whose centre covariance puts the truth inside its chi^2(2) 95 % region,
+// and how many were returned, over `trials` seeded arcs.
+struct Coverage {
+  int returned{0}, covered{0}, absurd_unflagged{0};
+  [[nodiscard]] double rate() const { return returned > 0 ? double(covered) / returned : 0.0; }
+};
+
+Coverage coverage(double arc, double sigma, int n_points, int trials, std::uint32_t seed,
+                  const EllipseFitOptions<double>& opt = {}) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> start(0.0, 2 * std::numbers::pi);
+  Coverage c;
+  for (int t = 0; t < trials; ++t) {
+    const Ellipse<double> truth = tt::random_ellipse(rng);
+    const auto pts = tt::arc_points(truth, arc, n_points, start(rng), sigma, rng);
+    auto fit = fit_ellipse<double>(pts, opt);
+    if (!fit) {
+      EXPECT_TRUE(fit.code() == Errc::kInsufficientData || fit.code() == Errc::kDegenerate) << fit.error().message;
+      continue;
+    }
+    ++c.returned;
+    const Eigen::Vector2d d = fit->center - truth.center;
+    c.covered += d.dot(fit->covariance.topLeftCorner<2, 2>().ldlt().solve(d)) < 5.991;
+    if (d.norm() > 3 * truth.a && 3 * fit->center_sigma() < d.norm()) ++c.absurd_unflagged;
+  }
+  return c;
+}
+
+TEST(EllipseFit, FiveDistinctPointsWithDuplicatesAreRefused) {
+  std::mt19937 rng(31);
+  for (int trial = 0; trial < 50; ++trial) {
+    const Ellipse<double> truth = tt::random_ellipse(rng);
+    auto pts = tt::arc_points(truth, 200.0, 5, 0.1 * trial, 1.0, rng);
+    for (int k = 0; k < 1 + trial % 7; ++k) pts.push_back(pts[static_cast<std::size_t>(k % 5)]);
+    auto g = fit_ellipse<double>(pts);
+    ASSERT_FALSE(g) << "a zero residual from 5 distinct points is no quality (center_sigma " << g->center_sigma()
+                    << ")";
+    EXPECT_EQ(g.code(), Errc::kInsufficientData);
+    EXPECT_NE(std::string_view(g.error().message).find("distinct"), std::string_view::npos);
+    EXPECT_EQ(fit_ellipse_direct<double>(pts).code(), Errc::kInsufficientData);
+    // A sixth distinct point gives one degree of freedom back.
+    pts.push_back(truth.point(4.0));
+    EXPECT_NE(fit_ellipse<double>(pts).code(), Errc::kDegenerate);
+  }
+}
+
+TEST(EllipseFit, SixPointFitsOnQuarterArcsAreNeverAbsurdAndUnflagged) {
+  for (const double sigma : {0.5, 1.0}) {
+    const Coverage c = coverage(90.0, sigma, 6, 2000, 400 + static_cast<std::uint32_t>(10 * sigma));
+    std::printf("6 points, 90 deg, sigma %.1f: %d / 2000 returned, %d absurd and unflagged\n", sigma, c.returned,
+                c.absurd_unflagged);
+    EXPECT_EQ(c.absurd_unflagged, 0) << sigma;
+  }
+}
+
+// The covariance is honest on full and half arcs: over many seeded trials the centre's 95 % region
+// holds the truth in about 95 % of the returned fits (binomial sd 0.7 % at 1000 fits; the bounds
+// leave room for the linearisation at sigma = 1 px on 5-px ellipses: measured 0.89-0.95), with 50
+// points and with 6 (one degree of freedom: the F-scaled covariance). Short noisy arcs, where the
+// first-order covariance cannot be trusted, are mostly refused (the few returned are reported).
+TEST(EllipseFit, CovarianceCoversTheTruthAtItsNominalRate) {
+  std::printf("| arc | sigma px | points | returned | covered (95 %% region) |\n");
+  std::uint32_t seed = 500;
+  for (const double arc : {360.0, 180.0, 90.0, 45.0})
+    for (const double sigma : {0.5, 1.0})
+      for (const int n : {50, 6}) {
+        const Coverage c = coverage(arc, sigma, n, 1000, seed++);
+        std::printf("| %.0f | %.1f | %d | %d | %.3f |\n", arc, sigma, n, c.returned, c.rate());
+        EXPECT_EQ(c.absurd_unflagged, 0);
+        if (arc >= 180.0) {
+          EXPECT_GT(c.rate(), n == 6 ? 0.85 : 0.88) << arc << " " << sigma << " " << n;
+          EXPECT_LT(c.rate(), 0.99) << arc << " " << sigma << " " << n;
+        } else {
+          EXPECT_LT(c.returned, 200) << "short noisy arcs are refused: " << arc << " " << sigma << " " << n;
+        }
+      }
+}
+
+TEST(EllipseFit, KnownNoiseGivesTheKcrCovariance) {
+  std::mt19937 rng(41);
+  std::uniform_real_distribution<double> start(0.0, 2 * std::numbers::pi);
+  EllipseFitOptions<double> known;
+  known.noise_sigma = 0.5;
+  std::vector<double> ts;
+  for (int t = 0; t < 50; ++t) {
+    const Ellipse<double> truth = tt::random_ellipse(rng, 20.0, 60.0);
+    const auto pts = tt::arc_points(truth, 360.0, 40, start(rng), 0.5, rng, &ts);
+    auto f = fit_ellipse<double>(pts, known);
+    ASSERT_TRUE(f) << f.error().message;
+    EXPECT_EQ(f->dof, 0);
+    EXPECT_EQ(f->noise_sigma, 0.5);
+    // sigma^2 (J^T J)^-1 at the estimate is within a few % of the bound at the truth.
+    const Eigen::Matrix2d kcr = kcr_center(truth, ts, 0.5);
+    EXPECT_NEAR(f->covariance.topLeftCorner<2, 2>().trace() / kcr.trace(), 1.0, 0.1);
+  }
+  EllipseFitOptions<double> bad;
+  bad.noise_sigma = -1.0;  // not > 0: estimated from the residual, as 0
+  std::mt19937 r2(42);
+  const auto pts = tt::arc_points(tt::random_ellipse(r2), 360.0, 40, 0.0, 0.5, r2);
+  auto f = fit_ellipse<double>(pts, bad);
+  ASSERT_TRUE(f);
+  EXPECT_EQ(f->dof, 35);
+}
+
+TEST(EllipseFit, FloatFitsShortNoiseFreeArcs) {
+  // float's 24 bits cannot separate a short arc's conic; the fit computes in double.
+  std::mt19937 rng(43);
+  std::uniform_real_distribution<double> start(0.0, 2 * std::numbers::pi);
+  for (const double arc : {20.0, 30.0, 45.0, 90.0}) {
+    int refused = 0;
+    double worst = 0.0;
+    for (int t = 0; t < 300; ++t) {
+      const Ellipse<double> truth = tt::random_ellipse(rng);
+      const auto pts = tt::arc_points(truth, arc, 30, start(rng), 0.0, rng);
+      std::vector<Vec2<float>> pf;
+      for (const auto& p : pts) pf.push_back(p.cast<float>());
+      auto f = fit_ellipse<float>(pf);
+      if (!f) {
+        ++refused;
+        continue;
+      }
+      // Input rounding to float (~1e-5 px at 200 px) is amplified by the short arc's conditioning.
+      worst = std::max(worst, (f->center.cast<double>() - truth.center).norm() / truth.a);
+    }
+    std::printf("float, noise-free %.0f-degree arcs: %d / 300 refused, worst centre error %.2e a\n", arc, refused,
+                worst);
+    // Was 92-99 % at 45 degrees or less. At 20 degrees the float rounding of the input (~1e-5 px)
+    // is noise enough for the short-arc gate to refuse some: the centre is really that uncertain.
+    EXPECT_LE(refused, arc <= 20.0 ? 60 : 3) << arc;
+    EXPECT_LT(worst, arc >= 45.0 ? 1e-2 : 0.1) << arc;
+  }
+}
+
+}  // namespace

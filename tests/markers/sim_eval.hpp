@@ -39,7 +39,8 @@ struct CategoryQuality {
 struct SimQuality {
   std::array<CategoryQuality, 3> cat{};  ///< lasers, LEDs, lasers whose centre pixel is saturated
   int frames{0};
-  int safety_stops{0};  ///< frames with all four spots visible whose laser_centre() returned kSafetyStop
+  int safety_stops{0};  ///< frames with all four spots visible and found whose laser_centre() stopped
+  int stops_on_missed_spot{0};  ///< stops (the paper's rule) on frames where a visible spot was missed
   int frames_with_visible_laser{0};
   std::vector<double> centre_errors;  ///< |centre - truth mean of visible spots| when all 4 are visible
 };
@@ -196,13 +197,17 @@ inline SimQuality evaluate_on_sim(const SimScenario& sc, int frames, std::uint64
         }
       }
     };
+    const int found_before = q.cat[0].found + q.cat[2].found;
     score(*d->passing_lasers(), truth.lasers, q.cat[0], q.cat[2]);
+    const int lasers_found = q.cat[0].found + q.cat[2].found - found_before;
     score(*d->passing_leds(), truth.leds, q.cat[1], q.cat[2]);
     if (truth.visible_lasers > 0) ++q.frames_with_visible_laser;
     auto c = d->laser_centre();
     if (!c) {
-      // The paper's rule stops on any spot missing: a stop counts only when all four were visible.
-      if (truth.visible_lasers == 4) ++q.safety_stops;
+      // The paper's rule stops whenever a spot is missed (counted in recall): an unjustified stop
+      // is one where all four spots were visible and found.
+      if (truth.visible_lasers == 4 && lasers_found == 4) ++q.safety_stops;
+      if (truth.visible_lasers == 4 && lasers_found < 4) ++q.stops_on_missed_spot;
     } else if (truth.visible_lasers == 4) {
       q.centre_errors.push_back((c->uv - truth.laser_centre_uv).norm());
     }
@@ -217,6 +222,8 @@ inline void print_quality(const char* name, const SimQuality& q) {
     std::printf("| %s | %s | %d | %.2f %% | %d | %.3f | %.3f |\n", name, names[k], c.visible,
                 100.0 * c.recall(), c.false_markers, c.quantile(0.5), c.quantile(0.95));
   }
+  std::printf("%s: %d of %d frames stopped by the S/N rule on a missed spot, %d unjustified stops\n", name,
+              q.stops_on_missed_spot, q.frames, q.safety_stops);
 }
 
 }  // namespace trocar::test

@@ -1,6 +1,6 @@
-// Ellipse fitting to 2-D points: the direct least-squares fit in Halir and Flusser's numerically
-// stable form (with centring and scaling) and a geometric, orthogonal-distance refinement (LM)
-// that reports the RMS residual and the parameters' covariance (Krupa et al. 2003, Sec. III, Fig. 6).
+// Ellipse fitting to 2-D points (the LED contours of Krupa 2003 §III, Fig. 6): the direct fit in
+// Halir and Flusser's stable form and a geometric (orthogonal-distance) refinement, computed in
+// double, with the RMS residual and an F-scaled covariance; short noisy arcs are refused.
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -87,6 +87,9 @@ struct EllipseFitOptions {
   /// under 60 % of 90-degree arcs at 0.5-1 px noise). 0 disables.
   S min_arc_degrees{S(150)};
   S short_arc_center_sigma_to_minor{S(0.01)};
+  /// Not determined either when the semi-minor axis is below this many noise sigmas: a thin
+  /// ellipse threaded through both sides of a noisy, nearly straight arc. 0 disables.
+  S min_minor_to_noise{S(3)};
   /// Known noise of the points (pixels, > 0), or 0: estimate it from the residual.
   S noise_sigma{S(0)};
 };
@@ -349,6 +352,9 @@ inline Status fill_quality(Ellipse<S>& e, const GeometricEval<S>& ev, const Elli
   if (e.center_sigma() > opt.max_center_sigma_ratio * e.a)
     return fail(Errc::kInsufficientData,
                 "fit_ellipse: the arc does not determine the ellipse (centre uncertainty)");
+  if (e.b < opt.min_minor_to_noise * e.noise_sigma)
+    return fail(Errc::kInsufficientData,
+                "fit_ellipse: the arc does not determine the ellipse (semi-minor axis within the noise)");
   return ok();
 }
 
@@ -521,6 +527,7 @@ inline EllipseFitOptions<W> options_as(const EllipseFitOptions<S>& o) noexcept {
   r.max_center_sigma_ratio = W(o.max_center_sigma_ratio);
   r.max_axis_to_spread = W(o.max_axis_to_spread);
   r.min_arc_degrees = W(o.min_arc_degrees);
+  r.min_minor_to_noise = W(o.min_minor_to_noise);
   r.short_arc_center_sigma_to_minor = W(o.short_arc_center_sigma_to_minor);
   r.noise_sigma = W(o.noise_sigma);
   return r;
