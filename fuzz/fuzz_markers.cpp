@@ -38,11 +38,13 @@ void run(const std::uint8_t* data, std::size_t size, int w, int h, int pad,
     for (const auto& set : {*d->rejected_lasers(), *d->rejected_leds()})
       for (const auto& b : set)
         if (b.snr_passed) __builtin_trap();
-    if (auto s = d->lasers_for_servo(); s && (s->size() < 1 || s->size() > static_cast<std::size_t>(c.expected_lasers)))
+    if (auto s = d->lasers_for_servo();
+        s && (s->size() < 1 || s->size() > static_cast<std::size_t>(c.expected_lasers)))
       __builtin_trap();
     auto mut = ImageView<P>::create(px.data(), w, h, static_cast<std::ptrdiff_t>(stride_px * sizeof(P)));
     if (mut) {
-      for (const auto& set : {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
+      for (const auto& set :
+           {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
         (void)vision::remove_markers<P>(*mut, set);
     }
   }

@@ -425,7 +425,8 @@ Coverage coverage(double arc, double sigma, int n_points, int trials, std::uint3
     const auto pts = tt::arc_points(truth, arc, n_points, start(rng), sigma, rng);
     auto fit = fit_ellipse<double>(pts, opt);
     if (!fit) {
-      EXPECT_TRUE(fit.code() == Errc::kInsufficientData || fit.code() == Errc::kDegenerate) << fit.error().message;
+      EXPECT_TRUE(fit.code() == Errc::kInsufficientData || fit.code() == Errc::kDegenerate)
+          << fit.error().message;
       continue;
     }
     ++c.returned;
@@ -443,8 +444,8 @@ TEST(EllipseFit, FiveDistinctPointsWithDuplicatesAreRefused) {
     auto pts = tt::arc_points(truth, 200.0, 5, 0.1 * trial, 1.0, rng);
     for (int k = 0; k < 1 + trial % 7; ++k) pts.push_back(pts[static_cast<std::size_t>(k % 5)]);
     auto g = fit_ellipse<double>(pts);
-    ASSERT_FALSE(g) << "a zero residual from 5 distinct points is no quality (center_sigma " << g->center_sigma()
-                    << ")";
+    ASSERT_FALSE(g) << "a zero residual from 5 distinct points is no quality (center_sigma "
+                    << g->center_sigma() << ")";
     EXPECT_EQ(g.code(), Errc::kInsufficientData);
     EXPECT_NE(std::string_view(g.error().message).find("distinct"), std::string_view::npos);
     EXPECT_EQ(fit_ellipse_direct<double>(pts).code(), Errc::kInsufficientData);
@@ -457,8 +458,8 @@ TEST(EllipseFit, FiveDistinctPointsWithDuplicatesAreRefused) {
 TEST(EllipseFit, SixPointFitsOnQuarterArcsAreNeverAbsurdAndUnflagged) {
   for (const double sigma : {0.5, 1.0}) {
     const Coverage c = coverage(90.0, sigma, 6, 2000, 400 + static_cast<std::uint32_t>(10 * sigma));
-    std::printf("6 points, 90 deg, sigma %.1f: %d / 2000 returned, %d absurd and unflagged\n", sigma, c.returned,
-                c.absurd_unflagged);
+    std::printf("6 points, 90 deg, sigma %.1f: %d / 2000 returned, %d absurd and unflagged\n", sigma,
+                c.returned, c.absurd_unflagged);
     EXPECT_EQ(c.absurd_unflagged, 0) << sigma;
   }
 }
@@ -532,8 +533,8 @@ TEST(EllipseFit, FloatFitsShortNoiseFreeArcs) {
       // Input rounding to float (~1e-5 px at 200 px) is amplified by the short arc's conditioning.
       worst = std::max(worst, (f->center.cast<double>() - truth.center).norm() / truth.a);
     }
-    std::printf("float, noise-free %.0f-degree arcs: %d / 300 refused, worst centre error %.2e a\n", arc, refused,
-                worst);
+    std::printf("float, noise-free %.0f-degree arcs: %d / 300 refused, worst centre error %.2e a\n", arc,
+                refused, worst);
     // Was 92-99 % at 45 degrees or less. At 20 degrees the float rounding of the input (~1e-5 px)
     // is noise enough for the short-arc gate to refuse some: the centre is really that uncertain.
     EXPECT_LE(refused, arc <= 20.0 ? 60 : 3) << arc;

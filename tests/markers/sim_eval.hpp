@@ -39,7 +39,7 @@ struct CategoryQuality {
 struct SimQuality {
   std::array<CategoryQuality, 3> cat{};  ///< lasers, LEDs, lasers whose centre pixel is saturated
   int frames{0};
-  int safety_stops{0};  ///< frames with all four spots visible and found whose laser_centre() stopped
+  int safety_stops{0};          ///< frames with all four spots visible and found whose laser_centre() stopped
   int stops_on_missed_spot{0};  ///< stops (the paper's rule) on frames where a visible spot was missed
   int frames_with_visible_laser{0};
   std::vector<double> centre_errors;  ///< |centre - truth mean of visible spots| when all 4 are visible

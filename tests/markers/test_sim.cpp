@@ -317,7 +317,8 @@ TEST(MarkersOnSim, RemovalLeavesNoNyquistEnergyAtTheMarkers) {
   auto d = det->detect(img.cview());
   ASSERT_TRUE(d);
   const std::int32_t thr = std::min(d->stats.threshold[0], d->stats.threshold[1]);
-  for (const auto& set : {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
+  for (const auto& set :
+       {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
     ASSERT_TRUE(vision::remove_markers<std::uint8_t>(img.view(), set));
   int checked = 0;
   const auto check = [&](const sim::MarkerTruth& m) {

@@ -588,8 +588,9 @@ inline Status check_arc(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 
   if (!(opt.min_arc_degrees > S(0)) || e.center_sigma() <= opt.short_arc_center_sigma_to_minor * e.b)
     return ok();
   if (arc_extent_degrees(pts, th) < opt.min_arc_degrees)
-    return fail(Errc::kInsufficientData,
-                "fit_ellipse: the arc is too short for its noise (covariance unreliable below min_arc_degrees)");
+    return fail(
+        Errc::kInsufficientData,
+        "fit_ellipse: the arc is too short for its noise (covariance unreliable below min_arc_degrees)");
   return ok();
 }
 
@@ -610,7 +611,8 @@ inline Result<Ellipse<S>> fit_direct(std::span<const Vec2<P>> pts, const Ellipse
 }
 
 template <Scalar S, Scalar P>
-inline Result<Ellipse<S>> fit_geometric(std::span<const Vec2<P>> pts, const EllipseFitOptions<S>& opt) noexcept {
+inline Result<Ellipse<S>> fit_geometric(std::span<const Vec2<P>> pts,
+                                        const EllipseFitOptions<S>& opt) noexcept {
   const int n = static_cast<int>(pts.size());
   Eigen::Matrix<S, 5, 1> th;
   S spread = 0;  // to detect a run-away towards an infinitely long ellipse
@@ -689,7 +691,8 @@ Result<Ellipse<S>> fit_ellipse_direct(std::span<const Vec2<S>> pts, const Ellips
 }
 
 template <Scalar S>
-Result<Ellipse<S>> fit_ellipse_geometric(std::span<const Vec2<S>> pts, const EllipseFitOptions<S>& opt) noexcept {
+Result<Ellipse<S>> fit_ellipse_geometric(std::span<const Vec2<S>> pts,
+                                         const EllipseFitOptions<S>& opt) noexcept {
   if constexpr (std::is_same_v<S, double>) {
     return detail::fit_geometric<double, S>(pts, opt);
   } else {

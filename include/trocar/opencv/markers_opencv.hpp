@@ -81,7 +81,8 @@ inline cv::Mat draw_detection(const cv::Mat& gray8, const vision::MarkerDetectio
   for (const auto& set : {d.passing_lasers(), d.rejected_lasers()})
     for (const vision::Blob& b : set.value_or(std::span<const vision::Blob>{})) box(b, cv::Scalar(0, 220, 0));
   for (const auto& set : {d.passing_leds(), d.rejected_leds()})
-    for (const vision::Blob& b : set.value_or(std::span<const vision::Blob>{})) box(b, cv::Scalar(0, 160, 255));
+    for (const vision::Blob& b : set.value_or(std::span<const vision::Blob>{}))
+      box(b, cv::Scalar(0, 160, 255));
   const auto& c = d.laser_centre_unchecked();
   if (c.spots > 0) {
     const cv::Point2d p(c.uv.x(), c.uv.y());

@@ -123,9 +123,10 @@ class LedStage {
     return ok();
   }
 
-  /// Errors: invalid settings (kInvalidArgument, see check()), fewer than 3 blobs (kNotVisible), a blob of another field (kInvalidArgument), an LED
-  /// that failed the detector's S/N check (Blob::snr_passed) or is below min_pixels (kSafetyStop), no usable contour (kNotVisible), an ellipse fit error (its
-  /// code), coincident or non-collinear centres (kDegenerate).
+  /// Errors: invalid settings (kInvalidArgument, see check()), fewer than 3 blobs (kNotVisible), a blob of
+  /// another field (kInvalidArgument), an LED that failed the detector's S/N check (Blob::snr_passed) or is
+  /// below min_pixels (kSafetyStop), no usable contour (kNotVisible), an ellipse fit error (its code),
+  /// coincident or non-collinear centres (kDegenerate).
   [[nodiscard]] Result<LedEllipses> process(ImageView<const float> led_field, Field field,
                                             std::span<const Blob> blobs,
                                             const LedStageConfig& cfg = {}) noexcept {
