@@ -502,7 +502,8 @@ TEST(EllipseFit, KnownNoiseGivesTheKcrCovariance) {
     EXPECT_EQ(f->noise_sigma, 0.5);
     // sigma^2 (J^T J)^-1 at the estimate is within a few % of the bound at the truth.
     const Eigen::Matrix2d kcr = kcr_center(truth, ts, 0.5);
-    EXPECT_NEAR(f->covariance.topLeftCorner<2, 2>().trace() / kcr.trace(), 1.0, 0.1);
+    const double ratio = f->covariance.topLeftCorner<2, 2>().trace() / kcr.trace();
+    EXPECT_NEAR(ratio, 1.0, 0.1);
   }
   EllipseFitOptions<double> bad;
   bad.noise_sigma = -1.0;  // not > 0: estimated from the residual, as 0
