@@ -149,6 +149,8 @@ Stats run_setting(double arc, double sigma, int n_points, int trials, std::uint3
     EllipseFitOptions<double> ungated;
     ungated.max_center_sigma_ratio = std::numeric_limits<double>::infinity();
     ungated.max_axis_to_spread = std::numeric_limits<double>::infinity();
+    ungated.min_arc_degrees = 0.0;
+    ungated.min_minor_to_noise = 0.0;
     auto fit = fit_ellipse<double>(pts, ungated);
     if (!fit) {
       ++errors;
@@ -293,7 +295,7 @@ TEST(EllipseFit, PermutingThePointsChangesNothing) {
   std::mt19937 rng(21);
   for (int trial = 0; trial < 20; ++trial) {
     const Ellipse<double> truth = tt::random_ellipse(rng);
-    auto pts = tt::arc_points(truth, trial % 2 ? 360.0 : 140.0, 60, 0.7 * trial, 0.5, rng);
+    auto pts = tt::arc_points(truth, trial % 2 ? 360.0 : 200.0, 60, 0.7 * trial, 0.5, rng);
     const auto ref = fit_ellipse<double>(pts);
     const auto ref_d = fit_ellipse_direct<double>(pts);
     ASSERT_TRUE(ref && ref_d);
