@@ -718,7 +718,10 @@ void expect_same_detection(const MarkerDetection& a, const MarkerDetection& b) {
   EXPECT_EQ(a.stats.threshold, b.stats.threshold);
   for (int k = 0; k < 4; ++k) {
     const auto pick = [k](const MarkerDetection& d) {
-      return *(k == 0 ? d.passing_lasers() : k == 1 ? d.rejected_lasers() : k == 2 ? d.passing_leds() : d.rejected_leds());
+      return *(k == 0   ? d.passing_lasers()
+               : k == 1 ? d.rejected_lasers()
+               : k == 2 ? d.passing_leds()
+                        : d.rejected_leds());
     };
     const auto x = pick(a), y = pick(b);
     ASSERT_EQ(x.size(), y.size());

@@ -153,7 +153,8 @@ std::array<CombingCount, 4> count_combing(double noise) {
       for (std::size_t k = 0; k < dets.size(); ++k) {
         auto d = dets[k].detect(img.cview());
         EXPECT_TRUE(d);
-        for (const auto& set : {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
+        for (const auto& set :
+             {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
           for (const Blob& b : set) n[k].pixels += b.pixel_count;
         n[k].markers += passing(*d->passing_lasers()) + passing(*d->passing_leds());
       }
@@ -317,7 +318,8 @@ TEST(MarkerDetector, RemovalLeavesNoNyquistEnergyWhereMarkersWere) {
   ASSERT_TRUE(d);
   const std::int32_t thr = std::min(d->stats.threshold[0], d->stats.threshold[1]);
   std::vector<Blob> blobs;
-  for (const auto& set : {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
+  for (const auto& set :
+       {*d->passing_lasers(), *d->rejected_lasers(), *d->passing_leds(), *d->rejected_leds()})
     blobs.insert(blobs.end(), set.begin(), set.end());
   ASSERT_TRUE(remove_markers<std::uint8_t>(img.view(), blobs));
   for (const Marker& m : ms) {
@@ -473,7 +475,8 @@ TEST(MarkerDetector, MarkersNearTheSideBordersAreFound) {
   auto d_off = det_off.detect(img.cview());
   ASSERT_TRUE(d_off);
   std::printf("markers near the side borders: %d of 3 found with border_blob_test, %d without\n",
-              passing(*d->passing_lasers()) + passing(*d->passing_leds()), passing(*d_off->passing_lasers()) + passing(*d_off->passing_leds()));
+              passing(*d->passing_lasers()) + passing(*d->passing_leds()),
+              passing(*d_off->passing_lasers()) + passing(*d_off->passing_leds()));
   EXPECT_EQ(passing(*d_off->passing_lasers()) + passing(*d_off->passing_leds()), 0);
 }
 

@@ -216,7 +216,8 @@ TEST(MarkerSafety, VideoSaysUnconfirmedOnItsFirstFrame) {
   ASSERT_TRUE(det2.detect(frame(three, 53).cview()));
   auto appears = det2.detect(frame(markers(), 54).cview());
   ASSERT_TRUE(appears);
-  EXPECT_TRUE(says(appears->laser_centre().error(), "unconfirmed")) << appears->laser_centre().error().message;
+  EXPECT_TRUE(says(appears->laser_centre().error(), "unconfirmed"))
+      << appears->laser_centre().error().message;
   // And a real S/N failure says S/N.
   MarkerDetectorConfig strict = MarkerDetectorConfig::video();
   strict.min_marker_pixels = 1000;

@@ -29,7 +29,7 @@ struct Blob {
   Vec2<double> centre{0.0, 0.0};        ///< refined centre (Gaussian fit of a laser spot; else = centroid)
   double elongation{1.0};               ///< sqrt of the ratio of the principal second moments
   bool snr_passed{false};               ///< the S/N check: at least the detector's min_marker_pixels pixels
-  bool unconfirmed{false};              ///< failed only the temporal confirmation (nothing near it last frame)
+  bool unconfirmed{false};  ///< failed only the temporal confirmation (nothing near it last frame)
 };
 
 }  // namespace trocar::vision

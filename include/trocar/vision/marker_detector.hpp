@@ -87,7 +87,8 @@ struct MarkerDetectorConfig {
   /// the S/N check. 0 (default): all expected_lasers, the paper's rule; 1..expected_lasers lets the
   /// remembered pattern stand in for hidden spots. More passing blobs than expected always stop.
   int servo_min_lasers{0};
-  Field first_field{Field::Even};  ///< the field the camera exposes first (checked by detect(InterlacedFrame))
+  Field first_field{
+      Field::Even};  ///< the field the camera exposes first (checked by detect(InterlacedFrame))
   /// Laser spots merged with combing (a spot partly under a moving instrument's edge): a laser
   /// blob that is elongated, or whose spot fit leaves much of it outside the spot, is refitted as
   /// a round Gaussian on a plane (the lit field's own intensity) around its roundest bright bump,
@@ -233,13 +234,17 @@ struct MarkerDetection {
     TROCAR_TRY(common_status());
     if (led_pass_ < expected_leds_) {
       if (first_frame_ && led_unconfirmed_ > 0)
-        return fail(Errc::kSafetyStop, "markers: LEDs unconfirmed: temporal confirmation needs a previous frame");
+        return fail(Errc::kSafetyStop,
+                    "markers: LEDs unconfirmed: temporal confirmation needs a previous frame");
       if (led_pass_ + led_unconfirmed_ >= expected_leds_)
-        return fail(Errc::kSafetyStop, "markers: an LED is unconfirmed (nothing near it in the previous frame)");
-      return fail(Errc::kSafetyStop, "markers: an expected LED failed the S/N check (too few pixels, or not seen)");
+        return fail(Errc::kSafetyStop,
+                    "markers: an LED is unconfirmed (nothing near it in the previous frame)");
+      return fail(Errc::kSafetyStop,
+                  "markers: an expected LED failed the S/N check (too few pixels, or not seen)");
     }
     if (led_pass_ > expected_leds_)
-      return fail(Errc::kSafetyStop, "markers: surplus LED blobs passed the S/N check (more than expected_leds)");
+      return fail(Errc::kSafetyStop,
+                  "markers: surplus LED blobs passed the S/N check (more than expected_leds)");
     return std::span<const Blob>(led_, static_cast<std::size_t>(led_pass_));
   }
   /// Both groups' verdict: ok when laser_centre() and leds_for_servo() both succeed.
@@ -274,7 +279,8 @@ struct MarkerDetection {
   template <BlinkPixel>
   friend class MarkerDetector;
   static Failure stale() noexcept {
-    return fail(Errc::kSafetyStop, "markers: stale detection (its detector ran again, was reset or destroyed)");
+    return fail(Errc::kSafetyStop,
+                "markers: stale detection (its detector ran again, was reset or destroyed)");
   }
   [[nodiscard]] Status common_status() const noexcept {
     if (!current()) return stale();
@@ -288,12 +294,14 @@ struct MarkerDetection {
         return fail(Errc::kSafetyStop,
                     "markers: laser spots unconfirmed: temporal confirmation needs a previous frame");
       if (las_pass_ + las_unconfirmed_ >= min_lasers_)
-        return fail(Errc::kSafetyStop, "markers: a laser spot is unconfirmed (nothing near it in the previous frame)");
+        return fail(Errc::kSafetyStop,
+                    "markers: a laser spot is unconfirmed (nothing near it in the previous frame)");
       return fail(Errc::kSafetyStop,
                   "markers: an expected laser spot failed the S/N check (too few pixels, or not seen)");
     }
     if (las_pass_ > expected_lasers_)
-      return fail(Errc::kSafetyStop, "markers: surplus laser spots passed the S/N check (more than expected_lasers)");
+      return fail(Errc::kSafetyStop,
+                  "markers: surplus laser spots passed the S/N check (more than expected_lasers)");
     return ok();
   }
   const Blob* las_{nullptr};  // passing first, then rejected
@@ -523,7 +531,8 @@ class MarkerDetector {
   [[nodiscard]] Result<MarkerDetection> detect(const hw::InterlacedFrame<Pixel>& frame) noexcept {
     if (frame.first_field != cfg_.first_field) {
       reset();
-      return fail(Errc::kSafetyStop, "MarkerDetector: field parity flipped (frame's first_field is not the configured one)");
+      return fail(Errc::kSafetyStop,
+                  "MarkerDetector: field parity flipped (frame's first_field is not the configured one)");
     }
     return detect(frame.image);
   }
@@ -531,15 +540,16 @@ class MarkerDetector {
   /// As detect(frame), and the strobe's lit fields must be the configuration's (lasers in
   /// laser_field, LEDs in the other one when expected_leds > 0), else kSafetyStop and reset().
   template <class Strobe>
-    requires requires(const Strobe& m) {
-      { m.lit_field(hw::MarkerGroup::Lasers) } -> std::same_as<Field>;
-    }
+  requires requires(const Strobe& m) {
+    { m.lit_field(hw::MarkerGroup::Lasers) } -> std::same_as<Field>;
+  }
   [[nodiscard]] Result<MarkerDetection> detect(const hw::InterlacedFrame<Pixel>& frame,
                                                const Strobe& strobe) noexcept {
     if (strobe.lit_field(hw::MarkerGroup::Lasers) != cfg_.laser_field ||
         (cfg_.expected_leds > 0 && strobe.lit_field(hw::MarkerGroup::Leds) != other(cfg_.laser_field))) {
       reset();
-      return fail(Errc::kSafetyStop, "MarkerDetector: field parity flipped (strobe's lit field is not the configured one)");
+      return fail(Errc::kSafetyStop,
+                  "MarkerDetector: field parity flipped (strobe's lit field is not the configured one)");
     }
     return detect(frame);
   }
@@ -2102,7 +2112,8 @@ class MarkerDetector {
     // Laser centre from the spots that passed the S/N check (at most expected_lasers, largest first).
     std::array<Vec2<double>, LaserPattern::kMax> spots{};
     int ns = 0;
-    for (int i = 0; i < lp && ns < cfg_.expected_lasers; ++i) spots[static_cast<std::size_t>(ns++)] = las[i].centre;
+    for (int i = 0; i < lp && ns < cfg_.expected_lasers; ++i)
+      spots[static_cast<std::size_t>(ns++)] = las[i].centre;
     if (ns > 0) {
       bool corrected = false;
       const Vec2<double> c =
