@@ -446,12 +446,14 @@ inline double gate(const TruthMarker& m) noexcept {
 
 /// Scores one detection against the frame's truth. A passing blob is false unless it is the
 /// first match of a visible marker, or lies on a marker too clipped to count (visible < 30 %).
-inline Score score_frame(const RealFrame& fr, const vision::MarkerDetection& d) {
+/// The same for passing laser and LED blobs given apart (e.g. from two detectors).
+inline Score score_blobs(const RealFrame& fr, std::span<const vision::Blob> passing_lasers,
+                         std::span<const vision::Blob> passing_leds) {
   Score s;
   s.frames = 1;
   for (int list = 0; list < 2; ++list) {
     const bool laser = list == 0;
-    const std::span<const vision::Blob> blobs = laser ? d.lasers : d.leds;
+    const std::span<const vision::Blob> blobs = laser ? passing_lasers : passing_leds;
     std::vector<bool> used(blobs.size(), false);
     for (const auto& b : blobs) s.passing += b.snr_passed ? 1 : 0;
     for (const auto& m : fr.markers) {
@@ -499,6 +501,13 @@ inline Score score_frame(const RealFrame& fr, const vision::MarkerDetection& d) 
     }
   }
   return s;
+}
+
+inline Score score_frame(const RealFrame& fr, const vision::MarkerDetection& d) {
+  const auto lasers = d.passing_lasers();
+  const auto leds = d.passing_leds();
+  if (!lasers || !leds) return score_blobs(fr, {}, {});
+  return score_blobs(fr, *lasers, *leds);
 }
 
 /// Scores the detector with configuration `cfg` on every frame of `set`, each frame alone

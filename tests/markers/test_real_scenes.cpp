@@ -202,9 +202,7 @@ TEST(RealScenes, DISABLED_MotionCompensatedPrototype) {
     auto a = lasers->detect(L.cview());
     auto b = leds->detect(D.cview());
     ASSERT_TRUE(a && b);
-    vision::MarkerDetection m = *a;
-    m.leds = b->leds;
-    const auto sc = test::real::score_frame(fr, m);
+    const auto sc = test::real::score_blobs(fr, *a->passing_lasers(), *b->passing_leds());
     out[static_cast<std::size_t>(fr.category)].add(sc);
     out[6].add(sc);
   }
