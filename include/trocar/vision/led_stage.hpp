@@ -60,44 +60,52 @@ template <Scalar S>
   return f;
 }
 
-/// Parameters of LedStage::process().
-struct LedStageConfig {
+/// Parameters of BasicLedStage::process(), for ellipses fitted in scalar S.
+template <Scalar S>
+struct BasicLedStageConfig {
   EdgeConfig edges{};  ///< edge detection on each LED's region of interest
   int roi_margin{4};   ///< frame pixels added around each blob's bounding box
   /// The S/N safety test of Sec. III: fewer detected pixels in an LED returns Errc::kSafetyStop.
   int min_pixels{8};
-  int min_contour_points{10};                 ///< a shorter longest contour chain returns Errc::kNotVisible
-  geometry::EllipseFitOptions<double> fit{};  ///< ellipse fit (geometric by default)
+  int min_contour_points{10};            ///< a shorter longest contour chain returns Errc::kNotVisible
+  geometry::EllipseFitOptions<S> fit{};  ///< ellipse fit (geometric by default)
   /// Largest allowed RMS distance of the three centres from their line, as a fraction of the
   /// p1-p3 distance; beyond it Errc::kDegenerate (the three ellipses are not one tool's LEDs).
-  double max_collinearity_ratio{0.05};
+  S max_collinearity_ratio{S(0.05)};
   /// Direction (frame pixels) from p1 towards p3, e.g. the previous frame's axis. Without it the
   /// axis points right (or down when vertical): p1 is the leftmost (or topmost) LED.
-  std::optional<Vec2<double>> axis_hint{};
+  std::optional<Vec2<S>> axis_hint{};
 };
 
 /// Three LED ellipses ordered along the tool axis.
-struct LedEllipses {
-  std::array<geometry::Ellipse<double>, 3> leds{};  ///< p1, p2, p3 = leds[i].center, frame pixels
-  std::array<int, 3> blob_index{};                  ///< index of each LED's blob in the input span
-  Vec2<double> axis{1.0, 0.0};                      ///< unit direction p1 -> p3 (least-squares line)
-  double collinearity_rms{0};                       ///< RMS distance of p1, p2, p3 from their line, pixels
-  double collinearity_ratio{0};                     ///< collinearity_rms / |p3 - p1|
-  RollFeature<double> roll{};                       ///< minor/major semi-axis ratio (Sec. IV)
+template <Scalar S>
+struct BasicLedEllipses {
+  std::array<geometry::Ellipse<S>, 3> leds{};  ///< p1, p2, p3 = leds[i].center, frame pixels
+  std::array<int, 3> blob_index{};             ///< index of each LED's blob in the input span
+  Vec2<S> axis{S(1), S(0)};                    ///< unit direction p1 -> p3 (least-squares line)
+  S collinearity_rms{0};                       ///< RMS distance of p1, p2, p3 from their line, pixels
+  S collinearity_ratio{0};                     ///< collinearity_rms / |p3 - p1|
+  RollFeature<S> roll{};                       ///< minor/major semi-axis ratio (Sec. IV)
 };
+
+/// The double-precision configuration and result (what LedStage takes and returns).
+using LedStageConfig = BasicLedStageConfig<double>;
+using LedEllipses = BasicLedEllipses<double>;
 
 /// From the detector's LED blobs to three ellipses. The image is the detector's high-pass filter
 /// response restricted to the LED field: row k of `led_field` is frame row 2k + f, column x is
 /// frame column x (as ImageView::field() gives it). Blob coordinates are frame coordinates.
 /// Each blob's bounding box (plus a margin) is a region of interest; its longest merged contour,
 /// mapped to frame coordinates, is fitted by an ellipse. Allocation-free after the first frame
-/// (or after reserve()).
-class LedStage {
+/// (or after reserve()). A class template, so that only a translation unit that calls process()
+/// compiles the ellipse fit (an eigen decomposition); `LedStage` is the double version.
+template <Scalar S>
+class BasicLedStage {
  public:
   /// Grows its workspace on demand (allocating only for an LED larger than any before).
-  LedStage() = default;
+  BasicLedStage() = default;
   /// Fixed workspace, see reserve().
-  LedStage(int roi_width, int roi_field_rows, int max_points) {
+  BasicLedStage(int roi_width, int roi_field_rows, int max_points) {
     reserve(roi_width, roi_field_rows, max_points);
   }
 
@@ -113,9 +121,9 @@ class LedStage {
   /// Errors: fewer than 3 blobs (kNotVisible), a blob of another field (kInvalidArgument), an LED
   /// below min_pixels (kSafetyStop), no usable contour (kNotVisible), an ellipse fit error (its
   /// code), coincident or non-collinear centres (kDegenerate).
-  [[nodiscard]] Result<LedEllipses> process(ImageView<const float> led_field, Field field,
-                                            std::span<const Blob> blobs,
-                                            const LedStageConfig& cfg = {}) noexcept {
+  [[nodiscard]] Result<BasicLedEllipses<S>> process(ImageView<const float> led_field, Field field,
+                                                    std::span<const Blob> blobs,
+                                                    const BasicLedStageConfig<S>& cfg = {}) noexcept {
     if (led_field.empty()) return fail(Errc::kEmptyInput, "LedStage: empty LED field image");
     if (blobs.size() < 3) return fail(Errc::kNotVisible, "LedStage: fewer than 3 LED blobs");
     // The three largest blobs are the LEDs.
@@ -135,7 +143,7 @@ class LedStage {
         pick[static_cast<std::size_t>(pos)] = i;
       }
     }
-    std::array<geometry::Ellipse<double>, 3> fits{};
+    std::array<geometry::Ellipse<S>, 3> fits{};
     for (int k = 0; k < 3; ++k) {
       const Blob& b = blobs[static_cast<std::size_t>(pick[static_cast<std::size_t>(k)])];
       if (b.pixel_count < cfg.min_pixels)
@@ -146,31 +154,31 @@ class LedStage {
       fits[static_cast<std::size_t>(k)] = *fit;
     }
     // Least-squares line through the centres.
-    Vec2<double> mean = Vec2<double>::Zero();
+    Vec2<S> mean = Vec2<S>::Zero();
     for (const auto& e : fits) mean += e.center;
-    mean /= 3.0;
-    Mat2<double> scatter = Mat2<double>::Zero();
+    mean /= S(3);
+    Mat2<S> scatter = Mat2<S>::Zero();
     for (const auto& e : fits) scatter += (e.center - mean) * (e.center - mean).transpose();
-    const double tr = scatter.trace(), det = scatter.determinant();
-    const double disc = std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
-    const double lmax = 0.5 * tr + disc, lmin = std::max(0.0, 0.5 * tr - disc);
-    if (!(lmax > 1e-12)) return fail(Errc::kDegenerate, "LedStage: the LED centres coincide");
-    Vec2<double> dir(scatter(0, 1), lmax - scatter(0, 0));
-    if (dir.squaredNorm() < 1e-24) dir = Vec2<double>(lmax - scatter(1, 1), scatter(0, 1));
+    const S tr = scatter.trace(), det = scatter.determinant();
+    const S disc = std::sqrt(std::max(S(0), S(0.25) * tr * tr - det));
+    const S lmax = S(0.5) * tr + disc, lmin = std::max(S(0), S(0.5) * tr - disc);
+    if (!(lmax > S(1e-12))) return fail(Errc::kDegenerate, "LedStage: the LED centres coincide");
+    Vec2<S> dir(scatter(0, 1), lmax - scatter(0, 0));
+    if (dir.squaredNorm() < S(1e-24)) dir = Vec2<S>(lmax - scatter(1, 1), scatter(0, 1));
     dir.normalize();
     if (cfg.axis_hint) {
-      if (dir.dot(*cfg.axis_hint) < 0.0) dir = -dir;
-    } else if (std::abs(dir.x()) >= std::abs(dir.y()) ? dir.x() < 0.0 : dir.y() < 0.0) {
+      if (dir.dot(*cfg.axis_hint) < S(0)) dir = -dir;
+    } else if (std::abs(dir.x()) >= std::abs(dir.y()) ? dir.x() < S(0) : dir.y() < S(0)) {
       dir = -dir;
     }
     std::array<int, 3> order{0, 1, 2};
-    std::array<double, 3> proj{};
+    std::array<S, 3> proj{};
     for (int k = 0; k < 3; ++k)
       proj[static_cast<std::size_t>(k)] = (fits[static_cast<std::size_t>(k)].center - mean).dot(dir);
     std::sort(order.begin(), order.end(), [&](int i, int j) {
       return proj[static_cast<std::size_t>(i)] < proj[static_cast<std::size_t>(j)];
     });
-    LedEllipses out;
+    BasicLedEllipses<S> out;
     for (int k = 0; k < 3; ++k) {
       out.leds[static_cast<std::size_t>(k)] =
           fits[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])];
@@ -178,13 +186,13 @@ class LedStage {
           pick[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])];
     }
     out.axis = dir;
-    out.collinearity_rms = std::sqrt(lmin / 3.0);
-    const double span13 = (out.leds[2].center - out.leds[0].center).norm();
-    if (!(span13 > 0.0)) return fail(Errc::kDegenerate, "LedStage: the LED centres coincide");
+    out.collinearity_rms = std::sqrt(lmin / S(3));
+    const S span13 = (out.leds[2].center - out.leds[0].center).norm();
+    if (!(span13 > S(0))) return fail(Errc::kDegenerate, "LedStage: the LED centres coincide");
     out.collinearity_ratio = out.collinearity_rms / span13;
     if (out.collinearity_ratio > cfg.max_collinearity_ratio)
       return fail(Errc::kDegenerate, "LedStage: the three LED centres are not collinear");
-    auto roll = roll_feature<double>(out.leds);
+    auto roll = roll_feature<S>(out.leds);
     if (!roll) return roll.error();
     out.roll = *roll;
     return out;
@@ -192,14 +200,14 @@ class LedStage {
 
   /// Contour points (frame coordinates) fitted for the k-th picked blob of the last process() call,
   /// in the order of the blobs picked (not of p1..p3); for display and tests.
-  [[nodiscard]] std::span<const Vec2<double>> contour(int k) const noexcept {
+  [[nodiscard]] std::span<const Vec2<S>> contour(int k) const noexcept {
     return contours_[static_cast<std::size_t>(std::clamp(k, 0, 2))];
   }
 
   /// The ellipse of one blob: edges on its region of interest, longest merged chain, fit.
-  [[nodiscard]] Result<geometry::Ellipse<double>> fit_blob(ImageView<const float> led_field, Field field,
-                                                           const Blob& b, const LedStageConfig& cfg,
-                                                           std::vector<Vec2<double>>& pts) noexcept {
+  [[nodiscard]] Result<geometry::Ellipse<S>> fit_blob(ImageView<const float> led_field, Field field,
+                                                      const Blob& b, const BasicLedStageConfig<S>& cfg,
+                                                      std::vector<Vec2<S>>& pts) noexcept {
     const int f = first_row(field);
     const int m = std::max(cfg.roi_margin, 0);
     const int x0 = std::max(b.bbox.x - m, 0);
@@ -227,9 +235,9 @@ class LedStage {
     }
     pts.clear();
     for (const EdgePoint& p : chain)
-      pts.emplace_back(static_cast<double>(x0) + static_cast<double>(p.x),
-                       2.0 * (static_cast<double>(k0) + static_cast<double>(p.y)) + static_cast<double>(f));
-    return geometry::fit_ellipse<double>(pts, cfg.fit);
+      pts.emplace_back(static_cast<S>(x0) + static_cast<S>(p.x),
+                       S(2) * (static_cast<S>(k0) + static_cast<S>(p.y)) + static_cast<S>(f));
+    return geometry::fit_ellipse<S>(pts, cfg.fit);
   }
 
   /// The edge detector (its chains and edge map describe the last region processed).
@@ -237,8 +245,11 @@ class LedStage {
 
  private:
   EdgeDetector edges_;
-  std::array<std::vector<Vec2<double>>, 3> contours_{};
+  std::array<std::vector<Vec2<S>>, 3> contours_{};
   bool fixed_{false};
 };
+
+/// The LED stage in double precision.
+using LedStage = BasicLedStage<double>;
 
 }  // namespace trocar::vision

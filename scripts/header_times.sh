@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# Compile cost of each public header: a translation unit that includes only that header, compiled
+# at -O2, timed in CPU seconds (user + system of the compiler, not wall time: the build machine is
+# shared). Prints one "seconds header" line per header, slowest first. No assertion: it measures.
+#
+# usage: scripts/header_times.sh [--cxx <compiler>] [--flags "<flags>"] [-I<dir>]... [<header>...]
+# With no header named, every header under include/trocar except those of the OpenCV and Ceres
+# components (trocar/opencv/, *_opencv.hpp, *_ceres.hpp) unless their include dirs are given with
+# --opencv / --ceres.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+CXX="${CXX:-c++}"
+FLAGS="-std=c++20 -O2"
+INCLUDES=(-I"$ROOT/include")
+WITH_OPENCV=0
+WITH_CERES=0
+HEADERS=()
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --cxx) CXX="$2"; shift 2 ;;
+    --flags) FLAGS="$2"; shift 2 ;;
+    --opencv) WITH_OPENCV=1; shift ;;
+    --ceres) WITH_CERES=1; shift ;;
+    -I*) INCLUDES+=("$1"); shift ;;
+    *) HEADERS+=("$1"); shift ;;
+  esac
+done
+if [ ${#HEADERS[@]} -eq 0 ]; then
+  if [ -d /usr/include/eigen3 ]; then INCLUDES+=(-I/usr/include/eigen3); fi
+  while IFS= read -r h; do
+    case "$h" in
+      trocar/opencv/* | *_opencv.hpp) [ "$WITH_OPENCV" = 1 ] || continue ;;
+      *_ceres.hpp) [ "$WITH_CERES" = 1 ] || continue ;;
+    esac
+    HEADERS+=("$h")
+  done < <(cd "$ROOT/include" && find trocar -name '*.hpp' | LC_ALL=C sort)
+fi
+
+work="$(mktemp -d)"
+trap 'rm -rf "$work"' EXIT
+results="$work/results"
+: >"$results"
+TIMEFORMAT='%U %S'
+read -r -a flags <<<"$FLAGS"
+for h in "${HEADERS[@]}"; do
+  printf '#include <%s>\n' "$h" >"$work/tu.cpp"
+  if ! t=$({ time "$CXX" "${flags[@]}" "${INCLUDES[@]}" -c "$work/tu.cpp" -o "$work/tu.o" 2>"$work/err"; } 2>&1); then
+    echo "header_times: $h does not compile alone:" >&2
+    cat "$work/err" >&2
+    exit 1
+  fi
+  read -r user sys <<<"$t"
+  awk -v u="$user" -v s="$sys" -v h="$h" 'BEGIN { printf "%6.2f %s\n", u + s, h }' >>"$results"
+done
+echo "CPU seconds (user + sys) per header alone, $CXX $FLAGS:"
+sort -rn "$results"
+awk '{ t += $1 } END { printf "%6.2f total over %d headers\n", t, NR }' "$results"
