@@ -41,11 +41,18 @@ ensure_packages() {
     { echo "trocar: apt-get install failed for: ${missing[*]}" >&2; exit 1; }
 }
 
+# configure_preset <preset> [cmake arguments...]
+configure_preset() {
+  local preset="$1"
+  shift
+  cmake --preset "$preset" "$@" >/dev/null
+}
+
 # build_preset <preset> [target...]: configure and build (every target when none is named).
 build_preset() {
   local preset="$1"
   shift
-  cmake --preset "$preset" >/dev/null
+  configure_preset "$preset"
   if [ $# -gt 0 ]; then
     cmake --build --preset "$preset" -j "$JOBS" --target "$@"
   else

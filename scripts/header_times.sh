@@ -12,6 +12,7 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 CXX="${CXX:-c++}"
 FLAGS="-std=c++20 -O2"
 INCLUDES=(-I"$ROOT/include")
+USER_INCLUDES=0
 WITH_OPENCV=0
 WITH_CERES=0
 HEADERS=()
@@ -21,12 +22,14 @@ while [ $# -gt 0 ]; do
     --flags) FLAGS="$2"; shift 2 ;;
     --opencv) WITH_OPENCV=1; shift ;;
     --ceres) WITH_CERES=1; shift ;;
-    -I*) INCLUDES+=("$1"); shift ;;
+    -I*) INCLUDES+=("$1"); USER_INCLUDES=1; shift ;;
     *) HEADERS+=("$1"); shift ;;
   esac
 done
+if [ "$USER_INCLUDES" = 0 ]; then
+  for d in /usr/include/eigen3 /usr/include/opencv4; do [ -d "$d" ] && INCLUDES+=(-I"$d"); done
+fi
 if [ ${#HEADERS[@]} -eq 0 ]; then
-  if [ -d /usr/include/eigen3 ]; then INCLUDES+=(-I/usr/include/eigen3); fi
   while IFS= read -r h; do
     case "$h" in
       trocar/opencv/* | *_opencv.hpp) [ "$WITH_OPENCV" = 1 ] || continue ;;

@@ -24,6 +24,17 @@ if(NOT TROCAR_SANITIZE)
   endforeach()
   set_tests_properties(package_consumer_full PROPERTIES DEPENDS package_consumer_core)
 
+  # Compile cost of each public header alone (CPU seconds at -O2); prints, asserts nothing.
+  get_target_property(_eigen_inc Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
+  set(_ht_includes)
+  foreach(_d IN LISTS _eigen_inc)
+    list(APPEND _ht_includes -I${_d})
+  endforeach()
+  add_test(NAME package_header_times
+           COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/header_times.sh --cxx ${CMAKE_CXX_COMPILER}
+                   ${_ht_includes})
+  set_tests_properties(package_header_times PROPERTIES LABELS "package" TIMEOUT 900)
+
   add_test(NAME package_layering
            COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${PROJECT_SOURCE_DIR}
                    -DOUTPUT=${CMAKE_CURRENT_BINARY_DIR}/include_graph.dot
