@@ -1,0 +1,1 @@
+trocar_add_example(stability_map SOURCES main.cpp LIBS trocar_opencv)
