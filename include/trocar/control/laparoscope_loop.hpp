@@ -1,0 +1,287 @@
+// The closed loop of Krupa 2003 Fig. 11 over hardware concepts: interlaced frame -> blinking-marker
+// detector (§III) -> LED stage -> cross-ratio depth (Krupa 2003 eq. (2)) -> the §V.B procedure
+// (recovery.hpp) -> command gate (finite, saturated in velocity and acceleration) -> RCM robot.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <concepts>
+#include <cstdint>
+#include <span>
+#include <string_view>
+#include <utility>
+
+#include "trocar/control/recovery.hpp"
+#include "trocar/core/image.hpp"
+#include "trocar/core/result.hpp"
+#include "trocar/geometry/cross_ratio.hpp"
+#include "trocar/hw/concepts.hpp"
+#include "trocar/vision/blink_filter.hpp"
+#include "trocar/vision/led_stage.hpp"
+#include "trocar/vision/marker_detector.hpp"
+
+namespace trocar::control {
+
+/// Why a cycle's command is a stop.
+enum class LoopStop : std::uint8_t {
+  None,       ///< a (checked) velocity was sent
+  Procedure,  ///< the procedure asked for it (S/N check, timeout, failure)
+  NotFinite,  ///< the raw command was not finite
+  Camera,     ///< no frame
+  Detector,   ///< the detector returned an error
+  Robot,      ///< the robot refused the last command (stops answering)
+};
+
+/// The command path of the loop: a command is finite, saturated by one common factor to the
+/// robot's velocity limits (direction kept) and rate-limited to its acceleration limits, or it is
+/// an explicit stop. Replaceable by core/command.hpp's CommandGate when that is available.
+class RcmCommandGate {
+ public:
+  RcmCommandGate(const hw::RcmLimits& limits, double period_s) noexcept : lim_(limits), period_(period_s) {}
+
+  /// The checked command for `raw`; `saturated` tells whether it was changed.
+  [[nodiscard]] hw::RcmVelocity check(const hw::RcmVelocity& raw, bool& saturated,
+                                      bool& not_finite) noexcept {
+    saturated = false;
+    not_finite = !(std::isfinite(raw.wx) && std::isfinite(raw.wy) && std::isfinite(raw.vz) &&
+                   std::isfinite(raw.roll_rate));
+    if (not_finite) return stop();
+    double k = 1.0;
+    const auto bound = [&k](double x, double b) noexcept {
+      if (std::abs(x) > b) k = std::min(k, b / std::abs(x));
+    };
+    bound(raw.wx, lim_.max_angular_rate);
+    bound(raw.wy, lim_.max_angular_rate);
+    bound(raw.vz, lim_.max_insertion_speed);
+    bound(raw.roll_rate, lim_.max_roll_rate);
+    hw::RcmVelocity v{k * raw.wx, k * raw.wy, k * raw.vz, k * raw.roll_rate};
+    saturated = k < 1.0;
+    const double da = lim_.max_angular_accel * period_, dz = lim_.max_insertion_accel * period_;
+    const auto ramp = [&saturated](double from, double to, double step) noexcept {
+      const double d = std::clamp(to - from, -step, step);
+      if (d != to - from) saturated = true;
+      return from + d;
+    };
+    v.wx = ramp(last_.wx, v.wx, da);
+    v.wy = ramp(last_.wy, v.wy, da);
+    v.vz = ramp(last_.vz, v.vz, dz);
+    v.roll_rate = ramp(last_.roll_rate, v.roll_rate, da);
+    last_ = v;
+    return v;
+  }
+  /// An explicit stop: zero velocity (the robot's stop() brakes at once).
+  [[nodiscard]] hw::RcmVelocity stop() noexcept {
+    last_ = hw::RcmVelocity{};
+    return last_;
+  }
+
+ private:
+  hw::RcmLimits lim_;
+  double period_;
+  hw::RcmVelocity last_{};
+};
+
+/// Settings of the loop.
+struct LaparoscopeLoopConfig {
+  vision::MarkerDetectorConfig detector{vision::MarkerDetectorConfig::video()};
+  vision::LedStageConfig led_stage{};
+  geometry::DepthOptions<double> depth{};
+  double led_p1p2{0.010};  ///< |P1 P2| on the tool, m
+  double led_p1p3{0.025};  ///< |P1 P3| on the tool, m
+  ProcedureConfig procedure{};
+  int max_robot_failures{3};  ///< consecutive refused commands before the procedure is failed
+};
+
+/// What one cycle saw and did (for logs, plots and tests).
+struct CycleReport {
+  double time_s{0.0};
+  Stage stage{Stage::Scan};
+  ProcedureInput features{};
+  hw::RcmVelocity sent{};  ///< the checked command (zero for a stop)
+  bool stop{false};
+  LoopStop stop_cause{LoopStop::None};
+  bool saturated{false};
+  std::string_view reason{};
+  Status robot_status{};
+};
+
+/// The loop: one cycle() per frame. Not thread-safe; cycle() is noexcept and allocation-free after
+/// the first frames (the detector and the LED stage size their workspaces on the first frame).
+template <hw::InterlacedCamera Camera, hw::RcmVelocityRobot Robot>
+requires std::same_as<typename Camera::pixel_type, std::uint8_t>
+class LaparoscopeLoop {
+ public:
+  [[nodiscard]] static Result<LaparoscopeLoop> create(const LaparoscopeLoopConfig& c, Camera& camera,
+                                                      Robot& robot) {
+    auto det = vision::MarkerDetector<std::uint8_t>::create(c.detector);
+    if (!det) return det.error();
+    auto proc = RecoveryProcedure::create(c.procedure);
+    if (!proc) return proc.error();
+    auto spacing = geometry::LedSpacing<double>::create(c.led_p1p2, c.led_p1p3);
+    if (!spacing) return spacing.error();
+    if (camera.width() < 8 || camera.height() < 8 || camera.height() % 2 != 0)
+      return fail(Errc::kInvalidArgument,
+                  "LaparoscopeLoop: the camera's frame must be at least 8x8, even height");
+    return LaparoscopeLoop(c, camera, robot, std::move(*det), *proc, *spacing);
+  }
+
+  /// Grab, detect, measure, decide, check, send.
+  CycleReport cycle() noexcept {
+    CycleReport r;
+    auto frame = camera_->grab();
+    if (!frame) return send_stop(r, LoopStop::Camera, "loop: no frame");
+    r.time_s = frame->timestamp_s;
+    r.features = measure(frame->image, frame->timestamp_s);
+    const ProcedureOutput out = procedure_.step(r.features);
+    r.stage = out.stage;
+    if (out.stop) return send_stop(r, LoopStop::Procedure, out.reason);
+    bool sat = false, nan = false;
+    const hw::RcmVelocity v = gate_.check(out.velocity, sat, nan);
+    if (nan) return send_stop(r, LoopStop::NotFinite, "loop: non-finite command");
+    r.saturated = sat;
+    r.sent = v;
+    r.stage = procedure_.stage();
+    r.robot_status = robot_->send(v);
+    note_robot(r);
+    return r;
+  }
+
+  [[nodiscard]] RecoveryProcedure& procedure() noexcept { return procedure_; }
+  [[nodiscard]] const RecoveryProcedure& procedure() const noexcept { return procedure_; }
+  [[nodiscard]] const vision::MarkerDetection* last_detection() const noexcept {
+    return have_detection_ ? &detection_ : nullptr;
+  }
+
+ private:
+  LaparoscopeLoop(const LaparoscopeLoopConfig& c, Camera& cam, Robot& robot,
+                  vision::MarkerDetector<std::uint8_t> det, const RecoveryProcedure& proc,
+                  const geometry::LedSpacing<double>& spacing)
+      : cfg_(c),
+        camera_(&cam),
+        robot_(&robot),
+        detector_(std::move(det)),
+        procedure_(proc),
+        spacing_(spacing),
+        gate_(robot.limits(), robot.period_s()),
+        led_field_(cam.width(), cam.height() / 2, 0.0f) {}
+
+  CycleReport& send_stop(CycleReport& r, LoopStop cause, std::string_view why) noexcept {
+    r.stop = true;
+    r.stop_cause = cause;
+    r.reason = why;
+    r.stage = procedure_.stage();
+    robot_->stop();
+    r.sent = gate_.stop();
+    // Keep the robot stopped (and a simulated one's clock running): send the zero command.
+    r.robot_status = robot_->send(r.sent);
+    note_robot(r);
+    return r;
+  }
+
+  void note_robot(CycleReport& r) noexcept {
+    if (r.robot_status) {
+      robot_failures_ = 0;
+      return;
+    }
+    robot_->stop();
+    if (++robot_failures_ >= cfg_.max_robot_failures) procedure_.restart();
+    r.stop = true;
+    if (r.stop_cause == LoopStop::None) r.stop_cause = LoopStop::Robot;
+    r.sent = gate_.stop();
+  }
+
+  // Detector -> features. Errors and garbage become Seen::SnrFailed (the procedure stops on them in
+  // the stages that servo on that marker group).
+  ProcedureInput measure(ImageView<const std::uint8_t> img, double t) noexcept {
+    ProcedureInput in;
+    in.time_s = t;
+    auto d = detector_.detect(img);
+    if (!d) {
+      have_detection_ = false;
+      in.spots = Seen::SnrFailed;
+      in.leds = Seen::SnrFailed;
+      return in;
+    }
+    detection_ = *d;
+    have_detection_ = true;
+    auto c = d->laser_centre();
+    if (c) {
+      in.spots = Seen::Passed;
+      in.spot_uv = c->uv;
+    } else {
+      in.spots = d->lasers.empty() ? Seen::Absent : Seen::SnrFailed;
+    }
+    auto leds = d->leds_for_servo();
+    if (!leds) {
+      in.leds = d->leds.empty() ? Seen::Absent : Seen::SnrFailed;
+      return in;
+    }
+    if (in.spots != Seen::Passed) {
+      in.leds = Seen::Absent;  // d0 needs the spot
+      return in;
+    }
+    in.leds = Seen::SnrFailed;
+    const Field f = other(cfg_.detector.laser_field);
+    fill_led_response(img, f, *leds);
+    auto e = stage_.process(led_field_.cview(), f, *leds, cfg_.led_stage);
+    if (!e) {
+      if (e.error().code == Errc::kNotVisible) in.leds = Seen::Absent;
+      return in;
+    }
+    geometry::AxisImage<double> ax;
+    ax.spot = in.spot_uv;
+    ax.led1 = e->leds[0].center;
+    ax.led2 = e->leds[1].center;
+    ax.led3 = e->leds[2].center;
+    if ((ax.led3 - ax.spot).squaredNorm() < (ax.led1 - ax.spot).squaredNorm()) std::swap(ax.led1, ax.led3);
+    auto m = geometry::measure_depth<double>(ax, spacing_, cfg_.depth);
+    if (!m) return in;
+    in.leds = Seen::Passed;
+    in.d0 = m->d0;
+    return in;
+  }
+
+  // The detector's high-pass response on the LED field, around each LED blob only.
+  void fill_led_response(ImageView<const std::uint8_t> img, Field f,
+                         std::span<const vision::Blob> leds) noexcept {
+    for (std::size_t i = 0; i < n_cleared_; ++i) clear_rect(cleared_[i]);
+    n_cleared_ = 0;
+    const int m = cfg_.led_stage.roi_margin + 3;
+    for (const vision::Blob& b : leds) {
+      const int x0 = std::max(0, b.bbox.x - m), x1 = std::min(img.width(), b.bbox.right() + m);
+      const int y0 = std::max(0, b.bbox.y - m), y1 = std::min(img.height(), b.bbox.bottom() + m);
+      for (int y = y0; y < y1; ++y) {
+        if (((y - first_row(f)) & 1) != 0) continue;
+        float* row = led_field_.view().row(y / 2);
+        for (int x = x0; x < x1; ++x)
+          row[x] = static_cast<float>(std::max(0, vision::blink_response_at<std::uint8_t>(img, x, y)));
+      }
+      if (n_cleared_ < cleared_.size())
+        cleared_[n_cleared_++] = Rect{x0, y0 / 2, x1 - x0, (y1 + 1) / 2 - y0 / 2};
+    }
+  }
+  void clear_rect(const Rect& r) noexcept {
+    for (int k = r.y; k < std::min(r.bottom(), led_field_.height()); ++k) {
+      float* row = led_field_.view().row(k);
+      std::fill(row + r.x, row + std::min(r.right(), led_field_.width()), 0.0f);
+    }
+  }
+
+  LaparoscopeLoopConfig cfg_;
+  Camera* camera_;
+  Robot* robot_;
+  vision::MarkerDetector<std::uint8_t> detector_;
+  RecoveryProcedure procedure_;
+  geometry::LedSpacing<double> spacing_;
+  RcmCommandGate gate_;
+  vision::LedStage stage_{};
+  Image<float> led_field_;
+  std::array<Rect, 8> cleared_{};
+  std::size_t n_cleared_{0};
+  vision::MarkerDetection detection_{};
+  bool have_detection_{false};
+  int robot_failures_{0};
+};
+
+}  // namespace trocar::control

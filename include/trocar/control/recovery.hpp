@@ -1,0 +1,492 @@
+// The instrument recovery and 3-D positioning procedure of Krupa 2003 §V.B as a state machine:
+// open-loop scan, identification of J_omega (Krupa 2003 eq. (9)), centring (eq. (7)), descent, depth
+// servo (eq. (8)) with the M_I structure of eq. (10), then the surgeon's set-points (u*, v*, d0*).
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <numbers>
+#include <string_view>
+
+#include <Eigen/Cholesky>
+
+#include "trocar/core/result.hpp"
+#include "trocar/core/types.hpp"
+#include "trocar/hw/concepts.hpp"
+
+namespace trocar::control {
+
+/// The stages of the procedure (Krupa 2003 §V.B, steps 1-6), plus the safety hold and failure.
+enum class Stage : std::uint8_t {
+  Scan,        ///< step 1: open-loop spiral of the tool axis until the spots appear
+  Identify,    ///< step 2: small rotations, J_omega by least squares (eq. (9))
+  Centre,      ///< step 3: spot centring by eq. (7), v_z = 0
+  Descend,     ///< step 4: v_z constant, centring still running, until the LEDs appear
+  DepthServo,  ///< step 5: d0 by eq. (8), centring still running
+  Position,    ///< step 6: the surgeon's set-points (u*, v*, d0*), both loops running
+  Hold,        ///< a servoed marker failed its S/N check: stopped until it passes again
+  Failed,      ///< a timeout or a persistent failure: stopped (latched until restart())
+};
+
+[[nodiscard]] constexpr std::string_view to_string(Stage s) noexcept {
+  switch (s) {
+    case Stage::Scan:
+      return "scan";
+    case Stage::Identify:
+      return "identify";
+    case Stage::Centre:
+      return "centre";
+    case Stage::Descend:
+      return "descend";
+    case Stage::DepthServo:
+      return "depth servo";
+    case Stage::Position:
+      return "position";
+    case Stage::Hold:
+      return "hold";
+    case Stage::Failed:
+      return "failed";
+  }
+  return "?";
+}
+
+/// What the detector said about one marker group this frame.
+enum class Seen : std::uint8_t {
+  Absent,     ///< no blob of the group
+  Passed,     ///< detected, the S/N check passed (and, for the LEDs, d0 was measured)
+  SnrFailed,  ///< blobs present but the S/N check (or a sanity check of the feature) failed
+};
+
+/// One frame's features for the procedure (image in px, depth in m, time in s).
+struct ProcedureInput {
+  double time_s{0.0};
+  Seen spots{Seen::Absent};
+  Vec2<double> spot_uv{0.0, 0.0};  ///< laser centre, when spots == Passed
+  Seen leds{Seen::Absent};
+  double d0{0.0};  ///< cross-ratio depth |P P1| (eq. (2)), when leds == Passed
+};
+
+/// Settings of the procedure. Gains are the loop bandwidths (rad/s); speeds are open-loop.
+struct ProcedureConfig {
+  int image_width{768};         ///< px; spot coordinates outside a margin are garbage
+  int image_height{572};        ///< px
+  double gain{1.0};             ///< K = gain I of eq. (7), rad/s (centring bandwidth)
+  double depth_gain{1.0};       ///< k of eq. (8), 1/s (depth bandwidth)
+  double scan_speed{0.4};       ///< tool-axis angular speed along the spiral, rad/s
+  double scan_accept{0.6};      ///< the scan ends once the spot is inside this central fraction of the image
+  double scan_pitch{0.3};       ///< angle between two turns of the spiral, rad
+  int confirm_frames{2};        ///< consecutive passing frames that end the scan / descent
+  double ident_rate{0.25};      ///< rate of each identification move, rad/s
+  double ident_move_s{0.12};    ///< duration of each move, s
+  double ident_settle_s{0.06};  ///< rest after each move (and before the first), s
+  double max_condition{25.0};   ///< largest accepted condition number of Jhat
+  double max_ident_residual_px{3.0};  ///< largest accepted RMS residual of the fit, px
+  int ident_attempts{3};              ///< identifications before Failed
+  double descend_error_px{25.0};      ///< centring error below which the descent starts, px
+  double descent_speed{0.02};         ///< v_z of the descent, m/s
+  double converged_px{3.0};           ///< image error that ends step 5 (and a set-point in step 6), px
+  double converged_d0{0.001};         ///< depth error that ends step 5 (and a set-point in step 6), m
+  double max_d0{0.2};                 ///< larger (or non-positive) depths are garbage, m
+  double lost_spot_s{0.3};            ///< spots absent this long in a servo stage: back to Scan
+  double lost_led_s{1.0};             ///< LEDs absent this long in the depth servo: back to Descend
+  double hold_timeout_s{1.0};         ///< S/N failing this long: Failed
+  double max_cycle_s{0.2};            ///< a larger gap between two inputs: stop for that cycle
+  std::array<double, 6> timeout_s{30.0, 4.0, 10.0, 10.0, 10.0, 30.0};  ///< Scan..Position, s
+  Vec2<double> spot_target{383.5, 285.5};  ///< (u*, v*) of steps 3-5, px (the image centre)
+  double d0_target{0.02};                  ///< d0* of step 5, m
+};
+
+/// The identified Jacobian and its quality (Krupa 2003 eq. (9), several moves by least squares).
+struct JacobianEstimate {
+  Mat2<double> J{Mat2<double>::Zero()};  ///< px/rad
+  double condition{0.0};                 ///< 2-norm condition number
+  double residual_px{0.0};               ///< RMS residual of the moves' fit, px
+  int moves{0};
+};
+
+/// One cycle's command: the raw velocity (to be checked by the command gate) or an explicit stop.
+struct ProcedureOutput {
+  hw::RcmVelocity velocity{};  ///< zero when stop
+  bool stop{false};
+  Stage stage{Stage::Scan};
+  std::string_view reason{};  ///< why the stop (static text)
+};
+
+/// Condition number of a 2x2 matrix (closed form); +inf when singular or not finite.
+[[nodiscard]] inline double condition_2x2(const Mat2<double>& A) noexcept {
+  if (!A.allFinite()) return std::numeric_limits<double>::infinity();
+  const double f2 = A.squaredNorm(), det = std::abs(A.determinant());
+  const double s_max = std::sqrt(0.5 * (f2 + std::sqrt(std::max(0.0, f2 * f2 - 4.0 * det * det))));
+  const double s_min = s_max > 0.0 ? det / s_max : 0.0;
+  return s_min > 0.0 ? s_max / s_min : std::numeric_limits<double>::infinity();
+}
+
+/// The procedure. step() is noexcept, allocation-free and constant-time; it never outputs a
+/// non-finite velocity (a non-finite intermediate gives a stop).
+class RecoveryProcedure {
+ public:
+  static constexpr int kMoves = 8;
+
+  /// Checked construction: positive gains, speeds, durations and timeouts.
+  [[nodiscard]] static Result<RecoveryProcedure> create(const ProcedureConfig& c) noexcept {
+    const auto pos = [](double x) { return std::isfinite(x) && x > 0.0; };
+    if (!pos(c.gain) || !pos(c.depth_gain) || !pos(c.scan_speed) || !pos(c.scan_pitch) ||
+        !pos(c.ident_rate) || !pos(c.ident_move_s) || !pos(c.ident_settle_s) || !pos(c.descent_speed) ||
+        !pos(c.max_condition) || !pos(c.converged_px) || !pos(c.converged_d0) || !pos(c.max_d0) ||
+        !pos(c.lost_spot_s) || !pos(c.lost_led_s) || !pos(c.hold_timeout_s) || !pos(c.max_cycle_s) ||
+        !pos(c.descend_error_px) || !pos(c.max_ident_residual_px))
+      return fail(Errc::kInvalidArgument,
+                  "RecoveryProcedure: gains, speeds, durations must be positive and finite");
+    for (double t : c.timeout_s)
+      if (!pos(t)) return fail(Errc::kInvalidArgument, "RecoveryProcedure: timeouts must be positive");
+    if (c.confirm_frames < 1 || c.ident_attempts < 1 || c.image_width < 2 || c.image_height < 2)
+      return fail(Errc::kInvalidArgument, "RecoveryProcedure: confirm_frames, attempts >= 1; image >= 2 px");
+    if (!c.spot_target.allFinite() || !pos(c.d0_target) || c.d0_target > c.max_d0)
+      return fail(Errc::kInvalidArgument, "RecoveryProcedure: bad set-point");
+    RecoveryProcedure p;
+    p.cfg_ = c;
+    return p;
+  }
+
+  /// The surgeon's set-points of step 6 (or new ones for steps 3-5). kInvalidArgument for a
+  /// non-finite or out-of-image spot target or a depth outside (0, max_d0].
+  Status set_target(const Vec2<double>& uv, double d0) noexcept {
+    if (!uv.allFinite() || !in_image(uv, 0.0) || !(d0 > 0.0) || !(d0 <= cfg_.max_d0))
+      return fail(Errc::kInvalidArgument, "RecoveryProcedure: set-point outside the image or depth range");
+    cfg_.spot_target = uv;
+    cfg_.d0_target = d0;
+    if (stage_ == Stage::DepthServo || stage_ == Stage::Position) enter(Stage::Position, last_time_);
+    return ok();
+  }
+
+  /// Use this Jacobian instead of identifying one (skips step 2). kSingular when its condition number
+  /// exceeds max_condition (a singular Jhat never reaches the law), kNotFinite for NaN.
+  Status set_jacobian(const Mat2<double>& J) noexcept {
+    if (!J.allFinite()) return fail(Errc::kNotFinite, "RecoveryProcedure: non-finite Jacobian");
+    const double k = condition_2x2(J);
+    if (!(k <= cfg_.max_condition))
+      return fail(Errc::kSingular, "RecoveryProcedure: Jacobian singular or ill-conditioned");
+    est_.J = J;
+    est_.condition = k;
+    est_.residual_px = 0.0;
+    est_.moves = 0;
+    J_inv_ = J.inverse();
+    have_J_ = true;
+    return ok();
+  }
+
+  /// Start again from the scan (keeps an identified Jacobian unless forget_jacobian).
+  void restart(bool forget_jacobian = false) noexcept {
+    if (forget_jacobian) have_J_ = false;
+    started_ = false;
+    stage_ = Stage::Scan;
+  }
+
+  /// One control cycle: the frame's features in, the command out.
+  [[nodiscard]] ProcedureOutput step(const ProcedureInput& in) noexcept {
+    if (!std::isfinite(in.time_s)) return stop_now("procedure: non-finite time");
+    if (!started_) {
+      started_ = true;
+      last_time_ = in.time_s;
+      enter(Stage::Scan, in.time_s);  // the spots must be found first in any case
+    }
+    double dt = in.time_s - last_time_;
+    last_time_ = in.time_s;
+    if (!(dt >= 0.0) || dt > cfg_.max_cycle_s) return stop_now("procedure: gap between cycles too long");
+    ProcedureInput x = sanitise(in);
+    if (stage_ == Stage::Failed) return stop_now(fail_reason_);
+    const double t_stage = in.time_s - stage_start_;
+    if (stage_ != Stage::Hold && stage_ != Stage::Failed &&
+        t_stage > cfg_.timeout_s[static_cast<std::size_t>(stage_)]) {
+      fail_reason_ = "procedure: stage timeout";
+      enter(Stage::Failed, in.time_s);
+      return stop_now(fail_reason_);
+    }
+    // The S/N check of a servoed marker: stop in this very cycle.
+    const bool spots_servoed = stage_ != Stage::Scan;
+    const bool leds_servoed =
+        stage_ == Stage::DepthServo || stage_ == Stage::Position ||
+        (stage_ == Stage::Hold && (resume_ == Stage::DepthServo || resume_ == Stage::Position));
+    const bool snr_fail =
+        (spots_servoed && x.spots == Seen::SnrFailed) || (leds_servoed && x.leds == Seen::SnrFailed);
+    if (snr_fail) {
+      if (stage_ != Stage::Hold) {
+        resume_ = stage_;
+        resume_start_ = stage_start_;
+        enter(Stage::Hold, in.time_s);
+      } else if (t_stage > cfg_.hold_timeout_s) {
+        fail_reason_ = "procedure: S/N check failing persistently";
+        enter(Stage::Failed, in.time_s);
+      }
+      return stop_now("procedure: S/N check failed");
+    }
+    if (stage_ == Stage::Hold) {
+      // Clean again: resume where we were, with that stage's clock.
+      stage_ = resume_;
+      stage_start_ = resume_start_;
+      if (stage_ == Stage::Identify) enter(Stage::Identify, in.time_s);  // its moves were cut: start again
+    }
+    // Lost spots in a servo stage: zero rotation for a moment, then back to the scan.
+    if (stage_ != Stage::Scan) {
+      if (x.spots == Seen::Passed) {
+        spot_seen_time_ = in.time_s;
+      } else {
+        if (in.time_s - spot_seen_time_ > cfg_.lost_spot_s)
+          enter(Stage::Scan, in.time_s);
+        else if (stage_ == Stage::Identify)
+          enter(Stage::Identify, in.time_s);  // a missing sample spoils the moves: start them again
+        if (stage_ != Stage::Scan) return hold_still();
+      }
+    }
+    switch (stage_) {
+      case Stage::Scan:
+        return scan(x, dt);
+      case Stage::Identify:
+        return identify(x, dt);
+      case Stage::Centre:
+        return centre(x);
+      case Stage::Descend:
+        return descend(x);
+      case Stage::DepthServo:
+      case Stage::Position:
+        return depth_servo(x);
+      default:
+        return stop_now("procedure: unreachable stage");
+    }
+  }
+
+  [[nodiscard]] Stage stage() const noexcept { return stage_; }
+  [[nodiscard]] bool has_jacobian() const noexcept { return have_J_; }
+  [[nodiscard]] const JacobianEstimate& jacobian() const noexcept { return est_; }
+  [[nodiscard]] const ProcedureConfig& config() const noexcept { return cfg_; }
+  /// Time at which the current stage was entered (s, input clock).
+  [[nodiscard]] double stage_start() const noexcept { return stage_start_; }
+  [[nodiscard]] std::string_view failure() const noexcept { return fail_reason_; }
+  /// True in DepthServo/Position with both errors within converged_px / converged_d0 this cycle.
+  [[nodiscard]] bool converged() const noexcept { return converged_; }
+
+ private:
+  RecoveryProcedure() = default;
+
+  [[nodiscard]] bool in_image(const Vec2<double>& uv, double margin) const noexcept {
+    return uv.x() >= -margin && uv.y() >= -margin && uv.x() <= cfg_.image_width - 1 + margin &&
+           uv.y() <= cfg_.image_height - 1 + margin;
+  }
+
+  // Garbage is treated as a failed check: NaN, a spot outside the image, a depth out of range.
+  [[nodiscard]] ProcedureInput sanitise(const ProcedureInput& in) const noexcept {
+    ProcedureInput x = in;
+    if (x.spots == Seen::Passed && (!x.spot_uv.allFinite() || !in_image(x.spot_uv, 2.0)))
+      x.spots = Seen::SnrFailed;
+    if (x.leds == Seen::Passed && !(std::isfinite(x.d0) && x.d0 > 0.0 && x.d0 <= cfg_.max_d0))
+      x.leds = Seen::SnrFailed;
+    return x;
+  }
+
+  void enter(Stage s, double t) noexcept {
+    stage_ = s;
+    stage_start_ = t;
+    confirm_ = 0;
+    converged_ = false;
+    if (s == Stage::Scan) spiral_angle_ = 0.0;
+    if (s == Stage::Identify) {
+      snaps_ = 0;
+      phase_ = -1;
+      dq_.setZero();
+    }
+    if (s == Stage::Descend || s == Stage::DepthServo || s == Stage::Position) led_seen_time_ = t;
+  }
+
+  ProcedureOutput stop_now(std::string_view why) noexcept {
+    ProcedureOutput o;
+    o.stop = true;
+    o.stage = stage_;
+    o.reason = why;
+    converged_ = false;
+    return o;
+  }
+  [[nodiscard]] ProcedureOutput move(double wx, double wy, double vz) const noexcept {
+    ProcedureOutput o;
+    o.stage = stage_;
+    if (!std::isfinite(wx) || !std::isfinite(wy) || !std::isfinite(vz)) {
+      o.stop = true;
+      o.reason = "procedure: non-finite command";
+      return o;
+    }
+    o.velocity = hw::RcmVelocity{wx, wy, vz, 0.0};
+    return o;
+  }
+  [[nodiscard]] ProcedureOutput hold_still() const noexcept { return move(0.0, 0.0, 0.0); }
+
+  // Step 1: Archimedean spiral of the axis, r = pitch theta / (2 pi), at constant speed along it.
+  // The axis offset in R_L moves as (omega_y, -omega_x) (eq. (12)).
+  ProcedureOutput scan(const ProcedureInput& x, double dt) noexcept {
+    // Identification needs room around the spot: keep scanning until it is well inside the view.
+    const Vec2<double> half(0.5 * cfg_.scan_accept * cfg_.image_width,
+                            0.5 * cfg_.scan_accept * cfg_.image_height);
+    const Vec2<double> mid(0.5 * (cfg_.image_width - 1), 0.5 * (cfg_.image_height - 1));
+    const bool central = (x.spot_uv - mid).cwiseAbs().cwiseQuotient(half).maxCoeff() <= 1.0;
+    if (x.spots == Seen::Passed && central) {
+      if (++confirm_ >= cfg_.confirm_frames) {
+        enter(have_J_ ? Stage::Centre : Stage::Identify, x.time_s);
+        spot_seen_time_ = x.time_s;
+        return hold_still();
+      }
+    } else {
+      confirm_ = 0;
+    }
+    const double b = cfg_.scan_pitch / (2.0 * std::numbers::pi);
+    const double r = b * spiral_angle_;
+    const double theta_dot = cfg_.scan_speed / std::sqrt(r * r + b * b);
+    const double c = std::cos(spiral_angle_), s = std::sin(spiral_angle_);
+    const double ox = b * theta_dot * c - r * theta_dot * s, oy = b * theta_dot * s + r * theta_dot * c;
+    spiral_angle_ += theta_dot * dt;
+    return move(-oy, ox, 0.0);
+  }
+
+  // Step 2: kMoves moves (+x +y -y -x -x -y +y +x), each followed by a rest; the spot is sampled at
+  // the end of every rest. Fit ds_i = J dq_i + b + c t_i (breathing drift and its trend) by least
+  // squares.
+  ProcedureOutput identify(const ProcedureInput& x, double dt) noexcept {
+    static constexpr std::array<std::array<int, 2>, kMoves> pattern{
+        {{1, 0}, {0, 1}, {0, -1}, {-1, 0}, {-1, 0}, {0, -1}, {0, 1}, {1, 0}}};
+    const double t = x.time_s - stage_start_;
+    const double period = cfg_.ident_move_s + cfg_.ident_settle_s;
+    // Phase -1: the initial rest; phase k: move k then its rest.
+    const int phase = t < cfg_.ident_settle_s ? -1 : static_cast<int>((t - cfg_.ident_settle_s) / period);
+    if (phase != phase_) {
+      // A new phase starts: the spot now reflects the end of the last rest.
+      if (snaps_ <= kMoves) {
+        snap_[static_cast<std::size_t>(snaps_)] = x.spot_uv;
+        snap_t_[static_cast<std::size_t>(snaps_)] = t;
+        ++snaps_;
+      }
+      phase_ = phase;
+    }
+    if (phase_ >= kMoves) return finish_identification(x.time_s);
+    if (phase_ < 0) return hold_still();
+    const double in_phase = t - cfg_.ident_settle_s - phase_ * period;
+    if (in_phase >= cfg_.ident_move_s) return hold_still();
+    const auto& p = pattern[static_cast<std::size_t>(phase_)];
+    const double wx = cfg_.ident_rate * p[0], wy = cfg_.ident_rate * p[1];
+    dq_.col(phase_) += Vec2<double>(wx, wy) * dt_next(dt);
+    return move(wx, wy, 0.0);
+  }
+  // The command sent now acts until the next cycle: count it with this cycle's period.
+  [[nodiscard]] static double dt_next(double dt) noexcept { return dt > 0.0 ? dt : 0.0; }
+
+  ProcedureOutput finish_identification(double now) noexcept {
+    // Normal equations of [dq_x dq_y 1 t] theta = ds (4 unknowns, 8 rows, two right-hand sides).
+    Eigen::Matrix<double, kMoves, 4> X;
+    Eigen::Matrix<double, kMoves, 2> Y;
+    const double t_mid = 0.5 * (snap_t_[0] + snap_t_[kMoves]);
+    for (int i = 0; i < kMoves; ++i) {
+      X(i, 0) = dq_(0, i);
+      X(i, 1) = dq_(1, i);
+      X(i, 2) = 1.0;
+      X(i, 3) =
+          0.5 * (snap_t_[static_cast<std::size_t>(i)] + snap_t_[static_cast<std::size_t>(i + 1)]) - t_mid;
+      Y.row(i) = (snap_[static_cast<std::size_t>(i + 1)] - snap_[static_cast<std::size_t>(i)]).transpose();
+    }
+    const Eigen::Matrix<double, 4, 4> N = X.transpose() * X;
+    const Eigen::LDLT<Eigen::Matrix<double, 4, 4>> ldlt(N);
+    const Eigen::Matrix<double, 4, 2> theta = ldlt.solve(X.transpose() * Y);
+    const Mat2<double> J = theta.topRows<2>().transpose();
+    const double res = std::sqrt((X * theta - Y).squaredNorm() / kMoves);
+    ++attempts_;
+    const Status s = set_jacobian(J);
+    if (s && std::isfinite(res) && res <= cfg_.max_ident_residual_px) {
+      est_.residual_px = res;
+      est_.moves = kMoves;
+      attempts_ = 0;
+      enter(Stage::Centre, now);
+      return hold_still();
+    }
+    if (s) have_J_ = false;
+    if (attempts_ >= cfg_.ident_attempts) {
+      fail_reason_ = "procedure: identification failed (singular or noisy)";
+      enter(Stage::Failed, now);
+      return stop_now(fail_reason_);
+    }
+    enter(Stage::Identify, now);
+    return hold_still();
+  }
+
+  // Eq. (7) with d_dot ~ 0 (Krupa 2003 §IV.C): omega* = Jhat^-1 K (s* - s).
+  [[nodiscard]] Vec2<double> centring(const ProcedureInput& x) const noexcept {
+    return J_inv_ * (cfg_.gain * (cfg_.spot_target - x.spot_uv));
+  }
+
+  ProcedureOutput centre(const ProcedureInput& x) noexcept {
+    const Vec2<double> w = centring(x);
+    if ((cfg_.spot_target - x.spot_uv).norm() < cfg_.descend_error_px) {
+      enter(Stage::Descend, x.time_s);
+    }
+    return move(w.x(), w.y(), 0.0);
+  }
+
+  ProcedureOutput descend(const ProcedureInput& x) noexcept {
+    const Vec2<double> w = centring(x);
+    if (x.leds == Seen::Passed) {
+      if (++confirm_ >= cfg_.confirm_frames) {
+        enter(Stage::DepthServo, x.time_s);
+        return depth_servo(x);
+      }
+    } else {
+      confirm_ = 0;
+    }
+    return move(w.x(), w.y(), cfg_.descent_speed);
+  }
+
+  // Eq. (8) with d_dot ~ 0: v_z* = -k (d0* - d0); M_I of eq. (10) decouples it from eq. (7).
+  ProcedureOutput depth_servo(const ProcedureInput& x) noexcept {
+    const Vec2<double> w = centring(x);
+    if (x.leds != Seen::Passed) {
+      converged_ = false;
+      if (x.time_s - led_seen_time_ > cfg_.lost_led_s) {
+        enter(Stage::Descend, x.time_s);
+        return move(w.x(), w.y(), 0.0);
+      }
+      return move(w.x(), w.y(), 0.0);
+    }
+    led_seen_time_ = x.time_s;
+    const double vz = -cfg_.depth_gain * (cfg_.d0_target - x.d0);
+    const bool reached = (cfg_.spot_target - x.spot_uv).norm() < cfg_.converged_px &&
+                         std::abs(cfg_.d0_target - x.d0) < cfg_.converged_d0;
+    // Reaching the set-points ends step 5; in step 6 it restarts the stage clock (the timeout bounds
+    // the time to reach a set-point, not the time spent holding it).
+    if (reached && stage_ == Stage::DepthServo) enter(Stage::Position, x.time_s);
+    if (reached) stage_start_ = x.time_s;
+    converged_ = reached;
+    return move(w.x(), w.y(), vz);
+  }
+
+  ProcedureConfig cfg_{};
+  Stage stage_{Stage::Scan};
+  Stage resume_{Stage::Scan};
+  bool started_{false};
+  bool have_J_{false};
+  bool converged_{false};
+  double last_time_{0.0};
+  double stage_start_{0.0};
+  double resume_start_{0.0};
+  double spot_seen_time_{0.0};
+  double led_seen_time_{0.0};
+  double spiral_angle_{0.0};
+  int confirm_{0};
+  int attempts_{0};
+  JacobianEstimate est_{};
+  Mat2<double> J_inv_{Mat2<double>::Identity()};
+  // Identification.
+  int phase_{-1};
+  int snaps_{0};
+  std::array<Vec2<double>, kMoves + 1> snap_{};
+  std::array<double, kMoves + 1> snap_t_{};
+  Eigen::Matrix<double, 2, kMoves> dq_{Eigen::Matrix<double, 2, kMoves>::Zero()};
+  std::string_view fail_reason_{};
+};
+
+}  // namespace trocar::control

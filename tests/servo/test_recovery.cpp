@@ -1,0 +1,240 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <numbers>
+#include <trocar/control/recovery.hpp>
+
+#include "alloc_counter.hpp"
+
+namespace {
+
+using trocar::Errc;
+using trocar::Mat2;
+using trocar::Vec2;
+namespace c = trocar::control;
+using c::Seen;
+using c::Stage;
+
+// A synthetic plant for the procedure alone: the spot moves as uv = uv0 + J q + breathing(t), q
+// the integral of (omega_x, omega_y); d0 = D - d2; the spots are seen inside the 384 x 288 image,
+// the LEDs once the insertion d2 exceeds led_depth. Exact, noise-free unless noise_px > 0.
+struct Plant {
+  Mat2<double> J{(Mat2<double>() << 300.0, 40.0, -30.0, 280.0).finished()};
+  Vec2<double> uv0{-60.0, 150.0};
+  Vec2<double> q{0.0, 0.0};
+  double d2{0.03}, D{0.11}, led_depth{0.05};
+  double breathing_px{4.0}, breathing_period{4.0};
+  double t{0.0};
+  bool spots_snr_fail{false}, leds_snr_fail{false}, spots_gone{false};
+
+  [[nodiscard]] Vec2<double> uv() const {
+    return uv0 + J * q + Vec2<double>(0.6, 0.8) * breathing_px * std::sin(2.0 * std::numbers::pi * t / breathing_period);
+  }
+  [[nodiscard]] c::ProcedureInput observe() const {
+    c::ProcedureInput in;
+    in.time_s = t;
+    const Vec2<double> p = uv();
+    const bool inside = p.x() >= 0 && p.x() <= 383 && p.y() >= 0 && p.y() <= 287;
+    if (spots_gone || !inside) {
+      in.spots = Seen::Absent;
+    } else {
+      in.spots = spots_snr_fail ? Seen::SnrFailed : Seen::Passed;
+      in.spot_uv = p;
+    }
+    if (in.spots == Seen::Passed && d2 > led_depth) {
+      in.leds = leds_snr_fail ? Seen::SnrFailed : Seen::Passed;
+      in.d0 = D - d2;
+    }
+    return in;
+  }
+  void apply(const c::ProcedureOutput& o, double dt) {
+    if (!o.stop) {
+      q += Vec2<double>(o.velocity.wx, o.velocity.wy) * dt;
+      d2 += o.velocity.vz * dt;
+    }
+    t += dt;
+  }
+};
+
+c::ProcedureConfig config() {
+  c::ProcedureConfig cfg;
+  cfg.image_width = 384;
+  cfg.image_height = 288;
+  cfg.spot_target = Vec2<double>(191.5, 143.5);
+  cfg.d0_target = 0.02;
+  return cfg;
+}
+
+TEST(Recovery, RunsTheWholeProcedureAndIdentifiesTheJacobianDespiteBreathing) {
+  auto p = c::RecoveryProcedure::create(config());
+  ASSERT_TRUE(p);
+  Plant plant;
+  std::array<double, 6> entered{};
+  entered.fill(-1.0);
+  Stage last = Stage::Failed;
+  for (int i = 0; i < 2000 && p->stage() != Stage::Position; ++i) {
+    const auto o = p->step(plant.observe());
+    ASSERT_FALSE(o.stop) << o.reason << " at t = " << plant.t;
+    ASSERT_TRUE(std::isfinite(o.velocity.wx) && std::isfinite(o.velocity.wy) && std::isfinite(o.velocity.vz));
+    if (o.stage != last && static_cast<int>(o.stage) < 6) entered[static_cast<std::size_t>(o.stage)] = plant.t;
+    last = p->stage();
+    plant.apply(o, 0.02);
+  }
+  ASSERT_EQ(p->stage(), Stage::Position) << "stuck in " << c::to_string(p->stage());
+  // Stages in the order of §V.B.
+  for (int k = 1; k < 6; ++k) EXPECT_GT(entered[static_cast<std::size_t>(k)], entered[static_cast<std::size_t>(k - 1)]) << k;
+  // The drift-and-trend fit removes most of the breathing: a 4 px breathing would bias a
+  // plain (9) by ~20 % on 9 px moves.
+  EXPECT_LT((p->jacobian().J - plant.J).norm(), 0.05 * plant.J.norm());
+  EXPECT_GT(p->jacobian().condition, 1.0);
+  EXPECT_LT(p->jacobian().residual_px, 0.5);
+  // Hold the set-point for a while: mean errors over a breathing period vanish.
+  Vec2<double> mean_e = Vec2<double>::Zero();
+  double mean_d = 0.0;
+  const int n = 200;
+  for (int i = 0; i < 400; ++i) {
+    const auto o = p->step(plant.observe());
+    plant.apply(o, 0.02);
+    if (i >= 400 - n) {
+      mean_e += (plant.uv() - config().spot_target) / n;
+      mean_d += (plant.D - plant.d2 - 0.02) / n;
+    }
+  }
+  EXPECT_LT(mean_e.norm(), 0.5);
+  EXPECT_LT(std::abs(mean_d), 1e-4);
+  // Step 6: a new set-point is reached.
+  ASSERT_TRUE(p->set_target(Vec2<double>(250.0, 100.0), 0.03));
+  EXPECT_EQ(p->set_target(Vec2<double>(-5.0, 100.0), 0.03).error().code, Errc::kInvalidArgument);
+  plant.breathing_px = 0.0;
+  for (int i = 0; i < 500; ++i) plant.apply(p->step(plant.observe()), 0.02);
+  EXPECT_LT((plant.uv() - Vec2<double>(250.0, 100.0)).norm(), 0.1);
+  EXPECT_NEAR(plant.D - plant.d2, 0.03, 1e-4);
+  EXPECT_TRUE(p->converged());
+}
+
+// Brings a fresh procedure to `target` on the plant (or fails the test).
+void run_to(c::RecoveryProcedure& p, Plant& plant, Stage target) {
+  for (int i = 0; i < 3000 && p.stage() != target; ++i) plant.apply(p.step(plant.observe()), 0.02);
+  ASSERT_EQ(p.stage(), target);
+}
+
+TEST(Recovery, FailedSnrCheckStopsInTheSameCycleInEveryServoStage) {
+  for (const Stage s : {Stage::Identify, Stage::Centre, Stage::Descend, Stage::DepthServo, Stage::Position}) {
+    for (const bool leds : {false, true}) {
+      if (leds && (s != Stage::DepthServo && s != Stage::Position)) continue;
+      auto p = c::RecoveryProcedure::create(config());
+      Plant plant;
+      run_to(*p, plant, s);
+      (leds ? plant.leds_snr_fail : plant.spots_snr_fail) = true;
+      const auto o = p->step(plant.observe());
+      EXPECT_TRUE(o.stop) << c::to_string(s);
+      EXPECT_EQ(o.velocity.wx, 0.0);
+      EXPECT_EQ(o.velocity.vz, 0.0);
+      EXPECT_EQ(p->stage(), Stage::Hold);
+      plant.apply(o, 0.02);
+      // Cleared: resume the interrupted stage with a command again.
+      (leds ? plant.leds_snr_fail : plant.spots_snr_fail) = false;
+      const auto r = p->step(plant.observe());
+      EXPECT_FALSE(r.stop);
+      EXPECT_NE(p->stage(), Stage::Hold);
+      // Persistent: stopped all along, then Failed (latched).
+      (leds ? plant.leds_snr_fail : plant.spots_snr_fail) = true;
+      for (int i = 0; i < 100; ++i) {
+        const auto h = p->step(plant.observe());
+        EXPECT_TRUE(h.stop);
+        plant.apply(h, 0.02);
+      }
+      EXPECT_EQ(p->stage(), Stage::Failed);
+      (leds ? plant.leds_snr_fail : plant.spots_snr_fail) = false;
+      EXPECT_TRUE(p->step(plant.observe()).stop);
+    }
+  }
+}
+
+TEST(Recovery, LostSpotsGoBackToTheScanAndEveryStageTimesOut) {
+  auto p = c::RecoveryProcedure::create(config());
+  Plant plant;
+  run_to(*p, plant, Stage::Centre);
+  plant.spots_gone = true;
+  for (int i = 0; i < 10; ++i) {
+    const auto o = p->step(plant.observe());
+    EXPECT_FALSE(o.stop);
+    EXPECT_EQ(o.velocity.wx, 0.0);  // waits, still
+    plant.apply(o, 0.02);
+  }
+  for (int i = 0; i < 10; ++i) plant.apply(p->step(plant.observe()), 0.02);
+  EXPECT_EQ(p->stage(), Stage::Scan);
+  // Never found: the scan times out into a latched stop.
+  auto cfg = config();
+  cfg.timeout_s[0] = 2.0;
+  auto q = c::RecoveryProcedure::create(cfg);
+  Plant never;
+  never.spots_gone = true;
+  int cycles = 0;
+  while (q->stage() != Stage::Failed && cycles < 1000) {
+    never.apply(q->step(never.observe()), 0.02);
+    ++cycles;
+  }
+  EXPECT_EQ(q->stage(), Stage::Failed);
+  EXPECT_NEAR(cycles * 0.02, 2.0, 0.05);
+  // The descent times out when the LEDs never appear.
+  cfg = config();
+  cfg.timeout_s[3] = 1.5;
+  auto r = c::RecoveryProcedure::create(cfg);
+  Plant no_leds;
+  no_leds.led_depth = 1.0;
+  run_to(*r, no_leds, Stage::Descend);
+  for (int i = 0; i < 100; ++i) no_leds.apply(r->step(no_leds.observe()), 0.02);
+  EXPECT_EQ(r->stage(), Stage::Failed);
+}
+
+TEST(Recovery, GarbageAndSingularInputsNeverGiveANonFiniteCommand) {
+  auto p = c::RecoveryProcedure::create(config());
+  EXPECT_EQ(p->set_jacobian((Mat2<double>() << 1.0, 2.0, 2.0, 4.0).finished()).error().code, Errc::kSingular);
+  EXPECT_EQ(p->set_jacobian((Mat2<double>() << std::nan(""), 0.0, 0.0, 1.0).finished()).error().code, Errc::kNotFinite);
+  EXPECT_FALSE(p->has_jacobian());
+  Plant plant;
+  run_to(*p, plant, Stage::Centre);
+  // NaN features, a spot far outside the image, a negative or huge depth.
+  for (const Vec2<double> bad : {Vec2<double>(std::nan(""), 1.0), Vec2<double>(1e9, 5.0)}) {
+    auto in = plant.observe();
+    in.spot_uv = bad;
+    const auto o = p->step(in);
+    EXPECT_TRUE(o.stop);
+    plant.apply(o, 0.02);
+    plant.apply(p->step(plant.observe()), 0.02);
+  }
+  run_to(*p, plant, Stage::DepthServo);
+  for (double d : {std::nan(""), -0.01, 5.0}) {
+    auto in = plant.observe();
+    in.d0 = d;
+    EXPECT_TRUE(p->step(in).stop) << d;
+    plant.apply(p->step(plant.observe()), 0.02);
+  }
+  // A time that jumps or is NaN stops that cycle.
+  auto in = plant.observe();
+  in.time_s = std::nan("");
+  EXPECT_TRUE(p->step(in).stop);
+  in = plant.observe();
+  in.time_s += 5.0;
+  EXPECT_TRUE(p->step(in).stop);
+  EXPECT_EQ(c::RecoveryProcedure::create([] {
+              auto k = config();
+              k.gain = -1.0;
+              return k;
+            }())
+                .error()
+                .code,
+            Errc::kInvalidArgument);
+}
+
+TEST(Recovery, StepAllocatesNothing) {
+  auto p = c::RecoveryProcedure::create(config());
+  Plant plant;
+  trocar::test::AllocationCounter counter;
+  for (int i = 0; i < 1500; ++i) plant.apply(p->step(plant.observe()), 0.02);
+  EXPECT_EQ(counter.count(), 0u);
+  EXPECT_EQ(p->stage(), Stage::Position);
+}
+
+}  // namespace
