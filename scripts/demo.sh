@@ -4,9 +4,10 @@
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 cd "$ROOT"
 ensure_packages
-# Until the closed-loop demo exists: marker detection on a simulated interlaced frame, then the
-# cross-ratio depth sensitivity study (Krupa et al. Fig. 8).
-DEMOS=(marker_detection depth_sensitivity)
+# The closed loop of Krupa 2003 §V (recovery of a hidden instrument and 3-D positioning, Fig. 15-16,
+# Table I), its stability map (Fig. 12), marker detection on a simulated interlaced frame and the
+# cross-ratio depth sensitivity study (Fig. 8).
+DEMOS=(instrument_recovery stability_map marker_detection depth_sensitivity)
 build_preset release "${DEMOS[@]}"
 mkdir -p build/demo
 cd build/demo

@@ -1,4 +1,8 @@
 # One test executable per module (tests/<module>/CMakeLists.txt), labelled with the module name.
+# Under the sanitizer build, long randomised tests run fewer trials (TROCAR_SANITIZE in the code).
+if(TROCAR_SANITIZE)
+  add_compile_definitions(TROCAR_SANITIZE=1)
+endif()
 set(TROCAR_TEST_MODULES core sim markers edges geometry servo tracking steering calib gaze)
 foreach(_m IN LISTS TROCAR_TEST_MODULES)
   if(EXISTS ${CMAKE_CURRENT_SOURCE_DIR}/${_m}/CMakeLists.txt)

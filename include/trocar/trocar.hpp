@@ -3,6 +3,9 @@
 #pragma once
 
 #include "trocar/control/interaction.hpp"
+#include "trocar/control/laparoscope_loop.hpp"
+#include "trocar/control/recovery.hpp"
+#include "trocar/control/stability.hpp"
 #include "trocar/core/hw_types.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/lie.hpp"

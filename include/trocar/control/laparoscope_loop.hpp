@@ -221,20 +221,31 @@ class LaparoscopeLoop {
       in.leds = Seen::Absent;  // d0 needs the spot
       return in;
     }
-    in.leds = Seen::SnrFailed;
+    // LED centres: the LED stage's ellipses, or the detector's blob centres when the contours are
+    // too small to fit (a few rows per field at low resolution).
     const Field f = other(cfg_.detector.laser_field);
     fill_led_response(img, f, *leds);
-    auto e = stage_.process(led_field_.cview(), f, *leds, cfg_.led_stage);
-    if (!e) {
-      if (e.error().code == Errc::kNotVisible) in.leds = Seen::Absent;
-      return in;
-    }
     geometry::AxisImage<double> ax;
     ax.spot = in.spot_uv;
-    ax.led1 = e->leds[0].center;
-    ax.led2 = e->leds[1].center;
-    ax.led3 = e->leds[2].center;
-    if ((ax.led3 - ax.spot).squaredNorm() < (ax.led1 - ax.spot).squaredNorm()) std::swap(ax.led1, ax.led3);
+    auto e = stage_.process(led_field_.cview(), f, *leds, cfg_.led_stage);
+    if (e) {
+      ax.led1 = e->leds[0].center;
+      ax.led2 = e->leds[1].center;
+      ax.led3 = e->leds[2].center;
+    } else {
+      if (leds->size() < 3) {
+        in.leds = Seen::Absent;
+        return in;
+      }
+      ax.led1 = (*leds)[0].centre;
+      ax.led2 = (*leds)[1].centre;
+      ax.led3 = (*leds)[2].centre;
+    }
+    // Order p, p1, p2, p3 along the line: by distance from the spot.
+    if ((ax.led2 - ax.spot).squaredNorm() < (ax.led1 - ax.spot).squaredNorm()) std::swap(ax.led1, ax.led2);
+    if ((ax.led3 - ax.spot).squaredNorm() < (ax.led2 - ax.spot).squaredNorm()) std::swap(ax.led2, ax.led3);
+    if ((ax.led2 - ax.spot).squaredNorm() < (ax.led1 - ax.spot).squaredNorm()) std::swap(ax.led1, ax.led2);
+    in.leds = Seen::SnrFailed;  // a depth that fails its geometric checks is garbage
     auto m = geometry::measure_depth<double>(ax, spacing_, cfg_.depth);
     if (!m) return in;
     in.leds = Seen::Passed;
