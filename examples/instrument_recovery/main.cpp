@@ -96,6 +96,11 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace) {
       ++setpoints;
     }
   }
+  if (!rt.reached)
+    std::printf(
+        "seed %llu (%s): not at step 6 after %.0f s, stage %s%s%s\n", static_cast<unsigned long long>(seed),
+        hidden ? "recovery" : "positioning", max_s, std::string(to_string(loop->procedure().stage())).c_str(),
+        loop->procedure().failure().empty() ? "" : ": ", std::string(loop->procedure().failure()).c_str());
   return rt;
 }
 

@@ -56,7 +56,8 @@ struct World {
   const double wall = rng.uniform(0.10, 0.13);
   const bool cavity = rng.bernoulli(0.5);
   const Vec3<double> axes(rng.uniform(0.14, 0.2), rng.uniform(0.12, 0.18), rng.uniform(0.08, 0.11));
-  const Mat3<double> R_organ = Eigen::AngleAxisd(rng.uniform(-0.3, 0.3), Vec3<double>::UnitY()).toRotationMatrix();
+  const Mat3<double> R_organ =
+      Eigen::AngleAxisd(rng.uniform(-0.3, 0.3), Vec3<double>::UnitY()).toRotationMatrix();
   const Vec3<double> shift(rng.uniform(-0.01, 0.01), rng.uniform(-0.01, 0.01), wall - axes.z());
   const Vec3<double> normal(rng.normal(0.0, 0.25), rng.normal(0.0, 0.25), -1.0);
   auto organ = cavity ? sim::Organ<double>::ellipsoid(shift, axes, R_organ, b)

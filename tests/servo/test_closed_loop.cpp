@@ -33,7 +33,8 @@ class SpyRobot {
   trocar::Status send(const trocar::hw::RcmVelocity& v) {
     const auto& L = r_->limits();
     const double p = r_->period_s(), eps = 1e-9;
-    const bool finite = std::isfinite(v.wx) && std::isfinite(v.wy) && std::isfinite(v.vz) && std::isfinite(v.roll_rate);
+    const bool finite =
+        std::isfinite(v.wx) && std::isfinite(v.wy) && std::isfinite(v.vz) && std::isfinite(v.roll_rate);
     if (!finite) ++bad_;
     if (std::abs(v.wx) > L.max_angular_rate + eps || std::abs(v.wy) > L.max_angular_rate + eps ||
         std::abs(v.vz) > L.max_insertion_speed + eps)
@@ -124,8 +125,8 @@ TEST(ClosedLoop, ConvergesFromRandomStartsInAtLeast95Of100Runs) {
     ASSERT_TRUE(w) << w.error().message;
     auto& world = **w;
     SpyRobot robot(world.robot);
-    auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(demo::loop_config(world), *world.camera,
-                                                                             robot);
+    auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(demo::loop_config(world),
+                                                                               *world.camera, robot);
     ASSERT_TRUE(loop);
     std::vector<double> eu, ev, ed, bias;
     double t_reach = -1.0;
@@ -147,7 +148,8 @@ TEST(ClosedLoop, ConvergesFromRandomStartsInAtLeast95Of100Runs) {
     if (t_reach < 0.0) continue;
     ++reached;
     const std::size_t n = eu.size();
-    const double epx = std::hypot(tail_mean(eu, n), tail_mean(ev, n)), emm = 1e3 * std::abs(tail_mean(ed, ed.size()));
+    const double epx = std::hypot(tail_mean(eu, n), tail_mean(ev, n)),
+                 emm = 1e3 * std::abs(tail_mean(ed, ed.size()));
     worst_bias = std::max(worst_bias, 1e3 * std::abs(tail_mean(bias, bias.size())));
     worst_px = std::max(worst_px, epx);
     worst_mm = std::max(worst_mm, emm);
@@ -176,7 +178,8 @@ Rig make_rig(std::uint64_t seed, bool hidden) {
   r.world = std::move(*w);
   r.robot = std::make_unique<SpyRobot>(r.world->robot);
   r.camera = std::make_unique<FaultyCamera>(*r.world->camera);
-  auto l = c::LaparoscopeLoop<FaultyCamera, SpyRobot>::create(demo::loop_config(*r.world), *r.camera, *r.robot);
+  auto l =
+      c::LaparoscopeLoop<FaultyCamera, SpyRobot>::create(demo::loop_config(*r.world), *r.camera, *r.robot);
   EXPECT_TRUE(l);
   r.loop.emplace(std::move(*l));
   return r;
@@ -223,7 +226,9 @@ TEST(ClosedLoop, InjectedFaultsNeverSendANonFiniteOrUnsaturatedCommand) {
     cfg.leds_on = !(t > 12.0 && t < 13.0);
     r.camera->mode_ = (t > 15.0 && t < 15.5) ? 2 : (t > 18.0 && t < 18.5) ? 1 : 0;
     r.world->robot.set_fault(t > 21.0 && t < 21.5);
-    if (i == 1200) EXPECT_FALSE(r.loop->procedure().set_jacobian(trocar::Mat2<double>::Zero()));
+    if (i == 1200) {
+      EXPECT_FALSE(r.loop->procedure().set_jacobian(trocar::Mat2<double>::Zero()));
+    }
     const auto rep = r.loop->cycle();
     ASSERT_TRUE(std::isfinite(rep.sent.wx) && std::isfinite(rep.sent.wy) && std::isfinite(rep.sent.vz));
     if (rep.stage == Stage::Position) ++reached_position;

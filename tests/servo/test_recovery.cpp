@@ -28,7 +28,8 @@ struct Plant {
   bool spots_snr_fail{false}, leds_snr_fail{false}, spots_gone{false};
 
   [[nodiscard]] Vec2<double> uv() const {
-    return uv0 + J * q + Vec2<double>(0.6, 0.8) * breathing_px * std::sin(2.0 * std::numbers::pi * t / breathing_period);
+    return uv0 + J * q +
+           Vec2<double>(0.6, 0.8) * breathing_px * std::sin(2.0 * std::numbers::pi * t / breathing_period);
   }
   [[nodiscard]] c::ProcedureInput observe() const {
     c::ProcedureInput in;
@@ -76,13 +77,15 @@ TEST(Recovery, RunsTheWholeProcedureAndIdentifiesTheJacobianDespiteBreathing) {
     const auto o = p->step(plant.observe());
     ASSERT_FALSE(o.stop) << o.reason << " at t = " << plant.t;
     ASSERT_TRUE(std::isfinite(o.velocity.wx) && std::isfinite(o.velocity.wy) && std::isfinite(o.velocity.vz));
-    if (o.stage != last && static_cast<int>(o.stage) < 6) entered[static_cast<std::size_t>(o.stage)] = plant.t;
+    if (o.stage != last && static_cast<int>(o.stage) < 6)
+      entered[static_cast<std::size_t>(o.stage)] = plant.t;
     last = p->stage();
     plant.apply(o, 0.02);
   }
   ASSERT_EQ(p->stage(), Stage::Position) << "stuck in " << c::to_string(p->stage());
   // Stages in the order of §V.B.
-  for (int k = 1; k < 6; ++k) EXPECT_GT(entered[static_cast<std::size_t>(k)], entered[static_cast<std::size_t>(k - 1)]) << k;
+  for (int k = 1; k < 6; ++k)
+    EXPECT_GT(entered[static_cast<std::size_t>(k)], entered[static_cast<std::size_t>(k - 1)]) << k;
   // The drift-and-trend fit removes most of the breathing: a 4 px breathing would bias a
   // plain (9) by ~20 % on 9 px moves.
   EXPECT_LT((p->jacobian().J - plant.J).norm(), 0.05 * plant.J.norm());
@@ -191,12 +194,13 @@ TEST(Recovery, LostSpotsGoBackToTheScanAndEveryStageTimesOut) {
 TEST(Recovery, GarbageAndSingularInputsNeverGiveANonFiniteCommand) {
   auto p = c::RecoveryProcedure::create(config());
   EXPECT_EQ(p->set_jacobian((Mat2<double>() << 1.0, 2.0, 2.0, 4.0).finished()).error().code, Errc::kSingular);
-  EXPECT_EQ(p->set_jacobian((Mat2<double>() << std::nan(""), 0.0, 0.0, 1.0).finished()).error().code, Errc::kNotFinite);
+  EXPECT_EQ(p->set_jacobian((Mat2<double>() << std::nan(""), 0.0, 0.0, 1.0).finished()).error().code,
+            Errc::kNotFinite);
   EXPECT_FALSE(p->has_jacobian());
   Plant plant;
   run_to(*p, plant, Stage::Centre);
   // NaN features, a spot far outside the image, a negative or huge depth.
-  for (const Vec2<double> bad : {Vec2<double>(std::nan(""), 1.0), Vec2<double>(1e9, 5.0)}) {
+  for (const Vec2<double>& bad : {Vec2<double>(std::nan(""), 1.0), Vec2<double>(1e9, 5.0)}) {
     auto in = plant.observe();
     in.spot_uv = bad;
     const auto o = p->step(in);

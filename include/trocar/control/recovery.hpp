@@ -12,6 +12,7 @@
 #include <string_view>
 
 #include <Eigen/Cholesky>
+#include <Eigen/LU>
 
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"

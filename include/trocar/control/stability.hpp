@@ -9,6 +9,7 @@
 #include <span>
 
 #include <Eigen/Geometry>
+#include <Eigen/LU>
 
 #include "trocar/control/interaction.hpp"
 #include "trocar/core/result.hpp"
