@@ -30,7 +30,8 @@ constexpr int kRuns = 100;
 class SpyRobot {
  public:
   explicit SpyRobot(sim::RcmRobot& r) : r_(&r) {}
-  trocar::Status send(const trocar::hw::RcmVelocity& v) {
+  trocar::Status send(const trocar::hw::RcmCommand& c) {
+    const trocar::hw::RcmVelocity v = trocar::hw::rcm_velocity(c);
     const auto& L = r_->limits();
     const double p = r_->period_s(), eps = 1e-9;
     const bool finite =
@@ -39,12 +40,16 @@ class SpyRobot {
     if (std::abs(v.wx) > L.max_angular_rate + eps || std::abs(v.wy) > L.max_angular_rate + eps ||
         std::abs(v.vz) > L.max_insertion_speed + eps)
       ++bad_;
+    if (c.is_stop()) {
+      if (v.wx != 0.0 || v.wy != 0.0 || v.vz != 0.0) ++bad_;
+      stopped_ = true;
+    }
     if (!stopped_ && (std::abs(v.wx - last_.wx) > L.max_angular_accel * p + eps ||
                       std::abs(v.wy - last_.wy) > L.max_angular_accel * p + eps ||
                       std::abs(v.vz - last_.vz) > L.max_insertion_accel * p + eps))
       ++bad_;
     last_ = v;
-    stopped_ = false;
+    stopped_ = c.is_stop();
     ++sent_;
     return r_->send(v);
   }
@@ -55,6 +60,7 @@ class SpyRobot {
   }
   [[nodiscard]] const trocar::hw::RcmLimits& limits() const noexcept { return r_->limits(); }
   [[nodiscard]] double period_s() const noexcept { return r_->period_s(); }
+  [[nodiscard]] trocar::hw::RcmState state() const noexcept { return r_->state(); }
   int bad_{0}, sent_{0}, stops_{0};
 
  private:

@@ -1,6 +1,6 @@
 // The closed loop of Krupa 2003 Fig. 11 over hardware concepts: interlaced frame -> blinking-marker
 // detector (§III) -> LED stage -> cross-ratio depth (Krupa 2003 eq. (2)) -> the §V.B procedure
-// (recovery.hpp) -> command gate (finite, saturated in velocity and acceleration) -> RCM robot.
+// (recovery.hpp) -> core/command.hpp's CommandGate (finite, saturated) -> RCM robot.
 #pragma once
 
 #include <algorithm>
@@ -13,6 +13,7 @@
 #include <utility>
 
 #include "trocar/control/recovery.hpp"
+#include "trocar/core/command.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/geometry/cross_ratio.hpp"
@@ -31,55 +32,6 @@ enum class LoopStop : std::uint8_t {
   Camera,     ///< no frame
   Detector,   ///< the detector returned an error
   Robot,      ///< the robot refused the last command (stops answering)
-};
-
-/// The command path of the loop: a command is finite, saturated by one common factor to the
-/// robot's velocity limits (direction kept) and rate-limited to its acceleration limits, or it is
-/// an explicit stop. Replaceable by core/command.hpp's CommandGate when that is available.
-class RcmCommandGate {
- public:
-  RcmCommandGate(const hw::RcmLimits& limits, double period_s) noexcept : lim_(limits), period_(period_s) {}
-
-  /// The checked command for `raw`; `saturated` tells whether it was changed.
-  [[nodiscard]] hw::RcmVelocity check(const hw::RcmVelocity& raw, bool& saturated,
-                                      bool& not_finite) noexcept {
-    saturated = false;
-    not_finite = !(std::isfinite(raw.wx) && std::isfinite(raw.wy) && std::isfinite(raw.vz) &&
-                   std::isfinite(raw.roll_rate));
-    if (not_finite) return stop();
-    double k = 1.0;
-    const auto bound = [&k](double x, double b) noexcept {
-      if (std::abs(x) > b) k = std::min(k, b / std::abs(x));
-    };
-    bound(raw.wx, lim_.max_angular_rate);
-    bound(raw.wy, lim_.max_angular_rate);
-    bound(raw.vz, lim_.max_insertion_speed);
-    bound(raw.roll_rate, lim_.max_roll_rate);
-    hw::RcmVelocity v{k * raw.wx, k * raw.wy, k * raw.vz, k * raw.roll_rate};
-    saturated = k < 1.0;
-    const double da = lim_.max_angular_accel * period_, dz = lim_.max_insertion_accel * period_;
-    const auto ramp = [&saturated](double from, double to, double step) noexcept {
-      const double d = std::clamp(to - from, -step, step);
-      if (d != to - from) saturated = true;
-      return from + d;
-    };
-    v.wx = ramp(last_.wx, v.wx, da);
-    v.wy = ramp(last_.wy, v.wy, da);
-    v.vz = ramp(last_.vz, v.vz, dz);
-    v.roll_rate = ramp(last_.roll_rate, v.roll_rate, da);
-    last_ = v;
-    return v;
-  }
-  /// An explicit stop: zero velocity (the robot's stop() brakes at once).
-  [[nodiscard]] hw::RcmVelocity stop() noexcept {
-    last_ = hw::RcmVelocity{};
-    return last_;
-  }
-
- private:
-  hw::RcmLimits lim_;
-  double period_;
-  hw::RcmVelocity last_{};
 };
 
 /// Settings of the loop.
@@ -120,10 +72,12 @@ class LaparoscopeLoop {
     if (!proc) return proc.error();
     auto spacing = geometry::LedSpacing<double>::create(c.led_p1p2, c.led_p1p3);
     if (!spacing) return spacing.error();
+    auto gate = CommandGate<4>::create(hw::command_limits(robot.limits()), robot.period_s());
+    if (!gate) return gate.error();
     if (camera.width() < 8 || camera.height() < 8 || camera.height() % 2 != 0)
       return fail(Errc::kInvalidArgument,
                   "LaparoscopeLoop: the camera's frame must be at least 8x8, even height");
-    return LaparoscopeLoop(c, camera, robot, std::move(*det), *proc, *spacing);
+    return LaparoscopeLoop(c, camera, robot, std::move(*det), *proc, *spacing, *gate);
   }
 
   /// Grab, detect, measure, decide, check, send.
@@ -136,13 +90,12 @@ class LaparoscopeLoop {
     const ProcedureOutput out = procedure_.step(r.features);
     r.stage = out.stage;
     if (out.stop) return send_stop(r, LoopStop::Procedure, out.reason);
-    bool sat = false, nan = false;
-    const hw::RcmVelocity v = gate_.check(out.velocity, sat, nan);
-    if (nan) return send_stop(r, LoopStop::NotFinite, "loop: non-finite command");
-    r.saturated = sat;
-    r.sent = v;
+    const hw::RcmCommand cmd = gate_.check(hw::to_vector(out.velocity));
+    if (cmd.is_stop()) return send_stop(r, LoopStop::NotFinite, "loop: non-finite command", cmd);
+    r.saturated = cmd.saturated();
+    r.sent = hw::rcm_velocity(cmd);
     r.stage = procedure_.stage();
-    r.robot_status = robot_->send(v);
+    r.robot_status = robot_->send(cmd);
     note_robot(r);
     return r;
   }
@@ -163,18 +116,26 @@ class LaparoscopeLoop {
         detector_(std::move(det)),
         procedure_(proc),
         spacing_(spacing),
-        gate_(robot.limits(), robot.period_s()),
+        gate_(gate),
         led_field_(cam.width(), cam.height() / 2, 0.0f) {}
 
+  // `why` is always a string literal (the gate keeps the pointer).
   CycleReport& send_stop(CycleReport& r, LoopStop cause, std::string_view why) noexcept {
+    const StopReason reason = cause == LoopStop::Camera || cause == LoopStop::Robot
+                                  ? StopReason::kDeviceFault
+                                  : StopReason::kSafetyCheck;
+    return send_stop(r, cause, why, gate_.stop(reason, why.data()));
+  }
+  CycleReport& send_stop(CycleReport& r, LoopStop cause, std::string_view why,
+                         const hw::RcmCommand& cmd) noexcept {
     r.stop = true;
     r.stop_cause = cause;
     r.reason = why;
     r.stage = procedure_.stage();
     robot_->stop();
-    r.sent = gate_.stop();
-    // Keep the robot stopped (and a simulated one's clock running): send the zero command.
-    r.robot_status = robot_->send(r.sent);
+    r.sent = hw::rcm_velocity(cmd);
+    // A stop command keeps the robot at rest (and a simulated robot's clock running).
+    r.robot_status = robot_->send(cmd);
     note_robot(r);
     return r;
   }
@@ -188,7 +149,7 @@ class LaparoscopeLoop {
     if (++robot_failures_ >= cfg_.max_robot_failures) procedure_.restart();
     r.stop = true;
     if (r.stop_cause == LoopStop::None) r.stop_cause = LoopStop::Robot;
-    r.sent = gate_.stop();
+    r.sent = hw::rcm_velocity(gate_.stop(StopReason::kDeviceFault, "loop: the robot refused the command"));
   }
 
   // Detector -> features. Errors and garbage become Seen::SnrFailed (the procedure stops on them in
@@ -285,7 +246,7 @@ class LaparoscopeLoop {
   vision::MarkerDetector<std::uint8_t> detector_;
   RecoveryProcedure procedure_;
   geometry::LedSpacing<double> spacing_;
-  RcmCommandGate gate_;
+  CommandGate<4> gate_;
   vision::LedStage stage_{};
   Image<float> led_field_;
   std::array<Rect, 8> cleared_{};

@@ -1,15 +1,15 @@
-// Simulated small devices: a laser source with an interlock (hw::Laser) and the marker strobe
-// that lights Krupa et al.'s markers in alternate video fields (hw::MarkerStrobe; §III-A: laser
-// spots in the even field, CMS LEDs in the odd one, synchronised to the vertical blank, §V-A).
-// Both are safe to switch from another thread, as the concepts require.
+// Simulated small devices: a laser with interlock, power and pulses (hw::Laser) and the marker
+// strobe lighting the laser spots and LEDs in alternate fields, synchronised to the vertical
+// blank (hw::MarkerStrobe; Krupa 2003 §III). Both are safe to switch from another thread.
 #pragma once
 
 #include <atomic>
+#include <cmath>
 #include <cstdint>
 
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/concepts.hpp"
 
 namespace trocar::sim {
 
@@ -62,7 +62,9 @@ class Laser {
  public:
   /// A laser that is off, with its interlock closed (ready to fire).
   Laser() noexcept = default;
-  explicit Laser(bool interlock_closed) noexcept : state_(interlock_closed ? kClosed : std::uint8_t(0)) {}
+  explicit Laser(bool interlock_closed, double max_power_w = 2.0) noexcept
+      : state_(interlock_closed ? kClosed : std::uint8_t(0)),
+        max_power_(std::isfinite(max_power_w) && max_power_w > 0.0 ? max_power_w : 2.0) {}
 
   /// Switch the beam on; refused while the interlock is open or a fault is injected. The check
   /// and the switch are one compare-and-swap on the state word.
@@ -77,6 +79,39 @@ class Laser {
     fire_count_.fetch_add(1);
     return ok();
   }
+  /// Fire for `duration_s` seconds (positive, finite) of simulated time: advance() switches the
+  /// beam off when the pulse is over. Refused like fire().
+  Status pulse(double duration_s) noexcept {
+    if (!std::isfinite(duration_s) || !(duration_s > 0.0))
+      return fail(Errc::kInvalidArgument, "Laser: the pulse duration must be positive and finite");
+    TROCAR_TRY(fire());
+    pulse_left_.store(duration_s);
+    return ok();
+  }
+  /// Output power for the next shots, in [0, max_power_w()] watts.
+  Status set_power(double watts) noexcept {
+    if (!std::isfinite(watts) || watts < 0.0 || watts > max_power_)
+      return fail(Errc::kOutOfRange, "Laser: power outside [0, max_power_w]");
+    power_.store(watts);
+    return ok();
+  }
+  [[nodiscard]] double power_w() const noexcept { return power_.load(); }
+  [[nodiscard]] double max_power_w() const noexcept { return max_power_; }
+  /// Simulated time passes (dt > 0): a running pulse ends when its duration is used up.
+  void advance(double dt) noexcept {
+    if (!std::isfinite(dt) || !(dt > 0.0)) return;
+    const double left = pulse_left_.load();
+    if (!(left > 0.0)) return;
+    if (left <= dt) {
+      pulse_left_.store(0.0);
+      off();
+    } else {
+      pulse_left_.store(left - dt);
+    }
+  }
+  /// Time left of the running pulse (0 for a continuous beam or when off), s.
+  [[nodiscard]] double pulse_remaining_s() const noexcept { return is_firing() ? pulse_left_.load() : 0.0; }
+
   /// Switch the beam off (always succeeds).
   void off() noexcept {
     update([](std::uint8_t s) { return static_cast<std::uint8_t>(s & ~kFiring); });
@@ -119,6 +154,9 @@ class Laser {
 
   detail::CopyableAtomic<std::uint8_t> state_{kClosed};
   detail::CopyableAtomic<std::uint64_t> fire_count_{0};
+  double max_power_{2.0};
+  detail::CopyableAtomic<double> power_{0.5};
+  detail::CopyableAtomic<double> pulse_left_{0.0};
 };
 
 /// The marker strobe of Krupa et al.: each group (laser spots, LEDs) is lit in one video field
@@ -172,5 +210,8 @@ class MarkerStrobe {
                                            detail::CopyableAtomic<bool>(true)};
   detail::CopyableAtomic<bool> fault_{false};
 };
+
+static_assert(hw::Laser<Laser>);
+static_assert(hw::MarkerStrobe<MarkerStrobe>);
 
 }  // namespace trocar::sim

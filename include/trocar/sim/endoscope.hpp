@@ -1,8 +1,6 @@
-// Simulated interlaced endoscope scene (Krupa et al. §II–III): a textured, breathing organ lit from
-// the endoscope tip (saturated highlight at the image centre, speckles), an instrument in a
-// laser-pointing holder (4 beams, 3 LEDs on the tool axis) whose markers are drawn only in their own
-// field, marker-less metal instruments, and sensor noise. Each field is rendered at its own time, so
-// motion between the fields leaves real combing. Every frame reports its ground truth.
+// Simulated interlaced endoscope scene (Krupa 2003 §II, §III): a breathing textured organ lit from
+// the endoscope tip, an instrument in a laser-pointing holder whose 4 spots and 3 LEDs are drawn
+// only in their own field, marker-less instruments and noise, each field at its own time.
 #pragma once
 
 #include <algorithm>
@@ -15,10 +13,10 @@
 #include <utility>
 #include <vector>
 
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
+#include "trocar/hw/concepts.hpp"
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/noise.hpp"
 #include "trocar/sim/organ.hpp"
@@ -837,5 +835,7 @@ class SimInterlacedCamera {
   FrameTruth truth_{};
   std::uint64_t sequence_{0};
 };
+
+static_assert(hw::InterlacedCamera<SimInterlacedCamera>);
 
 }  // namespace trocar::sim

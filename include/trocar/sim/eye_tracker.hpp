@@ -1,5 +1,5 @@
-// Simulated binocular eye tracker (a Tobii X2-60 as in Gras and Yang §II-A: 60 Hz, normalised
-// screen coordinates): fixations with jitter, saccades, blinks, one-eye drop-outs, looking away
+// Simulated binocular eye tracker (the Tobii X2-60 of Gras 2016 §II.A: 60 Hz, normalised screen
+// coordinates, connection status): fixations, saccades, blinks, one-eye drop-outs, looking away
 // and missing samples, from a script or a seeded random process, with per-sample ground truth.
 #pragma once
 
@@ -11,9 +11,9 @@
 #include <utility>
 #include <vector>
 
-#include "trocar/core/hw_types.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/concepts.hpp"
 #include "trocar/sim/random.hpp"
 
 namespace trocar::sim {
@@ -154,6 +154,10 @@ class EyeTracker {
   /// is bounded by max_backlog slots and the script's length, whatever the clock did.
   std::optional<hw::GazeSample> poll() noexcept {
     skip_overflowed_slots();
+    if (!link_up_) {  // the slots pass unseen while the link is down
+      while (next_timestamp() <= now_ + 1e-12) (void)next_slot();
+      return std::nullopt;
+    }
     while (next_timestamp() <= now_ + 1e-12) {
       GazeSlot s = next_slot();
       if (s.sample) {
@@ -164,6 +168,15 @@ class EyeTracker {
     return std::nullopt;
   }
   [[nodiscard]] double rate_hz() const noexcept { return config_.rate_hz; }
+  /// False while the link is down: set_connected(false), or a scripted GazeEvent::ConnectionLost
+  /// segment at the last produced slot.
+  [[nodiscard]] bool connected() const noexcept {
+    return link_up_ && seg_.event != GazeEvent::ConnectionLost;
+  }
+
+  /// Take the link down (false) or up: while down, poll() returns nothing and the slots it
+  /// passes are lost.
+  void set_connected(bool up) noexcept { link_up_ = up; }
 
   // ---- simulation ------------------------------------------------------------------------------
 
@@ -440,6 +453,9 @@ class EyeTracker {
   std::uint64_t missing_{0};
   std::uint64_t skipped_{0};
   GazeTruth last_truth_{};
+  bool link_up_{true};
 };
+
+static_assert(hw::EyeTracker<EyeTracker>);
 
 }  // namespace trocar::sim

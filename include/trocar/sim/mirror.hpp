@@ -1,16 +1,17 @@
-// Simulated 2-DoF steering mirror (two single-axis units in series with a common pivot, +-1.5
-// degrees, as the S-334 of Tamadazte et al. §V-A) reflecting a fixed laser beam, and a rig that
-// casts the reflected beam on an organ watched by two 640x480 25 fps cameras (ground truth for eq. 6).
+// Simulated 2-DoF steering mirror (the S-334 of Tamadazte 2014 §V.A: two units in series, common
+// pivot, +-1.5 degrees) reflecting a fixed laser beam, and a rig casting the beam on an organ
+// watched by two 640x480 cameras (ground truth for Tamadazte 2014 eq. (6)).
 #pragma once
 
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 
-#include "trocar/core/hw_types.hpp"
+#include "trocar/core/command.hpp"
 #include "trocar/core/lie.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/concepts.hpp"
 #include "trocar/sim/camera.hpp"
 #include "trocar/sim/devices.hpp"
 #include "trocar/sim/organ.hpp"
@@ -61,13 +62,15 @@ class SteeringMirror {
 
   // ---- hw::SteeringMirror ----------------------------------------------------------------------
 
-  /// Set the joint rates (rad/s), each clamped to +-max_rate, held until the next command. A
-  /// non-finite command is refused (kNotFinite) and the mirror is stopped.
-  Status command_velocity(const Vec2<double>& qdot) noexcept {
-    if (!qdot.allFinite()) {
+  /// Set the joint rates (rad/s) from a checked command, each clamped to +-max_rate, held until
+  /// the next command; a stop command stops both axes.
+  Status command_velocity(const CheckedCommand<2>& c) noexcept {
+    if (c.is_stop()) {
       qdot_cmd_.setZero();
-      return fail(Errc::kNotFinite, "SteeringMirror: non-finite joint rate command, stopping");
+      saturated_ = false;
+      return ok();
     }
+    const Vec2<double>& qdot = c.velocity();
     const double r = config_.limits.max_rate;
     qdot_cmd_ = Vec2<double>(std::clamp(qdot.x(), -r, r), std::clamp(qdot.y(), -r, r));
     saturated_ = qdot_cmd_ != qdot;
@@ -351,5 +354,7 @@ class MirrorRig {
   if (!right) return right.error();
   return MirrorRig::create(*mirror, Vec3<double>(-0.03, 0.0, 0.0), *organ, *left, *right, options);
 }
+
+static_assert(hw::SteeringMirror<SteeringMirror>);
 
 }  // namespace trocar::sim
