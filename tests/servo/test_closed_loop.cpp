@@ -51,7 +51,7 @@ class SpyRobot {
     last_ = v;
     stopped_ = c.is_stop();
     ++sent_;
-    return r_->send(v);
+    return r_->send(c);
   }
   void stop() noexcept {
     stopped_ = true;

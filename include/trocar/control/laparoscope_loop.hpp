@@ -109,7 +109,7 @@ class LaparoscopeLoop {
  private:
   LaparoscopeLoop(const LaparoscopeLoopConfig& c, Camera& cam, Robot& robot,
                   vision::MarkerDetector<std::uint8_t> det, const RecoveryProcedure& proc,
-                  const geometry::LedSpacing<double>& spacing)
+                  const geometry::LedSpacing<double>& spacing, const CommandGate<4>& gate)
       : cfg_(c),
         camera_(&cam),
         robot_(&robot),
