@@ -117,7 +117,11 @@ class LaparoscopeLoop {
         procedure_(proc),
         spacing_(spacing),
         gate_(gate),
-        led_field_(cam.width(), cam.height() / 2, 0.0f) {}
+        led_field_(cam.width(), cam.height() / 2, 0.0f) {
+    // A fixed LED-stage workspace: cycle() never allocates for it (a larger LED falls back to the
+    // blob centres).
+    stage_.reserve(128, 64, 512);
+  }
 
   // `why` is always a string literal (the gate keeps the pointer).
   CycleReport& send_stop(CycleReport& r, LoopStop cause, std::string_view why) noexcept {
