@@ -34,3 +34,11 @@ if(_ceres_srcs)
   add_library(trocar_header_check_ceres OBJECT ${_ceres_srcs})
   target_link_libraries(trocar_header_check_ceres PRIVATE trocar_ceres trocar_warnings)
 endif()
+
+# The check is about includes and warnings, not code: -O0 (the last -O wins) keeps its cost to
+# parsing; instantiations are not optimised.
+foreach(_t trocar_header_check_core trocar_header_check_opencv trocar_header_check_ceres)
+  if(TARGET ${_t})
+    target_compile_options(${_t} PRIVATE -O0)
+  endif()
+endforeach()

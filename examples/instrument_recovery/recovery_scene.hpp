@@ -9,7 +9,7 @@
 #include <numbers>
 #include <trocar/control/laparoscope_loop.hpp>
 #include <trocar/sim/endoscope.hpp>
-#include <trocar/sim/random.hpp>
+#include <trocar/core/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 
 namespace trocar::demo {
@@ -34,7 +34,7 @@ struct World {
 
 [[nodiscard]] inline Result<std::unique_ptr<World>> make_world(std::uint64_t seed,
                                                                const WorldOptions& opt = {}) {
-  sim::Rng rng(seed * 0x9E3779B97F4A7C15ULL + 17);
+  trocar::Rng rng(seed * 0x9E3779B97F4A7C15ULL + 17);
   // Camera at the origin looking roughly along +z.
   sim::EndoscopeConfig cfg;
   cfg.intrinsics.width = opt.width;

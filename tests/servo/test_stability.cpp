@@ -64,7 +64,7 @@ TEST(Stability, PointingJacobianMatchesFiniteDifferencesOfTheRayCastSpot) {
           << "column " << k << " at " << uv.transpose();
     }
     // The depth change matters on a curved wall: the constant-d Jacobian of eq. (6) differs.
-    const auto J2 = c::laparoscope_rotation_jacobian<double>(rig.A, R, spot.d, spot.p_cam.z(), spot.uv);
+    const auto J2 = c::laparoscope_jacobian_2x2<double>(rig.A, R, spot.d, spot.p_cam.z(), spot.uv);
     ASSERT_TRUE(J2);
     EXPECT_GT((*J2 - *J).norm(), 0.05 * J->norm());
   }

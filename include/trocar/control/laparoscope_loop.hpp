@@ -156,6 +156,13 @@ class LaparoscopeLoop {
     r.sent = hw::rcm_velocity(gate_.stop(StopReason::kDeviceFault, "loop: the robot refused the command"));
   }
 
+  // True when the detector saw no blob of a group at all, passing or not (a stale detection counts
+  // as seen: it is not evidence that the markers are gone).
+  static bool nothing_seen(const Result<std::span<const vision::Blob>>& passing,
+                           const Result<std::span<const vision::Blob>>& rejected) noexcept {
+    return passing && rejected && passing->empty() && rejected->empty();
+  }
+
   // Detector -> features. Errors and garbage become Seen::SnrFailed (the procedure stops on them in
   // the stages that servo on that marker group).
   ProcedureInput measure(ImageView<const std::uint8_t> img, double t) noexcept {
@@ -175,11 +182,11 @@ class LaparoscopeLoop {
       in.spots = Seen::Passed;
       in.spot_uv = c->uv;
     } else {
-      in.spots = d->lasers.empty() ? Seen::Absent : Seen::SnrFailed;
+      in.spots = nothing_seen(d->passing_lasers(), d->rejected_lasers()) ? Seen::Absent : Seen::SnrFailed;
     }
     auto leds = d->leds_for_servo();
     if (!leds) {
-      in.leds = d->leds.empty() ? Seen::Absent : Seen::SnrFailed;
+      in.leds = nothing_seen(d->passing_leds(), d->rejected_leds()) ? Seen::Absent : Seen::SnrFailed;
       return in;
     }
     if (in.spots != Seen::Passed) {
