@@ -8,8 +8,8 @@
 #include <memory>
 #include <numbers>
 #include <trocar/control/laparoscope_loop.hpp>
-#include <trocar/sim/endoscope.hpp>
 #include <trocar/core/random.hpp>
+#include <trocar/sim/endoscope.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 
 namespace trocar::demo {
@@ -122,6 +122,9 @@ struct World {
   control::LaparoscopeLoopConfig c;
   const auto& k = w.scene.config();
   c.detector.confirm_radius = 6.0;
+  // One of the four spots may hide behind the instrument or in the highlight: the remembered
+  // pattern stands in for it (the paper stops on any missing spot; see docs/markers.md).
+  c.detector.servo_min_lasers = 3;
   c.detector.laser_field = k.laser_field;
   c.procedure.image_width = k.intrinsics.width;
   c.procedure.image_height = k.intrinsics.height;
