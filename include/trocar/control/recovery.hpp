@@ -101,7 +101,7 @@ struct ProcedureConfig {
 };
 
 /// The identified Jacobian and its quality (Krupa 2003 eq. (9), several moves by least squares).
-struct JacobianEstimate {
+struct IdentifiedJacobian {
   Mat2<double> J{Mat2<double>::Zero()};  ///< px/rad
   double condition{0.0};                 ///< 2-norm condition number
   double residual_px{0.0};               ///< RMS residual of the moves' fit, px
@@ -125,14 +125,15 @@ struct ProcedureOutput {
   return s_min > 0.0 ? s_max / s_min : std::numeric_limits<double>::infinity();
 }
 
-/// The procedure. step() is noexcept, allocation-free and constant-time; it never outputs a
-/// non-finite velocity (a non-finite intermediate gives a stop).
-class RecoveryProcedure {
+/// The procedure (use RecoveryProcedure). step() is noexcept, allocation-free and constant-time; it never
+/// outputs a non-finite velocity (a non-finite intermediate gives a stop).
+template <class Tag = void>
+class BasicRecoveryProcedure {
  public:
   static constexpr int kMoves = 8;
 
   /// Checked construction: positive gains, speeds, durations and timeouts.
-  [[nodiscard]] static Result<RecoveryProcedure> create(const ProcedureConfig& c) noexcept {
+  [[nodiscard]] static Result<BasicRecoveryProcedure> create(const ProcedureConfig& c) noexcept {
     const auto pos = [](double x) { return std::isfinite(x) && x > 0.0; };
     if (!pos(c.gain) || !pos(c.depth_gain) || !pos(c.scan_speed) || !pos(c.scan_pitch) ||
         !pos(c.ident_rate) || !pos(c.ident_move_s) || !pos(c.ident_settle_s) || !pos(c.descent_speed) ||
@@ -147,7 +148,7 @@ class RecoveryProcedure {
       return fail(Errc::kInvalidArgument, "RecoveryProcedure: confirm_frames, attempts >= 1; image >= 2 px");
     if (!c.spot_target.allFinite() || !pos(c.d0_target) || c.d0_target > c.max_d0)
       return fail(Errc::kInvalidArgument, "RecoveryProcedure: bad set-point");
-    RecoveryProcedure p;
+    BasicRecoveryProcedure p;
     p.cfg_ = c;
     return p;
   }
@@ -261,7 +262,7 @@ class RecoveryProcedure {
 
   [[nodiscard]] Stage stage() const noexcept { return stage_; }
   [[nodiscard]] bool has_jacobian() const noexcept { return have_J_; }
-  [[nodiscard]] const JacobianEstimate& jacobian() const noexcept { return est_; }
+  [[nodiscard]] const IdentifiedJacobian& jacobian() const noexcept { return est_; }
   [[nodiscard]] const ProcedureConfig& config() const noexcept { return cfg_; }
   /// Time at which the current stage was entered (s, input clock).
   [[nodiscard]] double stage_start() const noexcept { return stage_start_; }
@@ -270,7 +271,7 @@ class RecoveryProcedure {
   [[nodiscard]] bool converged() const noexcept { return converged_; }
 
  private:
-  RecoveryProcedure() = default;
+  BasicRecoveryProcedure() = default;
 
   [[nodiscard]] bool in_image(const Vec2<double>& uv, double margin) const noexcept {
     return uv.x() >= -margin && uv.y() >= -margin && uv.x() <= cfg_.image_width - 1 + margin &&
@@ -479,7 +480,7 @@ class RecoveryProcedure {
   double spiral_angle_{0.0};
   int confirm_{0};
   int attempts_{0};
-  JacobianEstimate est_{};
+  IdentifiedJacobian est_{};
   Mat2<double> J_inv_{Mat2<double>::Identity()};
   // Identification.
   int phase_{-1};
@@ -489,5 +490,9 @@ class RecoveryProcedure {
   Eigen::Matrix<double, 2, kMoves> dq_{Eigen::Matrix<double, 2, kMoves>::Zero()};
   std::string_view fail_reason_{};
 };
+
+/// The procedure (a class template only so that its code is compiled where it is used, not in
+/// every file that includes this header).
+using RecoveryProcedure = BasicRecoveryProcedure<>;
 
 }  // namespace trocar::control
