@@ -9,6 +9,7 @@
 #include <cstdint>
 #include <limits>
 #include <trocar/core/command.hpp>
+#include <trocar/core/random.hpp>
 #include <trocar/sim/camera.hpp>
 #include <trocar/sim/cartesian_arm.hpp>
 #include <trocar/sim/clock.hpp>
@@ -16,7 +17,6 @@
 #include <trocar/sim/eye_tracker.hpp>
 #include <trocar/sim/joint_robot.hpp>
 #include <trocar/sim/pose_tracker.hpp>
-#include <trocar/core/random.hpp>
 #include <trocar/sim/rcm_robot.hpp>
 #include <vector>
 

@@ -8,10 +8,10 @@
 #include <optional>
 
 #include "trocar/core/lie.hpp"
+#include "trocar/core/random.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/hw/tracker.hpp"
 #include "trocar/sim/clock.hpp"
-#include "trocar/core/random.hpp"
 
 namespace trocar::sim {
 

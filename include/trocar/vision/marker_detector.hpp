@@ -18,10 +18,10 @@
 
 #include <Eigen/Cholesky>
 
-#include "trocar/hw/types.hpp"
 #include "trocar/core/image.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
+#include "trocar/hw/types.hpp"
 #include "trocar/vision/blink_filter.hpp"
 #include "trocar/vision/blob.hpp"
 #include "trocar/vision/combing.hpp"
