@@ -1,4 +1,4 @@
-set(_calib_sources test_hand_eye.cpp test_pivot.cpp)
+set(_calib_sources test_hand_eye.cpp test_pivot.cpp test_chain.cpp)
 set(_calib_libs trocar_opencv)
 if(TARGET trocar_ceres)
   list(APPEND _calib_sources test_refine.cpp)
