@@ -7,7 +7,7 @@ ensure_packages
 # The closed loop of Krupa 2003 §V (recovery of a hidden instrument and 3-D positioning, Fig. 15-16,
 # Table I), its stability map (Fig. 12), marker detection on a simulated interlaced frame and the
 # cross-ratio depth sensitivity study (Fig. 8).
-DEMOS=(instrument_recovery stability_map marker_detection depth_sensitivity)
+DEMOS=(instrument_recovery stability_map marker_detection depth_sensitivity laser_calibration)
 build_preset release "${DEMOS[@]}"
 mkdir -p build/demo
 cd build/demo
