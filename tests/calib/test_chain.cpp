@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <trocar/calib/hand_eye.hpp>
 #include <trocar/calib/sample_matching.hpp>
@@ -212,37 +213,53 @@ TEST(SampleMatching, MatchedSamplesFeedHandEyeAtTheNoiseLevel) {
   Motion m;
   m.T0 = sc.T_base_flange_true[0];
   m.th0 = 0.6;
+  // the rotation axis turns with time so that the motions span SO(3)
+  const auto truth = [&m](double t) {
+    Motion mt = m;
+    mt.axis = V3(std::sin(0.7 * t), std::cos(0.5 * t), 0.5).normalized();
+    return mt.at(t);
+  };
   Rng rng(8);
   std::vector<hw::RcmState> robot;
   for (int i = 0; i < 2500; ++i) {
     hw::RcmState st;
     st.timestamp_s = i * 0.004 + rng.uniform(-0.3e-3, 0.3e-3);
-    // vary the rotation axis over time so that the motions span SO(3)
-    m.axis = V3(std::sin(0.7 * st.timestamp_s), std::cos(0.5 * st.timestamp_s), 0.5).normalized();
-    st.T_world_tool = m.at(st.timestamp_s);
+    st.T_world_tool = truth(st.timestamp_s);
     robot.push_back(st);
   }
+  // a camera on a clock 20 ms behind the robot's, 0.1° / 0.1 mm noise on its target poses
+  const double offset = 0.02;
+  std::mt19937_64 g(9);
   std::vector<hw::PoseSample> cam;
   for (int j = 0; j < 500; ++j) {
     const double t = 0.05 + j / 60.0;
-    // true flange pose by interpolating the same readings finely is the truth only up to the
-    // curvature bound; use the matcher's own interpolation of the noise-free readings as the robot
-    // truth and add camera noise only
-    cam.push_back(hw::PoseSample{t, Pose3d::Identity(), true, 0.0});
+    const Pose3d T_cam_target = X.inverse() * truth(t).inverse() * Y;
+    cam.push_back(
+        hw::PoseSample{t - offset, trocar::test::perturb(g, T_cam_target, 0.1 * kDeg, 0.1e-3), true, 0.0});
   }
   calib::SampleMatchOptions o;
-  auto r = calib::match_samples<hw::RcmState>(robot, cam, o);
+  o.pose_to_robot_offset_s = offset;
+  const auto r = calib::match_samples<hw::RcmState>(robot, cam, o);
   ASSERT_TRUE(r);
-  std::mt19937_64 g(9);
-  for (std::size_t i = 0; i < r->accepted(); ++i)
-    r->T_cam_target[i] =
-        trocar::test::perturb(g, Pose3d(X.inverse() * r->T_base_flange[i].inverse() * Y), 0.1 * kDeg, 0.1e-3);
+  EXPECT_EQ(r->accepted(), cam.size());
   calib::HandEyeOptions ho;
   ho.method = calib::HandEyeMethod::kDaniilidis;
   const auto he = calib::calibrate_hand_eye(r->eye_in_hand(), ho);
   ASSERT_TRUE(he) << he.error().message;
-  EXPECT_LT(trocar::test::rotation_error(he->T_flange_cam, X), 0.1 * kDeg);
-  EXPECT_LT(trocar::test::translation_error(he->T_flange_cam, X), 1e-3);
+  const double e_r = trocar::test::rotation_error(he->T_flange_cam, X);
+  const double e_t = trocar::test::translation_error(he->T_flange_cam, X);
+  std::printf("hand-eye from matched samples: %.4f deg, %.4f mm\n", e_r / kDeg, e_t * 1e3);
+  // 500 stations at 0.1° / 0.1 mm (closed form, rotations within ±34°): measured 0.028° / 0.30 mm;
+  // the bounds leave under 3x for other platforms' rounding, and fail at the 20 ms offset below
+  EXPECT_LT(e_r, 0.08 * kDeg);
+  EXPECT_LT(e_t, 0.8e-3);
+  // the same samples paired without the clock offset: each robot pose is 20 ms early
+  o.pose_to_robot_offset_s = 0.0;
+  const auto late = calib::match_samples<hw::RcmState>(robot, cam, o);
+  ASSERT_TRUE(late);
+  const auto he_late = calib::calibrate_hand_eye(late->eye_in_hand(), ho);
+  ASSERT_TRUE(he_late);
+  EXPECT_GT(trocar::test::translation_error(he_late->T_flange_cam, X), 0.8e-3);
 }
 
 // ---- RANSAC registration ---------------------------------------------------------------------
