@@ -1,6 +1,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <trocar/calib/hand_eye_ceres.hpp>
 #include <vector>
@@ -11,6 +12,7 @@
 namespace {
 
 using trocar::Errc;
+using Mat6 = trocar::Mat6<double>;
 using trocar::Pose3d;
 using trocar::calib::calibrate_hand_eye;
 using trocar::calib::EyeInHandSamples;
@@ -60,7 +62,7 @@ TEST(HandEyeRefine, BetterThanEveryOpenCVMethodInEverySetting) {
   std::uint64_t seed = 100;
   for (int n : {5, 10, 30, 100}) {
     for (double sigma : {0.1, 0.5, 1.0}) {
-      const int trials = n >= 100 ? 3 : (n >= 30 ? 5 : 15);
+      const int trials = n >= 100 ? 7 : (n >= 30 ? 7 : 15);
       std::vector<double> ours_r, ours_t;
       std::vector<std::vector<double>> cv_r(5), cv_t(5);
       for (int k = 0; k < trials; ++k) {
@@ -86,33 +88,100 @@ TEST(HandEyeRefine, BetterThanEveryOpenCVMethodInEverySetting) {
   }
 }
 
-TEST(HandEyeRefine, CovarianceMatchesTheActualSpread) {
-  // Normalised estimation error squared of X over seeded trials: its mean is 6 for a consistent
-  // covariance (chi-square with 6 dof); 20 trials put the mean within about [3.5, 9] at 3σ. The
-  // measured mean is about 15 (the covariance is optimistic by about 1.6x in σ, not yet
-  // explained; see docs/calib.md), so the upper bound is 20 until that is found.
+// Wilson–Hilferty quantile of χ²_k at the standard normal quantile z.
+double chi2_quantile(double k, double z) {
+  const double a = 2.0 / (9.0 * k);
+  return k * std::pow(1.0 - a + z * std::sqrt(a), 3.0);
+}
+
+double mean_nees(std::uint64_t seed0, int trials, int n, RobustLoss loss) {
   double nees = 0.0;
-  const int trials = 20;
   for (int k = 0; k < trials; ++k) {
-    const HandEyeScene s = HandEyeScene::make(500 + k, 20, 5 * kDeg, 20 * kDeg, 0.5 * kDeg, 0.5e-3, false);
+    const HandEyeScene s = HandEyeScene::make(seed0 + static_cast<std::uint64_t>(k), n, 5 * kDeg, 20 * kDeg,
+                                              0.5 * kDeg, 0.5e-3, false);
     const EyeInHandSamples<double> in{s.T_base_flange, s.T_cam_target};
     const auto init = calibrate_hand_eye(in);
-    ASSERT_TRUE(init);
+    EXPECT_TRUE(init);
+    if (!init) return 1e9;
     HandEyeRefineOptions o = options_for(0.5, 0.5);
-    o.loss = RobustLoss::kNone;
+    o.loss = loss;
     const auto r = refine_hand_eye(in, *init, o);
-    ASSERT_TRUE(r);
-    ASSERT_TRUE(r->covariance_valid);
+    EXPECT_TRUE(r);
+    if (!r) return 1e9;
+    EXPECT_TRUE(r->covariance_valid);
+    // the estimate relative to the truth in both parts, X̂ = (R_X exp(e_ω), t_X + e_t): measuring the
+    // rotation the other way round (log(R̂ᵀ R)) flips the sign of the t-ω correlation and gave a
+    // mean NEES of 15 with both 3-dof marginals consistent.
     trocar::Vec6<double> e;
     e.head<3>() = r->X.translation() - s.X.translation();
-    e.tail<3>() = trocar::so3::log<double>(trocar::Mat3<double>(r->X.linear().transpose() * s.X.linear()));
+    e.tail<3>() = trocar::so3::log<double>(trocar::Mat3<double>(s.X.linear().transpose() * r->X.linear()));
     nees += e.dot(r->covariance_X.ldlt().solve(e));
-    EXPECT_TRUE(r->outliers.size() <= 1u);
   }
-  nees /= trials;
-  std::printf("mean NEES of X over %d trials: %.2f (6 if consistent)\n", trials, nees);
-  EXPECT_GT(nees, 3.5);
-  EXPECT_LT(nees, 20.0);
+  return nees / trials;
+}
+
+TEST(HandEyeRefine, CovarianceMatchesTheActualSpread) {
+  // Normalised estimation error squared of X: for a consistent covariance the sum over K trials is
+  // χ² with 6K dof, so the mean lies within [q(0.05 %), q(99.95 %)] / K with 99.9 % probability.
+  const int trials = 30;
+  const double lo = chi2_quantile(6.0 * trials, -3.29) / trials,
+               hi = chi2_quantile(6.0 * trials, 3.29) / trials;
+  for (RobustLoss loss : {RobustLoss::kNone, RobustLoss::kCauchy}) {
+    const double nees = mean_nees(500, trials, 20, loss);
+    std::printf("mean NEES of X over %d trials (%s): %.2f, consistent within [%.2f, %.2f]\n", trials,
+                loss == RobustLoss::kNone ? "no loss" : "Cauchy", nees, lo, hi);
+    EXPECT_GT(nees, lo);
+    EXPECT_LT(nees, hi);
+  }
+}
+
+TEST(HandEyeRefine, AnalyticJacobianMatchesAutoDiffThroughTrocarLie) {
+  // The closed-form Jacobian against ceres::Jet through so3::exp / so3::log, at zero, small and
+  // large parameter rotations and residual rotations up to about 60°.
+  namespace d = trocar::calib::detail;
+  std::mt19937_64 rng(77);
+  std::normal_distribution<double> nd(0.0, 1.0);
+  const HandEyeScene s = HandEyeScene::make(13, 6, 5 * kDeg, 20 * kDeg, 0.5 * kDeg, 0.5e-3, false);
+  Mat6 Sg = Mat6::Identity() * 1e-6, Sh = Mat6::Identity() * 4e-6;
+  for (int k = 0; k < 40; ++k) {
+    const std::size_t i = static_cast<std::size_t>(k) % s.T_base_flange.size();
+    const Pose3d X0 = s.X * trocar::test::random_pose(rng, 0.0, 30 * kDeg, 0.02);
+    const Pose3d Y0 = s.Y * trocar::test::random_pose(rng, 0.0, 30 * kDeg, 0.02);
+    d::HandEyeStation c;
+    ASSERT_TRUE(d::make_station(c, s.T_base_flange[i], s.T_cam_target[i], X0, Y0, true, Sg, Sh));
+    const double mag = k < 4 ? 0.0 : (k < 8 ? 1e-7 : 0.3);
+    double x[6], y[6];
+    for (int j = 0; j < 3; ++j) {
+      x[j] = mag * nd(rng);
+      y[j] = mag * nd(rng);
+      x[j + 3] = X0.translation()(j) + 0.01 * nd(rng);
+      y[j + 3] = Y0.translation()(j) + 0.01 * nd(rng);
+    }
+    const double* p[2] = {x, y};
+    Eigen::Matrix<double, 6, 6, Eigen::RowMajor> Ja[2], Jd[2];
+    double ra[6], rd[6];
+    double* ja[2] = {Ja[0].data(), Ja[1].data()};
+    double* jd[2] = {Jd[0].data(), Jd[1].data()};
+    ASSERT_TRUE(d::HandEyeStationAnalytic(&c).Evaluate(p, ra, ja));
+    ceres::AutoDiffCostFunction<d::HandEyeStationAutoDiff, 6, 6, 6> ad(new d::HandEyeStationAutoDiff{&c});
+    ASSERT_TRUE(ad.Evaluate(p, rd, jd));
+    for (int b = 0; b < 2; ++b) {
+      const double scale = std::max(1.0, Jd[b].cwiseAbs().maxCoeff());
+      EXPECT_LT((Ja[b] - Jd[b]).cwiseAbs().maxCoeff(), 1e-9 * scale) << "case " << k << " block " << b;
+    }
+    for (int j = 0; j < 6; ++j) EXPECT_NEAR(ra[j], rd[j], 1e-9 * std::max(1.0, std::abs(rd[j])));
+  }
+  // and the whole refinement gives the same X either way
+  const EyeInHandSamples<double> in{s.T_base_flange, s.T_cam_target};
+  const auto init = calibrate_hand_eye(in);
+  ASSERT_TRUE(init);
+  HandEyeRefineOptions o = options_for(0.5, 0.5);
+  const auto a = refine_hand_eye(in, *init, o);
+  o.jacobian = trocar::calib::HandEyeJacobian::kAutoDiff;
+  const auto b = refine_hand_eye(in, *init, o);
+  ASSERT_TRUE(a && b);
+  EXPECT_LT(rotation_error(a->X, b->X), 1e-8);
+  EXPECT_LT(translation_error(a->X, b->X), 1e-8);
 }
 
 TEST(HandEyeRefine, TwentyPercentOutlierStationsStayWithinTwiceTheCleanError) {

@@ -4,12 +4,12 @@
 #pragma once
 
 #include <ceres/ceres.h>
-#include <ceres/rotation.h>
 
 #include <Eigen/Cholesky>
 #include <algorithm>
 #include <cmath>
 #include <cstddef>
+#include <cstdint>
 #include <numbers>
 #include <utility>
 #include <vector>
@@ -22,6 +22,10 @@ namespace trocar::calib {
 
 enum class RobustLoss : std::uint8_t { kNone, kHuber, kCauchy };
 
+/// How the residual's Jacobian is computed: closed form (fast), or ceres::Jet through trocar's
+/// so3::exp and so3::log (the reference the closed form is tested against).
+enum class HandEyeJacobian : std::uint8_t { kAnalytic, kAutoDiff };
+
 /// Settings of refine_hand_eye. Sigmas are per axis, of right perturbations of the given poses.
 struct HandEyeRefineOptions {
   double sigma_robot_rotation{0.5 * std::numbers::pi / 180.0};   ///< rad, of T_base_flange
@@ -32,7 +36,11 @@ struct HandEyeRefineOptions {
   double loss_scale{3.0};      ///< whitened residual norm where the loss starts to bend, > 0
   double outlier_chi2{22.46};  ///< whitened squared norm above which a station is an outlier (6 dof, 99.9 %)
   int max_iterations{50};      ///< Levenberg–Marquardt iterations per stage
-  bool compute_covariance{true};  ///< ceres::Covariance of X
+  bool compute_covariance{true};  ///< Gauss–Newton covariance of X at the estimate
+  HandEyeJacobian jacobian{HandEyeJacobian::kAnalytic};
+  double initial_scale_factor{
+      2.0};             ///< first robust scale = this × median initial whitened norm (≥ loss_scale)
+  bool reweight{true};  ///< rebuild the noise weights at the estimate between loss stages
 };
 
 /// What the refinement found and how sure it is.
@@ -53,37 +61,113 @@ struct HandEyeRefinement {
 
 namespace detail {
 
-/// Residual W (t_E, ω_E) of E = Y⁻¹ G X H with X = (R_X0 exp(x_ω), x_t), Y likewise.
-struct HandEyeStationCost {
-  Eigen::Matrix3d M;     // R_Y0ᵀ R_G R_X0
-  Eigen::Matrix3d RH;    // R_H
-  Eigen::Matrix3d RYG;   // R_Y0ᵀ R_G
-  Eigen::Matrix3d RY0t;  // R_Y0ᵀ
-  Eigen::Vector3d tH, tG;
-  Eigen::Matrix3d RX0;
-  Eigen::Matrix<double, 6, 6> W;  // whitening
+/// Per-station constants of the residual W (t_E, ω_E) of E = Y⁻¹ G X H, with X = (R_X0 exp(x_ω), x_t)
+/// and Y = (R_Y0 exp(y_ω), y_t): R_E = exp(y_ω)ᵀ M exp(x_ω) R_H, t_E = exp(y_ω)ᵀ u with
+/// u = M exp(x_ω) t_H + B x_t + R_Y0ᵀ (t_G − y_t).
+struct HandEyeStation {
+  Mat3<double> M;     // R_Y0ᵀ R_G R_X0
+  Mat3<double> RH;    // R_H
+  Mat3<double> B;     // R_Y0ᵀ R_G
+  Mat3<double> RY0t;  // R_Y0ᵀ
+  Vec3<double> tH, tG;
+  Mat6<double> W;  // whitening: inverse Cholesky factor of the residual's first-order covariance
+};
 
+/// The residual differentiated automatically through trocar's SO(3) code (so3::exp, so3::log): the
+/// reference the analytic Jacobian is tested against.
+struct HandEyeStationAutoDiff {
+  const HandEyeStation* s;
   template <class T>
   bool operator()(const T* x, const T* y, T* res) const {
-    using M3 = Eigen::Matrix<T, 3, 3>;
-    using V3 = Eigen::Matrix<T, 3, 1>;
-    M3 dRx, dRy;
-    ::ceres::AngleAxisToRotationMatrix(x, dRx.data());
-    ::ceres::AngleAxisToRotationMatrix(y, dRy.data());
+    using M3 = Mat3<T>;
+    using V3 = Vec3<T>;
+    const M3 dRx = so3::exp<T>(V3(x[0], x[1], x[2]));
+    const M3 dRy = so3::exp<T>(V3(y[0], y[1], y[2]));
     const V3 tX(x[3], x[4], x[5]), tY(y[3], y[4], y[5]);
-    // R_E = dR_yᵀ M dR_x R_H; t_E = R_Yᵀ (R_G (R_X t_H + t_X) + t_G - t_Y)
-    const M3 RE = dRy.transpose() * (M.cast<T>() * (dRx * RH.cast<T>()));
-    const V3 RXtH = RX0.cast<T>() * (dRx * tH.cast<T>());
-    const V3 tE = dRy.transpose() * (RYG.cast<T>() * (RXtH + tX) + RY0t.cast<T>() * (tG.cast<T>() - tY));
-    T w[3];
-    ::ceres::RotationMatrixToAngleAxis(RE.data(), w);
-    Eigen::Matrix<T, 6, 1> r;
-    r << tE, w[0], w[1], w[2];
-    Eigen::Map<Eigen::Matrix<T, 6, 1>> out(res);
-    out = W.cast<T>() * r;
+    const M3 RE = dRy.transpose() * (s->M.cast<T>() * (dRx * s->RH.cast<T>()));
+    const V3 u = s->M.cast<T>() * (dRx * s->tH.cast<T>()) + s->B.cast<T>() * tX +
+                 s->RY0t.cast<T>() * (s->tG.cast<T>() - tY);
+    Vec6<T> r;
+    r << dRy.transpose() * u, so3::log<T>(RE);
+    Eigen::Map<Vec6<T>> out(res);
+    out = s->W.cast<T>() * r;
     return true;
   }
 };
+
+/// The same residual with its exact Jacobian. With J_r(w) = J_l(w)ᵀ the right Jacobian of SO(3):
+/// ∂ω_E/∂x_ω = J_r⁻¹(ω_E) R_Hᵀ J_r(x_ω), ∂ω_E/∂y_ω = −J_r⁻¹(ω_E) R_Eᵀ J_r(y_ω),
+/// ∂t_E/∂x_ω = −R_yᵀ M R_x [t_H]× J_r(x_ω), ∂t_E/∂y_ω = [t_E]× J_r(y_ω), ∂t_E/∂x_t = R_yᵀ B,
+/// ∂t_E/∂y_t = −R_yᵀ R_Y0ᵀ (R_x = exp(x_ω), R_y = exp(y_ω)).
+class HandEyeStationAnalytic final : public ::ceres::SizedCostFunction<6, 6, 6> {
+ public:
+  explicit HandEyeStationAnalytic(const HandEyeStation* s) noexcept : s_(s) {}
+
+  bool Evaluate(double const* const* p, double* res, double** jac) const override {
+    const double* x = p[0];
+    const double* y = p[1];
+    const Vec3<double> wx(x[0], x[1], x[2]), wy(y[0], y[1], y[2]);
+    const Mat3<double> Rx = so3::exp<double>(wx), Ry = so3::exp<double>(wy);
+    const Mat3<double> MRx = s_->M * Rx;
+    const Mat3<double> RE = Ry.transpose() * MRx * s_->RH;
+    const Vec3<double> u = MRx * s_->tH + s_->B * Vec3<double>(x[3], x[4], x[5]) +
+                           s_->RY0t * (s_->tG - Vec3<double>(y[3], y[4], y[5]));
+    const Vec3<double> tE = Ry.transpose() * u;
+    const Vec3<double> wE = so3::log<double>(RE);
+    Vec6<double> r;
+    r << tE, wE;
+    Eigen::Map<Vec6<double>> out(res);
+    out = s_->W * r;
+    if (jac == nullptr) return true;
+    const Mat3<double> Jri = so3::left_jacobian_inverse<double>(wE).transpose();
+    if (jac[0] != nullptr) {
+      const Mat3<double> Jrx = so3::left_jacobian<double>(wx).transpose();
+      Mat6<double> D;
+      D.topLeftCorner<3, 3>() = -Ry.transpose() * MRx * skew(s_->tH) * Jrx;
+      D.topRightCorner<3, 3>() = Ry.transpose() * s_->B;
+      D.bottomLeftCorner<3, 3>() = Jri * s_->RH.transpose() * Jrx;
+      D.bottomRightCorner<3, 3>().setZero();
+      Eigen::Map<Eigen::Matrix<double, 6, 6, Eigen::RowMajor>> J(jac[0]);
+      J = s_->W * D;
+    }
+    if (jac[1] != nullptr) {
+      const Mat3<double> Jry = so3::left_jacobian<double>(wy).transpose();
+      Mat6<double> D;
+      D.topLeftCorner<3, 3>() = skew(tE) * Jry;
+      D.topRightCorner<3, 3>() = -Ry.transpose() * s_->RY0t;
+      D.bottomLeftCorner<3, 3>() = -Jri * RE.transpose() * Jry;
+      D.bottomRightCorner<3, 3>().setZero();
+      Eigen::Map<Eigen::Matrix<double, 6, 6, Eigen::RowMajor>> J(jac[1]);
+      J = s_->W * D;
+    }
+    return true;
+  }
+
+ private:
+  const HandEyeStation* s_;
+};
+
+/// Station constants about (R_X0, R_Y0), with W from the first-order noise at X, Y: robot noise
+/// reaches the residual through Ad((X H)⁻¹) (eye-in-hand, G = T_base_flange perturbed on the right)
+/// or Ad(Y⁻¹) (eye-to-hand, G = T_flange_base perturbed on the left), camera noise directly.
+template <class Pose>
+[[nodiscard]] bool make_station(HandEyeStation& c, const Pose3d& G, const Pose3d& H, const Pose& X,
+                                const Pose& Y, bool eye_in_hand, const Mat6<double>& Sg,
+                                const Mat6<double>& Sh) {
+  const Mat3<double> RX0 = X.linear(), RY0 = Y.linear();
+  c.M = RY0.transpose() * G.linear() * RX0;
+  c.RH = H.linear();
+  c.B = RY0.transpose() * G.linear();
+  c.RY0t = RY0.transpose();
+  c.tH = H.translation();
+  c.tG = G.translation();
+  const Mat6<double> Ad = eye_in_hand ? se3::adjoint<double>(Pose3d((X * H).inverse()))
+                                      : se3::adjoint<double>(Pose3d(Y.inverse()));
+  const Eigen::LLT<Mat6<double>> llt(Ad * Sg * Ad.transpose() + Sh);
+  if (llt.info() != Eigen::Success) return false;
+  c.W = llt.matrixL().solve(Mat6<double>::Identity());
+  return true;
+}
 
 template <class Pose>
 [[nodiscard]] Result<HandEyeRefinement<Pose>> refine_stations(const Stations<double>& st, bool eye_in_hand,
@@ -99,6 +183,9 @@ template <class Pose>
                 "refine_hand_eye: sigmas, loss_scale and max_iterations must be positive");
   if (!X0.matrix().allFinite() || !Y0.matrix().allFinite())
     return fail(Errc::kNotFinite, "refine_hand_eye: non-finite initial X or Y");
+  for (std::size_t i = 0; i < n; ++i)
+    if (!st.G[i].matrix().allFinite() || !st.H[i].matrix().allFinite())
+      return fail(Errc::kNotFinite, "refine_hand_eye: non-finite pose");
   Mat6<double> Sg = Mat6<double>::Zero(), Sh = Mat6<double>::Zero();
   Sg.diagonal() << Vec3<double>::Constant(o.sigma_robot_translation * o.sigma_robot_translation),
       Vec3<double>::Constant(o.sigma_robot_rotation * o.sigma_robot_rotation);
@@ -107,43 +194,42 @@ template <class Pose>
   const Mat3<double> RX0 = X0.linear(), RY0 = Y0.linear();
   double x[6] = {0, 0, 0, X0.translation()(0), X0.translation()(1), X0.translation()(2)};
   double y[6] = {0, 0, 0, Y0.translation()(0), Y0.translation()(1), Y0.translation()(2)};
+  auto current = [&](const double* p, const Mat3<double>& R0) {
+    return se3::make_pose<double>(Mat3<double>(R0 * so3::exp<double>(Vec3<double>(p[0], p[1], p[2]))),
+                                  Vec3<double>(p[3], p[4], p[5]));
+  };
+  std::vector<HandEyeStation> data(n);
+  auto reweight = [&](const Pose& X, const Pose& Y) {
+    for (std::size_t i = 0; i < n; ++i) {
+      HandEyeStation c;
+      if (!make_station(c, st.G[i], st.H[i], X, Y, eye_in_hand, Sg, Sh)) return false;
+      data[i].W = c.W;
+    }
+    return true;
+  };
+  for (std::size_t i = 0; i < n; ++i)
+    if (!make_station(data[i], st.G[i], st.H[i], X0, Y0, eye_in_hand, Sg, Sh))
+      return fail(Errc::kSingular, "refine_hand_eye: station covariance not positive");
 
   ::ceres::LossFunctionWrapper loss(nullptr, ::ceres::TAKE_OWNERSHIP);
   ::ceres::Problem::Options po;
   po.loss_function_ownership = ::ceres::DO_NOT_TAKE_OWNERSHIP;
   ::ceres::Problem problem(po);
-  std::vector<const HandEyeStationCost*> costs;
-  costs.reserve(n);
   for (std::size_t i = 0; i < n; ++i) {
-    if (!st.G[i].matrix().allFinite() || !st.H[i].matrix().allFinite())
-      return fail(Errc::kNotFinite, "refine_hand_eye: non-finite pose");
-    // robot noise reaches the residual through Ad((X H)⁻¹) (eye-in-hand, G = T_base_flange) or
-    // Ad(Y⁻¹) (eye-to-hand, G = T_flange_base perturbed on the left); camera noise directly.
-    const Pose3d XH = X0 * st.H[i];
-    const Mat6<double> Ad =
-        eye_in_hand ? se3::adjoint<double>(Pose3d(XH.inverse())) : se3::adjoint<double>(Pose3d(Y0.inverse()));
-    const Mat6<double> Sigma = Ad * Sg * Ad.transpose() + Sh;
-    const Eigen::LLT<Mat6<double>> llt(Sigma);
-    if (llt.info() != Eigen::Success)
-      return fail(Errc::kSingular, "refine_hand_eye: station covariance not positive");
-    auto* c = new HandEyeStationCost;
-    c->M = RY0.transpose() * st.G[i].linear() * RX0;
-    c->RH = st.H[i].linear();
-    c->RYG = RY0.transpose() * st.G[i].linear();
-    c->RY0t = RY0.transpose();
-    c->tH = st.H[i].translation();
-    c->tG = st.G[i].translation();
-    c->RX0 = RX0;
-    c->W = llt.matrixL().solve(Mat6<double>::Identity());
-    costs.push_back(c);
-    problem.AddResidualBlock(new ::ceres::AutoDiffCostFunction<HandEyeStationCost, 6, 6, 6>(c),
-                             o.loss == RobustLoss::kNone ? nullptr : &loss, x, y);
+    ::ceres::CostFunction* cost = nullptr;
+    if (o.jacobian == HandEyeJacobian::kAnalytic)
+      cost = new HandEyeStationAnalytic(&data[i]);
+    else
+      cost = new ::ceres::AutoDiffCostFunction<HandEyeStationAutoDiff, 6, 6, 6>(
+          new HandEyeStationAutoDiff{&data[i]});
+    problem.AddResidualBlock(cost, o.loss == RobustLoss::kNone ? nullptr : &loss, x, y);
   }
   auto residual_norms = [&](std::vector<double>& out) {
     out.resize(n);
+    const double* p[2] = {x, y};
     for (std::size_t i = 0; i < n; ++i) {
       double r[6];
-      (*costs[i])(x, y, r);
+      (void)HandEyeStationAnalytic(&data[i]).Evaluate(p, r, nullptr);
       out[i] = Eigen::Map<const Vec6<double>>(r).norm();
     }
   };
@@ -156,28 +242,29 @@ template <class Pose>
   so.parameter_tolerance = 1e-12;
   HandEyeRefinement<Pose> out;
   // Graduated robust loss: start wide (from the initial residuals, so that a poor start is not
-  // cut off), then shrink towards loss_scale.
+  // cut off), then shrink towards loss_scale; the weights follow the estimate between stages.
   std::vector<double> norms;
   residual_norms(norms);
   std::vector<double> sorted = norms;
   std::nth_element(sorted.begin(), sorted.begin() + static_cast<std::ptrdiff_t>(n / 2), sorted.end());
-  double scale = std::max(o.loss_scale, 2.0 * sorted[n / 2]);
+  double scale = std::max(o.loss_scale, o.initial_scale_factor * sorted[n / 2]);
   ::ceres::Solver::Summary summary;
   for (int stage = 0; stage < 8; ++stage) {
     if (o.loss == RobustLoss::kHuber) loss.Reset(new ::ceres::HuberLoss(scale), ::ceres::TAKE_OWNERSHIP);
     if (o.loss == RobustLoss::kCauchy) loss.Reset(new ::ceres::CauchyLoss(scale), ::ceres::TAKE_OWNERSHIP);
     ::ceres::Solve(so, &problem, &summary);
     out.iterations += static_cast<int>(summary.iterations.size());
+    if (summary.termination_type == ::ceres::FAILURE) break;
     if (o.loss == RobustLoss::kNone || scale <= o.loss_scale) break;
     scale = std::max(o.loss_scale, scale / 4.0);
+    if (o.reweight && !reweight(current(x, RX0), current(y, RY0)))
+      return fail(Errc::kSingular, "refine_hand_eye: station covariance not positive");
   }
   if (summary.termination_type == ::ceres::FAILURE)
     return fail(Errc::kNotConverged, "refine_hand_eye: Ceres failed");
   out.final_cost = summary.final_cost;
-  out.X = se3::make_pose<double>(Mat3<double>(RX0 * so3::exp<double>(Vec3<double>(x[0], x[1], x[2]))),
-                                 Vec3<double>(x[3], x[4], x[5]));
-  out.Y = se3::make_pose<double>(Mat3<double>(RY0 * so3::exp<double>(Vec3<double>(y[0], y[1], y[2]))),
-                                 Vec3<double>(y[3], y[4], y[5]));
+  out.X = current(x, RX0);
+  out.Y = current(y, RY0);
   residual_norms(out.station_residuals);
   double sr = 0.0, stt = 0.0;
   std::size_t inl = 0;
@@ -195,21 +282,45 @@ template <class Pose>
     out.rotation_rms = std::sqrt(sr / static_cast<double>(inl));
     out.translation_rms = std::sqrt(stt / static_cast<double>(inl));
   }
-  if (o.compute_covariance) {
-    ::ceres::Covariance::Options co;
-    co.algorithm_type = ::ceres::DENSE_SVD;
-    co.num_threads = 1;
-    ::ceres::Covariance cov(co);
-    const std::vector<std::pair<const double*, const double*>> blocks = {{x, x}};
-    if (cov.Compute(blocks, &problem)) {
-      Eigen::Matrix<double, 6, 6, Eigen::RowMajor> C;
-      cov.GetCovarianceBlock(x, x, C.data());
-      // reorder (ω, t) -> (t, ω)
-      out.covariance_X.template topLeftCorner<3, 3>() = C.bottomRightCorner<3, 3>();
-      out.covariance_X.template bottomRightCorner<3, 3>() = C.topLeftCorner<3, 3>();
-      out.covariance_X.template topRightCorner<3, 3>() = C.bottomLeftCorner<3, 3>();
-      out.covariance_X.template bottomLeftCorner<3, 3>() = C.topRightCorner<3, 3>();
-      out.covariance_valid = true;
+  if (o.compute_covariance && inl > 0) {
+    // Gauss–Newton covariance of (X, Y) at the estimate, weights and Jacobians taken there (right
+    // perturbations of R̂_X, R̂_Y), over the inlying stations with the robust loss' IRLS weights
+    // w_i = ρ'(s_i): C = A⁻¹ B A⁻¹, A = Σ w_i J_iᵀ J_i, B = Σ w_i² J_iᵀ J_i (A⁻¹ without a loss).
+    Eigen::Matrix<double, 12, 12> A = Eigen::Matrix<double, 12, 12>::Zero(), Bm = A;
+    const double xs[6] = {0, 0, 0, x[3], x[4], x[5]}, ys[6] = {0, 0, 0, y[3], y[4], y[5]};
+    const double* p[2] = {xs, ys};
+    const ::ceres::LossFunction* rho = o.loss == RobustLoss::kNone ? nullptr : &loss;
+    for (std::size_t i = 0; i < n; ++i) {
+      const double s2 = out.station_residuals[i] * out.station_residuals[i];
+      if (s2 > o.outlier_chi2) continue;
+      HandEyeStation c;
+      if (!make_station(c, st.G[i], st.H[i], out.X, out.Y, eye_in_hand, Sg, Sh)) continue;
+      Eigen::Matrix<double, 6, 6, Eigen::RowMajor> Jx, Jy;
+      double* jac[2] = {Jx.data(), Jy.data()};
+      double r[6];
+      (void)HandEyeStationAnalytic(&c).Evaluate(p, r, jac);
+      Eigen::Matrix<double, 6, 12> J;
+      J << Jx, Jy;
+      double w = 1.0;
+      if (rho != nullptr) {
+        double rr[3];
+        rho->Evaluate(Eigen::Map<const Vec6<double>>(r).squaredNorm(), rr);
+        w = rr[1];
+      }
+      const Eigen::Matrix<double, 12, 12> JtJ = J.transpose() * J;
+      A += w * JtJ;
+      Bm += w * w * JtJ;
+    }
+    const Eigen::LDLT<Eigen::Matrix<double, 12, 12>> ldlt(A);
+    if (ldlt.info() == Eigen::Success && ldlt.isPositive() && (ldlt.vectorD().array() > 0.0).all()) {
+      const Eigen::Matrix<double, 12, 12> Ai = ldlt.solve(Eigen::Matrix<double, 12, 12>::Identity());
+      const Eigen::Matrix<double, 12, 12> C = Ai * Bm * Ai;
+      // parameters are (ω_X, t_X, ω_Y, t_Y); reported as (t_X, ω_X)
+      out.covariance_X.template topLeftCorner<3, 3>() = C.block<3, 3>(3, 3);
+      out.covariance_X.template bottomRightCorner<3, 3>() = C.block<3, 3>(0, 0);
+      out.covariance_X.template topRightCorner<3, 3>() = C.block<3, 3>(3, 0);
+      out.covariance_X.template bottomLeftCorner<3, 3>() = C.block<3, 3>(0, 3);
+      out.covariance_valid = out.covariance_X.allFinite();
     }
   }
   return out;
