@@ -1,5 +1,5 @@
 // bench_calib: hand-eye closed forms and the Ceres refinement against cv::calibrateHandEye on the
-// same synthetic stations (5-20° apart, 0.5°/0.5 mm noise), N = 10, 100, 4000.
+// same synthetic stations (5-20° apart, 0.5°/0.5 mm noise), N = 10, 100, 4000; ViSP where found.
 #include <benchmark/benchmark.h>
 
 #include <map>
@@ -8,6 +8,9 @@
 
 #include "../../tests/calib/opencv_ref.hpp"
 #include "../../tests/calib/scene.hpp"
+#ifdef TROCAR_HAVE_VISP
+#include "visp_ref.hpp"
+#endif
 
 namespace {
 
@@ -44,11 +47,17 @@ void BM_HandEye(benchmark::State& state) {
   report(state, s, X);
 }
 
+// The whole chain: Park–Martin closed form, then the refinement; variants for the time breakdown.
+enum class RefineVariant { kDefault, kAutoDiff, kNoCovariance };
+
+template <RefineVariant V>
 void BM_HandEyeRefine(benchmark::State& state) {
-  // The whole chain: Park–Martin closed form, then the refinement (with covariance).
   const HandEyeScene& s = scene(static_cast<int>(state.range(0)));
   trocar::calib::HandEyeRefineOptions ro;
+  if (V == RefineVariant::kAutoDiff) ro.jacobian = trocar::calib::HandEyeJacobian::kAutoDiff;
+  if (V == RefineVariant::kNoCovariance) ro.compute_covariance = false;
   trocar::Pose3d X;
+  int iterations = 0;
   for (auto _ : state) {
     const EyeInHandSamples<double> in{s.T_base_flange, s.T_cam_target};
     auto init = trocar::calib::calibrate_hand_eye(in);
@@ -56,9 +65,11 @@ void BM_HandEyeRefine(benchmark::State& state) {
     auto r = trocar::calib::refine_hand_eye(in, *init, ro);
     if (!r) state.SkipWithError(r.error().message);
     X = r->X;
+    iterations = r->iterations;
     benchmark::DoNotOptimize(X);
   }
   report(state, s, X);
+  state.counters["iterations"] = iterations;
 }
 
 template <cv::HandEyeCalibrationMethod M>
@@ -71,6 +82,18 @@ void BM_HandEye_OpenCV(benchmark::State& state) {
   }
   report(state, s, X);
 }
+
+#ifdef TROCAR_HAVE_VISP
+void BM_HandEye_ViSP(benchmark::State& state) {
+  const HandEyeScene& s = scene(static_cast<int>(state.range(0)));
+  trocar::Pose3d X;
+  for (auto _ : state) {
+    if (!trocar::bench::visp_hand_eye(s.T_base_flange, s.T_cam_target, X)) state.SkipWithError("ViSP failed");
+    benchmark::DoNotOptimize(X);
+  }
+  report(state, s, X);
+}
+#endif
 
 }  // namespace
 
@@ -98,7 +121,22 @@ BENCHMARK(BM_HandEye<HandEyeMethod::kLinearAXYB>)
     ->Arg(100)
     ->Arg(4000)
     ->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_HandEyeRefine)->Arg(10)->Arg(100)->Arg(4000)->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEyeRefine<RefineVariant::kDefault>)
+    ->Name("BM_HandEyeRefine")
+    ->Arg(10)
+    ->Arg(100)
+    ->Arg(4000)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEyeRefine<RefineVariant::kAutoDiff>)
+    ->Name("BM_HandEyeRefineAutoDiff")
+    ->Arg(10)
+    ->Arg(100)
+    ->Arg(4000)
+    ->Unit(benchmark::kMillisecond);
+BENCHMARK(BM_HandEyeRefine<RefineVariant::kNoCovariance>)
+    ->Name("BM_HandEyeRefineNoCovariance")
+    ->Arg(4000)
+    ->Unit(benchmark::kMillisecond);
 // OpenCV forms all N(N-1)/2 pairs: skipped above N = 1000 (minutes at N = 4000).
 BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_TSAI>)
     ->Name("BM_HandEyeTsai_OpenCV")
@@ -120,5 +158,10 @@ BENCHMARK(BM_HandEye_OpenCV<cv::CALIB_HAND_EYE_HORAUD>)
     ->Arg(10)
     ->Arg(100)
     ->Unit(benchmark::kMillisecond);
+
+#ifdef TROCAR_HAVE_VISP
+// ViSP also forms all pairs (and refines them by virtual visual servoing): N = 10 and 100 only.
+BENCHMARK(BM_HandEye_ViSP)->Name("BM_HandEye_ViSP")->Arg(10)->Arg(100)->Unit(benchmark::kMillisecond);
+#endif
 
 BENCHMARK_MAIN();
