@@ -48,7 +48,8 @@ template <class Pose>
 struct HandEyeRefinement {
   Pose X = Pose::Identity();  ///< T_flange_cam (eye-in-hand) or T_base_cam (eye-to-hand)
   Pose Y = Pose::Identity();  ///< T_base_target (eye-in-hand) or T_flange_target (eye-to-hand)
-  /// Covariance of (t_X, ω) with X = (R̂_X exp([ω]x), t_X): translation in m, rotation in rad.
+  /// Covariance of the error of X̂ = (R_X exp([e_ω]x), t_X + e_t), e = (e_t, e_ω) = (t̂ − t, log(R_Xᵀ R̂_X)):
+  /// the estimate relative to the truth in both parts; translation in m, rotation in rad.
   Mat6<double> covariance_X = Mat6<double>::Zero();
   bool covariance_valid{false};
   std::vector<double> station_residuals;  ///< whitened residual norm of each station (≈ √6 when inlying)
