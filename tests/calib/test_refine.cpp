@@ -247,4 +247,27 @@ TEST(HandEyeRefine, EyeToHandAndBadInput) {
       Errc::kInvalidArgument);
 }
 
+TEST(HandEyeRefine, DISABLED_ManyStationsTranslationStudy) {
+  // Study behind docs/calib.md's N = 4000 weak point (not a check): the translation error of X at
+  // N = 4000, σ = 1°/1 mm with the default settings, without a loss, and without a loss from the truth.
+  for (int k = 0; k < 3; ++k) {
+    const HandEyeScene s = HandEyeScene::make(77 + k, 4000, 5 * kDeg, 20 * kDeg, 1.0 * kDeg, 1e-3, false);
+    const EyeInHandSamples<double> in{s.T_base_flange, s.T_cam_target};
+    const auto init = calibrate_hand_eye(in);
+    ASSERT_TRUE(init);
+    HandEyeRefineOptions o = options_for(1.0, 1.0);
+    const auto a = refine_hand_eye(in, *init, o);
+    o.loss = RobustLoss::kNone;
+    const auto b = refine_hand_eye(in, *init, o);
+    const auto c = refine_hand_eye(in, trocar::calib::EyeInHandCalibration<double>{s.X, s.Y, {}}, o);
+    ASSERT_TRUE(a && b && c);
+    std::printf(
+        "seed %d: Park %.3f mm, Cauchy %.3f mm, no loss %.3f mm, no loss from truth %.3f mm, predicted %.3f "
+        "mm\n",
+        77 + k, translation_error(init->T_flange_cam, s.X) * 1e3, translation_error(a->X, s.X) * 1e3,
+        translation_error(b->X, s.X) * 1e3, translation_error(c->X, s.X) * 1e3,
+        std::sqrt(b->covariance_X.topLeftCorner<3, 3>().trace()) * 1e3);
+  }
+}
+
 }  // namespace
