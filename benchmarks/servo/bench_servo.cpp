@@ -3,10 +3,12 @@
 // binary, the plain OpenCV way of the IBVS step (cv::invert with DECOMP_SVD, then L^+ e).
 #include <benchmark/benchmark.h>
 
+#include <cmath>
 #include <opencv2/core.hpp>
 #include <trocar/control/ibvs.hpp>
 #include <trocar/control/jacobian_estimators.hpp>
 #include <trocar/control/multistage_law.hpp>
+#include <vector>
 
 namespace {
 
@@ -49,14 +51,16 @@ void BM_MultistageDepth(benchmark::State& state) {
 }
 BENCHMARK(BM_MultistageDepth);
 
-// Four points at depth 0.4 m, slightly off their set point.
+// Four points at depth z (0.4 m by default), turned by theta about the optical axis and shifted by
+// dx, slightly off their set point.
 struct Points {
   c::IbvsTask<double, 8, 6>::Features s, s_star;
   c::IbvsTask<double, 8, 6>::Interaction L;
-  Points() {
+  explicit Points(double theta = 0, double z = 0.4, double dx = 0) {
     const double xs[4] = {-0.12, 0.13, 0.11, -0.14}, ys[4] = {-0.1, -0.12, 0.13, 0.11};
+    const double ct = std::cos(theta), st = std::sin(theta);
     for (int i = 0; i < 4; ++i) {
-      const double x = xs[i], y = ys[i], iz = 1 / 0.4;
+      const double x = ct * xs[i] - st * ys[i] + dx, y = st * xs[i] + ct * ys[i], iz = 1 / z;
       s(2 * i) = x;
       s(2 * i + 1) = y;
       L.row(2 * i) << -iz, 0, x * iz, x * y, -(1 + x * x), y;
@@ -65,6 +69,17 @@ struct Points {
     s_star = s * 1.2;
   }
 };
+
+// 256 cycles of a camera turning 2 mrad, approaching 0.2 mm and sliding 0.1 mm per cycle (a 50 Hz
+// servo at 0.1 rad/s, 10 mm/s and 5 mm/s), back and forth so the sequence loops smoothly.
+std::vector<Points> moving_sequence() {
+  std::vector<Points> seq;
+  for (int k = 0; k < 512; ++k) {
+    const int j = k < 256 ? k : 511 - k;
+    seq.emplace_back(0.002 * j, 0.4 - 0.0002 * j, 0.0001 * j);
+  }
+  return seq;
+}
 
 void BM_IbvsTask(benchmark::State& state) {
   const Points p;
@@ -81,6 +96,27 @@ void BM_IbvsTask(benchmark::State& state) {
   state.SetLabel(state.range(0) == 0 ? "L current" : "L desired");
 }
 BENCHMARK(BM_IbvsTask)->Arg(0)->Arg(1);
+
+// L current along a trajectory (/0: L changes every cycle as a servo sees it) and alternating
+// between two unrelated matrices (/1: the warm start never helps, the cold-start cost).
+void BM_IbvsTaskSequence(benchmark::State& state) {
+  const std::vector<Points> seq =
+      state.range(0) == 0 ? moving_sequence() : std::vector<Points>{Points(), Points(1.3, 0.25, 0.05)};
+  auto task = *c::IbvsTask<double, 8, 6>::create(c::IbvsConfig<double>{});
+  (void)task.set_desired(seq[0].s_star);
+  std::size_t k = 0;
+  long sweeps = 0;
+  for (auto _ : state) {
+    const Points& p = seq[k];
+    k = k + 1 == seq.size() ? 0 : k + 1;
+    auto v = task.compute(p.s, p.L, 0.0);
+    benchmark::DoNotOptimize(v);
+    sweeps += task.diagnostics().sweeps;
+  }
+  state.counters["sweeps"] = benchmark::Counter(double(sweeps), benchmark::Counter::kAvgIterations);
+  state.SetLabel(state.range(0) == 0 ? "L current, moving" : "L current, unrelated each cycle");
+}
+BENCHMARK(BM_IbvsTaskSequence)->Arg(0)->Arg(1);
 
 void BM_OpenCV_IbvsPinv(benchmark::State& state) {
   const Points p;

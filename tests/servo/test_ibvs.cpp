@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <Eigen/QR>
+#include <Eigen/SVD>
 #include <cmath>
 #include <random>
 #include <trocar/control/ibvs.hpp>
@@ -282,6 +284,216 @@ TEST(Ibvs, OneCycleAllocatesNothing) {
   ASSERT_TRUE(vf && vd);
   const double cond = td.diagnostics().condition;
   EXPECT_LT((vf->cast<double>() - *vd).norm(), 2 * cond * cond * 6e-8 * vd->norm());
+}
+
+// ---- The pseudo-inverse against a reference SVD (Eigen::JacobiSVD, two-sided, on the whole L). ----
+
+using MatX = Eigen::MatrixXd;
+
+struct Reference {
+  Eigen::VectorXd sigma;
+  int rank{0};
+  MatX pinv, projector;  // L^+ (truncated to the rank, or damped) and I - L^+ L on the rank
+};
+
+// The same rank rule as IbvsTask: sigma_i > tol sigma_max; damping delta on every singular value.
+Reference reference(const MatX& L, double tol, double delta) {
+  Eigen::JacobiSVD<MatX> svd(L, Eigen::ComputeFullU | Eigen::ComputeFullV);
+  Reference r;
+  r.sigma = svd.singularValues();
+  const int k = int(r.sigma.size());
+  for (int i = 0; i < k; ++i)
+    if (r.sigma(i) > tol * r.sigma(0)) ++r.rank;
+  r.pinv = MatX::Zero(L.cols(), L.rows());
+  r.projector = MatX::Identity(L.cols(), L.cols());
+  for (int i = 0; i < k; ++i) {
+    const double s = r.sigma(i);
+    const double d = delta > 0 ? s / (s * s + delta * delta) : (i < r.rank ? 1 / s : 0.0);
+    r.pinv += d * svd.matrixV().col(i) * svd.matrixU().col(i).transpose();
+    if (i < r.rank) r.projector -= svd.matrixV().col(i) * svd.matrixV().col(i).transpose();
+  }
+  return r;
+}
+
+MatX random_orthogonal(int n, std::mt19937& rng) {
+  std::normal_distribution<double> g(0.0, 1.0);
+  MatX A(n, n);
+  for (int i = 0; i < n * n; ++i) A.data()[i] = g(rng);
+  return Eigen::HouseholderQR<MatX>(A).householderQ();
+}
+
+// U diag(sigma) V^T with random orthogonal U (m x m) and V (n x n).
+MatX with_singular_values(int m, int n, const Eigen::VectorXd& sigma, std::mt19937& rng) {
+  MatX S = MatX::Zero(m, n);
+  for (int i = 0; i < int(sigma.size()); ++i) S(i, i) = sigma(i);
+  return random_orthogonal(m, rng) * S * random_orthogonal(n, rng).transpose();
+}
+
+double rel(const MatX& a, const MatX& b) {
+  return (a - b).norm() / b.norm();
+}
+
+// Compares one task's decomposition of L with the reference: L^+ and the projector to 1e-9
+// relative, singular values to 1e-12 sigma_max, the same rank.
+template <int M, int N>
+void expect_matches_reference(c::IbvsTask<double, M, N>& task, const Eigen::Matrix<double, M, N>& L,
+                              const char* what) {
+  using T = c::IbvsTask<double, M, N>;
+  const auto v = task.compute_from_error(T::Features::Ones(), L, 0.0);
+  ASSERT_TRUE(v) << what << ": " << v.error().message;
+  const Reference r = reference(L, task.config().rank_tolerance, task.config().damping);
+  const auto& d = task.diagnostics();
+  EXPECT_EQ(d.rank, r.rank) << what;
+  EXPECT_LT(rel(task.pseudo_inverse(), r.pinv), 1e-9) << what << " cond " << r.sigma(0) / r.sigma(r.rank - 1);
+  EXPECT_LT((task.null_space_projector() - r.projector).norm(), 1e-9) << what;
+  for (int i = 0; i < int(r.sigma.size()); ++i)
+    EXPECT_NEAR(d.singular_values(i), r.sigma(i), 1e-12 * r.sigma(0)) << what;
+  EXPECT_GE(d.sweeps, 1) << what;
+}
+
+template <int M, int N>
+void random_family(int seed) {
+  using T = c::IbvsTask<double, M, N>;
+  constexpr int k = M < N ? M : N;
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  c::IbvsConfig<double> cfg;
+  cfg.required_rank = 0;        // rank-deficient matrices too: compare the truncated pseudo-inverse
+  auto warm = *T::create(cfg);  // one task through all of them: each matrix is a sudden change
+  cfg.damping = 0.03;
+  auto damped = *T::create(cfg);
+  ASSERT_TRUE(warm.set_desired(T::Features::Zero()));
+  ASSERT_TRUE(damped.set_desired(T::Features::Zero()));
+  for (int trial = 0; trial < 40; ++trial) {
+    Eigen::VectorXd sigma(k);
+    const int kind = trial % 4;
+    for (int i = 0; i < k; ++i) {
+      if (kind == 0) sigma(i) = 0.1 + std::abs(u(rng));                           // random, well conditioned
+      if (kind == 1) sigma(i) = std::pow(10.0, -5.0 * i / std::max(1, k - 1));    // cond 1e5
+      if (kind == 2) sigma(i) = i < k / 2 ? 1 + u(rng) * 0.5 : 0.0;               // rank k / 2
+      if (kind == 3) sigma(i) = i < k - 1 ? std::pow(10.0, -2.0 * i / k) : 1e-9;  // rank k - 1
+    }
+    const Eigen::Matrix<double, M, N> L = std::pow(10.0, 2 * u(rng)) * with_singular_values(M, N, sigma, rng);
+    c::IbvsConfig<double> plain;
+    plain.required_rank = 0;
+    auto fresh = *T::create(plain);
+    ASSERT_TRUE(fresh.set_desired(T::Features::Zero()));
+    expect_matches_reference(fresh, L, "cold");
+    expect_matches_reference(warm, L, "warm start from an unrelated matrix");
+    expect_matches_reference(damped, L, "damped");
+    const int true_rank = kind == 2 ? k / 2 : kind == 3 ? k - 1 : k;
+    EXPECT_EQ(fresh.diagnostics().rank, true_rank) << kind;
+    EXPECT_LE(fresh.diagnostics().sweeps, 12);
+  }
+}
+
+TEST(IbvsJacobi, PseudoInverseMatchesAReferenceSvd) {
+  random_family<8, 6>(11);
+  random_family<6, 6>(12);
+  random_family<12, 6>(13);
+  random_family<4, 6>(14);  // fewer features than DoF: the Jacobi runs on L^T
+  random_family<2, 6>(15);
+}
+
+// A rank-deficient L is still an error without damping (the rank check sees the true rank).
+TEST(IbvsJacobi, RankDeficientInteractionIsDetected) {
+  std::mt19937 rng(21);
+  for (int r = 1; r < 6; ++r) {
+    Eigen::VectorXd sigma = Eigen::VectorXd::Zero(6);
+    for (int i = 0; i < r; ++i) sigma(i) = 1.0 / (1 + i);
+    const L86 L = with_singular_values(8, 6, sigma, rng);
+    auto task = *Task::create(c::IbvsConfig<double>{});
+    ASSERT_TRUE(task.set_desired(F8::Zero()));
+    EXPECT_EQ(task.compute(F8::Ones(), L, 0.0).code(), Errc::kSingular) << r;
+    c::IbvsConfig<double> cfg;
+    cfg.required_rank = r;
+    auto enough = *Task::create(cfg);
+    ASSERT_TRUE(enough.set_desired(F8::Zero()));
+    ASSERT_TRUE(enough.compute(F8::Ones(), L, 0.0)) << r;
+    EXPECT_EQ(enough.diagnostics().rank, r);
+    EXPECT_LT(enough.diagnostics().singular_values(r), 1e-14);
+  }
+}
+
+// A camera moving as a servo moves it (2 mrad and up to 0.3 mm per cycle, depth 0.1 to 0.5 m): the
+// warm start saves sweeps over a cold start on the same matrices, the result matches the reference
+// (also after 20000 cycles of accumulated rotations, and after a sudden change of L), and no cycle
+// allocates.
+TEST(IbvsJacobi, WarmStartAcrossASlowlyChangingSequence) {
+  auto warm = *Task::create(c::IbvsConfig<double>{});
+  ASSERT_TRUE(warm.set_desired(goal().s_star));
+  PointScene sc;
+  sc.T_world_cam = camera_at(Vec3<double>(0.03, -0.02, 0.4), Vec3<double>(0.1, -0.1, 0.4));
+  Vec6<double> twist;
+  twist << 0.01, -0.005, 0.01, 0.1, -0.05, 0.08;  // m/s, rad/s at 50 Hz
+  F8 s;
+  L86 L;
+  int warm_max = 0;
+  double warm_sum = 0, cold_sum = 0;
+  int cold_n = 0;
+  trocar::test::AllocationCounter counter;
+  std::size_t allocations = 0;
+  for (int k = 0; k < 20000; ++k) {
+    sc.move((k / 500) % 2 == 0 ? twist : Vec6<double>(-twist), 0.02);  // back and forth
+    sc.features(s, L);
+    counter.reset();
+    const auto v = warm.compute(s, L, 0.0);
+    allocations += counter.count();
+    ASSERT_TRUE(v) << k;
+    if (k > 0) warm_max = std::max(warm_max, warm.diagnostics().sweeps);
+    warm_sum += warm.diagnostics().sweeps;
+    if (k % 97 == 0 || k == 19999) {
+      expect_matches_reference(warm, L, "warm");
+      auto cold = *Task::create(c::IbvsConfig<double>{});
+      ASSERT_TRUE(cold.set_desired(goal().s_star));
+      ASSERT_TRUE(cold.compute(s, L, 0.0));
+      cold_sum += cold.diagnostics().sweeps;
+      ++cold_n;
+      // Both are backward stable to R eps |L|: they agree to 2 K R eps cond(L).
+      EXPECT_LT(rel(warm.pseudo_inverse(), cold.pseudo_inverse()),
+                96 * 2.2e-16 * cold.diagnostics().condition);
+    }
+  }
+  EXPECT_EQ(allocations, 0u);
+  // Measured: warm 3 or 4 sweeps (max 5), cold 4 to 7 (mean 5.4).
+  EXPECT_LE(warm_max, 5);
+  EXPECT_LT(warm_sum / 20000 + 1.5, cold_sum / cold_n);
+  // A sudden change (another pose, turned by 2 rad): more sweeps, the same accuracy, then the
+  // warm start settles again on the new sequence.
+  sc.T_world_cam = camera_at(Vec3<double>(-0.05, 0.04, 0.25), Vec3<double>(0.3, 0.2, 2.0));
+  sc.features(s, L);
+  expect_matches_reference(warm, L, "sudden change");
+  EXPECT_GE(warm.diagnostics().sweeps, 4);
+  for (int k = 0; k < 5; ++k) {
+    sc.move(twist, 0.02);
+    sc.features(s, L);
+    expect_matches_reference(warm, L, "after the change");
+    EXPECT_LE(warm.diagnostics().sweeps, 5);
+  }
+}
+
+// Float: the one-sided Jacobi works on L itself, so L^+ in float is within a small multiple of
+// cond(L) eps_float of the double reference (not cond^2, as from a Gram matrix).
+TEST(IbvsJacobi, FloatAccuracyScalesWithTheConditionNumber) {
+  std::mt19937 rng(31);
+  double worst = 0;
+  for (const double cond : {10.0, 1e2, 1e3, 1e4}) {
+    for (int trial = 0; trial < 20; ++trial) {
+      Eigen::VectorXd sigma(6);
+      for (int i = 0; i < 6; ++i) sigma(i) = std::pow(cond, -i / 5.0);
+      const L86 L = with_singular_values(8, 6, sigma, rng);
+      c::IbvsConfig<float> cf;
+      auto tf = *c::IbvsTask<float, 8, 6>::create(cf);
+      ASSERT_TRUE(tf.set_desired(Eigen::Matrix<float, 8, 1>::Zero()));
+      ASSERT_TRUE(tf.compute(Eigen::Matrix<float, 8, 1>::Ones(), L.cast<float>(), 0.0f));
+      const Reference r = reference(L, 1e-6, 0.0);
+      const double err = rel(tf.pseudo_inverse().cast<double>(), r.pinv) / (cond * 1.19e-7);
+      worst = std::max(worst, err);
+      EXPECT_LT(err, 20.0) << cond;
+      EXPECT_EQ(tf.diagnostics().rank, 6);
+    }
+  }
+  RecordProperty("worst_float_error_over_cond_eps", std::to_string(worst));
 }
 
 }  // namespace

@@ -3,7 +3,7 @@
 // desired, their mean or estimated, an adaptive gain, a smooth start and a null-space secondary task.
 #pragma once
 
-#include <Eigen/Eigenvalues>
+#include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -12,6 +12,86 @@
 #include "trocar/core/types.hpp"
 
 namespace trocar::control {
+
+namespace detail {
+
+/// Sweep bound of one_sided_jacobi (a cold start on 6 columns takes about 6, a warm one 2 or 3).
+inline constexpr int kMaxJacobiSweeps = 30;
+
+/// One-sided (Hestenes) Jacobi SVD of X (R x K, R >= K) warm-started from the orthogonal W (K x K):
+/// on return B = X W has columns orthogonal to within a backward error of R eps |X| (checked on dot
+/// products taken afresh), so sigma_i = |b_i| and X = B W^T, as accurate as a two-sided SVD. Returns the
+/// sweeps used (the last one rotates nothing), or -1 after kMaxJacobiSweeps. A W that is not orthogonal to 64
+/// eps is re-orthonormalised first (Gram-Schmidt), or replaced by I when degenerate.
+template <typename S, int R, int K>
+int one_sided_jacobi(const Eigen::Matrix<S, R, K>& X, Eigen::Matrix<S, K, K>& W,
+                     Eigen::Matrix<S, R, K>& B) noexcept {
+  static_assert(R >= K, "one_sided_jacobi: needs at least as many rows as columns");
+  // Each rotation keeps W orthogonal to ~eps; the drift over many warm starts is reset here.
+  const S eps = std::numeric_limits<S>::epsilon();
+  Eigen::Matrix<S, K, K> G;
+  G.noalias() = W.transpose().lazyProduct(W);
+  G.diagonal().array() -= S(1);
+  if (!(G.cwiseAbs().maxCoeff() <= S(64) * eps)) {
+    for (int j = 0; j < K; ++j) {
+      for (int i = 0; i < j; ++i) W.col(j) -= W.col(i).dot(W.col(j)) * W.col(i);
+      const S n = W.col(j).norm();
+      if (!(n > S(0.5))) {  // not a warm start any more (non-finite or degenerate): start cold
+        W.setIdentity();
+        break;
+      }
+      W.col(j) /= n;
+    }
+  }
+  B.noalias() = X.lazyProduct(W);
+  const S tol = S(R) * eps;
+  const S big = S(4) / std::sqrt(std::sqrt(eps));  // |dab| > big |gamma|: |zeta| > 2 / eps^(1/4)
+  for (int sweep = 1; sweep <= kMaxJacobiSweeps; ++sweep) {
+    // Columns p, q count as orthogonal when |b_p . b_q| <= R eps |X| max(|b_p|, |b_q|): a backward
+    // perturbation of X of size R eps |X| (|X| ~ the largest column of B) would make them so.
+    S smax2 = S(0);
+    for (int i = 0; i < K; ++i) smax2 = std::max(smax2, B.col(i).squaredNorm());
+    const S lim2 = tol * tol * smax2;
+    bool rotated = false;
+    for (int p = 0; p < K - 1; ++p) {
+      for (int q = p + 1; q < K; ++q) {
+        const S alpha = B.col(p).squaredNorm(), beta = B.col(q).squaredNorm(), gamma = B.col(p).dot(B.col(q));
+        if (!(gamma * gamma > lim2 * std::max(alpha, beta))) continue;
+        rotated = true;
+        // t = tan of the angle that zeroes gamma, the smaller root of t^2 + 2 zeta t - 1 = 0. For a
+        // small angle (|zeta| > 2 / eps^(1/4), most rotations of a warm start) t = 1 / (2 zeta) to
+        // within t^2 (the residual gamma t^2 is left to the next sweep) and c = 1 / sqrt(1 + t^2)
+        // to within t^6 < eps, so the rotation stays orthogonal to rounding.
+        const S dab = beta - alpha;
+        S t, c;
+        if (std::abs(dab) > big * std::abs(gamma)) {
+          t = gamma / dab;
+          const S t2 = t * t;
+          c = S(1) - t2 * (S(0.5) - S(0.375) * t2);
+        } else {
+          const S zeta = dab / (S(2) * gamma);
+          t = (zeta >= S(0) ? S(1) : S(-1)) / (std::abs(zeta) + std::sqrt(S(1) + zeta * zeta));
+          c = S(1) / std::sqrt(S(1) + t * t);
+        }
+        const S s = c * t;
+        for (int r = 0; r < R; ++r) {
+          const S bp = B(r, p), bq = B(r, q);
+          B(r, p) = c * bp - s * bq;
+          B(r, q) = s * bp + c * bq;
+        }
+        for (int r = 0; r < K; ++r) {
+          const S wp = W(r, p), wq = W(r, q);
+          W(r, p) = c * wp - s * wq;
+          W(r, q) = s * wp + c * wq;
+        }
+      }
+    }
+    if (!rotated) return sweep;
+  }
+  return -1;
+}
+
+}  // namespace detail
 
 /// Which interaction matrix the law inverts.
 enum class InteractionChoice {
@@ -64,11 +144,12 @@ template <Scalar S>
 struct IbvsConfig {
   InteractionChoice interaction{InteractionChoice::kCurrent};  ///< which L is inverted
   AdaptiveGain<S> gain{*AdaptiveGain<S>::constant(S(0.5))};    ///< lambda(|e|) (1/s)
-  S smooth_start{S(0)};       ///< mu of the e(0) exp(-mu t) start term (1/s), >= 0; 0 = off
-  S rank_tolerance{S(1e-6)};  ///< sigma_i counts in the rank when > rank_tolerance sigma_max; in [1e-7, 1)
-  S damping{S(0)};            ///< delta of the damped pseudo-inverse (units of L), >= 0; 0 = plain L^+
-  int required_rank{-1};      ///< rank below which compute() fails when damping == 0; -1 = min(M, N)
-  S max_speed{S(0)};          ///< law-level bound on |v| (scaled uniformly), >= 0; 0 = none
+  S smooth_start{S(0)};  ///< mu of the e(0) exp(-mu t) start term (1/s), >= 0; 0 = off
+  /// sigma_i counts in the rank when > rank_tolerance sigma_max; in [64 eps, 1) (1e-6 double, 1e-5 float)
+  S rank_tolerance{sizeof(S) >= 8 ? S(1e-6) : S(1e-5)};
+  S damping{S(0)};        ///< delta of the damped pseudo-inverse (units of L), >= 0; 0 = plain L^+
+  int required_rank{-1};  ///< rank below which compute() fails when damping == 0; -1 = min(M, N)
+  S max_speed{S(0)};      ///< law-level bound on |v| (scaled uniformly), >= 0; 0 = none
 };
 
 /// What the last evaluation saw: the task's conditioning and the gain used.
@@ -81,12 +162,13 @@ struct IbvsDiagnostics {
   S error_norm{0};                                                           ///< |e|
   S gain{0};                                                                 ///< lambda(|e|)
   bool bounded{false};                                                       ///< max_speed scaled v
+  int sweeps{0};  ///< Jacobi sweeps of the decomposition used (1: the warm start was already exact)
 };
 
 /// v = -lambda(|e|) L^+ e + lambda(|e|) L^+_0 e(0) exp(-mu (t - t0)) + (I - L^+ L) q2_dot, with
-/// e = s - s*. Fixed-size (M features, N DoF); one compute() allocates nothing. The pseudo-inverse
-/// comes from the eigen-decomposition of the smaller Gram matrix (L^T L or L L^T), so singular values
-/// below about sqrt(eps) sigma_max are not resolved (rank_tolerance >= 1e-7).
+/// e = s - s*. Fixed-size (M features, N DoF); one compute() allocates nothing. L^+ comes from a
+/// one-sided Jacobi SVD of L warm-started from the previous cycle's right rotation (a slowly changing
+/// L needs one to three sweeps), so singular values are resolved down to about eps sigma_max.
 template <Scalar S, int M, int N>
 class IbvsTask {
   static_assert(M > 0 && N > 0, "IbvsTask: fixed sizes only");
@@ -107,8 +189,8 @@ class IbvsTask {
       return fail(Errc::kNotFinite, "IbvsTask: non-finite setting");
     if (!(c.smooth_start >= S(0)) || !(c.damping >= S(0)) || !(c.max_speed >= S(0)))
       return fail(Errc::kInvalidArgument, "IbvsTask: smooth_start, damping and max_speed must be >= 0");
-    if (!(c.rank_tolerance >= S(1e-7)) || !(c.rank_tolerance < S(1)))
-      return fail(Errc::kInvalidArgument, "IbvsTask: rank_tolerance must be in [1e-7, 1)");
+    if (!(c.rank_tolerance >= S(64) * std::numeric_limits<S>::epsilon()) || !(c.rank_tolerance < S(1)))
+      return fail(Errc::kInvalidArgument, "IbvsTask: rank_tolerance must be in [64 eps, 1)");
     if (c.required_rank < -1 || c.required_rank > kK)
       return fail(Errc::kInvalidArgument, "IbvsTask: required_rank must be -1 or in [0, min(M, N)]");
     IbvsTask t;
@@ -188,6 +270,7 @@ class IbvsTask {
     diag_.singular_values = dec->sigma;
     diag_.rank = dec->rank;
     diag_.condition = dec->condition;
+    diag_.sweeps = dec->sweeps;
     diag_.error_norm = en;
     diag_.gain = lambda;
     diag_.bounded = false;
@@ -218,6 +301,9 @@ class IbvsTask {
     Eigen::Matrix<S, kK, 1> sigma{Eigen::Matrix<S, kK, 1>::Zero()};
     int rank{0};
     S condition{std::numeric_limits<S>::infinity()};
+    int sweeps{0};
+    Eigen::Matrix<S, kK, kK> W{Eigen::Matrix<S, kK, kK>::Identity()};  // warm start of the next one
+    Eigen::Matrix<S, (M > N ? M : N), kK> B{Eigen::Matrix<S, (M > N ? M : N), kK>::Zero()};
   };
 
   IbvsTask() = default;
@@ -226,55 +312,62 @@ class IbvsTask {
     return c_.interaction == InteractionChoice::kDesired ? desired_ : current_;
   }
 
-  // L = U Sigma V^T from the Gram matrix of the smaller side: with M >= N, L^T L = V Sigma^2 V^T and
-  // L^+ = V D V^T L^T; with M < N, L L^T = U Sigma^2 U^T and L^+ = L^T U D U^T; D_i = 1 / sigma_i^2
-  // on the rank (or sigma_i^2 / (sigma_i^2 + delta^2) / sigma_i^2 for all i when damped).
+  // L = U Sigma V^T by one-sided Jacobi on X = L (M >= N) or X = L^T (M < N), warm-started from
+  // the previous W: X W = B, B = (sigma_i u_i) column-wise. With M >= N, L^+ = W D B^T and
+  // L^+ L = W_r W_r^T; with M < N, L^+ = B D W^T and L^+ L = B_r P B_r^T; D_i = 1 / sigma_i^2 on
+  // the rank (1 / (sigma_i^2 + delta^2) for all i when damped), P_i = 1 / sigma_i^2 on the rank.
   Status decompose(const Interaction& L, Decomposition& out) const noexcept {
     using Gram = Eigen::Matrix<S, kK, kK>;
-    Gram G;
+    using Vk = Eigen::Matrix<S, kK, 1>;
     if constexpr (M >= N)
-      G.noalias() = L.transpose() * L;
+      out.sweeps = detail::one_sided_jacobi(L, out.W, out.B);
     else
-      G.noalias() = L * L.transpose();
-    Eigen::SelfAdjointEigenSolver<Gram> es;
-    es.compute(G);
-    if (es.info() != Eigen::Success) return fail(Errc::kNotConverged, "IbvsTask: eigen-decomposition failed");
-    // Eigen sorts eigenvalues ascending; report descending.
-    Eigen::Matrix<S, kK, 1> sigma;
-    for (int i = 0; i < kK; ++i) sigma(i) = std::sqrt(std::max(S(0), es.eigenvalues()(kK - 1 - i)));
+      out.sweeps = detail::one_sided_jacobi(Eigen::Matrix<S, N, M>(L.transpose()), out.W, out.B);
+    if (out.sweeps < 0) return fail(Errc::kNotConverged, "IbvsTask: Jacobi SVD did not converge");
+    Vk col_sigma;
+    for (int i = 0; i < kK; ++i) col_sigma(i) = out.B.col(i).norm();
+    // Descending order for the report (insertion sort of kK indices).
+    int order[kK];
+    for (int i = 0; i < kK; ++i) {
+      int j = i;
+      for (; j > 0 && col_sigma(order[j - 1]) < col_sigma(i); --j) order[j] = order[j - 1];
+      order[j] = i;
+    }
+    Vk sigma;
+    for (int i = 0; i < kK; ++i) sigma(i) = col_sigma(order[i]);
     const S smax = sigma(0);
     int rank = 0;
     for (int i = 0; i < kK; ++i)
       if (sigma(i) > c_.rank_tolerance * smax && sigma(i) > S(0)) ++rank;
     if (rank < required_rank_ && c_.damping == S(0))
       return fail(Errc::kSingular, "IbvsTask: the interaction matrix is rank-deficient (use damping)");
-    Eigen::Matrix<S, kK, 1> D = Eigen::Matrix<S, kK, 1>::Zero();  // along eigenvectors, ascending order
-    Eigen::Matrix<S, kK, 1> P = Eigen::Matrix<S, kK, 1>::Zero();  // 1/sigma^2 on the rank, undamped
+    bool in_rank[kK] = {};
+    for (int i = 0; i < rank; ++i) in_rank[order[i]] = true;
+    Vk D = Vk::Zero();  // per column of B and W
+    Vk P = Vk::Zero();  // 1/sigma^2 on the rank, undamped
     const S d2 = c_.damping * c_.damping;
     for (int i = 0; i < kK; ++i) {
-      const S s2 = sigma(kK - 1 - i) * sigma(kK - 1 - i);
-      const bool in_rank = (kK - 1 - i) < rank;
-      if (in_rank) P(i) = S(1) / s2;
+      const S s2 = col_sigma(i) * col_sigma(i);
+      if (in_rank[i]) P(i) = S(1) / s2;
       if (d2 > S(0))
         D(i) = S(1) / (s2 + d2);
-      else if (in_rank)
+      else if (in_rank[i])
         D(i) = S(1) / s2;
     }
-    const Gram& Q = es.eigenvectors();
     if constexpr (M >= N) {
-      const Gram VD = Q * D.asDiagonal() * Q.transpose();
-      out.pinv.noalias() = VD * L.transpose();
-      // L^+ L on the rank = V_r V_r^T.
-      Gram Vr = Gram::Zero();
+      const Gram WD = out.W * D.asDiagonal();
+      out.pinv.noalias() = WD.lazyProduct(out.B.transpose());
+      Gram Wr = out.W;
       for (int i = 0; i < kK; ++i)
-        if (P(i) > S(0)) Vr.noalias() += Q.col(i) * Q.col(i).transpose();
-      out.projector = Projector::Identity() - Vr;
+        if (!(P(i) > S(0))) Wr.col(i).setZero();
+      out.projector.setIdentity();
+      out.projector.noalias() -= Wr.lazyProduct(Wr.transpose());
     } else {
-      const Gram UD = Q * D.asDiagonal() * Q.transpose();
-      out.pinv.noalias() = L.transpose() * UD;
-      const Gram UP = Q * P.asDiagonal() * Q.transpose();
-      out.projector.noalias() = -(L.transpose() * UP * L);
-      out.projector += Projector::Identity();
+      const Eigen::Matrix<S, N, M> BD = out.B * D.asDiagonal();
+      out.pinv.noalias() = BD.lazyProduct(out.W.transpose());
+      const Eigen::Matrix<S, N, M> BP = out.B * P.asDiagonal();
+      out.projector.setIdentity();
+      out.projector.noalias() -= BP.lazyProduct(out.B.transpose());
     }
     out.sigma = sigma;
     out.rank = rank;

@@ -3,6 +3,7 @@
 // centring still running, and the interaction model M_I (Krupa 2003 eq. (10)).
 #pragma once
 
+#include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
 #include <limits>
