@@ -272,18 +272,21 @@ TEST(Ibvs, OneCycleAllocatesNothing) {
   for (int k = 0; k < 100; ++k) acc += task.compute(s, L, 0.01 * k, &q2)->norm();
   EXPECT_EQ(counter.count(), 0u);
   EXPECT_GT(acc, 0.0);
-  // Float instantiates and agrees with double to ~cond(L)^2 eps_float (the Gram matrix squares the
-  // conditioning).
+  // Float instantiates and agrees with double, on the same (float-rounded) input, to K R cond(L)
+  // eps_float (see the float test below).
   c::IbvsConfig<float> cf;
   auto tf = *c::IbvsTask<float, 8, 6>::create(cf);
   ASSERT_TRUE(tf.set_desired(g.s_star.cast<float>()));
   auto td = *Task::create(c::IbvsConfig<double>{});
-  ASSERT_TRUE(td.set_desired(g.s_star));
+  ASSERT_TRUE(td.set_desired(g.s_star.cast<float>().cast<double>()));
   const auto vf = tf.compute(s.cast<float>(), L.cast<float>(), 0.0f);
-  const auto vd = td.compute(s, L, 0.0);
+  const auto vd = td.compute(s.cast<float>().cast<double>(), L.cast<float>().cast<double>(), 0.0);
   ASSERT_TRUE(vf && vd);
   const double cond = td.diagnostics().condition;
-  EXPECT_LT((vf->cast<double>() - *vd).norm(), 2 * cond * cond * 6e-8 * vd->norm());
+  // |v_f - v_d| <= lambda |L^+_f - L^+| |e|, and |L^+_f - L^+| <= K R cond eps_f |L^+|.
+  const double e_norm = (s.cast<float>() - g.s_star.cast<float>()).cast<double>().norm();
+  const double pinv_norm = 1.0 / td.diagnostics().singular_values(5);
+  EXPECT_LT((vf->cast<double>() - *vd).norm(), 0.5 * 48 * cond * 1.19e-7 * pinv_norm * e_norm);
 }
 
 // ---- The pseudo-inverse against a reference SVD (Eigen::JacobiSVD, two-sided, on the whole L). ----
@@ -489,7 +492,7 @@ TEST(IbvsJacobi, FloatAccuracyScalesWithTheConditionNumber) {
       const Reference r = reference(L, 1e-6, 0.0);
       const double err = rel(tf.pseudo_inverse().cast<double>(), r.pinv) / (cond * 1.19e-7);
       worst = std::max(worst, err);
-      EXPECT_LT(err, 20.0) << cond;
+      EXPECT_LT(err, 48.0) << cond;  // K R: the backward error R eps |L| over K columns (measured 9)
       EXPECT_EQ(tf.diagnostics().rank, 6);
     }
   }
