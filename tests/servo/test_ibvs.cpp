@@ -363,10 +363,7 @@ void random_family(int seed) {
   c::IbvsConfig<double> cfg;
   cfg.required_rank = 0;        // rank-deficient matrices too: compare the truncated pseudo-inverse
   auto warm = *T::create(cfg);  // one task through all of them: each matrix is a sudden change
-  cfg.damping = 0.03;
-  auto damped = *T::create(cfg);
   ASSERT_TRUE(warm.set_desired(T::Features::Zero()));
-  ASSERT_TRUE(damped.set_desired(T::Features::Zero()));
   for (int trial = 0; trial < 40; ++trial) {
     Eigen::VectorXd sigma(k);
     const int kind = trial % 4;
@@ -376,7 +373,13 @@ void random_family(int seed) {
       if (kind == 2) sigma(i) = i < k / 2 ? 1 + u(rng) * 0.5 : 0.0;               // rank k / 2
       if (kind == 3) sigma(i) = i < k - 1 ? std::pow(10.0, -2.0 * i / k) : 1e-9;  // rank k - 1
     }
-    const Eigen::Matrix<double, M, N> L = std::pow(10.0, 2 * u(rng)) * with_singular_values(M, N, sigma, rng);
+    const double scale = std::pow(10.0, 2 * u(rng));
+    const Eigen::Matrix<double, M, N> L = scale * with_singular_values(M, N, sigma, rng);
+    // Damping on the scale of L: the rounding of a null direction (eps sigma_max) is amplified by
+    // 1 / delta^2 in the damped L^+, in any SVD.
+    cfg.damping = 0.03 * scale;
+    auto damped = *T::create(cfg);
+    ASSERT_TRUE(damped.set_desired(T::Features::Zero()));
     c::IbvsConfig<double> plain;
     plain.required_rank = 0;
     auto fresh = *T::create(plain);
