@@ -45,45 +45,47 @@ int one_sided_jacobi(const Eigen::Matrix<S, R, K>& X, Eigen::Matrix<S, K, K>& W,
   }
   B.noalias() = X.lazyProduct(W);
   const S tol = S(R) * eps;
-  const S big = S(4) / std::sqrt(std::sqrt(eps));  // |dab| > big |gamma|: |zeta| > 2 / eps^(1/4)
   for (int sweep = 1; sweep <= kMaxJacobiSweeps; ++sweep) {
     // Columns p, q count as orthogonal when |b_p . b_q| <= R eps |X| max(|b_p|, |b_q|): a backward
     // perturbation of X of size R eps |X| (|X| ~ the largest column of B) would make them so.
+    // Squared norms are taken afresh at the start of each sweep and updated after each rotation
+    // (that only steers the later rotations: a sweep that rotates nothing saw fresh norms only).
+    S n2[K];
     S smax2 = S(0);
-    for (int i = 0; i < K; ++i) smax2 = std::max(smax2, B.col(i).squaredNorm());
+    for (int i = 0; i < K; ++i) smax2 = std::max(smax2, n2[i] = B.col(i).squaredNorm());
     const S lim2 = tol * tol * smax2;
     bool rotated = false;
     for (int p = 0; p < K - 1; ++p) {
       for (int q = p + 1; q < K; ++q) {
-        const S alpha = B.col(p).squaredNorm(), beta = B.col(q).squaredNorm(), gamma = B.col(p).dot(B.col(q));
+        const S alpha = n2[p], beta = n2[q], gamma = B.col(p).dot(B.col(q));
         if (!(gamma * gamma > lim2 * std::max(alpha, beta))) continue;
         rotated = true;
-        // t = tan of the angle that zeroes gamma, the smaller root of t^2 + 2 zeta t - 1 = 0. For a
-        // small angle (|zeta| > 2 / eps^(1/4), most rotations of a warm start) t = 1 / (2 zeta) to
-        // within t^2 (the residual gamma t^2 is left to the next sweep) and c = 1 / sqrt(1 + t^2)
-        // to within t^6 < eps, so the rotation stays orthogonal to rounding.
+        // t = tan of the angle that zeroes gamma, the smaller root of t^2 + 2 zeta t - 1 = 0, zeta =
+        // (beta - alpha) / (2 gamma). For |zeta| > 20 (most rotations of a warm start) the series
+        // t = u - u^3 + 2 u^5 (u = 1 / (2 zeta), relative error 5 u^6 < 2e-9: the residual is left to
+        // the next sweep) and c = (1 + t^2)^(-1/2) to t^8 (error < t^10 / 4 < eps / 8, so the
+        // rotation is orthogonal to rounding) spare two square roots and two divisions.
         const S dab = beta - alpha;
         S t, c;
-        if (std::abs(dab) > big * std::abs(gamma)) {
-          t = gamma / dab;
-          const S t2 = t * t;
-          c = S(1) - t2 * (S(0.5) - S(0.375) * t2);
+        if (std::abs(dab) > S(40) * std::abs(gamma)) {
+          const S u = gamma / dab, u2 = u * u;
+          t = u * (S(1) - u2 * (S(1) - S(2) * u2));
+          const S x = t * t;
+          c = S(1) - x * (S(0.5) - x * (S(0.375) - x * (S(0.3125) - x * S(0.2734375))));
         } else {
           const S zeta = dab / (S(2) * gamma);
           t = (zeta >= S(0) ? S(1) : S(-1)) / (std::abs(zeta) + std::sqrt(S(1) + zeta * zeta));
           c = S(1) / std::sqrt(S(1) + t * t);
         }
         const S s = c * t;
-        for (int r = 0; r < R; ++r) {
-          const S bp = B(r, p), bq = B(r, q);
-          B(r, p) = c * bp - s * bq;
-          B(r, q) = s * bp + c * bq;
-        }
-        for (int r = 0; r < K; ++r) {
-          const S wp = W(r, p), wq = W(r, q);
-          W(r, p) = c * wp - s * wq;
-          W(r, q) = s * wp + c * wq;
-        }
+        n2[p] = std::max(S(0), c * c * alpha - S(2) * c * s * gamma + s * s * beta);
+        n2[q] = std::max(S(0), s * s * alpha + S(2) * c * s * gamma + c * c * beta);
+        const Eigen::Matrix<S, R, 1> bp = B.col(p);
+        B.col(p) = c * bp - s * B.col(q);
+        B.col(q) = s * bp + c * B.col(q);
+        const Eigen::Matrix<S, K, 1> wp = W.col(p);
+        W.col(p) = c * wp - s * W.col(q);
+        W.col(q) = s * wp + c * W.col(q);
       }
     }
     if (!rotated) return sweep;
