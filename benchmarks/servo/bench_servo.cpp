@@ -1,6 +1,8 @@
 // Per-cycle cost of the servo laws: the multistage law (Krupa 2003 eq. (7), (8)), the general IBVS
-// task on four points (8 x 6, L current or desired), an RLS Jacobian update, and, in the same
-// binary, the plain OpenCV way of the IBVS step (cv::invert with DECOMP_SVD, then L^+ e).
+// task on four points (8 x 6, L current or desired; L current also along a moving camera and
+// between unrelated matrices, where the Jacobi's warm start helps less or not at all), an RLS
+// Jacobian update, and, in the same binary, the plain OpenCV way of the IBVS step (cv::invert with
+// DECOMP_SVD, then L^+ e).
 #include <benchmark/benchmark.h>
 
 #include <cmath>

@@ -15,7 +15,7 @@ namespace trocar::control {
 
 namespace detail {
 
-/// Sweep bound of one_sided_jacobi (a cold start on 6 columns takes about 6, a warm one 2 or 3).
+/// Sweep bound of one_sided_jacobi (on 6 columns a cold start takes 4 to 7 sweeps, a warm one 1 to 4).
 inline constexpr int kMaxJacobiSweeps = 30;
 
 /// One-sided (Hestenes) Jacobi SVD of X (R x K, R >= K) warm-started from the orthogonal W (K x K):
@@ -169,8 +169,9 @@ struct IbvsDiagnostics {
 
 /// v = -lambda(|e|) L^+ e + lambda(|e|) L^+_0 e(0) exp(-mu (t - t0)) + (I - L^+ L) q2_dot, with
 /// e = s - s*. Fixed-size (M features, N DoF); one compute() allocates nothing. L^+ comes from a
-/// one-sided Jacobi SVD of L warm-started from the previous cycle's right rotation (a slowly changing
-/// L needs one to three sweeps), so singular values are resolved down to about eps sigma_max.
+/// one-sided Jacobi SVD of L warm-started from the previous cycle's right rotation (a moving camera's
+/// L needs three or four sweeps, an unchanged one a single checking sweep); singular values are
+/// resolved down to a few eps sigma_max.
 template <Scalar S, int M, int N>
 class IbvsTask {
   static_assert(M > 0 && N > 0, "IbvsTask: fixed sizes only");
