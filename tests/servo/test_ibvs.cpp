@@ -181,6 +181,52 @@ TEST(Ibvs, SecondaryTaskStaysInTheNullSpace) {
   }
 }
 
+// Four points (8 x 6, full column rank): the null space is empty, so kNullSpace leaves nothing of
+// q2; kErrorNorm (the large projection operator) keeps 5 of 6 directions and leaves d|e|/dt =
+// e^T L v / |e| unchanged; at the goal (e = 0) it falls back to the null-space projector.
+TEST(Ibvs, ErrorNormProjectionKeepsTheErrorNormRate) {
+  const Goal g = goal();
+  c::IbvsConfig<double> cfg;
+  auto classic = *Task::create(cfg);
+  cfg.secondary = c::SecondaryProjection::kErrorNorm;
+  auto large = *Task::create(cfg);
+  ASSERT_TRUE(classic.set_desired(g.s_star));
+  ASSERT_TRUE(large.set_desired(g.s_star));
+  std::mt19937 rng(41);
+  std::normal_distribution<double> n(0.0, 1.0);
+  for (int trial = 0; trial < 50; ++trial) {
+    PointScene sc;
+    sc.T_world_cam = camera_at(Vec3<double>(0.05 * n(rng), 0.05 * n(rng), 0.35 + 0.05 * n(rng)),
+                               Vec3<double>(0.1 * n(rng), 0.1 * n(rng), 0.5 * n(rng)));
+    F8 s;
+    L86 L;
+    sc.features(s, L);
+    Task::Velocity q2;
+    for (int k = 0; k < 6; ++k) q2(k) = n(rng);
+    const auto v0 = classic.compute(s, L, 0.0);
+    const auto v1 = classic.compute(s, L, 0.0, &q2);
+    const auto w0 = large.compute(s, L, 0.0);
+    trocar::test::AllocationCounter counter;
+    const auto w1 = large.compute(s, L, 0.0, &q2);
+    EXPECT_EQ(counter.count(), 0u);
+    ASSERT_TRUE(v0 && v1 && w0 && w1);
+    EXPECT_LT((*v1 - *v0).norm(), 1e-12 * q2.norm());  // full rank: nothing left
+    const F8 e = s - g.s_star;
+    const Task::Velocity grad = L.transpose() * e;
+    const Task::Velocity dv = *w1 - *w0;
+    EXPECT_LT(std::abs(grad.dot(dv)), 1e-12 * grad.norm() * q2.norm());
+    // dv is the orthogonal projection of q2 off grad: |dv|^2 + (grad.q2 / |grad|)^2 = |q2|^2.
+    EXPECT_NEAR(dv.squaredNorm() + std::pow(grad.dot(q2) / grad.norm(), 2), q2.squaredNorm(),
+                1e-12 * q2.squaredNorm());
+  }
+  const auto at_goal = large.compute(g.s_star, g.L_star, 0.0, nullptr);
+  ASSERT_TRUE(at_goal);
+  const Task::Velocity q2 = Task::Velocity::Ones();
+  const auto at_goal_q2 = large.compute(g.s_star, g.L_star, 0.0, &q2);
+  ASSERT_TRUE(at_goal_q2);
+  EXPECT_LT(at_goal_q2->norm(), 1e-12);  // e = 0: the null-space projector, empty here
+}
+
 TEST(Ibvs, RankDeficiencyIsAnErrorUnlessDamped) {
   using T46 = c::IbvsTask<double, 4, 6>;
   // Two coincident points: 4 rows of rank 2.

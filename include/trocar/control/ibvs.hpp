@@ -95,6 +95,14 @@ int one_sided_jacobi(const Eigen::Matrix<S, R, K>& X, Eigen::Matrix<S, K, K>& W,
 
 }  // namespace detail
 
+/// How the secondary velocity q2_dot is projected.
+enum class SecondaryProjection {
+  kNullSpace,  ///< I - L^+ L: leaves every feature's rate unchanged (nothing left when L has full column
+               ///< rank)
+  kErrorNorm,  ///< I - g g^T / |g|^2, g = L^T e: leaves only d|e|/dt unchanged, N - 1 free directions
+               ///< (ViSP's large projection operator); kNullSpace where L^T e = 0 (e at the goal)
+};
+
 /// Which interaction matrix the law inverts.
 enum class InteractionChoice {
   kCurrent,    ///< L(s) given at every cycle
@@ -152,6 +160,7 @@ struct IbvsConfig {
   S damping{S(0)};        ///< delta of the damped pseudo-inverse (units of L), >= 0; 0 = plain L^+
   int required_rank{-1};  ///< rank below which compute() fails when damping == 0; -1 = min(M, N)
   S max_speed{S(0)};      ///< law-level bound on |v| (scaled uniformly), >= 0; 0 = none
+  SecondaryProjection secondary{SecondaryProjection::kNullSpace};  ///< projection of q2_dot
 };
 
 /// What the last evaluation saw: the task's conditioning and the gain used.
@@ -269,7 +278,7 @@ class IbvsTask {
     if (!(t >= t0_)) return fail(Errc::kInvalidArgument, "IbvsTask: time before the start");
     Velocity v = -lambda * v1;
     if (c_.smooth_start > S(0)) v += lambda * std::exp(-c_.smooth_start * (t - t0_)) * v1_start_;
-    if (q2_dot != nullptr) v += dec->projector * (*q2_dot);
+    if (q2_dot != nullptr) v += project_secondary(*dec, e, *q2_dot);
     diag_.singular_values = dec->sigma;
     diag_.rank = dec->rank;
     diag_.condition = dec->condition;
@@ -310,6 +319,23 @@ class IbvsTask {
   };
 
   IbvsTask() = default;
+
+  // kErrorNorm: g = L^T e from the decomposition (L = B W^T, or L^T = B W^T when M < N), and the
+  // null-space projector where g vanishes to rounding (|g| <= R eps |L| |e|).
+  [[nodiscard]] Velocity project_secondary(const Decomposition& d, const Features& e,
+                                           const Velocity& q2) const noexcept {
+    if (c_.secondary == SecondaryProjection::kErrorNorm) {
+      Velocity g;
+      if constexpr (M >= N)
+        g.noalias() = d.W * (d.B.transpose() * e);
+      else
+        g.noalias() = d.B * (d.W.transpose() * e);
+      const S g2 = g.squaredNorm();
+      const S floor = S(M > N ? M : N) * std::numeric_limits<S>::epsilon() * d.sigma(0) * e.norm();
+      if (g2 > floor * floor) return q2 - g * (g.dot(q2) / g2);
+    }
+    return d.projector * q2;
+  }
 
   [[nodiscard]] const Decomposition& last() const noexcept {
     return c_.interaction == InteractionChoice::kDesired ? desired_ : current_;
