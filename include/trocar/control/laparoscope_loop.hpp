@@ -17,6 +17,7 @@
 #include "trocar/core/image.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/geometry/cross_ratio.hpp"
+#include "trocar/geometry/spot_pattern.hpp"
 #include "trocar/hw/concepts.hpp"
 #include "trocar/vision/blink_filter.hpp"
 #include "trocar/vision/led_stage.hpp"
@@ -43,6 +44,11 @@ struct LaparoscopeLoopConfig {
   double led_p1p3{0.025};  ///< |P1 P3| on the tool, m
   ProcedureConfig procedure{};
   int max_robot_failures{3};  ///< consecutive refused commands before the procedure is failed
+  /// The point P of the tool axis: the diagonals' intersection of the four spots (spot_axis_point)
+  /// when all four pass; with fewer, the spots' centre plus the last measured offset from it to the
+  /// axis point, if that offset is at most this old (s); else the spots' centre (Krupa 2003 §IV.A).
+  double axis_offset_memory_s{2.0};
+  bool axis_from_diagonals{true};  ///< false: P is the spots' centre, as in the paper
 };
 
 /// What one cycle saw and did (for logs, plots and tests).
@@ -180,7 +186,7 @@ class LaparoscopeLoop {
     auto c = d->laser_centre();
     if (c) {
       in.spots = Seen::Passed;
-      in.spot_uv = c->uv;
+      in.spot_uv = axis_point(*d, c->uv, t);
     } else {
       in.spots = nothing_seen(d->passing_lasers(), d->rejected_lasers()) ? Seen::Absent : Seen::SnrFailed;
     }
@@ -225,6 +231,25 @@ class LaparoscopeLoop {
     return in;
   }
 
+  // P, the tool axis on the organ, in the image: see LaparoscopeLoopConfig::axis_from_diagonals.
+  Vec2<double> axis_point(const vision::MarkerDetection& d, const Vec2<double>& centre, double t) noexcept {
+    if (!cfg_.axis_from_diagonals) return centre;
+    auto las = d.lasers_for_servo();
+    if (las && las->size() == 4) {
+      std::array<Vec2<double>, 4> p{};
+      for (std::size_t i = 0; i < 4; ++i) p[i] = (*las)[i].centre;
+      auto a = geometry::spot_axis_point<double>(std::span<const Vec2<double>>(p));
+      if (a) {
+        axis_offset_ = a->uv - centre;
+        axis_offset_time_ = t;
+        have_axis_offset_ = true;
+        return a->uv;
+      }
+    }
+    if (have_axis_offset_ && t - axis_offset_time_ <= cfg_.axis_offset_memory_s) return centre + axis_offset_;
+    return centre;
+  }
+
   // The detector's high-pass response on the LED field, around each LED blob only.
   void fill_led_response(ImageView<const std::uint8_t> img, Field f,
                          std::span<const vision::Blob> leds) noexcept {
@@ -265,6 +290,9 @@ class LaparoscopeLoop {
   vision::MarkerDetection detection_{};
   bool have_detection_{false};
   int robot_failures_{0};
+  Vec2<double> axis_offset_{Vec2<double>::Zero()};
+  double axis_offset_time_{0.0};
+  bool have_axis_offset_{false};
 };
 
 }  // namespace trocar::control

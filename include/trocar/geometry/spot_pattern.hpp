@@ -1,0 +1,74 @@
+// The point where the tool axis meets the organ, seen in the image, from the four laser spots of
+// the laser-pointing holder (Krupa 2003 §II.B, Fig. 2): the intersection of the diagonals of the
+// spot quadrilateral, which stays on the axis where the spots' centre of mass (§IV.A) does not.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <span>
+
+#include "trocar/core/result.hpp"
+#include "trocar/core/types.hpp"
+
+namespace trocar::geometry {
+
+/// The axis point and its quality.
+template <Scalar S>
+struct SpotAxisPoint {
+  Vec2<S> uv{Vec2<S>::Zero()};  ///< intersection of the two diagonals (px)
+  /// Smallest of the four parameters along the diagonals, each in (0, 1) for a convex pattern: near
+  /// 0 the point sits at a spot's end of its diagonal (a nearly degenerate quadrilateral).
+  S margin{S(0)};
+  S sine{S(0)};  ///< |sin| of the angle between the diagonals (1: perpendicular)
+};
+
+/// Why the diagonals: the beams are symmetric about the tool axis, each opposite pair in a plane
+/// that contains the axis. On a locally planar wall that plane cuts the wall along a line through
+/// the axis point, so both opposite spots and the axis point are collinear, and the axis point is
+/// where the two such lines cross. Collinearity and intersection survive the perspective
+/// projection, so the same holds for the spot images. The centre of mass does not: with diverging
+/// beams on an oblique wall the far spots spread more than the near ones.
+///
+/// spots: the four spot centres in any order (px). They are sorted by angle about their mean, so
+/// opposite spots are the diagonals of the convex quadrilateral. kInsufficientData unless exactly
+/// four spots, kNotFinite for non-finite input, kDegenerate when the quadrilateral is not convex
+/// (margin <= min_margin) or its diagonals are nearly parallel (sine <= min_sine).
+template <Scalar S>
+[[nodiscard]] Result<SpotAxisPoint<S>> spot_axis_point(std::span<const Vec2<S>> spots, S min_margin = S(0.1),
+                                                       S min_sine = S(0.2)) noexcept {
+  if (spots.size() != 4) return fail(Errc::kInsufficientData, "spot_axis_point: need exactly four spots");
+  Vec2<S> mean = Vec2<S>::Zero();
+  for (const auto& p : spots) {
+    if (!p.allFinite()) return fail(Errc::kNotFinite, "spot_axis_point: non-finite spot");
+    mean += p;
+  }
+  mean /= S(4);
+  std::array<Vec2<S>, 4> q{spots[0], spots[1], spots[2], spots[3]};
+  std::array<S, 4> ang{};
+  for (std::size_t i = 0; i < 4; ++i) ang[i] = std::atan2(q[i].y() - mean.y(), q[i].x() - mean.x());
+  // Insertion sort of four points by angle.
+  for (std::size_t i = 1; i < 4; ++i)
+    for (std::size_t j = i; j > 0 && ang[j] < ang[j - 1]; --j) {
+      std::swap(ang[j], ang[j - 1]);
+      std::swap(q[j], q[j - 1]);
+    }
+  // q0 + a (q2 - q0) = q1 + b (q3 - q1).
+  const Vec2<S> d1 = q[2] - q[0], d2 = q[3] - q[1], r = q[1] - q[0];
+  const S cross = d1.x() * d2.y() - d1.y() * d2.x();
+  const S n = d1.norm() * d2.norm();
+  if (!(n > S(0))) return fail(Errc::kDegenerate, "spot_axis_point: coincident spots");
+  SpotAxisPoint<S> out;
+  out.sine = std::abs(cross) / n;
+  if (!(out.sine > min_sine)) return fail(Errc::kDegenerate, "spot_axis_point: diagonals nearly parallel");
+  const S a = (r.x() * d2.y() - r.y() * d2.x()) / cross;
+  const S b = (r.x() * d1.y() - r.y() * d1.x()) / cross;
+  out.margin = std::min({a, S(1) - a, b, S(1) - b});
+  if (!(out.margin > min_margin))
+    return fail(Errc::kDegenerate, "spot_axis_point: the spot quadrilateral is not convex");
+  out.uv = q[0] + a * d1;
+  if (!out.uv.allFinite()) return fail(Errc::kNotFinite, "spot_axis_point: overflow");
+  return out;
+}
+
+}  // namespace trocar::geometry

@@ -1,0 +1,82 @@
+#include <gtest/gtest.h>
+
+#include <array>
+#include <cmath>
+#include <numbers>
+#include <random>
+#include <trocar/geometry/spot_pattern.hpp>
+
+namespace {
+
+using trocar::Errc;
+using trocar::Mat3;
+using trocar::Vec2;
+using trocar::Vec3;
+namespace g = trocar::geometry;
+
+Vec2<double> project(const Vec3<double>& p, double f, const Vec2<double>& c) {
+  return Vec2<double>(f * p.x() / p.z() + c.x(), f * p.y() / p.z() + c.y());
+}
+
+// Four beams diverging symmetrically about a tool axis (opposite pairs coplanar with it, as the
+// laser-pointing holder of Krupa 2003 Fig. 2) on random oblique planes, seen by a pinhole camera:
+// the diagonals' intersection is the image of the axis point to rounding, in any spot order, while
+// the spots' centre of mass is pixels off.
+TEST(SpotPattern, DiagonalsMeetAtTheAxisPointOnObliquePlanes) {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const double f = 350.0;
+  const Vec2<double> c(191.5, 143.5);
+  double worst = 0.0, centroid_worst = 0.0;
+  for (int trial = 0; trial < 200; ++trial) {
+    // The tool: origin beside the camera, axis towards a point about 10 cm ahead.
+    const Vec3<double> head(0.05 * u(rng), 0.03 * u(rng), 0.02 * u(rng));
+    const Vec3<double> aim(0.02 * u(rng), 0.02 * u(rng), 0.1 + 0.02 * u(rng));
+    const Vec3<double> z = (aim - head).normalized();
+    const Vec3<double> x = z.unitOrthogonal(), y = z.cross(x);
+    // An oblique plane through the aim point (up to 60 degrees from facing the camera).
+    const Vec3<double> n = Vec3<double>(0.8 * u(rng), 0.8 * u(rng), -1.0).normalized();
+    const auto hit = [&](const Vec3<double>& o, const Vec3<double>& d) {
+      return Vec3<double>(o + d * ((aim - o).dot(n) / d.dot(n)));
+    };
+    const double roll = std::numbers::pi * u(rng), div = 0.06, r = 0.004;
+    std::array<Vec2<double>, 4> spots{};
+    Vec2<double> mean = Vec2<double>::Zero();
+    for (int k = 0; k < 4; ++k) {
+      const double a = roll + 0.5 * std::numbers::pi * k;
+      const Vec3<double> radial = std::cos(a) * x + std::sin(a) * y;
+      spots[static_cast<std::size_t>((k * 3) % 4)] =  // shuffled order
+          project(hit(head + r * radial, (z + std::tan(div) * radial).normalized()), f, c);
+      mean += spots[static_cast<std::size_t>((k * 3) % 4)] / 4.0;
+    }
+    const Vec2<double> axis = project(hit(head, z), f, c);
+    auto p = g::spot_axis_point<double>(std::span<const Vec2<double>>(spots));
+    ASSERT_TRUE(p) << p.error().message;
+    worst = std::max(worst, (p->uv - axis).norm());
+    centroid_worst = std::max(centroid_worst, (mean - axis).norm());
+    EXPECT_GT(p->margin, 0.1);
+  }
+  EXPECT_LT(worst, 1e-6);
+  EXPECT_GT(centroid_worst, 1.0);
+}
+
+TEST(SpotPattern, ErrorsForTooFewNonFiniteAndDegenerateSpots) {
+  const std::array<Vec2<double>, 3> three{Vec2<double>(0, 0), Vec2<double>(1, 0), Vec2<double>(0, 1)};
+  EXPECT_EQ(g::spot_axis_point<double>(std::span<const Vec2<double>>(three)).code(), Errc::kInsufficientData);
+  std::array<Vec2<double>, 4> q{Vec2<double>(0, 0), Vec2<double>(10, 0), Vec2<double>(10, 10),
+                                Vec2<double>(0, 10)};
+  auto ok = g::spot_axis_point<double>(std::span<const Vec2<double>>(q));
+  ASSERT_TRUE(ok);
+  EXPECT_NEAR((ok->uv - Vec2<double>(5, 5)).norm(), 0.0, 1e-12);
+  EXPECT_NEAR(ok->sine, 1.0, 1e-12);
+  q[2] = Vec2<double>(NAN, 0.0);
+  EXPECT_EQ(g::spot_axis_point<double>(std::span<const Vec2<double>>(q)).code(), Errc::kNotFinite);
+  // Collinear spots: no quadrilateral.
+  q = {Vec2<double>(0, 0), Vec2<double>(1, 0), Vec2<double>(2, 0), Vec2<double>(3, 0)};
+  EXPECT_EQ(g::spot_axis_point<double>(std::span<const Vec2<double>>(q)).code(), Errc::kDegenerate);
+  // A non-convex pattern (one spot inside the triangle of the others).
+  q = {Vec2<double>(0, 0), Vec2<double>(10, 0), Vec2<double>(0, 10), Vec2<double>(3, 2)};
+  EXPECT_EQ(g::spot_axis_point<double>(std::span<const Vec2<double>>(q)).code(), Errc::kDegenerate);
+}
+
+}  // namespace
