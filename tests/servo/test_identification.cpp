@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <array>
 #include <cmath>
 #include <numbers>
 #include <random>
@@ -340,6 +341,44 @@ TEST(Monitor, FiresOnResidualLineAndDefinitenessButNotOtherwise) {
   c::MonitorConfig<double> bad;
   bad.smoothing = 0;
   EXPECT_EQ(c::JacobianMonitor<double>::create(bad).code(), Errc::kInvalidArgument);
+}
+
+// Moves under a drift that grows linearly in time (a breathing flank): the drift model separates it
+// from the moves; with 0.3 px noise the estimate is within a few sigma of the noise's effect on J
+// (sigma / |dq| ~ 0.3 px / 0.03 rad = 10 px/rad per element).
+TEST(Identification, DriftModelSeparatesALinearDriftFromTheMoves) {
+  const Mat2<double> J = (Mat2<double>() << 300.0, -40.0, 30.0, 260.0).finished();
+  const Vec2<double> b(2.0, -1.5), cdot(3.0, 2.0);  // px per move, px per move per s
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n(0.0, 0.3);
+  const std::array<std::array<double, 2>, 8> pat{
+      {{1, 0}, {0, 1}, {0, -1}, {-1, 0}, {-1, 0}, {0, -1}, {0, 1}, {1, 0}}};
+  trocar::control::JacobianDriftLeastSquares<double> drift;
+  trocar::control::JacobianLeastSquares<double> plain;
+  for (std::size_t i = 0; i < pat.size(); ++i) {
+    const Vec2<double> dq(0.03 * pat[i][0], 0.03 * pat[i][1]);
+    const double t = 0.18 * static_cast<double>(i) - 0.63;
+    const Vec2<double> ds = J * dq + b + cdot * t + Vec2<double>(n(rng), n(rng));
+    ASSERT_TRUE(drift.add(dq, ds, t));
+    ASSERT_TRUE(plain.add(dq, ds));
+  }
+  auto e = drift.solve();
+  auto p = plain.solve();
+  ASSERT_TRUE(e && p);
+  EXPECT_LT((e->J - J).norm(), 40.0);
+  // The symmetric pattern cancels the drift in J for both; only the drift model explains the
+  // displacements, so only its residual can tell a good identification from a bad one.
+  EXPECT_LT(e->residual_rms, 0.6);
+  EXPECT_GT(p->residual_rms, 1.5);
+  EXPECT_EQ(e->moves, 8);
+  // Errors: too few moves, non-finite input, moves along one axis only.
+  trocar::control::JacobianDriftLeastSquares<double> few, one_axis;
+  for (int i = 0; i < 4; ++i) ASSERT_TRUE(few.add(Vec2<double>(0.03, 0.0), Vec2<double>(9.0, 1.0), i * 0.1));
+  EXPECT_EQ(few.solve().code(), Errc::kInsufficientData);
+  EXPECT_FALSE(few.add(Vec2<double>(NAN, 0.0), Vec2<double>::Zero(), 0.0));
+  for (int i = 0; i < 8; ++i)
+    ASSERT_TRUE(one_axis.add(Vec2<double>(i % 2 ? 0.03 : -0.03, 0.0), Vec2<double>(9.0, 1.0), i * 0.1));
+  EXPECT_EQ(one_axis.solve().code(), Errc::kSingular);
 }
 
 }  // namespace

@@ -7,6 +7,9 @@
 #include <cmath>
 #include <limits>
 
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+
 #include "trocar/control/multistage_law.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
@@ -91,6 +94,70 @@ class JacobianLeastSquares {
   Mat2<S> Qq_{Mat2<S>::Zero()};
   Mat2<S> Sq_{Mat2<S>::Zero()};
   S ss_{0};
+  int n_{0};
+};
+
+/// Least squares over moves made while the scene drifts (breathing, Krupa 2003 §V.C): each move i
+/// gives Delta s_i = J Delta q_i + b + c t_i, where b is the drift per move and c its trend (t_i:
+/// the move's mid-time, s, relative to any fixed origin). Four unknowns per image axis, fixed-size
+/// normal equations, no allocation. The residual is what the drift model does not explain.
+template <Scalar S>
+class JacobianDriftLeastSquares {
+ public:
+  /// One move: Delta q (rad), the spot's displacement over it (px) and its mid-time t (s).
+  /// kNotFinite for non-finite input (the move is not added).
+  Status add(const Vec2<S>& dq, const Vec2<S>& ds, S t) noexcept {
+    if (!dq.allFinite() || !ds.allFinite() || !std::isfinite(t))
+      return fail(Errc::kNotFinite, "JacobianDriftLeastSquares: non-finite move");
+    const Eigen::Matrix<S, 4, 1> x(dq.x(), dq.y(), S(1), t);
+    N_ += x * x.transpose();
+    R_ += x * ds.transpose();
+    ss_ += ds.squaredNorm();
+    dqq_ += dq.squaredNorm();
+    ++n_;
+    return ok();
+  }
+
+  void reset() noexcept { *this = JacobianDriftLeastSquares{}; }
+  [[nodiscard]] int moves() const noexcept { return n_; }
+
+  /// kInsufficientData with fewer than 5 moves (4 unknowns and one degree of freedom for the
+  /// residual); kSingular when the moves and times do not separate J from the drift (the normal
+  /// matrix's condition above max_excitation_condition) or J is singular.
+  [[nodiscard]] Result<JacobianEstimate<S>> solve(S max_excitation_condition = S(1e8)) const noexcept {
+    if (n_ < 5) return fail(Errc::kInsufficientData, "JacobianDriftLeastSquares: need at least five moves");
+    // Scale the columns so the condition number measures the design, not the units.
+    Eigen::Matrix<S, 4, 1> sc;
+    for (int i = 0; i < 4; ++i) sc(i) = N_(i, i) > S(0) ? S(1) / std::sqrt(N_(i, i)) : S(0);
+    const Eigen::Matrix<S, 4, 4> Ns = sc.asDiagonal() * N_ * sc.asDiagonal();
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix<S, 4, 4>> eig(Ns, Eigen::EigenvaluesOnly);
+    const S lmin = eig.eigenvalues()(0), lmax = eig.eigenvalues()(3);
+    const S exc = lmin > S(0) ? lmax / lmin : std::numeric_limits<S>::infinity();
+    if (!(exc <= max_excitation_condition))
+      return fail(Errc::kSingular, "JacobianDriftLeastSquares: the moves do not separate J from the drift");
+    const Eigen::Matrix<S, 4, 2> theta = sc.asDiagonal() * Ns.ldlt().solve(sc.asDiagonal() * R_);
+    JacobianEstimate<S> e;
+    e.J = theta.template topRows<2>().transpose();
+    // sum |ds - theta^T x|^2 = sum |ds|^2 - 2 tr(theta^T R) + tr(theta^T N theta).
+    const S rss = ss_ - S(2) * (theta.transpose() * R_).trace() + (theta.transpose() * N_ * theta).trace();
+    e.residual_rms = std::sqrt(std::max(S(0), rss) / S(n_));
+    e.condition = condition_number_2x2<S>(e.J);
+    e.excitation_condition = exc;
+    e.moves = n_;
+    if (!e.J.allFinite() || !std::isfinite(e.condition))
+      return fail(Errc::kSingular, "JacobianDriftLeastSquares: the identified Jacobian is singular");
+    return e;
+  }
+
+  /// RMS rotation of the moves (rad): residual_rms / (rms_rotation sigma_min(J)) bounds the
+  /// relative error of J that the residual implies.
+  [[nodiscard]] S rms_rotation() const noexcept { return n_ > 0 ? std::sqrt(dqq_ / S(n_)) : S(0); }
+
+ private:
+  Eigen::Matrix<S, 4, 4> N_{Eigen::Matrix<S, 4, 4>::Zero()};
+  Eigen::Matrix<S, 4, 2> R_{Eigen::Matrix<S, 4, 2>::Zero()};
+  S ss_{0};
+  S dqq_{0};
   int n_{0};
 };
 
