@@ -295,4 +295,34 @@ TEST(MultistageLaw, OneEvaluationAllocatesNothing) {
   EXPECT_LT((wf->cast<double>() - *wd).norm(), 1e-5 * wd->norm());
 }
 
+// The tracking form of eq. (7)-(8): with the true J, one Euler step of the plant moves the error
+// e = s_ref - s by exactly -K e dt once the set point itself moves by s_ref_dot dt (the feedforward
+// carries the path; the gain is unchanged), and the depth error likewise by -k e dt.
+TEST(MultistageLaw, TrackingFeedforwardLeavesTheErrorDynamicsOfTheGain) {
+  Gains g;
+  g.K = 0.8 * Mat2<double>::Identity();
+  g.k = 1.3;
+  const Mat2<double> J = mat2(310.0, 25.0, -40.0, 270.0);
+  auto law = Law::create(g, J);
+  ASSERT_TRUE(law);
+  const Vec2<double> s(100.0, 200.0), s_ref(120.0, 180.0), s_ref_dot(60.0, -35.0);
+  const double d0 = 0.03, d0_ref = 0.025, d0_ref_dot = -0.012, dt = 1e-3;
+  auto w = law->depth_tracking(s, s_ref, s_ref_dot, d0, d0_ref, d0_ref_dot);
+  ASSERT_TRUE(w);
+  const Vec2<double> s_next = s + J * w->head<2>() * dt;
+  const Vec2<double> e_next = (s_ref + s_ref_dot * dt) - s_next;
+  EXPECT_NEAR((e_next - (s_ref - s)).x(), -(g.K * (s_ref - s)).x() * dt, 1e-9);
+  EXPECT_NEAR((e_next - (s_ref - s)).y(), -(g.K * (s_ref - s)).y() * dt, 1e-9);
+  const double d0_next = d0 - w->z() * dt;  // M_I of eq. (10): d0_dot = -v_z
+  const double ed_next = (d0_ref + d0_ref_dot * dt) - d0_next;
+  EXPECT_NEAR(ed_next - (d0_ref - d0), -g.k * (d0_ref - d0) * dt, 1e-12);
+  // With the set point fixed the tracking law is eq. (7)-(8) itself.
+  auto a = law->tracking(s, s_ref, Vec2<double>::Zero(), 0.0);
+  auto b = law->centring(s, s_ref);
+  ASSERT_TRUE(a && b);
+  EXPECT_NEAR((*a - *b).norm(), 0.0, 1e-12);
+  EXPECT_FALSE(law->tracking(s, s_ref, Vec2<double>(NAN, 0.0), 0.0));
+  EXPECT_FALSE(law->depth_tracking(s, s_ref, s_ref_dot, d0, NAN, 0.0));
+}
+
 }  // namespace

@@ -151,6 +151,29 @@ class MultistageLaw {
     return Vec3<S>(w->x(), w->y(), bound_vz(vz));
   }
 
+  /// Eq. (7) towards a moving set point s_ref(t) (a planned image path), its rate s_ref_dot (px/s)
+  /// as a feedforward: omega = J^-1 (s_ref_dot + K (s_ref - s)), v_z given (0 while centring,
+  /// descent_speed while descending; bounded by max_vz). With J exact the tracking error obeys
+  /// e_dot = -K e: the gain, hence the bandwidth, is unchanged; the path sets the speed.
+  [[nodiscard]] Result<Vec3<S>> tracking(const Vec2<S>& s, const Vec2<S>& s_ref, const Vec2<S>& s_ref_dot,
+                                         S vz) const noexcept {
+    if (!std::isfinite(vz)) return fail(Errc::kNotFinite, "MultistageLaw: non-finite v_z");
+    const auto w = orientation(s, s_ref, -s_ref_dot, S(1));
+    if (!w) return w.error();
+    return Vec3<S>(w->x(), w->y(), bound_vz(vz));
+  }
+
+  /// Eq. (8) towards a moving depth set point d0_ref(t) with its rate d0_ref_dot (m/s) as a
+  /// feedforward (M_I of eq. (10): d0_dot = -v_z): v_z = -d0_ref_dot - k (d0_ref - d0), and omega
+  /// as in tracking().
+  [[nodiscard]] Result<Vec3<S>> depth_tracking(const Vec2<S>& s, const Vec2<S>& s_ref,
+                                               const Vec2<S>& s_ref_dot, S d0, S d0_ref,
+                                               S d0_ref_dot) const noexcept {
+    if (!std::isfinite(d0) || !std::isfinite(d0_ref) || !std::isfinite(d0_ref_dot))
+      return fail(Errc::kNotFinite, "MultistageLaw: non-finite depth input");
+    return tracking(s, s_ref, s_ref_dot, -d0_ref_dot - g_.k * (d0_ref - d0));
+  }
+
  private:
   MultistageLaw() = default;
 
