@@ -125,7 +125,9 @@ TEST(Recovery, FailedSnrCheckStopsInTheSameCycleInEveryServoStage) {
   for (const Stage s : {Stage::Identify, Stage::Centre, Stage::Descend, Stage::DepthServo, Stage::Position}) {
     for (const bool leds : {false, true}) {
       if (leds && (s != Stage::DepthServo && s != Stage::Position)) continue;
-      auto p = c::RecoveryProcedure::create(config());
+      auto cfg = config();
+      cfg.max_rescans = 0;  // the rescan is checked below
+      auto p = c::RecoveryProcedure::create(cfg);
       Plant plant;
       run_to(*p, plant, s);
       (leds ? plant.leds_snr_fail : plant.spots_snr_fail) = true;
@@ -140,18 +142,55 @@ TEST(Recovery, FailedSnrCheckStopsInTheSameCycleInEveryServoStage) {
       const auto r = p->step(plant.observe());
       EXPECT_FALSE(r.stop);
       EXPECT_NE(p->stage(), Stage::Hold);
-      // Persistent: stopped all along, then Failed (latched).
+      // Persistent: stopped all along for hold_timeout_s (1 s), then Failed (latched) for the spots;
+      // for the LEDs alone the tool is pulled out on the spots (v_z < 0, away from the organ) and
+      // the descent starts again, which times out while the LEDs keep failing.
       (leds ? plant.leds_snr_fail : plant.spots_snr_fail) = true;
-      for (int i = 0; i < 100; ++i) {
+      for (int i = 0; i < 50; ++i) {
         const auto h = p->step(plant.observe());
-        EXPECT_TRUE(h.stop);
+        EXPECT_TRUE(h.stop) << i;
         plant.apply(h, 0.02);
+      }
+      if (leds) {
+        auto h = p->step(plant.observe());
+        for (int i = 0; i < 3 && h.stop; ++i) {
+          plant.apply(h, 0.02);
+          h = p->step(plant.observe());
+        }
+        EXPECT_FALSE(h.stop);
+        EXPECT_EQ(p->stage(), Stage::Descend);
+        EXPECT_LT(h.velocity.vz, 0.0);
+        for (int i = 0; i < 1000 && p->stage() != Stage::Failed; ++i)
+          plant.apply(p->step(plant.observe()), 0.02);
+      } else {
+        for (int i = 0; i < 10; ++i) plant.apply(p->step(plant.observe()), 0.02);
       }
       EXPECT_EQ(p->stage(), Stage::Failed);
       (leds ? plant.leds_snr_fail : plant.spots_snr_fail) = false;
       EXPECT_TRUE(p->step(plant.observe()).stop);
     }
   }
+}
+
+// Spots failing their check for longer than the hold (partly out of view, a surplus blob): the
+// tool stays stopped for hold_timeout_s, then scans again (open loop, no feature used).
+TEST(Recovery, PersistentSpotFailureScansAgainAfterTheHold) {
+  auto p = c::RecoveryProcedure::create(config());
+  Plant plant;
+  run_to(*p, plant, Stage::DepthServo);
+  plant.spots_snr_fail = true;
+  int stops = 0;
+  for (int i = 0; i < 60 && p->stage() != Stage::Scan; ++i) {
+    const auto o = p->step(plant.observe());
+    stops += o.stop ? 1 : 0;
+    plant.apply(o, 0.02);
+  }
+  EXPECT_EQ(p->stage(), Stage::Scan);
+  EXPECT_GE(stops, 50);  // stopped all along the 1 s hold
+  const auto o = p->step(plant.observe());
+  EXPECT_FALSE(o.stop);
+  EXPECT_GT(std::hypot(o.velocity.wx, o.velocity.wy), 0.0);
+  EXPECT_EQ(o.velocity.vz, 0.0);
 }
 
 TEST(Recovery, LostSpotsGoBackToTheScanAndEveryStageTimesOut) {

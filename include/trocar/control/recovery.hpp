@@ -9,11 +9,11 @@
 #include <cstdint>
 #include <limits>
 #include <numbers>
+#include <optional>
 #include <string_view>
 
-#include <Eigen/Cholesky>
-#include <Eigen/LU>
-
+#include "trocar/control/identification.hpp"
+#include "trocar/control/multistage_law.hpp"
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
 #include "trocar/hw/concepts.hpp"
@@ -87,14 +87,28 @@ struct ProcedureConfig {
   double max_ident_residual_px{3.0};  ///< largest accepted RMS residual of the fit, px
   int ident_attempts{3};              ///< identifications before Failed
   double descend_error_px{25.0};      ///< centring error below which the descent starts, px
-  double descent_speed{0.02};         ///< v_z of the descent, m/s
-  double converged_px{3.0};           ///< image error that ends step 5 (and a set-point in step 6), px
-  double converged_d0{0.001};         ///< depth error that ends step 5 (and a set-point in step 6), m
-  double max_d0{0.2};                 ///< larger (or non-positive) depths are garbage, m
-  double lost_spot_s{0.3};            ///< spots absent this long in a servo stage: back to Scan
-  double lost_led_s{1.0};             ///< LEDs absent this long in the depth servo: back to Descend
-  double hold_timeout_s{1.0};         ///< S/N failing this long: Failed
-  double max_cycle_s{0.2};            ///< a larger gap between two inputs: stop for that cycle
+  bool descend_at_once{true};         ///< the descent starts with the centring (else at descend_error_px)
+  /// Plan the set-points as paths: the image set point moves from the spot to (u*, v*) along the
+  /// straight line, the depth set point from the first d0 to d0*, each at a constant rate with that
+  /// rate as a feedforward (MultistageLaw::tracking); K and k are unchanged. false: steps (the paper).
+  bool plan_paths{true};
+  double path_rate{0.3};           ///< tool-axis rotation rate along the image path, rad/s (< max_omega)
+  double depth_path_speed{0.016};  ///< rate of the depth set point, m/s (< max_vz)
+  double descent_speed{0.02};      ///< v_z of the descent, m/s
+  double converged_px{3.0};        ///< image error that ends step 5 (and a set-point in step 6), px
+  double converged_d0{0.001};      ///< depth error that ends step 5 (and a set-point in step 6), m
+  double max_d0{0.2};              ///< larger (or non-positive) depths are garbage, m
+  double max_omega{0.5};           ///< the laws' bound on |omega|, scaled uniformly (0: none), rad/s
+  double max_vz{0.02};             ///< the laws' bound on |v_z| (0: none), m/s
+  double lost_spot_s{0.3};         ///< spots absent this long in a servo stage: back to Scan
+  double lost_led_s{1.0};          ///< LEDs absent this long in the depth servo: back to Descend
+  double hold_timeout_s{1.0};      ///< S/N failing this long: Failed (the LEDs alone: withdraw)
+  double withdraw_s{1.0};          ///< LEDs failing in steps 5-6 past hold_timeout_s: pull out this long
+  int max_withdrawals{3};          ///< withdrawals before Failed (counted until step 6 is reached)
+  /// Spots failing past hold_timeout_s (partly out of view, a surplus blob): scan again (open loop,
+  /// no feature used) this many times before Failed (counted until step 6 is reached).
+  int max_rescans{3};
+  double max_cycle_s{0.2};  ///< a larger gap between two inputs: stop for that cycle
   std::array<double, 6> timeout_s{30.0, 4.0, 10.0, 10.0, 10.0, 30.0};  ///< Scan..Position, s
   Vec2<double> spot_target{383.5, 285.5};  ///< (u*, v*) of steps 3-5, px (the image centre)
   double d0_target{0.02};                  ///< d0* of step 5, m
@@ -119,10 +133,7 @@ struct ProcedureOutput {
 /// Condition number of a 2x2 matrix (closed form); +inf when singular or not finite.
 [[nodiscard]] inline double condition_2x2(const Mat2<double>& A) noexcept {
   if (!A.allFinite()) return std::numeric_limits<double>::infinity();
-  const double f2 = A.squaredNorm(), det = std::abs(A.determinant());
-  const double s_max = std::sqrt(0.5 * (f2 + std::sqrt(std::max(0.0, f2 * f2 - 4.0 * det * det))));
-  const double s_min = s_max > 0.0 ? det / s_max : 0.0;
-  return s_min > 0.0 ? s_max / s_min : std::numeric_limits<double>::infinity();
+  return condition_number_2x2<double>(A);
 }
 
 /// The procedure (use RecoveryProcedure). step() is noexcept, allocation-free and constant-time; it never
@@ -139,17 +150,29 @@ class BasicRecoveryProcedure {
         !pos(c.ident_rate) || !pos(c.ident_move_s) || !pos(c.ident_settle_s) || !pos(c.descent_speed) ||
         !pos(c.max_condition) || !pos(c.converged_px) || !pos(c.converged_d0) || !pos(c.max_d0) ||
         !pos(c.lost_spot_s) || !pos(c.lost_led_s) || !pos(c.hold_timeout_s) || !pos(c.max_cycle_s) ||
-        !pos(c.descend_error_px) || !pos(c.max_ident_residual_px))
+        !pos(c.withdraw_s) || !pos(c.descend_error_px) || !pos(c.max_ident_residual_px) ||
+        !pos(c.path_rate) || !pos(c.depth_path_speed))
       return fail(Errc::kInvalidArgument,
                   "RecoveryProcedure: gains, speeds, durations must be positive and finite");
     for (double t : c.timeout_s)
       if (!pos(t)) return fail(Errc::kInvalidArgument, "RecoveryProcedure: timeouts must be positive");
-    if (c.confirm_frames < 1 || c.ident_attempts < 1 || c.image_width < 2 || c.image_height < 2)
+    if (c.confirm_frames < 1 || c.ident_attempts < 1 || c.max_withdrawals < 0 || c.max_rescans < 0 ||
+        c.image_width < 2 || c.image_height < 2)
       return fail(Errc::kInvalidArgument, "RecoveryProcedure: confirm_frames, attempts >= 1; image >= 2 px");
     if (!c.spot_target.allFinite() || !pos(c.d0_target) || c.d0_target > c.max_d0)
       return fail(Errc::kInvalidArgument, "RecoveryProcedure: bad set-point");
+    MultistageGains<double> g;
+    g.K = c.gain * Mat2<double>::Identity();
+    g.k = c.depth_gain;
+    g.descent_speed = c.descent_speed;
+    g.max_omega = c.max_omega;
+    g.max_vz = c.max_vz;
+    g.max_condition = c.max_condition;
+    auto law = MultistageLaw<double>::create(g, Mat2<double>::Identity());
+    if (!law) return law.error();
     BasicRecoveryProcedure p;
     p.cfg_ = c;
+    p.law_.emplace(*law);
     return p;
   }
 
@@ -160,6 +183,8 @@ class BasicRecoveryProcedure {
       return fail(Errc::kInvalidArgument, "RecoveryProcedure: set-point outside the image or depth range");
     cfg_.spot_target = uv;
     cfg_.d0_target = d0;
+    path_started_ = false;
+    d0_ref_started_ = false;
     if (stage_ == Stage::DepthServo || stage_ == Stage::Position) enter(Stage::Position, last_time_);
     return ok();
   }
@@ -168,14 +193,11 @@ class BasicRecoveryProcedure {
   /// exceeds max_condition (a singular Jhat never reaches the law), kNotFinite for NaN.
   Status set_jacobian(const Mat2<double>& J) noexcept {
     if (!J.allFinite()) return fail(Errc::kNotFinite, "RecoveryProcedure: non-finite Jacobian");
-    const double k = condition_2x2(J);
-    if (!(k <= cfg_.max_condition))
-      return fail(Errc::kSingular, "RecoveryProcedure: Jacobian singular or ill-conditioned");
+    TROCAR_TRY(law_->set_jacobian(J));
     est_.J = J;
-    est_.condition = k;
+    est_.condition = law_->condition();
     est_.residual_px = 0.0;
     est_.moves = 0;
-    J_inv_ = J.inverse();
     have_J_ = true;
     return ok();
   }
@@ -185,6 +207,9 @@ class BasicRecoveryProcedure {
     if (forget_jacobian) have_J_ = false;
     started_ = false;
     stage_ = Stage::Scan;
+    withdrawals_ = 0;
+    rescans_ = 0;
+    withdraw_until_ = -std::numeric_limits<double>::infinity();
   }
 
   /// One control cycle: the frame's features in, the command out.
@@ -198,6 +223,7 @@ class BasicRecoveryProcedure {
     double dt = in.time_s - last_time_;
     last_time_ = in.time_s;
     if (!(dt >= 0.0) || dt > cfg_.max_cycle_s) return stop_now("procedure: gap between cycles too long");
+    dt_ = dt;
     ProcedureInput x = sanitise(in);
     if (stage_ == Stage::Failed) return stop_now(fail_reason_);
     const double t_stage = in.time_s - stage_start_;
@@ -220,8 +246,21 @@ class BasicRecoveryProcedure {
         resume_start_ = stage_start_;
         enter(Stage::Hold, in.time_s);
       } else if (t_stage > cfg_.hold_timeout_s) {
-        fail_reason_ = "procedure: S/N check failing persistently";
-        enter(Stage::Failed, in.time_s);
+        const bool leds_only = x.spots == Seen::Passed;
+        if (leds_only && leds_servoed && withdrawals_ < cfg_.max_withdrawals) {
+          // An LED stays unreadable where the tool stopped (behind a highlight, merged with a
+          // reflection): pull the tool out, away from the organ and on the spots only, then
+          // descend again. This cycle still stops.
+          ++withdrawals_;
+          enter(Stage::Descend, in.time_s);
+          withdraw_until_ = in.time_s + cfg_.withdraw_s;
+        } else if (x.spots == Seen::SnrFailed && rescans_ < cfg_.max_rescans) {
+          ++rescans_;
+          enter(Stage::Scan, in.time_s);
+        } else {
+          fail_reason_ = "procedure: S/N check failing persistently";
+          enter(Stage::Failed, in.time_s);
+        }
       }
       return stop_now("procedure: S/N check failed");
     }
@@ -229,6 +268,8 @@ class BasicRecoveryProcedure {
       // Clean again: resume where we were, with that stage's clock.
       stage_ = resume_;
       stage_start_ = resume_start_;
+      path_started_ = false;  // the spot drifted while stopped: plan again from where it is
+      d0_ref_started_ = false;
       if (stage_ == Stage::Identify) enter(Stage::Identify, in.time_s);  // its moves were cut: start again
     }
     // Lost spots in a servo stage: zero rotation for a moment, then back to the scan.
@@ -300,6 +341,8 @@ class BasicRecoveryProcedure {
       dq_.setZero();
     }
     if (s == Stage::Descend || s == Stage::DepthServo || s == Stage::Position) led_seen_time_ = t;
+    if (s == Stage::Centre || s == Stage::Scan || s == Stage::Identify) path_started_ = false;
+    if (s != Stage::DepthServo && s != Stage::Position) d0_ref_started_ = false;
   }
 
   ProcedureOutput stop_now(std::string_view why) noexcept {
@@ -381,27 +424,16 @@ class BasicRecoveryProcedure {
   [[nodiscard]] static double dt_next(double dt) noexcept { return dt > 0.0 ? dt : 0.0; }
 
   ProcedureOutput finish_identification(double now) noexcept {
-    // Normal equations of [dq_x dq_y 1 t] theta = ds (4 unknowns, 8 rows, two right-hand sides).
-    Eigen::Matrix<double, kMoves, 4> X;
-    Eigen::Matrix<double, kMoves, 2> Y;
+    JacobianDriftLeastSquares<double> fit;
     const double t_mid = 0.5 * (snap_t_[0] + snap_t_[kMoves]);
-    for (int i = 0; i < kMoves; ++i) {
-      X(i, 0) = dq_(0, i);
-      X(i, 1) = dq_(1, i);
-      X(i, 2) = 1.0;
-      X(i, 3) =
-          0.5 * (snap_t_[static_cast<std::size_t>(i)] + snap_t_[static_cast<std::size_t>(i + 1)]) - t_mid;
-      Y.row(i) = (snap_[static_cast<std::size_t>(i + 1)] - snap_[static_cast<std::size_t>(i)]).transpose();
-    }
-    const Eigen::Matrix<double, 4, 4> N = X.transpose() * X;
-    const Eigen::LDLT<Eigen::Matrix<double, 4, 4>> ldlt(N);
-    const Eigen::Matrix<double, 4, 2> theta = ldlt.solve(X.transpose() * Y);
-    const Mat2<double> J = theta.topRows<2>().transpose();
-    const double res = std::sqrt((X * theta - Y).squaredNorm() / kMoves);
+    for (std::size_t i = 0; i < static_cast<std::size_t>(kMoves); ++i)
+      (void)fit.add(dq_.col(static_cast<Eigen::Index>(i)), snap_[i + 1] - snap_[i],
+                    0.5 * (snap_t_[i] + snap_t_[i + 1]) - t_mid);
     ++attempts_;
-    const Status s = set_jacobian(J);
-    if (s && std::isfinite(res) && res <= cfg_.max_ident_residual_px) {
-      est_.residual_px = res;
+    const auto e = fit.solve();
+    const Status s = e ? set_jacobian(e->J) : Status(e.error());
+    if (s && e->residual_rms <= cfg_.max_ident_residual_px) {
+      est_.residual_px = e->residual_rms;
       est_.moves = kMoves;
       attempts_ = 0;
       enter(Stage::Centre, now);
@@ -417,22 +449,78 @@ class BasicRecoveryProcedure {
     return hold_still();
   }
 
-  // Eq. (7) with d_dot ~ 0 (Krupa 2003 §IV.C): omega* = Jhat^-1 K (s* - s).
-  [[nodiscard]] Vec2<double> centring(const ProcedureInput& x) const noexcept {
-    return J_inv_ * (cfg_.gain * (cfg_.spot_target - x.spot_uv));
-  }
-
-  ProcedureOutput centre(const ProcedureInput& x) noexcept {
-    const Vec2<double> w = centring(x);
-    if ((cfg_.spot_target - x.spot_uv).norm() < cfg_.descend_error_px) {
-      enter(Stage::Descend, x.time_s);
+  [[nodiscard]] ProcedureOutput from_law(const Result<Vec3<double>>& w) const noexcept {
+    if (!w) {
+      ProcedureOutput o;
+      o.stop = true;
+      o.stage = stage_;
+      o.reason = "procedure: the servo law refused its input";
+      return o;
     }
-    return move(w.x(), w.y(), 0.0);
+    return move(w->x(), w->y(), w->z());
   }
 
+  // The image set point of this cycle: (u*, v*), or the point of the straight path towards it
+  // (plan_paths), advanced at path_rate sigma_min(Jhat) px/s.
+  void advance_image_path(const ProcedureInput& x) noexcept {
+    if (!cfg_.plan_paths) {
+      s_ref_ = cfg_.spot_target;
+      s_ref_dot_.setZero();
+      return;
+    }
+    if (!path_started_) {
+      s_ref_ = x.spot_uv;
+      path_started_ = true;
+    }
+    const Mat2<double>& J = law_->jacobian();
+    // sigma_min(J): the image speed the path may ask for at path_rate in every direction.
+    const double f2 = J.squaredNorm(), det = std::abs(J.determinant());
+    const double smax = std::sqrt(0.5 * (f2 + std::sqrt(std::max(0.0, f2 * f2 - 4.0 * det * det))));
+    const double speed = cfg_.path_rate * (smax > 0.0 ? det / smax : 0.0);
+    const Vec2<double> delta = cfg_.spot_target - s_ref_;
+    const double dist = delta.norm(), step = speed * dt_;
+    if (!(dist > step) || !(dist > 0.0)) {
+      s_ref_ = cfg_.spot_target;
+      s_ref_dot_.setZero();
+    } else {
+      s_ref_dot_ = delta * (speed / dist);
+      s_ref_ += delta * (step / dist);
+    }
+  }
+
+  // The depth set point of this cycle: d0*, or the point of the ramp from the first d0 towards it.
+  void advance_depth_path(double d0) noexcept {
+    if (!cfg_.plan_paths) {
+      d0_ref_ = cfg_.d0_target;
+      d0_ref_dot_ = 0.0;
+      return;
+    }
+    if (!d0_ref_started_) {
+      d0_ref_ = d0;
+      d0_ref_started_ = true;
+    }
+    const double delta = cfg_.d0_target - d0_ref_, step = cfg_.depth_path_speed * dt_;
+    if (std::abs(delta) <= step) {
+      d0_ref_ = cfg_.d0_target;
+      d0_ref_dot_ = 0.0;
+    } else {
+      d0_ref_dot_ = std::copysign(cfg_.depth_path_speed, delta);
+      d0_ref_ += std::copysign(step, delta);
+    }
+  }
+
+  // Step 3: eq. (7) with d_dot ~ 0 (Krupa 2003 §IV.C), v_z = 0.
+  ProcedureOutput centre(const ProcedureInput& x) noexcept {
+    advance_image_path(x);
+    const auto w = law_->tracking(x.spot_uv, s_ref_, s_ref_dot_, 0.0);
+    if (cfg_.descend_at_once || (cfg_.spot_target - x.spot_uv).norm() < cfg_.descend_error_px)
+      enter(Stage::Descend, x.time_s);
+    return from_law(w);
+  }
+
+  // Step 4: eq. (7) and the constant descent speed.
   ProcedureOutput descend(const ProcedureInput& x) noexcept {
-    const Vec2<double> w = centring(x);
-    if (x.leds == Seen::Passed) {
+    if (x.leds == Seen::Passed && x.time_s >= withdraw_until_) {
       if (++confirm_ >= cfg_.confirm_frames) {
         enter(Stage::DepthServo, x.time_s);
         return depth_servo(x);
@@ -440,30 +528,35 @@ class BasicRecoveryProcedure {
     } else {
       confirm_ = 0;
     }
-    return move(w.x(), w.y(), cfg_.descent_speed);
+    advance_image_path(x);
+    const double vz = x.time_s < withdraw_until_ ? -law_->gains().descent_speed : law_->gains().descent_speed;
+    return from_law(law_->tracking(x.spot_uv, s_ref_, s_ref_dot_, vz));
   }
 
-  // Eq. (8) with d_dot ~ 0: v_z* = -k (d0* - d0); M_I of eq. (10) decouples it from eq. (7).
+  // Step 5: eq. (7) and eq. (8) with d_dot ~ 0; M_I of eq. (10) decouples them.
   ProcedureOutput depth_servo(const ProcedureInput& x) noexcept {
-    const Vec2<double> w = centring(x);
     if (x.leds != Seen::Passed) {
       converged_ = false;
-      if (x.time_s - led_seen_time_ > cfg_.lost_led_s) {
-        enter(Stage::Descend, x.time_s);
-        return move(w.x(), w.y(), 0.0);
-      }
-      return move(w.x(), w.y(), 0.0);
+      if (x.time_s - led_seen_time_ > cfg_.lost_led_s) enter(Stage::Descend, x.time_s);
+      advance_image_path(x);
+      return from_law(law_->tracking(x.spot_uv, s_ref_, s_ref_dot_, 0.0));
     }
     led_seen_time_ = x.time_s;
-    const double vz = -cfg_.depth_gain * (cfg_.d0_target - x.d0);
+    advance_image_path(x);
+    advance_depth_path(x.d0);
+    const auto w = law_->depth_tracking(x.spot_uv, s_ref_, s_ref_dot_, x.d0, d0_ref_, d0_ref_dot_);
     const bool reached = (cfg_.spot_target - x.spot_uv).norm() < cfg_.converged_px &&
                          std::abs(cfg_.d0_target - x.d0) < cfg_.converged_d0;
     // Reaching the set-points ends step 5; in step 6 it restarts the stage clock (the timeout bounds
     // the time to reach a set-point, not the time spent holding it).
-    if (reached && stage_ == Stage::DepthServo) enter(Stage::Position, x.time_s);
+    if (reached && stage_ == Stage::DepthServo) {
+      enter(Stage::Position, x.time_s);
+      withdrawals_ = 0;
+      rescans_ = 0;
+    }
     if (reached) stage_start_ = x.time_s;
     converged_ = reached;
-    return move(w.x(), w.y(), vz);
+    return from_law(w);
   }
 
   ProcedureConfig cfg_{};
@@ -481,7 +574,18 @@ class BasicRecoveryProcedure {
   int confirm_{0};
   int attempts_{0};
   IdentifiedJacobian est_{};
-  Mat2<double> J_inv_{Mat2<double>::Identity()};
+  std::optional<MultistageLaw<double>> law_{};
+  double dt_{0.0};
+  double withdraw_until_{-std::numeric_limits<double>::infinity()};
+  int withdrawals_{0};
+  int rescans_{0};
+  // Planned set points (plan_paths).
+  bool path_started_{false};
+  bool d0_ref_started_{false};
+  Vec2<double> s_ref_{Vec2<double>::Zero()};
+  Vec2<double> s_ref_dot_{Vec2<double>::Zero()};
+  double d0_ref_{0.0};
+  double d0_ref_dot_{0.0};
   // Identification.
   int phase_{-1};
   int snaps_{0};
