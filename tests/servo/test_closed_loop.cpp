@@ -18,12 +18,7 @@ namespace c = trocar::control;
 namespace demo = trocar::demo;
 namespace sim = trocar::sim;
 using c::Stage;
-
-#if defined(TROCAR_SANITIZE) || defined(__SANITIZE_ADDRESS__)
-constexpr int kRuns = 8;
-#else
-constexpr int kRuns = 100;
-#endif
+using trocar::Field;
 
 // A robot that checks every command it receives: finite, within the velocity limits, and within
 // the acceleration limits of the previous one (a stop may drop to zero at once).
@@ -81,6 +76,11 @@ class FaultyCamera {
     const auto src = f->image;
     auto dst = img_.view();
     ++n_;
+    if (mode_ == 3) {
+      shrink_spots(src, dst);
+      f->image = img_.cview();
+      return f;
+    }
     for (int y = 0; y < src.height(); ++y) {
       const std::uint8_t* s = src.row(mode_ == 1 ? std::min(y + 1, src.height() - 1) : y);
       std::uint8_t* d = dst.row(y);
@@ -98,76 +98,124 @@ class FaultyCamera {
   }
   [[nodiscard]] int width() const { return c_->width(); }
   [[nodiscard]] int height() const { return c_->height(); }
-  int mode_{0};  // 0 pass, 1 parity flip, 2 garbage
+  int mode_{0};  // 0 pass, 1 parity flip, 2 garbage, 3 spots shrunk below the S/N check
+  Field laser_field_{Field::Even};
 
  private:
+  // Each laser spot loses its blink except a 3 x 2 core (3 columns on the two lit rows nearest its
+  // centre): 6 detected pixels, above the detector's blob minimum (4) and below its S/N check (8).
+  void shrink_spots(trocar::ImageView<const std::uint8_t> src, trocar::ImageView<std::uint8_t> dst) {
+    for (int y = 0; y < src.height(); ++y) std::copy(src.row(y), src.row(y) + src.width(), dst.row(y));
+    const int lit = laser_field_ == Field::Even ? 0 : 1;
+    for (const auto& m : c_->truth().lasers) {
+      if (!m.drawn) continue;
+      const int r = static_cast<int>(std::ceil(4.0 * m.radius_px)) + 3;
+      const int u = static_cast<int>(std::lround(m.uv.x()));
+      int y0 = static_cast<int>(std::floor(m.uv.y()));
+      if (((y0 - lit) & 1) != 0) --y0;  // the lit row at or above the centre, then the next one
+      for (int y = static_cast<int>(m.uv.y()) - r; y <= static_cast<int>(m.uv.y()) + r; ++y) {
+        if (y < 0 || y >= src.height() || ((y - lit) & 1) != 0) continue;
+        const int yo = y + 1 < src.height() ? y + 1 : y - 1;  // the dark field's neighbouring row
+        for (int x = std::max(0, u - r); x <= std::min(src.width() - 1, u + r); ++x) {
+          const bool core = (y == y0 || y == y0 + 2) && std::abs(x - u) <= 1;
+          if (!core) dst.row(y)[x] = src.row(yo)[x];
+        }
+      }
+    }
+  }
+
   sim::SimInterlacedCamera* c_;
   trocar::Image<std::uint8_t> img_;
   std::uint32_t n_{0};
 };
 static_assert(trocar::hw::InterlacedCamera<FaultyCamera>);
 
-// Mean of x over the last n samples.
-double tail_mean(const std::vector<double>& x, std::size_t n) {
+// Mean of x.
+double mean(const std::vector<double>& x) {
   double s = 0.0;
-  n = std::min(n, x.size());
-  for (std::size_t i = x.size() - n; i < x.size(); ++i) s += x[i];
-  return n > 0 ? s / static_cast<double>(n) : 1e9;
+  for (double v : x) s += v;
+  return x.empty() ? 1e9 : s / static_cast<double>(x.size());
 }
 
-// Krupa 2003 §V.B steps 2-5 from random scenes and starts (spot in view, instrument hidden):
-// after reaching step 6 and one breathing period, the true spot image and the measured depth,
-// averaged over a breathing period (the proportional loop cannot cancel a 4 s breathing
-// instantaneously at 1 rad/s), are within 1 px and 0.5 mm of the set-points. The cross-ratio depth
-// itself is biased against the true d0 (the spots' centre is off the tool axis on an oblique wall):
-// printed, not asserted.
-// DISABLED: not met yet. Last run (release): 82 of 100 reached step 6, 14 within 1 px and 0.5 mm
-// (worst 17 px, 7.6 mm), 288 s. Run with --gtest_also_run_disabled_tests.
-TEST(ClosedLoop, DISABLED_ConvergesFromRandomStartsInAtLeast95Of100Runs) {
-  int ok = 0, reached = 0;
-  double worst_px = 0.0, worst_mm = 0.0, worst_bias = 0.0;
-  for (int run = 0; run < kRuns; ++run) {
-    demo::WorldOptions opt;
-    opt.hidden = false;
-    auto w = demo::make_world(static_cast<std::uint64_t>(1000 + run), opt);
-    ASSERT_TRUE(w) << w.error().message;
-    auto& world = **w;
-    SpyRobot robot(world.robot);
-    auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(demo::loop_config(world),
-                                                                               *world.camera, robot);
-    ASSERT_TRUE(loop);
-    std::vector<double> eu, ev, ed, bias;
-    double t_reach = -1.0;
-    for (int i = 0; i < 30 * 50; ++i) {
-      const auto r = loop->cycle();
-      if (t_reach < 0.0 && r.stage == Stage::Position) t_reach = r.time_s;
-      if (t_reach >= 0.0 && r.time_s > t_reach + world.breathing_period) {
-        const auto& tr = world.camera->truth();
-        eu.push_back(tr.laser_centre_uv.x() - world.centre_uv.x());
-        ev.push_back(tr.laser_centre_uv.y() - world.centre_uv.y());
-        if (r.features.leds == c::Seen::Passed) {
-          ed.push_back(r.features.d0 - world.d0_target);
-          bias.push_back(r.features.d0 - tr.d0);
-        }
-        if (static_cast<double>(eu.size()) * 0.02 >= world.breathing_period) break;
-      }
+struct Convergence {
+  bool reached{false};
+  double px{1e9};  ///< |true axis point - (u*, v*)|, breathing-period mean
+  double mm{1e9};  ///< |true d0 - d0*|, breathing-period mean
+  int bad{0};      ///< commands the spy robot found non-finite or unsaturated
+};
+
+// Krupa 2003 §V.B steps 2-5 from a random scene and start (spot in view, instrument hidden):
+// once the procedure reaches step 6, wait 1 s, then average over one breathing period (the
+// proportional loop cannot cancel a 4 s breathing instantaneously at 1 rad/s) the TRUE image of
+// the axis point on the organ and the TRUE depth d0 from the simulator.
+Convergence converge(std::uint64_t seed) {
+  Convergence out;
+  demo::WorldOptions opt;
+  opt.hidden = false;
+  auto w = demo::make_world(seed, opt);
+  EXPECT_TRUE(w) << w.error().message;
+  if (!w) return out;
+  auto& world = **w;
+  SpyRobot robot(world.robot);
+  auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(demo::loop_config(world),
+                                                                             *world.camera, robot);
+  EXPECT_TRUE(loop);
+  if (!loop) return out;
+  std::vector<double> eu, ev, ed;
+  double t_reach = -1.0;
+  for (int i = 0; i < 20 * 50; ++i) {
+    const auto r = loop->cycle();
+    if (t_reach < 0.0 && r.stage == Stage::Position) t_reach = r.time_s;
+    if (t_reach >= 0.0 && r.time_s > t_reach + 1.0) {
+      const auto& tr = world.camera->truth();
+      eu.push_back(tr.axis_point_uv.x() - world.centre_uv.x());
+      ev.push_back(tr.axis_point_uv.y() - world.centre_uv.y());
+      ed.push_back(tr.d0 - world.d0_target);
+      if (static_cast<double>(eu.size()) * 0.02 >= world.breathing_period) break;
     }
-    EXPECT_EQ(robot.bad_, 0);
-    if (t_reach < 0.0) continue;
+  }
+  out.bad = robot.bad_;
+  out.reached = t_reach >= 0.0;
+  if (out.reached && !eu.empty()) {
+    out.px = std::hypot(mean(eu), mean(ev));
+    out.mm = 1e3 * std::abs(mean(ed));
+  }
+  return out;
+}
+
+int count_converged(int runs, std::uint64_t first_seed) {
+  int ok = 0, reached = 0;
+  double worst_px = 0.0, worst_mm = 0.0;
+  for (int run = 0; run < runs; ++run) {
+    const Convergence c = converge(first_seed + static_cast<std::uint64_t>(run));
+    EXPECT_EQ(c.bad, 0) << "seed " << first_seed + static_cast<std::uint64_t>(run);
+    if (!c.reached) continue;
     ++reached;
-    const std::size_t n = eu.size();
-    const double epx = std::hypot(tail_mean(eu, n), tail_mean(ev, n)),
-                 emm = 1e3 * std::abs(tail_mean(ed, ed.size()));
-    worst_bias = std::max(worst_bias, 1e3 * std::abs(tail_mean(bias, bias.size())));
-    worst_px = std::max(worst_px, epx);
-    worst_mm = std::max(worst_mm, emm);
-    if (epx < 1.0 && emm < 0.5) ++ok;
+    worst_px = std::max(worst_px, c.px);
+    worst_mm = std::max(worst_mm, c.mm);
+    if (c.px < 1.0 && c.mm < 0.5) ++ok;
   }
   std::printf(
-      "closed loop: %d of %d runs reached step 6, %d within 1 px and 0.5 mm (worst %.2f px, %.2f mm; largest "
-      "cross-ratio bias against the true d0 %.1f mm)\n",
-      reached, kRuns, ok, worst_px, worst_mm, worst_bias);
-  EXPECT_GE(ok, (95 * kRuns + 99) / 100);
+      "closed loop: %d of %d runs reached step 6, %d within 1 px and 0.5 mm of the true axis point and d0 "
+      "(worst %.2f px, %.2f mm)\n",
+      reached, runs, ok, worst_px, worst_mm);
+  return ok;
+}
+
+// The goal, in CI on 8 seeded worlds (about 10 s in release): at least 7 converge. A loop
+// whose depth reads the spots' centre (3-8 mm off on oblique walls) or whose centring is biased fails.
+TEST(ClosedLoop, ConvergesFromRandomStarts) {
+#if defined(TROCAR_SANITIZE) || defined(__SANITIZE_ADDRESS__)
+  constexpr int kRuns = 2;
+#else
+  constexpr int kRuns = 8;
+#endif
+  EXPECT_GE(count_converged(kRuns, 1000), kRuns - kRuns / 8);
+}
+
+// The 100-run version (docs/servo.md gives its last result). Run with --gtest_also_run_disabled_tests.
+TEST(ClosedLoop, DISABLED_ConvergesFromRandomStartsInAtLeast95Of100Runs) {
+  EXPECT_GE(count_converged(100, 1000), 95);
 }
 
 struct Rig {
@@ -208,21 +256,34 @@ TEST(ClosedLoop, AllocatesNothingPerCycleAtSteadyState) {
   EXPECT_EQ(r.robot->bad_, 0);
 }
 
-// DISABLED: the shrunken spots did not fail the detector's S/N check in the last run (the stop on
-// a failed check within the cycle is tested on the procedure: Recovery.FailedSnrCheck...).
-TEST(ClosedLoop, DISABLED_StopsInTheCycleTheSnrCheckFails) {
+// A frame where every expected spot really fails the detector's S/N check (6 pixels each, below
+// its 8): the loop sends a stop in that very cycle and the procedure holds.
+TEST(ClosedLoop, StopsInTheCycleTheSnrCheckFails) {
   Rig r = make_rig(7, false);
   ASSERT_TRUE(run_until(r, Stage::DepthServo, 1500));
-  // Tiny spots: still detected (>= 4 pixels) but below the S/N check's 8 pixels.
-  r.world->scene.mutable_config().lasers.spot_sigma = 0.00025;
+  r.camera->laser_field_ = r.world->scene.config().laser_field;
+  r.camera->mode_ = 3;
   const int stops = r.robot->stops_;
   const auto rep = r.loop->cycle();
+  const auto* d = r.loop->last_detection();
+  ASSERT_NE(d, nullptr);
+  ASSERT_FALSE(d->laser_centre());  // the frame is what the test claims: the spots fail the check
+  ASSERT_TRUE(d->rejected_lasers());
+  EXPECT_GT(d->rejected_lasers()->size(), 0u);
+  EXPECT_FALSE(d->servo_status());
+  EXPECT_EQ(rep.features.spots, c::Seen::SnrFailed);
   EXPECT_TRUE(rep.stop);
   EXPECT_EQ(rep.stop_cause, c::LoopStop::Procedure);
   EXPECT_EQ(r.robot->stops_, stops + 1);
   EXPECT_EQ(rep.sent.wx, 0.0);
+  EXPECT_EQ(rep.sent.wy, 0.0);
   EXPECT_EQ(rep.sent.vz, 0.0);
   EXPECT_EQ(r.loop->procedure().stage(), Stage::Hold);
+  // Spots whole again: the servo resumes within the hold timeout.
+  r.camera->mode_ = 0;
+  bool resumed = false;
+  for (int i = 0; i < 25 && !resumed; ++i) resumed = !r.loop->cycle().stop;
+  EXPECT_TRUE(resumed);
   EXPECT_EQ(r.robot->bad_, 0);
 }
 
