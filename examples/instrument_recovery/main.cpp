@@ -27,14 +27,23 @@ struct RunTimes {
   std::array<double, 6> step{};  // time spent in Scan..Position (first entry to next stage)
   bool reached{false};
   double total{0.0};
+  // Scored on the simulator's truth (never seen by the loop), from the first centring cycle to
+  // 2 s after step 6 is reached: the true axis point's image and the true d0.
+  double line_dev_px{0.0};      // largest distance from the straight line start -> (u*, v*)
+  double overshoot_img{0.0};    // largest excursion past (u*, v*) along that line / its length
+  double overshoot_depth{0.0};  // largest excursion of d0 past d0* / |d0 - d0*| when step 5 began
+  double final_px{0.0};         // |axis image - (u*, v*)| and |d0 - d0*| (mm) at the end
+  double final_mm{0.0};
 };
 
 // Runs one world until the procedure reaches step 6 (or max_s). With `trace`, records the features
 // and, after reaching, gives two surgeon set-points (Fig. 16).
-RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace) {
+RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double breathing = 1.0,
+             bool debug = false) {
   RunTimes rt;
   demo::WorldOptions opt;
   opt.hidden = hidden;
+  opt.breathing_scale = breathing;
   auto w = demo::make_world(seed, opt);
   if (!w) {
     std::printf("seed %llu: %s\n", static_cast<unsigned long long>(seed), w.error().message);
@@ -47,7 +56,10 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace) {
   if (!loop) return rt;
   Stage prev = Stage::Scan;
   Stage last_logged = Stage::Failed;
-  const bool debug = std::getenv("TROCAR_DEBUG") != nullptr && trace;
+  debug = debug || (std::getenv("TROCAR_DEBUG") != nullptr && trace);
+  bool scoring = false;
+  Vec2<double> s0{0.0, 0.0};
+  double e0_depth = 0.0;
   double t_prev = 0.0;
   double reached_at = -1.0;
   int setpoints = 0;
@@ -60,12 +72,45 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace) {
                   static_cast<int>(r.features.spots), r.features.spot_uv.x(), r.features.spot_uv.y(),
                   static_cast<int>(r.features.leds), 1e3 * r.features.d0, r.stop ? "  stop: " : "",
                   r.stop ? std::string(r.reason).c_str() : "");
+    if (debug && r.stop && loop->last_detection()) {
+      const auto* d = loop->last_detection();
+      const auto pl = d->passing_lasers(), rl = d->rejected_lasers(), pe = d->passing_leds(),
+                 re = d->rejected_leds();
+      std::printf("    detector: lasers %d passing %d rejected, leds %d passing %d rejected\n",
+                  pl ? static_cast<int>(pl->size()) : -1, rl ? static_cast<int>(rl->size()) : -1,
+                  pe ? static_cast<int>(pe->size()) : -1, re ? static_cast<int>(re->size()) : -1);
+    }
     if (debug && r.stage == Stage::Centre && last_logged != Stage::Centre) {
       const auto& e = loop->procedure().jacobian();
       std::printf("  Jhat [%.0f %.0f; %.0f %.0f] px/rad, condition %.2f, residual %.2f px\n", e.J(0, 0),
                   e.J(0, 1), e.J(1, 0), e.J(1, 1), e.condition, e.residual_px);
     }
     last_logged = r.stage;
+    {
+      const auto& tr = world.camera->truth();
+      const Vec2<double> target = world.centre_uv;
+      if (!scoring && (r.stage == Stage::Centre || r.stage == Stage::Descend) && tr.axis_hits_organ) {
+        scoring = true;
+        s0 = tr.axis_point_uv;
+      }
+      if (scoring && e0_depth == 0.0 && r.stage == Stage::DepthServo) e0_depth = tr.d0 - world.d0_target;
+      if (scoring && tr.axis_hits_organ && (reached_at < 0.0 || r.time_s < reached_at + 2.0)) {
+        const Vec2<double> line = target - s0;
+        const double L = line.norm();
+        if (L > 1.0) {
+          const Vec2<double> dir = line / L, rel = tr.axis_point_uv - s0;
+          const double along = rel.dot(dir);
+          const double across = std::abs(rel.x() * dir.y() - rel.y() * dir.x());
+          rt.line_dev_px = std::max(rt.line_dev_px, across);
+          rt.overshoot_img = std::max(rt.overshoot_img, (along - L) / L);
+        }
+        if (e0_depth != 0.0)
+          rt.overshoot_depth = std::max(rt.overshoot_depth, -(tr.d0 - world.d0_target) / e0_depth);
+        rt.final_px = (tr.axis_point_uv - target).norm();
+        rt.final_mm = 1e3 * std::abs(tr.d0 - world.d0_target);
+      }
+      if (!trace && reached_at >= 0.0 && r.time_s >= reached_at + 2.0) break;
+    }
     const Stage s = r.stage == Stage::Hold ? prev : r.stage;
     if (s != prev) {
       if (static_cast<int>(prev) < 6) rt.step[static_cast<std::size_t>(prev)] += r.time_s - t_prev;
@@ -86,7 +131,6 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace) {
       reached_at = r.time_s;
       rt.reached = true;
       rt.total = r.time_s;
-      if (!trace) break;
     }
     // Step 6: the surgeon's set-points, 4 s apart.
     if (trace && reached_at >= 0.0 && r.time_s > reached_at + 4.0 * (setpoints + 1) && setpoints < 2) {
@@ -114,7 +158,26 @@ void stats(const char* label, const std::vector<double>& x, FILE* out) {
 
 }  // namespace
 
+void print_mean(FILE* out, const char* label, const std::vector<double>& x, double scale, const char* unit) {
+  if (x.empty()) return;
+  double s = 0.0, mx = 0.0;
+  for (double v : x) {
+    s += v;
+    mx = std::max(mx, v);
+  }
+  std::fprintf(out, "%-34s mean %6.2f %s, max %6.2f %s\n", label, scale * s / static_cast<double>(x.size()),
+               unit, scale * mx, unit);
+}
+
 int main() {
+  if (const char* sd = std::getenv("TROCAR_SEED")) {
+    const bool hidden = std::getenv("TROCAR_POSITIONING") == nullptr;
+    const RunTimes r = run(std::strtoull(sd, nullptr, 10), hidden, 40.0, nullptr, 1.0, true);
+    std::printf("reached %d in %.2f s; line %.2f px, overshoot %.1f %% / %.1f %%, final %.2f px %.2f mm\n",
+                r.reached ? 1 : 0, r.total, r.line_dev_px, 100.0 * r.overshoot_img, 100.0 * r.overshoot_depth,
+                r.final_px, r.final_mm);
+    return 0;
+  }
   // Fig. 15-16 from the first world.
   Trace tr;
   const RunTimes first = run(1, true, 30.0, &tr);
@@ -135,6 +198,9 @@ int main() {
   if (std::getenv("TROCAR_QUICK")) return 0;
   // Table I: 10 randomised recoveries (hidden instrument) and 10 positionings (spot in view).
   std::array<std::vector<double>, 6> rec, pos;
+  // Trajectory quality of the 3-D positioning, with breathing (as in Table I) and without it (the
+  // method alone: breathing moves the spot by several pixels that a 1 rad/s loop cannot cancel).
+  std::array<std::vector<double>, 2> dev, os_img, os_depth;
   std::vector<double> rec_all, pos_all;
   int rec_ok = 0, pos_ok = 0;
   for (std::uint64_t seed = 101; seed < 111; ++seed) {
@@ -151,6 +217,18 @@ int main() {
       for (int k = 2; k < 5; ++k)
         pos[static_cast<std::size_t>(k)].push_back(p.step[static_cast<std::size_t>(k)]);
       pos_all.push_back(p.step[2] + p.step[3] + p.step[4]);
+      dev[0].push_back(p.line_dev_px);
+      os_img[0].push_back(p.overshoot_img);
+      os_depth[0].push_back(p.overshoot_depth);
+    }
+    const RunTimes q = run(seed, false, 40.0, nullptr, 0.0);
+    if (q.reached) {
+      dev[1].push_back(q.line_dev_px);
+      os_img[1].push_back(q.overshoot_img);
+      os_depth[1].push_back(q.overshoot_depth);
+    } else {
+      std::printf("seed %llu (positioning, no breathing): not at step 6\n",
+                  static_cast<unsigned long long>(seed));
     }
   }
   FILE* f = std::fopen("table_I.txt", "w");
@@ -167,6 +245,14 @@ int main() {
                  pos_ok);
     for (int k = 2; k < 5; ++k) stats(names[k], pos[static_cast<std::size_t>(k)], out);
     stats("all", pos_all, out);
+    const char* cond[] = {"with breathing", "without breathing"};
+    for (std::size_t k = 0; k < 2; ++k) {
+      std::fprintf(out, "3-D positioning trajectories, %s (%zu runs; true axis point and d0)\n", cond[k],
+                   dev[k].size());
+      print_mean(out, "  distance from the straight line", dev[k], 1.0, "px");
+      print_mean(out, "  image overshoot", os_img[k], 100.0, "%");
+      print_mean(out, "  depth overshoot", os_depth[k], 100.0, "%");
+    }
   }
   if (f) std::fclose(f);
   return 0;
