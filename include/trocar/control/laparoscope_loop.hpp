@@ -162,11 +162,15 @@ class LaparoscopeLoop {
     r.sent = hw::rcm_velocity(gate_.stop(StopReason::kDeviceFault, "loop: the robot refused the command"));
   }
 
-  // True when the detector saw no blob of a group at all, passing or not (a stale detection counts
-  // as seen: it is not evidence that the markers are gone).
-  static bool nothing_seen(const Result<std::span<const vision::Blob>>& passing,
-                           const Result<std::span<const vision::Blob>>& rejected) noexcept {
-    return passing && rejected && passing->empty() && rejected->empty();
+  // Absent when no blob of the group failed the check and the group is short only because markers
+  // are missing (out of the view, hidden): nothing for the servo, but nothing failing either. A
+  // rejected blob, a surplus, an overflow or a stale detection is SnrFailed.
+  static Seen missing_or_failed(const vision::MarkerDetection& d,
+                                const Result<std::span<const vision::Blob>>& passing,
+                                const Result<std::span<const vision::Blob>>& rejected,
+                                int required) noexcept {
+    if (d.stats.overflow || !passing || !rejected) return Seen::SnrFailed;
+    return rejected->empty() && static_cast<int>(passing->size()) < required ? Seen::Absent : Seen::SnrFailed;
   }
 
   // Detector -> features. Errors and garbage become Seen::SnrFailed (the procedure stops on them in
@@ -188,11 +192,13 @@ class LaparoscopeLoop {
       in.spots = Seen::Passed;
       in.spot_uv = axis_point(*d, c->uv, t);
     } else {
-      in.spots = nothing_seen(d->passing_lasers(), d->rejected_lasers()) ? Seen::Absent : Seen::SnrFailed;
+      const int required =
+          cfg_.detector.servo_min_lasers > 0 ? cfg_.detector.servo_min_lasers : cfg_.detector.expected_lasers;
+      in.spots = missing_or_failed(*d, d->passing_lasers(), d->rejected_lasers(), required);
     }
     auto leds = d->leds_for_servo();
     if (!leds) {
-      in.leds = nothing_seen(d->passing_leds(), d->rejected_leds()) ? Seen::Absent : Seen::SnrFailed;
+      in.leds = missing_or_failed(*d, d->passing_leds(), d->rejected_leds(), cfg_.detector.expected_leds);
       return in;
     }
     if (in.spots != Seen::Passed) {
