@@ -59,7 +59,8 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
   debug = debug || (std::getenv("TROCAR_DEBUG") != nullptr && trace);
   bool scoring = false;
   Vec2<double> s0{0.0, 0.0};
-  double e0_depth = 0.0;
+  bool depth_started = false;
+  std::vector<double> depth_true;  // true d0 from step 5 on
   double t_prev = 0.0;
   double reached_at = -1.0;
   int setpoints = 0;
@@ -93,7 +94,9 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
         scoring = true;
         s0 = tr.axis_point_uv;
       }
-      if (scoring && e0_depth == 0.0 && r.stage == Stage::DepthServo) e0_depth = tr.d0 - world.d0_target;
+      if (scoring && r.stage == Stage::DepthServo) depth_started = true;  // step 5 began: record d0
+      if (depth_started && tr.axis_hits_organ && (reached_at < 0.0 || r.time_s < reached_at + 2.0))
+        depth_true.push_back(tr.d0);
       if (scoring && tr.axis_hits_organ && (reached_at < 0.0 || r.time_s < reached_at + 2.0)) {
         const Vec2<double> line = target - s0;
         const double L = line.norm();
@@ -104,8 +107,6 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
           rt.line_dev_px = std::max(rt.line_dev_px, across);
           rt.overshoot_img = std::max(rt.overshoot_img, (along - L) / L);
         }
-        if (e0_depth != 0.0)
-          rt.overshoot_depth = std::max(rt.overshoot_depth, -(tr.d0 - world.d0_target) / e0_depth);
         rt.final_px = (tr.axis_point_uv - target).norm();
         rt.final_mm = 1e3 * std::abs(tr.d0 - world.d0_target);
       }
@@ -139,6 +140,15 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
       (void)loop->procedure().set_target(uv, setpoints == 0 ? world.d0_target + 0.01 : world.d0_target);
       ++setpoints;
     }
+  }
+  // Depth overshoot of the true d0 about the value it settles at (mean of its last 0.5 s): the
+  // cross ratio's bias (docs/servo.md) shifts where it settles, not how it gets there.
+  if (depth_true.size() > 50) {
+    double fin = 0.0;
+    for (std::size_t i = depth_true.size() - 25; i < depth_true.size(); ++i) fin += depth_true[i] / 25.0;
+    const double e0 = depth_true.front() - fin;
+    if (std::abs(e0) > 1e-3)
+      for (double d : depth_true) rt.overshoot_depth = std::max(rt.overshoot_depth, -(d - fin) / e0);
   }
   if (!rt.reached)
     std::printf(
