@@ -151,6 +151,7 @@ Stats run_setting(double arc, double sigma, int n_points, int trials, std::uint3
     ungated.max_axis_to_spread = std::numeric_limits<double>::infinity();
     ungated.min_arc_degrees = 0.0;
     ungated.min_minor_to_noise = 0.0;
+    ungated.min_turning_degrees = 0.0;
     auto fit = fit_ellipse<double>(pts, ungated);
     if (!fit) {
       ++errors;
@@ -199,8 +200,9 @@ TEST(EllipseFit, GeometricFitReachesTheKcrBoundAndBeatsOpenCV) {
                   s.undetermined);
       EXPECT_EQ(s.errors, 0) << "arc " << arc << " sigma " << sigma;
       // Full arcs are always determined; on half arcs a few elongated ellipses cut across the
-      // minor axis are not (their centre is uncertain by more than half the major axis).
-      EXPECT_LE(s.undetermined, arc >= 360.0 ? 0 : kTrials / 50) << "arc " << arc << " sigma " << sigma;
+      // minor axis are not (their centre is uncertain by more than half the major axis, or the
+      // points turn by less than min_turning_degrees about their circle and a circle fits them).
+      EXPECT_LE(s.undetermined, arc >= 360.0 ? 0 : kTrials / 20) << "arc " << arc << " sigma " << sigma;
       EXPECT_GT(s.covered, 0.95) << "arc " << arc << " sigma " << sigma;
       if (kTrials >= 300) {  // the 10 % window needs enough trials to be a fair test
         EXPECT_GT(s.kcr_ratio, 0.9) << "arc " << arc << " sigma " << sigma;
@@ -484,7 +486,11 @@ TEST(EllipseFit, CovarianceCoversTheTruthAtItsNominalRate) {
           EXPECT_GT(c.rate(), n == 6 ? 0.85 : 0.88) << arc << " " << sigma << " " << n;
           EXPECT_LT(c.rate(), 0.99) << arc << " " << sigma << " " << n;
         } else {
-          EXPECT_LT(c.returned, 200) << "short noisy arcs are refused: " << arc << " " << sigma << " " << n;
+          // Short noisy arcs do not determine the centre (the returned fits cover it in 0-20 %), so
+          // they are refused: at most 2 % of 45-degree arcs and of 6-point arcs, 7 % of 50-point
+          // 90-degree arcs (before the turning test: 87-174 of 1000 with 50 points, 28-49 with 6).
+          const int cap = (arc <= 45.0 || n == 6) ? 20 : 70;
+          EXPECT_LE(c.returned, cap) << "short noisy arcs are refused: " << arc << " " << sigma << " " << n;
         }
       }
 }

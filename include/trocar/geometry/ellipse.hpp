@@ -87,6 +87,12 @@ struct EllipseFitOptions {
   /// under 60 % of 90-degree arcs at 0.5-1 px noise). 0 disables.
   S min_arc_degrees{S(150)};
   S short_arc_center_sigma_to_minor{S(0.01)};
+  /// Short arcs, measured without the ellipse: kInsufficientData under the same centre-sigma
+  /// condition when the points (covering less than 300 degrees of the ellipse) turn through less
+  /// than this angle about their best circle's centre and that circle is not rejected against the
+  /// ellipse at 99.9 % (F test; chi^2 with a known noise): half of a thin ellipse can wrap a noisy
+  /// short arc so that it seems to span 180 degrees of it. Degrees; 0 disables.
+  S min_turning_degrees{S(120)};
   /// Not determined either when the semi-minor axis is below this many noise sigmas: a thin
   /// ellipse threaded through both sides of a noisy, nearly straight arc. 0 disables.
   S min_minor_to_noise{S(3)};
@@ -371,8 +377,8 @@ namespace detail {
 /// The direct fit's parameters (cx, cy, a, b, angle) and the RMS distance of the points from
 /// their centroid (their spread).
 template <Scalar S, Scalar P = S>
-inline Status direct_fit(std::span<const Vec2<P>> pts, Eigen::Matrix<S, 5, 1>& th, S& spread,
-                         int& distinct) noexcept {
+inline Status direct_fit(std::span<const Vec2<P>> pts, Eigen::Matrix<S, 5, 1>& th, S& spread, int& distinct,
+                         Vec2<S>& centroid) noexcept {
   const int n = static_cast<int>(pts.size());
   if (n < 5) return fail(Errc::kInsufficientData, "fit_ellipse: fewer than 5 points");
   // Pass 1: centroid and spread, about the first point for accuracy.
@@ -489,6 +495,7 @@ inline Status direct_fit(std::span<const Vec2<P>> pts, Eigen::Matrix<S, 5, 1>& t
   th[3] *= scale;
   if (!th.allFinite()) return fail(Errc::kNotFinite, "fit_ellipse: non-finite result");
   spread = std::sqrt(var);
+  centroid = mean;
   return ok();
 }
 }  // namespace detail
@@ -529,6 +536,7 @@ inline EllipseFitOptions<W> options_as(const EllipseFitOptions<S>& o) noexcept {
   r.min_arc_degrees = W(o.min_arc_degrees);
   r.min_minor_to_noise = W(o.min_minor_to_noise);
   r.short_arc_center_sigma_to_minor = W(o.short_arc_center_sigma_to_minor);
+  r.min_turning_degrees = W(o.min_turning_degrees);
   r.noise_sigma = W(o.noise_sigma);
   return r;
 }
@@ -581,17 +589,110 @@ inline S arc_extent_degrees(std::span<const Vec2<P>> pts, const Eigen::Matrix<S,
   return S(360) - S(360) / S(kBins) * S(gap);
 }
 
-/// kInsufficientData for a short, noisy arc (see EllipseFitOptions::min_arc_degrees).
+/// The best circle through the points: how far they turn about its centre and its residual.
+template <Scalar S>
+struct CircleTurn {
+  S degrees{0};  ///< 360 minus the largest empty run of 5-degree bins of polar angle; 0: no circle
+  S cost{0};     ///< sum of squared radial distances, squared pixels
+};
+
+/// The angle (degrees) the points turn through, measured without the ellipse, about the centre of
+/// their best circle (algebraic fit, then Gauss-Newton on the radial distances). A noisy short arc
+/// can be fitted by half of a thin ellipse whose 180 degrees of eccentric anomaly hide that the
+/// points turn by 45; a circle cannot bend that way, so its turning angle is the arc's.
+template <Scalar S, Scalar P>
+inline CircleTurn<S> circle_turn(std::span<const Vec2<P>> pts, const Vec2<S>& mean, S scale) noexcept {
+  // Kasa fit on normalised points: x^2 + y^2 = 2 cx x + 2 cy y + k.
+  Mat3<S> a = Mat3<S>::Zero();
+  Vec3<S> r = Vec3<S>::Zero();
+  for (const Vec2<P>& p : pts) {
+    const Vec3<S> row((S(p.x()) - mean.x()) / scale, (S(p.y()) - mean.y()) / scale, S(1));
+    a += row * row.transpose();
+    r += row * (row[0] * row[0] + row[1] * row[1]);
+  }
+  Eigen::LDLT<Mat3<S>> f(a);
+  if (f.info() != Eigen::Success) return {};
+  const Vec3<S> k = f.solve(r);
+  Vec2<S> c(S(0.5) * k[0], S(0.5) * k[1]);
+  S rad = std::sqrt(std::max(S(0), k[2] + c.squaredNorm()));
+  for (int it = 0; it < 20 && rad > S(0); ++it) {  // geometric refinement (Kasa is biased small)
+    Mat3<S> h = Mat3<S>::Zero();
+    Vec3<S> g = Vec3<S>::Zero();
+    for (const Vec2<P>& p : pts) {
+      const Vec2<S> d((S(p.x()) - mean.x()) / scale - c.x(), (S(p.y()) - mean.y()) / scale - c.y());
+      const S dn = d.norm();
+      if (!(dn > S(0))) continue;
+      const Vec3<S> j(-d.x() / dn, -d.y() / dn, S(-1));
+      h += j * j.transpose();
+      g += j * (dn - rad);
+    }
+    Eigen::LDLT<Mat3<S>> hf(h);
+    const Vec3<S> step = -hf.solve(g);
+    if (hf.info() != Eigen::Success || !step.allFinite()) break;
+    c += step.template head<2>();
+    rad += step[2];
+    if (step.norm() <= S(1e-10) * std::max(rad, S(1))) break;
+  }
+  if (!(rad > S(0)) || !c.allFinite()) return {};
+  CircleTurn<S> out;
+  constexpr int kBins = 72;
+  std::array<bool, kBins> hit{};
+  const S two_pi = S(2) * std::numbers::pi_v<S>;
+  for (const Vec2<P>& p : pts) {
+    const S t = std::atan2((S(p.y()) - mean.y()) / scale - c.y(), (S(p.x()) - mean.x()) / scale - c.x());
+    const int b = std::clamp(static_cast<int>((t + std::numbers::pi_v<S>) / two_pi * S(kBins)), 0, kBins - 1);
+    hit[static_cast<std::size_t>(b)] = true;
+    const S d =
+        std::hypot((S(p.x()) - mean.x()) / scale - c.x(), (S(p.y()) - mean.y()) / scale - c.y()) - rad;
+    out.cost += d * d * scale * scale;
+  }
+  int start = -1;
+  for (int b = 0; b < kBins && start < 0; ++b)
+    if (hit[static_cast<std::size_t>(b)]) start = b;
+  if (start < 0) return {};
+  int gap = 0, run = 0;
+  for (int i = 1; i <= kBins; ++i) {
+    if (hit[static_cast<std::size_t>((start + i) % kBins)]) {
+      gap = std::max(gap, run);
+      run = 0;
+    } else {
+      ++run;
+    }
+  }
+  out.degrees = S(360) - S(360) / S(kBins) * S(gap);
+  return out;
+}
+
+/// kInsufficientData for a short, noisy arc (see EllipseFitOptions::min_arc_degrees and
+/// min_turning_degrees).
 template <Scalar S, Scalar P>
 inline Status check_arc(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th, const Ellipse<S>& e,
-                        const EllipseFitOptions<S>& opt) noexcept {
-  if (!(opt.min_arc_degrees > S(0)) || e.center_sigma() <= opt.short_arc_center_sigma_to_minor * e.b)
-    return ok();
-  if (arc_extent_degrees(pts, th) < opt.min_arc_degrees)
+                        const EllipseFitOptions<S>& opt, const Vec2<S>& mean, S spread) noexcept {
+  if (e.center_sigma() <= opt.short_arc_center_sigma_to_minor * e.b) return ok();
+  const S extent = arc_extent_degrees(pts, th);
+  if (opt.min_arc_degrees > S(0) && extent < opt.min_arc_degrees)
     return fail(
         Errc::kInsufficientData,
         "fit_ellipse: the arc is too short for its noise (covariance unreliable below min_arc_degrees)");
-  return ok();
+  // A closed contour (both sides of a thin ellipse) is no short arc, though no circle follows it.
+  if (!(opt.min_turning_degrees > S(0)) || !(extent < S(300)) || !(spread > S(0))) return ok();
+  const CircleTurn<S> circ = circle_turn(pts, mean, spread);
+  if (!(circ.degrees < opt.min_turning_degrees)) return ok();
+  // Refuse only when the circle explains the points about as well as the ellipse: the F(2, nu) test
+  // of the two extra parameters does not reject it at 99.9 % (quantile nu/2 ((0.001)^(-2/nu) - 1)).
+  const int n = e.point_count;
+  const S ecost = e.rms_residual * e.rms_residual * S(n);
+  const S nu = S(e.dof > 0 ? e.dof : n - 5);
+  if (e.dof == 0 && e.noise_sigma > S(0)) {  // known noise: chi^2(2) at 99.9 % is 13.8
+    if ((circ.cost - ecost) / (e.noise_sigma * e.noise_sigma) > S(13.8155)) return ok();
+  } else if (nu > S(0) && ecost > S(0)) {
+    const S f = (circ.cost - ecost) / S(2) / (ecost / nu);
+    const S f999 = nu / S(2) * (std::pow(S(1e-3), -S(2) / nu) - S(1));
+    if (f > f999) return ok();
+  }
+  return fail(Errc::kInsufficientData,
+              "fit_ellipse: the points turn too little for their noise (covariance unreliable below "
+              "min_turning_degrees)");
 }
 
 template <Scalar S, Scalar P>
@@ -600,12 +701,13 @@ inline Result<Ellipse<S>> fit_direct(std::span<const Vec2<P>> pts, const Ellipse
   Eigen::Matrix<S, 5, 1> th;
   S spread = 0;
   int distinct = 0;
-  TROCAR_TRY(detail::direct_fit(pts, th, spread, distinct));
+  Vec2<S> centroid;
+  TROCAR_TRY(detail::direct_fit(pts, th, spread, distinct, centroid));
   Ellipse<S> e = detail::make_ellipse(th, static_cast<int>(pts.size()));
   if (quality) {
     const detail::GeometricEval<S> ev = detail::evaluate(pts, th);
     TROCAR_TRY(detail::fill_quality(e, ev, opt, spread, distinct));
-    TROCAR_TRY(detail::check_arc(pts, th, e, opt));
+    TROCAR_TRY(detail::check_arc(pts, th, e, opt, centroid, spread));
   }
   return e;
 }
@@ -617,7 +719,8 @@ inline Result<Ellipse<S>> fit_geometric(std::span<const Vec2<P>> pts,
   Eigen::Matrix<S, 5, 1> th;
   S spread = 0;  // to detect a run-away towards an infinitely long ellipse
   int distinct = 0;
-  TROCAR_TRY(detail::direct_fit(pts, th, spread, distinct));
+  Vec2<S> centroid;
+  TROCAR_TRY(detail::direct_fit(pts, th, spread, distinct, centroid));
   detail::GeometricEval<S> ev = detail::evaluate(pts, th);
   // Gauss-Newton steps first (lambda = 0): the direct fit starts close, and damping would freeze
   // the ill-conditioned directions of short arcs. Marquardt damping only after a failed step.
@@ -670,7 +773,7 @@ inline Result<Ellipse<S>> fit_geometric(std::span<const Vec2<P>> pts,
   Ellipse<S> e = detail::make_ellipse(th, n);
   e.iterations = it;
   TROCAR_TRY(detail::fill_quality(e, ev, opt, spread, distinct));
-  TROCAR_TRY(detail::check_arc(pts, th, e, opt));
+  TROCAR_TRY(detail::check_arc(pts, th, e, opt, centroid, spread));
   return e;
 }
 

@@ -1,12 +1,13 @@
-// The LED stage (Krupa 2003 §III, Fig. 6): from the marker detector's LED blobs and the
-// high-pass filtered LED field to three fitted ellipses p1, p2, p3 ordered along the tool axis, with
-// a collinearity residual, and the roll feature (minor/major semi-axis ratio, §IV).
+// The LED stage (Krupa 2003 §III, Fig. 6): after the detector's high-pass filter and motion
+// matching, edges on the filtered LED field and ellipses fitted to every contour of each LED give
+// p1, p2, p3 ordered from the laser spot's side, and the roll feature (axis ratio, §IV).
 #pragma once
 
 #include <Eigen/Core>
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <optional>
 #include <span>
@@ -16,6 +17,7 @@
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
 #include "trocar/geometry/ellipse.hpp"
+#include "trocar/vision/blink_filter.hpp"
 #include "trocar/vision/blob.hpp"
 #include "trocar/vision/edges.hpp"
 
@@ -72,9 +74,13 @@ struct BasicLedStageConfig {
   /// Largest allowed RMS distance of the three centres from their line, as a fraction of the
   /// p1-p3 distance; beyond it Errc::kDegenerate (the three ellipses are not one tool's LEDs).
   S max_collinearity_ratio{S(0.05)};
-  /// Direction (frame pixels) from p1 towards p3, e.g. the previous frame's axis. Without it the
-  /// axis points right (or down when vertical): p1 is the leftmost (or topmost) LED.
+  /// Direction (frame pixels) from p1 towards p3, e.g. the previous frame's axis. Without it (and
+  /// without spot) the axis points right (or down when vertical): p1 is the leftmost (or topmost).
   std::optional<Vec2<S>> axis_hint{};
+  /// The laser spot's image (frame pixels): p1 is the LED on its side, as in the paper (P1 is the
+  /// LED nearest the organ). Takes precedence over axis_hint; process(frame, detection) sets it
+  /// from the detection's laser centre.
+  std::optional<Vec2<S>> spot{};
 };
 
 /// Three LED ellipses ordered along the tool axis.
@@ -86,6 +92,8 @@ struct BasicLedEllipses {
   S collinearity_rms{0};                       ///< RMS distance of p1, p2, p3 from their line, pixels
   S collinearity_ratio{0};                     ///< collinearity_rms / |p3 - p1|
   RollFeature<S> roll{};                       ///< minor/major semi-axis ratio (§IV)
+  bool ordered_by_spot{false};                 ///< p1 was taken on the laser spot's side
+  std::array<int, 3> contour_count{};          ///< merged contour chains fitted per LED (p1..p3)
 };
 
 /// The double-precision configuration and result (what LedStage takes and returns).
@@ -128,6 +136,8 @@ class BasicLedStage {
       return fail(Errc::kInvalidArgument, "LedStage: max_collinearity_ratio must be in (0, 1]");
     if (cfg.axis_hint && !(cfg.axis_hint->allFinite() && cfg.axis_hint->squaredNorm() > S(0)))
       return fail(Errc::kInvalidArgument, "LedStage: axis_hint must be finite and non-zero");
+    if (cfg.spot && !cfg.spot->allFinite())
+      return fail(Errc::kInvalidArgument, "LedStage: spot must be finite");
     return ok();
   }
 
@@ -165,9 +175,15 @@ class BasicLedStage {
                     "LedStage: an LED failed the detector's S/N check or has fewer than min_pixels pixels");
     }
     std::array<geometry::Ellipse<S>, 3> fits{};
+    std::array<Vec2<S>, 3> centres{};
+    for (int k = 0; k < 3; ++k)
+      centres[static_cast<std::size_t>(k)] =
+          blobs[static_cast<std::size_t>(pick[static_cast<std::size_t>(k)])].centre.template cast<S>();
+    std::array<int, 3> chains{};
     for (int k = 0; k < 3; ++k) {
       const Blob& b = blobs[static_cast<std::size_t>(pick[static_cast<std::size_t>(k)])];
-      auto fit = fit_blob(led_field, field, b, cfg, contours_[static_cast<std::size_t>(k)]);
+      auto fit = fit_blob(led_field, field, b, cfg, contours_[static_cast<std::size_t>(k)], centres, k,
+                          &chains[static_cast<std::size_t>(k)]);
       if (!fit) return fit.error();
       fits[static_cast<std::size_t>(k)] = *fit;
     }
@@ -184,7 +200,17 @@ class BasicLedStage {
     Vec2<S> dir(scatter(0, 1), lmax - scatter(0, 0));
     if (dir.squaredNorm() < S(1e-24)) dir = Vec2<S>(lmax - scatter(1, 1), scatter(0, 1));
     dir.normalize();
-    if (cfg.axis_hint) {
+    bool by_spot = false;
+    if (cfg.spot) {
+      // p1 on the spot's side: the axis points away from the spot (its projection is before p1).
+      const S t = (*cfg.spot - mean).dot(dir);
+      if (t != S(0)) {
+        if (t > S(0)) dir = -dir;
+        by_spot = true;
+      }
+    }
+    if (by_spot) {
+    } else if (cfg.axis_hint) {
       if (dir.dot(*cfg.axis_hint) < S(0)) dir = -dir;
     } else if (std::abs(dir.x()) >= std::abs(dir.y()) ? dir.x() < S(0) : dir.y() < S(0)) {
       dir = -dir;
@@ -202,7 +228,10 @@ class BasicLedStage {
           fits[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])];
       out.blob_index[static_cast<std::size_t>(k)] =
           pick[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])];
+      out.contour_count[static_cast<std::size_t>(k)] =
+          chains[static_cast<std::size_t>(order[static_cast<std::size_t>(k)])];
     }
+    out.ordered_by_spot = by_spot;
     out.axis = dir;
     out.collinearity_rms = std::sqrt(lmin / S(3));
     const S span13 = (out.leds[2].center - out.leds[0].center).norm();
@@ -222,10 +251,15 @@ class BasicLedStage {
     return contours_[static_cast<std::size_t>(std::clamp(k, 0, 2))];
   }
 
-  /// The ellipse of one blob: edges on its region of interest, longest merged chain, fit.
+  /// The ellipse of one blob: edges on its region of interest, then one fit to the points of every
+  /// merged contour chain of the LED (a contour broken by noise or a highlight keeps all its
+  /// pieces). A chain belongs to the LED when its mean point is nearer this blob's centre than any
+  /// other of `centres` (index `self`); `chains` receives how many were fitted.
   [[nodiscard]] Result<geometry::Ellipse<S>> fit_blob(ImageView<const float> led_field, Field field,
                                                       const Blob& b, const BasicLedStageConfig<S>& cfg,
-                                                      std::vector<Vec2<S>>& pts) noexcept {
+                                                      std::vector<Vec2<S>>& pts,
+                                                      std::span<const Vec2<S>> centres = {}, int self = -1,
+                                                      int* chains = nullptr) noexcept {
     const int f = first_row(field);
     const int m = std::max(cfg.roi_margin, 0);
     const int x0 = std::max(b.bbox.x - m, 0);
@@ -239,31 +273,126 @@ class BasicLedStage {
     auto roi = led_field.roi(Rect{x0, k0, x1 - x0, k1 - k0});
     if (!roi) return roi.error();
     TROCAR_TRY(edges_.detect(*roi, cfg.edges));
-    const int best = edges_.longest_chain();
-    if (best < 0 || edges_.chains()[static_cast<std::size_t>(best)].size() < cfg.min_contour_points)
+    const auto to_frame = [&](const EdgePoint& p) noexcept {
+      return Vec2<S>(static_cast<S>(x0) + static_cast<S>(p.x),
+                     S(2) * (static_cast<S>(k0) + static_cast<S>(p.y)) + static_cast<S>(f));
+    };
+    const Vec2<S> own = b.centre.template cast<S>();
+    const auto belongs = [&](std::span<const EdgePoint> chain) noexcept {
+      Vec2<S> c = Vec2<S>::Zero();
+      for (const EdgePoint& p : chain) c += to_frame(p);
+      c /= static_cast<S>(chain.size());
+      const S d = (c - own).squaredNorm();
+      for (int i = 0; i < static_cast<int>(centres.size()); ++i)
+        if (i != self && (c - centres[static_cast<std::size_t>(i)]).squaredNorm() < d) return false;
+      return true;
+    };
+    std::size_t total = 0;
+    int used = 0;
+    for (const EdgeChain& c : edges_.chains()) {
+      const auto chain = edges_.chain_points(c);
+      if (!chain.empty() && belongs(chain)) {
+        total += chain.size();
+        ++used;
+      }
+    }
+    if (used == 0 || total < static_cast<std::size_t>(cfg.min_contour_points))
       return fail(Errc::kNotVisible, "LedStage: no LED contour long enough");
-    const auto chain = edges_.chain_points(edges_.chains()[static_cast<std::size_t>(best)]);
-    if (chain.size() > pts.capacity()) {
+    if (total > pts.capacity()) {
       if (fixed_) return fail(Errc::kOutOfRange, "LedStage: LED contour longer than the reserved max_points");
       try {
-        pts.reserve(chain.size());
+        pts.reserve(total);
       } catch (...) {
         return fail(Errc::kOutOfRange, "LedStage: out of memory for the LED contour");
       }
     }
     pts.clear();
-    for (const EdgePoint& p : chain)
-      pts.emplace_back(static_cast<S>(x0) + static_cast<S>(p.x),
-                       S(2) * (static_cast<S>(k0) + static_cast<S>(p.y)) + static_cast<S>(f));
+    for (const EdgeChain& c : edges_.chains()) {
+      const auto chain = edges_.chain_points(c);
+      if (chain.empty() || !belongs(chain)) continue;
+      for (const EdgePoint& p : chain) pts.push_back(to_frame(p));
+    }
+    if (chains) *chains = used;
     return geometry::fit_ellipse<S>(pts, cfg.fit);
   }
+
+  /// The adapter from the marker detector (Krupa 2003 §III's order: the detector's high-pass
+  /// filter and motion matching first, then edges): the LEDs are the detection's
+  /// leds_for_servo() (only passing blobs, in the expected number, else its kSafetyStop); the
+  /// stage's input is the detector's high-pass response (blink_response_at) around each LED on the
+  /// LED field of `frame`; p1 is taken on the side of the detection's laser centre when it passed
+  /// (else as cfg says). `Detection` is vision::MarkerDetection (a template, so that this header
+  /// does not include the detector). Allocation-free after the first frame of a given size.
+  template <class Pixel, class Detection>
+  [[nodiscard]] Result<BasicLedEllipses<S>> process(ImageView<const Pixel> frame, const Detection& detection,
+                                                    const BasicLedStageConfig<S>& cfg = {}) noexcept {
+    auto leds = detection.leds_for_servo();
+    if (!leds) return leds.error();
+    if (leds->empty()) return fail(Errc::kNotVisible, "LedStage: no LED blob");
+    const Field field = (*leds)[0].field;
+    TROCAR_TRY(fill_response(frame, field, *leds, cfg.roi_margin));
+    BasicLedStageConfig<S> c = cfg;
+    if (auto centre = detection.laser_centre()) c.spot = centre->uv.template cast<S>();
+    return process(response_.cview(), field, *leds, c);
+  }
+
+  /// The LED field of the detector's high-pass response filled by the last adapter call (zero away
+  /// from the LEDs); for display and tests.
+  [[nodiscard]] ImageView<const float> response() const noexcept { return response_.cview(); }
 
   /// The edge detector (its chains and edge map describe the last region processed).
   [[nodiscard]] const EdgeDetector& edges() const noexcept { return edges_; }
 
  private:
+  // The high-pass response (clamped at 0) on the LED field rows of the LEDs' regions of interest;
+  // the previous call's regions are cleared first. Allocates only when the frame size changes.
+  template <class Pixel>
+  [[nodiscard]] Status fill_response(ImageView<const Pixel> frame, Field field, std::span<const Blob> leds,
+                                     int margin) noexcept {
+    if (frame.empty()) return fail(Errc::kEmptyInput, "LedStage: empty frame");
+    const int w = frame.width(), h = frame.height() / 2;
+    if (response_.width() != w || response_.height() != h) {
+      if (fixed_ && !response_.empty())
+        return fail(Errc::kOutOfRange, "LedStage: frame size differs from the first frame's");
+      try {
+        response_ = Image<float>(w, h, 0.0f);
+      } catch (...) {
+        return fail(Errc::kOutOfRange, "LedStage: out of memory for the LED field");
+      }
+      n_cleared_ = 0;
+    }
+    for (std::size_t i = 0; i < n_cleared_; ++i) {
+      const Rect& r = cleared_[i];
+      for (int k = r.y; k < r.bottom(); ++k) {
+        float* row = response_.view().row(k);
+        std::fill(row + r.x, row + r.right(), 0.0f);
+      }
+    }
+    n_cleared_ = 0;
+    const int f = first_row(field);
+    const int m = std::max(margin, 0) + 3;  // the edge detector's gradient needs a border
+    for (const Blob& b : leds) {
+      const int x0 = std::max(0, b.bbox.x - m), x1 = std::min(w, b.bbox.right() + m);
+      const int k0 = std::max(0, (b.bbox.y - m - f) / 2),
+                k1 = std::min(h, (b.bbox.bottom() + m - f + 1) / 2 + 1);
+      if (x1 <= x0 || k1 <= k0) continue;
+      for (int k = k0; k < k1; ++k) {
+        const int y = 2 * k + f;
+        if (y >= frame.height()) break;
+        float* row = response_.view().row(k);
+        for (int x = x0; x < x1; ++x)
+          row[x] = static_cast<float>(std::max<std::int32_t>(0, blink_response_at<Pixel>(frame, x, y)));
+      }
+      if (n_cleared_ < cleared_.size()) cleared_[n_cleared_++] = Rect{x0, k0, x1 - x0, k1 - k0};
+    }
+    return ok();
+  }
+
   EdgeDetector edges_;
   std::array<std::vector<Vec2<S>>, 3> contours_{};
+  Image<float> response_{};
+  std::array<Rect, 8> cleared_{};
+  std::size_t n_cleared_{0};
   bool fixed_{false};
 };
 
