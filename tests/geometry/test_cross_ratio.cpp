@@ -1,7 +1,10 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <limits>
+#include <numbers>
 #include <random>
 #include <string>
 #include <trocar/geometry/cross_ratio.hpp>
@@ -518,6 +521,61 @@ TEST(Sensitivity, FigureEightSlopeMatchesMonteCarloAndGrowsWithDistances) {
       (g::depth_sigma_curve<double>(A, c, sp, std::span<const double>(sig), std::span<double>(short_out))
            .code()),
       trocar::Errc::kInvalidArgument);
+}
+
+// Krupa 2003 Fig. 8 (depth noise against pixel noise): the range docs/geometry.md claims, on the
+// example's grid (PAL camera, fx = 703 px, LEDs at 10 and 20 mm; neither is given in the paper):
+// 45-90 degrees, d0 10-50 mm, dC 50-150 mm. Each bound fails if the slope is off by a factor 1.2.
+TEST(Sensitivity, FigureEightRangeOverTheExampleGrid) {
+  const Mat3<double> A = trocar::sim::pal_intrinsics<double>(1.0).A();
+  const auto sp = *g::LedSpacing<double>::create(0.01, 0.02);
+  const double angles[] = {45, 60, 75, 90}, d0s[] = {10, 20, 30, 40, 50}, dcs[] = {50, 75, 100, 125, 150};
+  double lo = 1e9, hi = 0.0;
+  int in_paper = 0, near = 0, dc_steps = 0, dc_growing = 0;
+  for (const double a : angles)
+    for (const double d0 : d0s) {
+      double prev = 0.0;
+      for (const double dc : dcs) {
+        g::SensitivityConfig<double> c;
+        c.angle = a * std::numbers::pi / 180.0;
+        c.d0 = 1e-3 * d0;
+        c.camera_distance = 1e-3 * dc;
+        const auto s = g::depth_sensitivity<double>(A, c, sp);
+        ASSERT_TRUE(s) << a << " " << d0 << " " << dc << ": " << s.error().message;
+        const double mm = 1e3 * *s;  // mm per px
+        lo = std::min(lo, mm);
+        hi = std::max(hi, mm);
+        if (dc <= 100 && d0 <= 30) {
+          ++near;
+          in_paper += mm >= 0.4 && mm <= 3.0;
+        }
+        if (prev > 0.0) {
+          ++dc_steps;
+          dc_growing += mm > prev;
+        }
+        prev = mm;
+      }
+    }
+  std::printf(
+      "Fig. 8 grid: s_sigma %.3f - %.2f mm/px, %d of %d near configurations in 0.4-3 mm/px, grows with dC in "
+      "%d "
+      "of %d steps\n",
+      lo, hi, in_paper, near, dc_growing, dc_steps);
+  EXPECT_GT(lo, 0.22 / 1.2);
+  EXPECT_LT(lo, 0.22 * 1.2);
+  EXPECT_GT(hi, 9.3 / 1.2);
+  EXPECT_LT(hi, 9.3 * 1.2);
+  EXPECT_EQ(near, 36);
+  EXPECT_GE(in_paper, 32);
+  EXPECT_EQ(dc_growing, dc_steps);
+  // The paper's typical case: sigma_p = 0.5 px gives sigma_d0 of about 1 mm.
+  g::SensitivityConfig<double> typical;
+  typical.angle = 60.0 * std::numbers::pi / 180.0;
+  typical.d0 = 0.03;
+  typical.camera_distance = 0.1;
+  const auto st = g::depth_sensitivity<double>(A, typical, sp);
+  ASSERT_TRUE(st);
+  EXPECT_NEAR(1e3 * 0.5 * *st, 1.0, 0.1);
 }
 
 }  // namespace
