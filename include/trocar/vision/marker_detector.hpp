@@ -25,6 +25,7 @@
 #include "trocar/vision/blink_filter.hpp"
 #include "trocar/vision/blob.hpp"
 #include "trocar/vision/combing.hpp"
+#include "trocar/vision/field_motion.hpp"
 
 namespace trocar::vision {
 
@@ -51,6 +52,16 @@ struct MarkerDetectorConfig {
   /// last thresholds and report the last sigma. 1 (default): every full frame, as before. The
   /// estimate costs about 32 filtered rows; video whose noise level changes slowly can use 8-25.
   int noise_every{1};
+
+  /// Motion compensation: estimate the scene's shift between the fields (estimate_field_shift)
+  /// and, when it pays, detect on a frame whose LED field is resampled to the laser field's pose
+  /// (compensate_field); LED blobs are moved back to the frame's own coordinates.
+  bool compensate_motion{true};
+  FieldShiftParams motion{};  ///< the shift search's range and samples
+  double motion_gain{0.97};   ///< compensate when the residual at the shift is below this of the still one
+  double motion_min_shift{0.25};  ///< and the shift is at least this long (px)
+  int compensated_max_shift{2};   ///< the combing test's horizontal range on the compensated frame (px)
+  bool match_raw{true};           ///< also ask the combing test on the frame as it came
 
   CombingParams combing{};     ///< motion-artifact test (its tolerance is set from the noise when
   double combing_sigmas{4.0};  ///< combing_sigmas > 0: tolerance = max(combing.tolerance, k * pixel sigma)
@@ -164,6 +175,9 @@ struct MarkerStats {
   int blobs_unconfirmed{0};  ///< blobs failed because nothing lay near them in the previous frame
   bool full_frame{true};     ///< searched the full frame (false: ROIs only)
   bool overflow{false};      ///< more candidates than capacity (detection unreliable)
+  Vec2<double> field_shift{0.0, 0.0};  ///< the scene's shift between the fields (compensate_motion)
+  bool compensated{false};             ///< the frame was motion-compensated before detection
+  int combing_raw{0};  ///< candidates of the compensated frame dropped as combing of the frame as it came
 };
 
 namespace detail {
@@ -482,6 +496,14 @@ class MarkerDetector {
       return fail(Errc::kInvalidArgument, "MarkerDetector: noise_every must be in [1, 100000]");
     if (c.servo_min_lasers < 0 || c.servo_min_lasers > c.expected_lasers)
       return fail(Errc::kInvalidArgument, "MarkerDetector: servo_min_lasers must be in [0, expected_lasers]");
+    if (c.motion.max_dx < 0 || c.motion.max_dx > 32 || c.motion.max_dy < 0 || c.motion.max_dy > 8 ||
+        c.motion.rows < 1 || c.motion.rows > 16 || c.motion.span < 16 || c.motion.span > 4096 ||
+        !(c.motion_gain > 0.0 && c.motion_gain <= 1.0) ||
+        !(c.motion_min_shift >= 0.0 && c.motion_min_shift < 1e3) || c.compensated_max_shift < 0 ||
+        c.compensated_max_shift > 64)
+      return fail(
+          Errc::kInvalidArgument,
+          "MarkerDetector: motion max_dx [0,32], max_dy [0,8], rows [1,16], span [16,4096], gain (0,1]");
     const auto valid_field = [](Field f) noexcept { return f == Field::Even || f == Field::Odd; };
     if (!valid_field(c.laser_field) || !valid_field(c.first_field))
       return fail(Errc::kInvalidArgument, "MarkerDetector: laser_field and first_field must be Even or Odd");
@@ -496,6 +518,7 @@ class MarkerDetector {
     gen_.bump();
     TROCAR_TRY(check_frame(frame));
     TROCAR_TRY(prepare(frame));
+    frame = compensated(frame);
     const bool try_roi = cfg_.use_roi && tracking_ && frames_since_full_ + 1 < cfg_.full_frame_every &&
                          frame.width() == last_w_ && frame.height() == last_h_;
     if (try_roi) {
@@ -521,6 +544,7 @@ class MarkerDetector {
     if (!frame.rect().contains(roi))
       return fail(Errc::kOutOfRange, "MarkerDetector: region outside the frame");
     TROCAR_TRY(prepare(frame));
+    frame = compensated(frame);
     run(frame, std::span<const Rect>(&roi, 1), /*full=*/true);
     return finish();
   }
@@ -613,6 +637,15 @@ class MarkerDetector {
       if (noise_.size() < 2 * ns)
         noise_.resize(2 * ns);  // both fields' samples (estimate_response_noise_fields)
       if (stage_.size() < 2 * w) stage_.resize(2 * w);
+      if (cfg_.compensate_motion) {
+        const std::size_t n = w * static_cast<std::size_t>(frame.height());
+        if (comp_.size() < n) comp_.resize(n);
+        if (comp2_.size() < n) comp2_.resize(n);
+        if (shift_work_.size() < field_shift_workspace(frame.width()))
+          shift_work_.resize(field_shift_workspace(frame.width()));
+        if (comp_row_.size() < compensate_workspace(frame.width()))
+          comp_row_.resize(compensate_workspace(frame.width()));
+      }
       if (cand_.size() < cap) {
         cand_.resize(cap);
         sorted_.resize(cap);
@@ -628,6 +661,76 @@ class MarkerDetector {
     cap_ = static_cast<int>(
         std::min<std::size_t>(cap, static_cast<std::size_t>(std::numeric_limits<int>::max() / 2)));
     return ok();
+  }
+
+  // The frame the pipeline reads: with compensate_motion and a scene shift that pays, the frame
+  // with its LED field resampled to the laser field's pose (run() moves LED blobs back).
+  ImageView<const Pixel> compensated(ImageView<const Pixel> frame) noexcept {
+    shift_ = FieldShift{};
+    compensating_ = false;
+    second_ = false;
+    if (!cfg_.compensate_motion) return frame;
+    shift_ = estimate_field_shift<Pixel>(frame, cfg_.laser_field, cfg_.motion, std::span(shift_work_));
+    if (!shift_.worth(cfg_.motion_gain, cfg_.motion_min_shift)) return frame;
+    raw_ = frame;
+    const ImageView<Pixel> out(comp_.data(), frame.width(), frame.height(),
+                               static_cast<std::ptrdiff_t>(frame.width() * sizeof(Pixel)));
+    compensate_field<Pixel>(frame, cfg_.laser_field, shift_.d, out, std::span(comp_row_));
+    compensating_ = true;
+    second_ = shift_.has_second;
+    if (second_) {
+      const ImageView<Pixel> o2(comp2_.data(), frame.width(), frame.height(),
+                                static_cast<std::ptrdiff_t>(frame.width() * sizeof(Pixel)));
+      compensate_field<Pixel>(frame, cfg_.laser_field, shift_.second, o2, std::span(comp_row_));
+      comp2_view_ = o2;
+    }
+    return ImageView<const Pixel>(out);
+  }
+
+  // LED blobs found on the compensated frame lie at p - d: back to the frame's coordinates (the
+  // pixels and box by the whole pixels and even rows nearest to d, keeping them on their field).
+  void unshift_leds() noexcept {
+    const Vec2<double> d = shift_.d;
+    const int ix = static_cast<int>(std::lround(d.x()));
+    const int iy = 2 * static_cast<int>(std::lround(d.y() / 2.0));
+    Blob* led = blobs_.data() + cfg_.max_blobs_per_field;
+    for (int i = 0; i < n_led_; ++i) {
+      Blob& b = led[i];
+      b.centroid += d;
+      b.centre += d;
+      b.bbox.x += ix;
+      b.bbox.y += iy;
+      for (const BlobPixel& q : b.pixels) {
+        BlobPixel& m = const_cast<BlobPixel&>(q);  // the detector's own workspace
+        m.x += ix;
+        m.y += iy;
+      }
+    }
+  }
+
+  // On a compensated frame, what moves on its own (an instrument over the scene) is combing of
+  // the frame as it came: a candidate the compensated frame keeps is asked again there, at its
+  // place in that frame (an LED field candidate moved back by the shift's whole pixels and rows).
+  bool raw_combing(const BlobPixel& c, const CombingParams& cp) noexcept {
+    if (!compensating_ || cp.test == CombingTest::Off) return false;
+    const bool led_row = (c.y & 1) != first_row(cfg_.laser_field);
+    // Asks `img` at the candidate's place there: LED field content at p sits at p + d - d_img.
+    const auto ask = [&](ImageView<const Pixel> img, const Vec2<double>& d_img,
+                         const CombingParams& q) noexcept {
+      int x = c.x, y = c.y;
+      if (led_row) {
+        x = static_cast<int>(std::lround(c.x + shift_.d.x() - d_img.x()));
+        y = c.y + 2 * static_cast<int>(std::lround((shift_.d.y() - d_img.y()) / 2.0));
+        if (x < 2 || y < 2 || x >= img.width() - 2 || y >= img.height() - 2) return false;
+      }
+      return is_combing<const Pixel>(img, x, y, q);
+    };
+    // The configured search on the frame as it came and on the second motion's frame (an
+    // instrument's (dis)occlusion and its motion's error need the range).
+    const bool hit = (cfg_.match_raw && ask(raw_, Vec2<double>::Zero(), cp)) ||
+                     (second_ && ask(comp2_view_, shift_.second, cp));
+    stats_.combing_raw += hit ? 1 : 0;
+    return hit;
   }
 
   BlinkRowBuffers<Pixel> buffers() noexcept {
@@ -673,6 +776,8 @@ class MarkerDetector {
   void run(ImageView<const Pixel> frame, std::span<const Rect> regions, bool full) noexcept {
     stats_ = MarkerStats{};
     stats_.full_frame = full;
+    stats_.field_shift = shift_.d;
+    stats_.compensated = compensating_;
     // The noise estimate: on every noise_every-th full-frame search (and on the first frame, and
     // when the frame size changes); in between the last thresholds are kept.
     const bool resized = frame.width() != noise_w_ || frame.height() != noise_h_;
@@ -699,6 +804,14 @@ class MarkerDetector {
     CombingParams cp = cfg_.combing;
     const double pix_sigma = std::max(sigma_[0], sigma_[1]) / kBlinkNoiseGain;
     if (cfg_.combing_sigmas > 0.0) cp.tolerance = std::max(cp.tolerance, cfg_.combing_sigmas * pix_sigma);
+    // On a compensated frame the scene stands still: its test searches only the shift estimate's
+    // residual motion (a wider search lets a textured other field explain faint markers away); the
+    // frame as it came and the second motion's frame are asked with the configured one (raw_combing).
+    const CombingParams cp_full = cp;
+    if (compensating_) {
+      cp.max_shift = std::min(cp.max_shift, cfg_.compensated_max_shift);
+      cp.max_vertical = std::min(cp.max_vertical, 1);
+    }
     int kept = 0;
     int begin = 0;
     std::array<CombingHint, 2> hint{};  // per field: the two fields' combing has opposite shifts
@@ -746,10 +859,20 @@ class MarkerDetector {
         };
         for (int k = i; k < j; ++k) {
           const BlobPixel c = cand_[static_cast<std::size_t>(k)];
+          // Kept by the compensated frame but explained by another motion: a weak one is asked
+          // again with its connected set (rescue_faint), as the test's other weak drops are.
+          const auto other_motion = [&]() noexcept {
+            if (!raw_combing(c, cp_full)) return false;
+            if (faint && faint_candidate(frame, c, cp, band))
+              cand_[static_cast<std::size_t>(kept++)] = BlobPixel{c.x, c.y, -c.response};
+            return true;
+          };
           if (rej[k - i] != 0) {
+            if (other_motion()) continue;
             ++stats_.combing_prefiltered;
             cand_[static_cast<std::size_t>(kept++)] = c;
           } else if (!combing(k, c)) {
+            if (other_motion()) continue;
             cand_[static_cast<std::size_t>(kept++)] = c;
           } else if (border_test && (c.x < band || c.x >= frame.width() - band) &&
                      !is_combing<const Pixel>(frame, c.x, c.y, strict)) {
@@ -776,6 +899,7 @@ class MarkerDetector {
       drop_blobs_if([&](const Blob& b) noexcept { return occlusion_like(frame, b); }, stats_.blobs_occlusion);
     if (cfg_.fit_laser_spots) refine_spots(frame, pix_sigma);
     drop_unsplit();
+    if (compensating_) unshift_leds();
     if (cfg_.confirm_radius > 0.0) confirm_blobs();
     last_w_ = frame.width();
     last_h_ = frame.height();
@@ -2142,11 +2266,20 @@ class MarkerDetector {
 
   MarkerDetectorConfig cfg_{};
   std::vector<A> vbuf_, rbuf_;
-  std::vector<std::uint64_t> mask_;  // screening marks (screened_scan)
-  std::vector<std::uint8_t> rej_;    // combing window rejections of a run (combing_window)
-  detail::TolTable tol_table_{};     // 8-bit: the combing tolerance bounds of every pixel value
-  std::vector<A> noise_;             // sampled |R| of the noise estimate (estimate_thresholds)
-  std::vector<BlobPixel> stage_;     // candidates of a screened row pair (screened_scan)
+  std::vector<std::uint64_t> mask_;       // screening marks (screened_scan)
+  std::vector<std::uint8_t> rej_;         // combing window rejections of a run (combing_window)
+  detail::TolTable tol_table_{};          // 8-bit: the combing tolerance bounds of every pixel value
+  std::vector<A> noise_;                  // sampled |R| of the noise estimate (estimate_thresholds)
+  std::vector<BlobPixel> stage_;          // candidates of a screened row pair (screened_scan)
+  std::vector<Pixel> comp_;               // the motion-compensated frame (compensate_motion)
+  std::vector<std::int32_t> shift_work_;  // estimate_field_shift's rows and cell costs
+  std::vector<float> comp_row_;
+  FieldShift shift_{};
+  bool compensating_{false};
+  ImageView<const Pixel> raw_{};  // the frame as it came, while compensating_
+  std::vector<Pixel> comp2_;      // the frame compensated by the second motion (FieldShift::second)
+  ImageView<const Pixel> comp2_view_{};
+  bool second_{false};
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;
   std::vector<Acc> accs_;

@@ -1,0 +1,304 @@
+// The scene's motion between the two fields of an interlaced frame, and the frame with one field
+// resampled to the other's pose: the blink filter of Krupa 2003 §III then sees only what blinks.
+// The shift is a SAD search over integer shifts on a few sampled rows, refined by a parabola fit.
+#pragma once
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <type_traits>
+
+#include "trocar/core/image.hpp"
+#include "trocar/core/types.hpp"
+
+namespace trocar::vision {
+
+/// Settings of estimate_field_shift().
+struct FieldShiftParams {
+  int max_dx{12};  ///< horizontal search range, frame pixels, [0, 32]
+  int max_dy{4};   ///< vertical search range, frame rows, [0, 8]
+  int rows{16};    ///< sampled rows of the kept field, [1, 16]
+  int span{256};   ///< columns compared per sampled row (four cells), [16, 4096] (fewer on narrow frames)
+};
+
+/// The other field's content at frame position (x + d.x, y + d.y) is the kept field's at (x, y).
+struct FieldShift {
+  Vec2<double> d{0.0, 0.0};       ///< frame pixels (horizontal) and frame rows (vertical)
+  double cost{0.0};               ///< mean |difference| per compared pixel at the best integer shift
+  double cost_zero{0.0};          ///< the same without motion
+  int samples{0};                 ///< compared pixels per shift (0: frame too small, d = 0)
+  bool on_border{false};          ///< the best shift is on the search range's border (no estimate)
+  Vec2<double> second{0.0, 0.0};  ///< a second motion (an object moving on its own), whole pixels and rows
+  bool has_second{false};         ///< a minority of the sampled cells moves by `second`
+  /// Whether compensating pays: the residual at the shift is below `gain` of the residual
+  /// without motion and the shift is at least `min_shift` long.
+  [[nodiscard]] bool worth(double gain, double min_shift) const noexcept {
+    return samples > 0 && !on_border && cost < gain * cost_zero && d.norm() >= min_shift;
+  }
+};
+
+namespace detail {
+
+// Twice the other field at frame row yy (yy of the other field's parity: the row; else the sum
+// of the rows above and below), rows clamped into the other field.
+template <class P, class W>
+void twice_other_row(ImageView<const P> f, int yy, int other, W* out) noexcept {
+  const int H = f.height(), w = f.width();
+  const auto clamp_row = [&](int y) noexcept {
+    const int last = (H - 1 - other) / 2;
+    return 2 * std::clamp((y - other) / 2, 0, last) + other;
+  };
+  if (((yy & 1) == other)) {
+    const P* r = f.row(clamp_row(std::clamp(yy, other, H - 1)));
+    for (int x = 0; x < w; ++x) out[x] = static_cast<W>(2 * r[x]);
+  } else {
+    const P* a = f.row(clamp_row(std::max(yy - 1, other)));
+    const P* b = f.row(clamp_row(std::min(yy + 1, H - 1)));
+    for (int x = 0; x < w; ++x) out[x] = static_cast<W>(a[x] + b[x]);
+  }
+}
+
+// Parabola through (-1, a), (0, b), (1, c): the offset of its minimum, within [-0.5, 0.5].
+inline double parabola_min(double a, double b, double c) noexcept {
+  const double den = a - 2.0 * b + c;
+  if (!(den > 0.0)) return 0.0;
+  return std::clamp(0.5 * (a - c) / den, -0.5, 0.5);
+}
+
+}  // namespace detail
+
+/// Settings-independent bounds of estimate_field_shift()'s search.
+inline constexpr int kFieldShiftMaxCells = 64;
+inline constexpr int kFieldShiftCostsPerCell = (2 * 32 + 1) * ((8 | 1) + 1);
+
+/// Workspace size of estimate_field_shift() in int32 elements (two rows and the cells' costs).
+[[nodiscard]] inline std::size_t field_shift_workspace(int width) noexcept {
+  return 2 * static_cast<std::size_t>(std::max(width, 0) + 64) +
+         static_cast<std::size_t>(kFieldShiftMaxCells) * kFieldShiftCostsPerCell;
+}
+
+/// The scene's shift between the fields (`keep` is the reference field): on cells of a few rows
+/// of the kept field (`rows` rows, four segments of span / 4 columns each), the sum of absolute
+/// differences with the other field's rows shifted by every whole dx in [-max_dx, max_dx] and
+/// every odd dy in [-(max_dy | 1), max_dy | 1] (the other field's own rows); per shift the median
+/// over the cells (a moving instrument, a highlight or the markers fill a minority of them); the
+/// best shift refined by a fit through its neighbours in x and in y. Allocates nothing; `work`
+/// holds field_shift_workspace(width) elements.
+template <class P>
+[[nodiscard]] FieldShift estimate_field_shift(ImageView<const P> frame, Field keep, const FieldShiftParams& p,
+                                              std::span<std::int32_t> work) noexcept {
+  FieldShift out;
+  const int w = frame.width(), h = frame.height();
+  const int kf = keep == Field::Even ? 0 : 1, of = 1 - kf;
+  const int mx = std::clamp(p.max_dx, 0, 32), my = std::clamp(p.max_dy, 0, 8);
+  // Only the other field's own rows are compared (odd dy): between them the mean of two rows
+  // would halve the noise there and pull the estimate to even dy.
+  const int odd = my | 1;
+  const int ny = odd + 1;  // cost rows: dy = 2 j - odd
+  const int nx = 2 * mx + 1;
+  constexpr int kSegs = 4;
+  const int seg = std::min(std::clamp(p.span, 16, 4096) / kSegs, (w - 2 * mx - 4) / kSegs);
+  const int y_lo = odd + 2, y_hi = h - odd - 3;
+  const int nrows = std::clamp(p.rows, 1, kFieldShiftMaxCells / kSegs);
+  if (seg < 4 || y_hi - y_lo < 8 || work.size() < field_shift_workspace(w)) return out;
+  std::int32_t* kept = work.data();
+  std::int32_t* other = work.data() + w + 64;
+  std::int32_t* cells = work.data() + 2 * (w + 64);  // [cell][j][dx]
+  const int per_cell = ny * nx;
+  const int stride = (w - 2 * mx - 4) / kSegs;  // segment starts spread over the usable width
+  for (int k = 0; k < nrows; ++k) {
+    int y = y_lo + static_cast<int>((static_cast<long long>(y_hi - y_lo) * (2 * k + 1)) / (2 * nrows));
+    if ((y & 1) != kf) ++y;
+    const P* r = frame.row(y);
+    for (int x = 0; x < w; ++x) kept[x] = 2 * static_cast<std::int32_t>(r[x]);
+    for (int j = 0; j < ny; ++j) {
+      detail::twice_other_row<P, std::int32_t>(frame, y + 2 * j - odd, of, other);
+      for (int sgi = 0; sgi < kSegs; ++sgi) {
+        const int x0 = mx + 2 + sgi * stride + (stride - seg) / 2;
+        std::int32_t* c = cells + (k * kSegs + sgi) * per_cell + j * nx;
+        for (int dx = -mx; dx <= mx; ++dx) {
+          const std::int32_t* a = kept + x0;
+          const std::int32_t* b = other + x0 + dx;
+          std::int32_t sum = 0;
+          for (int i = 0; i < seg; ++i) {
+            const std::int32_t e = a[i] - b[i];
+            sum += e < 0 ? -e : e;
+          }
+          c[dx + mx] = sum;
+        }
+      }
+    }
+  }
+  // Median over the cells per shift.
+  const int ncells = nrows * kSegs;
+  constexpr int kMaxDx = 2 * 32 + 1, kMaxDy = (8 | 1) + 1;
+  std::array<std::array<double, kMaxDx>, kMaxDy> cost{};
+  std::array<std::int32_t, kFieldShiftMaxCells> v{};
+  for (int j = 0; j < ny; ++j)
+    for (int i = 0; i < nx; ++i) {
+      for (int c = 0; c < ncells; ++c) v[static_cast<std::size_t>(c)] = cells[c * per_cell + j * nx + i];
+      const auto mid = v.begin() + ncells / 2;
+      std::nth_element(v.begin(), mid, v.begin() + ncells);
+      cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(i)] = *mid;
+    }
+  int bx = 0, bj = 0;
+  double best = std::numeric_limits<double>::infinity();
+  for (int j = 0; j < ny; ++j)
+    for (int dx = -mx; dx <= mx; ++dx)
+      if (const double c = cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(dx + mx)];
+          c < best || (c == best && std::abs(dx) < std::abs(bx))) {
+        best = c;
+        bx = dx;
+        bj = j;
+      }
+  const auto at = [&](int dx, int j) noexcept {
+    return cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(dx + mx)];
+  };
+  // Sub-pixel: parabolas through the median over the cells of the sum of squared differences at
+  // the best shift and its neighbours (a squared cost is a parabola about its minimum where the
+  // texture is locally linear; an absolute one is not).
+  const auto row_y = [&](int k) noexcept {
+    int y = y_lo + static_cast<int>((static_cast<long long>(y_hi - y_lo) * (2 * k + 1)) / (2 * nrows));
+    return (y & 1) != kf ? y + 1 : y;
+  };
+  const auto ssd = [&](int dx, int j) noexcept {
+    std::array<double, kFieldShiftMaxCells> e{};
+    for (int k = 0; k < nrows; ++k) {
+      const int y = row_y(k);
+      const P* r = frame.row(y);
+      for (int x = 0; x < w; ++x) kept[x] = 2 * static_cast<std::int32_t>(r[x]);
+      detail::twice_other_row<P, std::int32_t>(frame, y + 2 * j - odd, of, other);
+      for (int sgi = 0; sgi < kSegs; ++sgi) {
+        const int x0 = mx + 2 + sgi * stride + (stride - seg) / 2;
+        double sum = 0.0;
+        for (int i = 0; i < seg; ++i) {
+          const double d = kept[x0 + i] - other[x0 + i + dx];
+          sum += d * d;
+        }
+        e[static_cast<std::size_t>(k * kSegs + sgi)] = sum;
+      }
+    }
+    const auto mid = e.begin() + ncells / 2;
+    std::nth_element(e.begin(), mid, e.begin() + ncells);
+    return *mid;
+  };
+  double sx = 0.0, sy = 0.0;
+  const double c0 = ssd(bx, bj);
+  if (bx > -mx && bx < mx) sx = detail::parabola_min(ssd(bx - 1, bj), c0, ssd(bx + 1, bj));
+  if (bj > 0 && bj + 1 < ny) sy = detail::parabola_min(ssd(bx, bj - 1), c0, ssd(bx, bj + 1));
+  out.samples = ncells * seg;
+  // A best shift on the border of the range is no estimate (the scene moved farther, or it has no
+  // texture to measure it by): reported, but never worth compensating.
+  out.on_border = bx == -mx || bx == mx || bj == 0 || bj + 1 == ny;
+  const double norm = 2.0 * seg;  // per compared pixel; the rows are doubled
+  out.d = Vec2<double>(bx + sx, 2 * bj - odd + 2.0 * sy);
+  out.cost = best / norm;
+  // Without motion the other field's value at a kept row is between its rows: the mean of the
+  // costs one row up and one down.
+  out.cost_zero = 0.5 * (at(0, (odd - 1) / 2) + at(0, (odd + 1) / 2)) / norm;
+  // A second motion: the cells the scene's shift leaves with more than twice the median residual
+  // (an instrument moving on its own) and the shift that explains them together best.
+  std::array<bool, kFieldShiftMaxCells> outlier{};
+  int n_out = 0;
+  for (int c = 0; c < ncells; ++c)
+    if (cells[c * per_cell + bj * nx + bx + mx] > 2.0 * best + 2.0 * seg) {
+      outlier[static_cast<std::size_t>(c)] = true;
+      ++n_out;
+    }
+  if (n_out >= 2 && 2 * n_out <= ncells) {
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i) {
+        double sum = 0.0;
+        for (int c = 0; c < ncells; ++c)
+          if (outlier[static_cast<std::size_t>(c)]) sum += cells[c * per_cell + j * nx + i];
+        cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(i)] = sum;
+      }
+    int b2x = 0, b2j = 0;
+    double best2 = std::numeric_limits<double>::infinity();
+    for (int j = 0; j < ny; ++j)
+      for (int dx = -mx; dx <= mx; ++dx)
+        if (const double c = at(dx, j); c < best2) {
+          best2 = c;
+          b2x = dx;
+          b2j = j;
+        }
+    const Vec2<double> d2(b2x, 2 * b2j - odd);
+    // It must explain those cells clearly better than the scene's shift, and be another motion.
+    if (best2 < 0.7 * at(bx, bj) && (d2 - out.d).norm() > 1.0) {
+      out.second = d2;
+      out.has_second = true;
+    }
+  }
+  return out;
+}
+
+namespace detail {
+
+// Catmull-Rom weights of the samples at -1, 0, 1, 2 for a position t in [0, 1).
+inline std::array<float, 4> catmull_rom(double t) noexcept {
+  const double t2 = t * t, t3 = t2 * t;
+  return {static_cast<float>(0.5 * (-t3 + 2 * t2 - t)), static_cast<float>(0.5 * (3 * t3 - 5 * t2 + 2)),
+          static_cast<float>(0.5 * (-3 * t3 + 4 * t2 + t)), static_cast<float>(0.5 * (t3 - t2))};
+}
+
+}  // namespace detail
+
+/// Workspace of compensate_field() in floats.
+[[nodiscard]] inline std::size_t compensate_workspace(int width) noexcept {
+  return static_cast<std::size_t>(std::max(width, 0) + 8);
+}
+
+/// `out` = `in` with the rows of the field other than `keep` replaced by that field resampled at
+/// (x + d.x, y + d.y) (Catmull-Rom across its rows and along them, clamped at the borders and to
+/// the pixel range): the scene then stands still between the fields, and what the other field
+/// showed at p appears at p - d. `out` has the frame's size; `tmp` holds compensate_workspace()
+/// floats. Allocates nothing.
+template <class P>
+void compensate_field(ImageView<const P> in, Field keep, const Vec2<double>& d, ImageView<P> out,
+                      std::span<float> tmp) noexcept {
+  const int w = in.width(), h = in.height();
+  if (out.width() != w || out.height() != h || tmp.size() < compensate_workspace(w)) return;
+  const int kf = keep == Field::Even ? 0 : 1, of = 1 - kf;
+  const int last = (h - 1 - of) / 2;  // the other field's last row index
+  const double ix = std::floor(d.x());
+  const int sx = static_cast<int>(ix);
+  const auto wx = detail::catmull_rom(d.x() - ix);
+  const float top = static_cast<float>(std::numeric_limits<P>::max());
+  for (int y = 0; y < h; ++y) {
+    P* o = out.row(y);
+    if ((y & 1) == kf) {
+      std::copy(in.row(y), in.row(y) + w, o);
+      continue;
+    }
+    const double t = (y + d.y() - of) / 2.0;  // position in the other field's rows
+    const double it = std::floor(t);
+    const int k = static_cast<int>(it);
+    const auto wy = detail::catmull_rom(t - it);
+    const P* r[4];
+    for (int j = 0; j < 4; ++j) r[j] = in.row(2 * std::clamp(k - 1 + j, 0, last) + of);
+    float* v = tmp.data();
+    for (int x = 0; x < w; ++x)
+      v[x] = wy[0] * static_cast<float>(r[0][x]) + wy[1] * static_cast<float>(r[1][x]) +
+             wy[2] * static_cast<float>(r[2][x]) + wy[3] * static_cast<float>(r[3][x]);
+    // Along the row: samples sx - 1 .. sx + 2 around x; the interior without clamping.
+    const int x_lo = std::clamp(1 - sx, 0, w), x_hi = std::clamp(w - 2 - sx, x_lo, w);
+    const auto put = [&](int x, float s) noexcept { o[x] = static_cast<P>(std::clamp(s, 0.0f, top) + 0.5f); };
+    const auto clamped = [&](int x) noexcept {
+      float s = 0.0f;
+      for (int j = 0; j < 4; ++j)
+        s += wx[static_cast<std::size_t>(j)] * v[std::clamp(x + sx - 1 + j, 0, w - 1)];
+      put(x, s);
+    };
+    for (int x = 0; x < x_lo; ++x) clamped(x);
+    for (int x = x_lo; x < x_hi; ++x) {
+      const float* q = v + x + sx - 1;
+      put(x, wx[0] * q[0] + wx[1] * q[1] + wx[2] * q[2] + wx[3] * q[3]);
+    }
+    for (int x = x_hi; x < w; ++x) clamped(x);
+  }
+}
+
+}  // namespace trocar::vision
