@@ -42,25 +42,6 @@ struct FieldShift {
 
 namespace detail {
 
-// Twice the other field at frame row yy (yy of the other field's parity: the row; else the sum
-// of the rows above and below), rows clamped into the other field.
-template <class P, class W>
-void twice_other_row(ImageView<const P> f, int yy, int other, W* out) noexcept {
-  const int H = f.height(), w = f.width();
-  const auto clamp_row = [&](int y) noexcept {
-    const int last = (H - 1 - other) / 2;
-    return 2 * std::clamp((y - other) / 2, 0, last) + other;
-  };
-  if (((yy & 1) == other)) {
-    const P* r = f.row(clamp_row(std::clamp(yy, other, H - 1)));
-    for (int x = 0; x < w; ++x) out[x] = static_cast<W>(2 * r[x]);
-  } else {
-    const P* a = f.row(clamp_row(std::max(yy - 1, other)));
-    const P* b = f.row(clamp_row(std::min(yy + 1, H - 1)));
-    for (int x = 0; x < w; ++x) out[x] = static_cast<W>(a[x] + b[x]);
-  }
-}
-
 // Parabola through (-1, a), (0, b), (1, c): the offset of its minimum, within [-0.5, 0.5].
 inline double parabola_min(double a, double b, double c) noexcept {
   const double den = a - 2.0 * b + c;
@@ -74,10 +55,9 @@ inline double parabola_min(double a, double b, double c) noexcept {
 inline constexpr int kFieldShiftMaxCells = 64;
 inline constexpr int kFieldShiftCostsPerCell = (2 * 32 + 1) * ((8 | 1) + 1);
 
-/// Workspace size of estimate_field_shift() in int32 elements (two rows and the cells' costs).
-[[nodiscard]] inline std::size_t field_shift_workspace(int width) noexcept {
-  return 2 * static_cast<std::size_t>(std::max(width, 0) + 64) +
-         static_cast<std::size_t>(kFieldShiftMaxCells) * kFieldShiftCostsPerCell;
+/// Workspace size of estimate_field_shift() in int32 elements (the cells' costs; any width).
+[[nodiscard]] inline std::size_t field_shift_workspace(int /*width*/) noexcept {
+  return static_cast<std::size_t>(kFieldShiftMaxCells) * kFieldShiftCostsPerCell;
 }
 
 /// The scene's shift between the fields (`keep` is the reference field): on cells of a few rows
@@ -92,7 +72,7 @@ template <class P>
                                               std::span<std::int32_t> work) noexcept {
   FieldShift out;
   const int w = frame.width(), h = frame.height();
-  const int kf = keep == Field::Even ? 0 : 1, of = 1 - kf;
+  const int kf = keep == Field::Even ? 0 : 1;
   const int mx = std::clamp(p.max_dx, 0, 32), my = std::clamp(p.max_dy, 0, 8);
   // Only the other field's own rows are compared (odd dy): between them the mean of two rows
   // would halve the noise there and pull the estimate to even dy.
@@ -104,78 +84,73 @@ template <class P>
   const int y_lo = odd + 2, y_hi = h - odd - 3;
   const int nrows = std::clamp(p.rows, 1, kFieldShiftMaxCells / kSegs);
   if (seg < 4 || y_hi - y_lo < 8 || work.size() < field_shift_workspace(w)) return out;
-  std::int32_t* kept = work.data();
-  std::int32_t* other = work.data() + w + 64;
-  std::int32_t* cells = work.data() + 2 * (w + 64);  // [cell][j][dx]
+  std::int32_t* cells = work.data();  // [cell][j][dx]
   const int per_cell = ny * nx;
   const int stride = (w - 2 * mx - 4) / kSegs;  // segment starts spread over the usable width
+  const auto row_y = [&](int k) noexcept {
+    const int y = y_lo + static_cast<int>((static_cast<long long>(y_hi - y_lo) * (2 * k + 1)) / (2 * nrows));
+    return (y & 1) != kf ? y + 1 : y;
+  };
+  const auto cell_x0 = [&](int sgi) noexcept { return mx + 2 + sgi * stride + (stride - seg) / 2; };
   for (int k = 0; k < nrows; ++k) {
-    int y = y_lo + static_cast<int>((static_cast<long long>(y_hi - y_lo) * (2 * k + 1)) / (2 * nrows));
-    if ((y & 1) != kf) ++y;
-    const P* r = frame.row(y);
-    for (int x = 0; x < w; ++x) kept[x] = 2 * static_cast<std::int32_t>(r[x]);
+    const int y = row_y(k);  // y - odd >= 2 and y + odd <= h - 2: every compared row is inside
     for (int j = 0; j < ny; ++j) {
-      detail::twice_other_row<P, std::int32_t>(frame, y + 2 * j - odd, of, other);
+      const P* other = frame.row(y + 2 * j - odd);
       for (int sgi = 0; sgi < kSegs; ++sgi) {
-        const int x0 = mx + 2 + sgi * stride + (stride - seg) / 2;
+        const int x0 = cell_x0(sgi);
         std::int32_t* c = cells + (k * kSegs + sgi) * per_cell + j * nx;
+        const P* a = frame.row(y) + x0;
         for (int dx = -mx; dx <= mx; ++dx) {
-          const std::int32_t* a = kept + x0;
-          const std::int32_t* b = other + x0 + dx;
-          std::int32_t sum = 0;
-          for (int i = 0; i < seg; ++i) {
-            const std::int32_t e = a[i] - b[i];
-            sum += e < 0 ? -e : e;
-          }
+          const P* b = other + x0 + dx;
+          std::int32_t sum = 0;  // (a SAD of 8-bit rows: one instruction per 16 pixels)
+          for (int i = 0; i < seg; ++i)
+            sum += std::abs(static_cast<std::int32_t>(a[i]) - static_cast<std::int32_t>(b[i]));
           c[dx + mx] = sum;
         }
       }
     }
   }
-  // Median over the cells per shift.
+  // Per shift the median over the cells: a moving instrument, a highlight or the markers fill a
+  // minority of them.
   const int ncells = nrows * kSegs;
   constexpr int kMaxDx = 2 * 32 + 1, kMaxDy = (8 | 1) + 1;
+  const auto median = [&](int i, int j) noexcept {
+    std::array<std::int32_t, kFieldShiftMaxCells> v{};
+    for (int c = 0; c < ncells; ++c) v[static_cast<std::size_t>(c)] = cells[c * per_cell + j * nx + i];
+    const auto mid = v.begin() + ncells / 2;
+    std::nth_element(v.begin(), mid, v.begin() + ncells);
+    return static_cast<double>(*mid);
+  };
   std::array<std::array<double, kMaxDx>, kMaxDy> cost{};
-  std::array<std::int32_t, kFieldShiftMaxCells> v{};
   for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i) {
-      for (int c = 0; c < ncells; ++c) v[static_cast<std::size_t>(c)] = cells[c * per_cell + j * nx + i];
-      const auto mid = v.begin() + ncells / 2;
-      std::nth_element(v.begin(), mid, v.begin() + ncells);
-      cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(i)] = *mid;
-    }
+    for (int i = 0; i < nx; ++i)
+      cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(i)] = median(i, j);
+  const auto at = [&](int dx, int j) noexcept {
+    return cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(dx + mx)];
+  };
   int bx = 0, bj = 0;
   double best = std::numeric_limits<double>::infinity();
   for (int j = 0; j < ny; ++j)
     for (int dx = -mx; dx <= mx; ++dx)
-      if (const double c = cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(dx + mx)];
-          c < best || (c == best && std::abs(dx) < std::abs(bx))) {
+      if (const double c = at(dx, j); c < best || (c == best && std::abs(dx) < std::abs(bx))) {
         best = c;
         bx = dx;
         bj = j;
       }
-  const auto at = [&](int dx, int j) noexcept {
-    return cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(dx + mx)];
-  };
   // Sub-pixel: parabolas through the median over the cells of the sum of squared differences at
   // the best shift and its neighbours (a squared cost is a parabola about its minimum where the
   // texture is locally linear; an absolute one is not).
-  const auto row_y = [&](int k) noexcept {
-    int y = y_lo + static_cast<int>((static_cast<long long>(y_hi - y_lo) * (2 * k + 1)) / (2 * nrows));
-    return (y & 1) != kf ? y + 1 : y;
-  };
   const auto ssd = [&](int dx, int j) noexcept {
     std::array<double, kFieldShiftMaxCells> e{};
     for (int k = 0; k < nrows; ++k) {
       const int y = row_y(k);
-      const P* r = frame.row(y);
-      for (int x = 0; x < w; ++x) kept[x] = 2 * static_cast<std::int32_t>(r[x]);
-      detail::twice_other_row<P, std::int32_t>(frame, y + 2 * j - odd, of, other);
       for (int sgi = 0; sgi < kSegs; ++sgi) {
-        const int x0 = mx + 2 + sgi * stride + (stride - seg) / 2;
+        const int x0 = cell_x0(sgi);
+        const P* a = frame.row(y) + x0;
+        const P* b = frame.row(y + 2 * j - odd) + x0 + dx;
         double sum = 0.0;
         for (int i = 0; i < seg; ++i) {
-          const double d = kept[x0 + i] - other[x0 + i + dx];
+          const double d = static_cast<double>(a[i]) - static_cast<double>(b[i]);
           sum += d * d;
         }
         e[static_cast<std::size_t>(k * kSegs + sgi)] = sum;
@@ -193,7 +168,7 @@ template <class P>
   // A best shift on the border of the range is no estimate (the scene moved farther, or it has no
   // texture to measure it by): reported, but never worth compensating.
   out.on_border = bx == -mx || bx == mx || bj == 0 || bj + 1 == ny;
-  const double norm = 2.0 * seg;  // per compared pixel; the rows are doubled
+  const double norm = seg;  // per compared pixel
   out.d = Vec2<double>(bx + sx, 2 * bj - odd + 2.0 * sy);
   out.cost = best / norm;
   // Without motion the other field's value at a kept row is between its rows: the mean of the
@@ -204,35 +179,72 @@ template <class P>
   std::array<bool, kFieldShiftMaxCells> outlier{};
   int n_out = 0;
   for (int c = 0; c < ncells; ++c)
-    if (cells[c * per_cell + bj * nx + bx + mx] > 2.0 * best + 2.0 * seg) {
+    if (cells[c * per_cell + bj * nx + bx + mx] > 2.0 * best + seg) {
       outlier[static_cast<std::size_t>(c)] = true;
       ++n_out;
     }
   if (n_out >= 2 && 2 * n_out <= ncells) {
+    const double at_scene = [&] {
+      double sum = 0.0;
+      for (int c = 0; c < ncells; ++c)
+        if (outlier[static_cast<std::size_t>(c)]) sum += cells[c * per_cell + bj * nx + bx + mx];
+      return sum;
+    }();
+    int b2x = 0, b2j = 0;
+    double best2 = std::numeric_limits<double>::infinity();
     for (int j = 0; j < ny; ++j)
       for (int i = 0; i < nx; ++i) {
         double sum = 0.0;
         for (int c = 0; c < ncells; ++c)
           if (outlier[static_cast<std::size_t>(c)]) sum += cells[c * per_cell + j * nx + i];
-        cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(i)] = sum;
-      }
-    int b2x = 0, b2j = 0;
-    double best2 = std::numeric_limits<double>::infinity();
-    for (int j = 0; j < ny; ++j)
-      for (int dx = -mx; dx <= mx; ++dx)
-        if (const double c = at(dx, j); c < best2) {
-          best2 = c;
-          b2x = dx;
+        if (sum < best2) {
+          best2 = sum;
+          b2x = i - mx;
           b2j = j;
         }
+      }
     const Vec2<double> d2(b2x, 2 * b2j - odd);
     // It must explain those cells clearly better than the scene's shift, and be another motion.
-    if (best2 < 0.7 * at(bx, bj) && (d2 - out.d).norm() > 1.0) {
+    if (best2 < 0.7 * at_scene && (d2 - out.d).norm() > 1.0) {
       out.second = d2;
       out.has_second = true;
     }
   }
   return out;
+}
+
+/// How much the fields differ where the scene stands still: the median over the cells of
+/// estimate_field_shift() of the mean |kept row - mean of the other field's rows above and below|,
+/// grey levels. A frame whose value is near its noise does not comb: no shift to estimate.
+template <class P>
+[[nodiscard]] double field_still_cost(ImageView<const P> frame, Field keep,
+                                      const FieldShiftParams& p) noexcept {
+  const int w = frame.width(), h = frame.height();
+  const int kf = keep == Field::Even ? 0 : 1;
+  const int mx = std::clamp(p.max_dx, 0, 32), odd = std::clamp(p.max_dy, 0, 8) | 1;
+  constexpr int kSegs = 4;
+  const int seg = std::min(std::clamp(p.span, 16, 4096) / kSegs, (w - 2 * mx - 4) / kSegs);
+  const int y_lo = odd + 2, y_hi = h - odd - 3;
+  const int nrows = std::clamp(p.rows, 1, kFieldShiftMaxCells / kSegs);
+  if (seg < 4 || y_hi - y_lo < 8) return std::numeric_limits<double>::infinity();
+  const int stride = (w - 2 * mx - 4) / kSegs;
+  std::array<std::int32_t, kFieldShiftMaxCells> e{};
+  for (int k = 0; k < nrows; ++k) {
+    int y = y_lo + static_cast<int>((static_cast<long long>(y_hi - y_lo) * (2 * k + 1)) / (2 * nrows));
+    if ((y & 1) != kf) ++y;
+    const P *a = frame.row(y), *u = frame.row(y - 1), *d = frame.row(y + 1);
+    for (int sgi = 0; sgi < kSegs; ++sgi) {
+      const int x0 = mx + 2 + sgi * stride + (stride - seg) / 2;
+      std::int32_t sum = 0;
+      for (int i = x0; i < x0 + seg; ++i)
+        sum += std::abs(2 * static_cast<std::int32_t>(a[i]) - static_cast<std::int32_t>(u[i]) -
+                        static_cast<std::int32_t>(d[i]));
+      e[static_cast<std::size_t>(k * kSegs + sgi)] = sum;
+    }
+  }
+  const int n = nrows * kSegs;
+  std::nth_element(e.begin(), e.begin() + n / 2, e.begin() + n);
+  return e[static_cast<std::size_t>(n / 2)] / (2.0 * seg);
 }
 
 namespace detail {
@@ -279,13 +291,21 @@ void compensate_field(ImageView<const P> in, Field keep, const Vec2<double>& d, 
     const auto wy = detail::catmull_rom(t - it);
     const P* r[4];
     for (int j = 0; j < 4; ++j) r[j] = in.row(2 * std::clamp(k - 1 + j, 0, last) + of);
-    float* v = tmp.data();
+    // __restrict: 8-bit rows may alias anything, which would keep these loops scalar.
+    float* __restrict v = tmp.data();
+    const P* __restrict r0 = r[0];
+    const P* __restrict r1 = r[1];
+    const P* __restrict r2 = r[2];
+    const P* __restrict r3 = r[3];
+    const float u0 = wy[0], u1 = wy[1], u2 = wy[2], u3 = wy[3];
     for (int x = 0; x < w; ++x)
-      v[x] = wy[0] * static_cast<float>(r[0][x]) + wy[1] * static_cast<float>(r[1][x]) +
-             wy[2] * static_cast<float>(r[2][x]) + wy[3] * static_cast<float>(r[3][x]);
+      v[x] = u0 * static_cast<float>(r0[x]) + u1 * static_cast<float>(r1[x]) +
+             u2 * static_cast<float>(r2[x]) + u3 * static_cast<float>(r3[x]);
     // Along the row: samples sx - 1 .. sx + 2 around x; the interior without clamping.
     const int x_lo = std::clamp(1 - sx, 0, w), x_hi = std::clamp(w - 2 - sx, x_lo, w);
-    const auto put = [&](int x, float s) noexcept { o[x] = static_cast<P>(std::clamp(s, 0.0f, top) + 0.5f); };
+    const auto put = [&](int x, float s) noexcept {
+      o[x] = static_cast<P>(static_cast<std::int32_t>(std::min(std::max(s, 0.0f), top) + 0.5f));
+    };
     const auto clamped = [&](int x) noexcept {
       float s = 0.0f;
       for (int j = 0; j < 4; ++j)
@@ -293,9 +313,12 @@ void compensate_field(ImageView<const P> in, Field keep, const Vec2<double>& d, 
       put(x, s);
     };
     for (int x = 0; x < x_lo; ++x) clamped(x);
+    const float* __restrict q = v + sx - 1;
+    P* __restrict ov = o;
+    const float w0 = wx[0], w1 = wx[1], w2 = wx[2], w3 = wx[3];
     for (int x = x_lo; x < x_hi; ++x) {
-      const float* q = v + x + sx - 1;
-      put(x, wx[0] * q[0] + wx[1] * q[1] + wx[2] * q[2] + wx[3] * q[3]);
+      const float t = w0 * q[x] + w1 * q[x + 1] + w2 * q[x + 2] + w3 * q[x + 3];
+      ov[x] = static_cast<P>(static_cast<std::int32_t>(std::min(std::max(t, 0.0f), top) + 0.5f));
     }
     for (int x = x_hi; x < w; ++x) clamped(x);
   }

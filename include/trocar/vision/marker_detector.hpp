@@ -670,6 +670,12 @@ class MarkerDetector {
     compensating_ = false;
     second_ = false;
     if (!cfg_.compensate_motion) return frame;
+    // With a noise estimate (not the first frame after reset()): fields that differ by little more
+    // than the noise (the mean |difference| of a pixel and the mean of two others is 0.98 sigma)
+    // do not comb, and the search is skipped.
+    if (have_noise_ && field_still_cost<Pixel>(frame, cfg_.laser_field, cfg_.motion) <
+                           2.0 * std::max(sigma_[0], sigma_[1]) / kBlinkNoiseGain)
+      return frame;
     shift_ = estimate_field_shift<Pixel>(frame, cfg_.laser_field, cfg_.motion, std::span(shift_work_));
     if (!shift_.worth(cfg_.motion_gain, cfg_.motion_min_shift)) return frame;
     raw_ = frame;
