@@ -802,6 +802,9 @@ TEST(NoiseEvery, ThresholdsAreReestimatedOnlyEveryNthFullFrame) {
   // (equal to a fresh detector's there) and stay put in between; with 1 they follow every frame.
   MarkerDetectorConfig c;
   c.use_roi = false;
+  // The noise estimate alone: a detector with a noise estimate skips the shift search on fields
+  // that differ by less than 2 sigma, a fresh one searches, so their frames could differ.
+  c.compensate_motion = false;
   c.noise_every = 3;
   auto every3 = MarkerDetector<std::uint8_t>::create(c);
   c.noise_every = 1;
