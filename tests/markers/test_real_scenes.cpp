@@ -137,12 +137,11 @@ TEST(RealScenes, DefaultsOnSingleFrames) {
   EXPECT_GT(all.recall(), s0[6].recall() + 0.2);
 }
 
-// A prototype of the method the set asks for (not in the library yet): the scene's motion between
-// the fields estimated per frame (median |difference| over a grid of shifts), each field's
-// detection run on a frame whose other field is resampled to its pose (Catmull-Rom over the
-// field's rows). Slow (a plain search, ~0.5 s per frame); run with --gtest_also_run_disabled_tests.
-// Measured: recall 0.83 (scene motion 0.979, lasers by speculars 0.951), precision 0.78: the
-// instrument's own motion relative to the compensated scene (up to 17 px) leaves false markers.
+// The first prototype of the motion compensation that is now in the detector (compensate_motion,
+// vision/field_motion.hpp), kept for comparison: a plain search for the scene's motion between
+// the fields (median |difference| over a grid of shifts), each field's detection run on a frame
+// whose other field is resampled to its pose (Catmull-Rom over the field's rows). Slow (~0.5 s
+// per frame); run with --gtest_also_run_disabled_tests. It measured recall 0.83, precision 0.78.
 double field_at(const Image<std::uint8_t>& im, int f, double x, double y) {
   const int W = im.width(), rows = (im.height() - f + 1) / 2;
   x = std::clamp(x, 0.0, W - 1.001);
@@ -200,8 +199,10 @@ Image<std::uint8_t> compensated(const Image<std::uint8_t>& im, int keep, const V
 TEST(RealScenes, DISABLED_MotionCompensatedPrototype) {
   TROCAR_NEED_PHOTOS();
   std::array<test::real::Score, 7> out{};
-  auto lasers = vision::MarkerDetector<std::uint8_t>::create({});
-  auto leds = vision::MarkerDetector<std::uint8_t>::create({});
+  vision::MarkerDetectorConfig plain;
+  plain.compensate_motion = false;  // the prototype compensates on its own
+  auto lasers = vision::MarkerDetector<std::uint8_t>::create(plain);
+  auto leds = vision::MarkerDetector<std::uint8_t>::create(plain);
   ASSERT_TRUE(lasers && leds);
   for (const auto& fr : the_set()) {
     const Vec2<double> d = field_shift(fr.image);
