@@ -116,24 +116,32 @@ TEST(RealScenes, DefaultsOnSingleFrames) {
       static_cast<double>(free.false_markers) / free.frames, all.median_error());
   // The issue's goal: precision and recall >= 0.98, faint recall >= 0.9, <= 1 false marker per 20
   // marker-free frames, median error <= 0.3 px. Only the median error is met (docs/markers.md,
-  // "Quality on real scenes"); the rest is held where it is measured (0.831, 0.498, 0.143, 4 in
-  // 20) within three binomial (Poisson) sigmas of the counts, so that a regression fails.
+  // "Quality on real scenes"); the rest is held where it is measured with motion compensation
+  // (precision 0.931, recall 0.847, faint recall 0.493, 7 false markers in 20 marker-free frames)
+  // less three binomial (Poisson) sigmas of the counts, so that a regression fails.
   const bool goal = all.precision() >= 0.98 && all.recall() >= 0.98 && all.faint_recall() >= 0.9 &&
                     free.false_markers * 20 <= free.frames;
   std::printf("issue 15 goal on single frames: %s\n", goal ? "met" : "NOT met");
   EXPECT_LE(all.median_error(), 0.3);
-  EXPECT_GE(all.precision(), 0.77);
-  EXPECT_GE(all.recall(), 0.44);
-  EXPECT_GE(all.faint_recall(), 0.05);
-  EXPECT_LE(free.false_markers, 10);
+  EXPECT_GE(all.precision(), 0.90);
+  EXPECT_GE(all.recall(), 0.80);
+  EXPECT_GE(all.faint_recall(), 0.37);
+  EXPECT_LE(free.false_markers, 15);
+  // Without compensation (the detector before it) the same set gives recall 0.498: the
+  // compensation is what lifts it.
+  auto still = vision::MarkerDetectorConfig{};
+  still.compensate_motion = false;
+  const auto s0 = test::real::score_set(the_set(), still);
+  std::printf("without motion compensation: precision %.3f recall %.3f faint recall %.3f\n",
+              s0[6].precision(), s0[6].recall(), s0[6].faint_recall());
+  EXPECT_GT(all.recall(), s0[6].recall() + 0.2);
 }
 
-// A prototype of the method the set asks for (not in the library yet): the scene's motion between
-// the fields estimated per frame (median |difference| over a grid of shifts), each field's
-// detection run on a frame whose other field is resampled to its pose (Catmull-Rom over the
-// field's rows). Slow (a plain search, ~0.5 s per frame); run with --gtest_also_run_disabled_tests.
-// Measured: recall 0.83 (scene motion 0.979, lasers by speculars 0.951), precision 0.78: the
-// instrument's own motion relative to the compensated scene (up to 17 px) leaves false markers.
+// The first prototype of the motion compensation that is now in the detector (compensate_motion,
+// vision/field_motion.hpp), kept for comparison: a plain search for the scene's motion between
+// the fields (median |difference| over a grid of shifts), each field's detection run on a frame
+// whose other field is resampled to its pose (Catmull-Rom over the field's rows). Slow (~0.5 s
+// per frame); run with --gtest_also_run_disabled_tests. It measured recall 0.83, precision 0.78.
 double field_at(const Image<std::uint8_t>& im, int f, double x, double y) {
   const int W = im.width(), rows = (im.height() - f + 1) / 2;
   x = std::clamp(x, 0.0, W - 1.001);
@@ -191,8 +199,10 @@ Image<std::uint8_t> compensated(const Image<std::uint8_t>& im, int keep, const V
 TEST(RealScenes, DISABLED_MotionCompensatedPrototype) {
   TROCAR_NEED_PHOTOS();
   std::array<test::real::Score, 7> out{};
-  auto lasers = vision::MarkerDetector<std::uint8_t>::create({});
-  auto leds = vision::MarkerDetector<std::uint8_t>::create({});
+  vision::MarkerDetectorConfig plain;
+  plain.compensate_motion = false;  // the prototype compensates on its own
+  auto lasers = vision::MarkerDetector<std::uint8_t>::create(plain);
+  auto leds = vision::MarkerDetector<std::uint8_t>::create(plain);
   ASSERT_TRUE(lasers && leds);
   for (const auto& fr : the_set()) {
     const Vec2<double> d = field_shift(fr.image);
