@@ -6,11 +6,13 @@
 #include <cmath>
 #include <cstddef>
 #include <limits>
+#include <optional>
 #include <span>
 
 #include "trocar/core/result.hpp"
 #include "trocar/core/types.hpp"
 #include "trocar/geometry/line.hpp"
+#include "trocar/geometry/surface_leds.hpp"
 
 namespace trocar::geometry {
 
@@ -151,6 +153,10 @@ struct DepthOptions {
   S min_separation{S(0.5)};
   /// Depths beyond this (m) are refused as out of range (they mean tau is within noise of beta).
   S max_depth{S(1)};
+  /// Opt-in metric model for LEDs on the shaft surface (camera intrinsics, shaft radius): when set,
+  /// measure_depth and depth_uncertainty use surface_led_depth instead of eq. (2), and the spot is
+  /// checked against the shaft cylinder (model.max_miss_px) instead of max_spot_line_distance.
+  std::optional<SurfaceLedModel<S>> surface_leds{};
 };
 
 /// A depth measurement (eq. (1)-(2)) and its checks.
@@ -162,6 +168,10 @@ struct DepthMeasurement {
   S spot_line_tolerance{S(0)};  ///< the scaled tolerance it was checked against, px
   S led_line_residual{S(0)};    ///< largest distance of an LED from its fitted line, px
   Line2<S> axis{};              ///< the LED line, directed from p1 towards p3
+  /// Set when DepthOptions::surface_leds was used: the metric solution and its quality. Then tau
+  /// is the cross ratio of eq. (1) of the metric points (d0 = eq. (2) of it), and
+  /// spot_line_tolerance is 0 (the spot's check is the cylinder miss).
+  std::optional<SurfaceLedDepth<S>> surface{};
 };
 
 /// First-order uncertainty of d0 from pixel noise.
@@ -197,13 +207,24 @@ struct LedAxis {
 };
 
 template <Scalar S>
+[[nodiscard]] Status check_depth_options(const DepthOptions<S>& o) noexcept {
+  if (!(o.max_line_distance >= S(0)) || !(o.min_separation > S(0)) || !(o.max_depth > S(0)) ||
+      !(o.max_oq_line_distance >= S(0)) || !(o.max_spot_line_distance >= S(0)))
+    return fail(Errc::kInvalidArgument, "cross-ratio depth: invalid DepthOptions");
+  return ok();
+}
+
+template <Scalar S>
+[[nodiscard]] SurfaceLedTolerances<S> surface_tolerances(const DepthOptions<S>& o) noexcept {
+  return {o.max_line_distance, o.min_separation, o.max_depth};
+}
+
+template <Scalar S>
 [[nodiscard]] Result<LedAxis<S>> led_axis(const Vec2<S>& p1, const Vec2<S>& p2, const Vec2<S>& p3,
                                           const DepthOptions<S>& o) noexcept {
   if (!p1.allFinite() || !p2.allFinite() || !p3.allFinite())
     return fail(Errc::kNotFinite, "cross-ratio depth: non-finite LED image");
-  if (!(o.max_line_distance >= S(0)) || !(o.min_separation > S(0)) || !(o.max_depth > S(0)) ||
-      !(o.max_oq_line_distance >= S(0)) || !(o.max_spot_line_distance >= S(0)))
-    return fail(Errc::kInvalidArgument, "cross-ratio depth: invalid DepthOptions");
+  TROCAR_TRY(check_depth_options<S>(o));
   const Vec2<S> pts[3] = {p1, p2, p3};
   auto fit = fit_line<S>(std::span<const Vec2<S>>(pts, 3));
   if (!fit) return fail(Errc::kDegenerate, "cross-ratio depth: the LED images coincide");
@@ -282,6 +303,30 @@ template <Scalar S>
   return d0;
 }
 
+/// measure_depth with DepthOptions::surface_leds set.
+template <Scalar S>
+[[nodiscard]] Result<DepthMeasurement<S>> surface_measurement(const AxisImage<S>& im,
+                                                              const LedSpacing<S>& spacing,
+                                                              const DepthOptions<S>& o) noexcept {
+  TROCAR_TRY(check_depth_options<S>(o));
+  auto r = surface_led_depth<S>(im.spot, im.led1, im.led2, im.led3, spacing.p1p2(), spacing.p1p3(),
+                                *o.surface_leds, surface_tolerances<S>(o));
+  if (!r) return r.error();
+  DepthMeasurement<S> m;
+  m.d0 = r->d0;
+  // eq. (1) of the metric points along the axis: s = -d0, s1 = 0, s2 = |P1P2|, s3 = |P1P3|.
+  m.tau = ((m.d0 + spacing.p1p2()) / spacing.p1p2()) / ((m.d0 + spacing.p1p3()) / spacing.p1p3());
+  m.led_line_residual = r->leds.residual_px;
+  const Vec2<S> pts[3] = {im.led1, im.led2, im.led3};
+  if (auto fit = fit_line<S>(std::span<const Vec2<S>>(pts, 3))) {
+    m.axis = fit->line.direction().dot(im.led3 - im.led1) < S(0) ? fit->line.reversed() : fit->line;
+    m.spot_line_distance = std::abs(m.axis.signed_distance(im.spot));
+  }
+  m.spot_line_tolerance = S(0);
+  m.surface = *r;
+  return m;
+}
+
 }  // namespace detail
 
 /// The depth d0 = |PP1| between the organ and the tool (eq. (1)-(2)) from one image measurement.
@@ -290,11 +335,14 @@ template <Scalar S>
 /// their line (options.max_line_distance), the spot off it (options.max_spot_line_distance,
 /// scaled with the distance from the LEDs), coincident points (options.min_separation),
 /// points out of the order p, p1, p2, p3, or tau >= beta; kOutOfRange for d0 > options.max_depth.
-/// noexcept, allocation-free; never returns a non-finite depth.
+/// With options.surface_leds set, the metric surface_led_depth (geometry/surface_leds.hpp) instead,
+/// with its errors, reported in DepthMeasurement::surface. noexcept, allocation-free; never
+/// returns a non-finite depth.
 template <Scalar S>
 [[nodiscard]] Result<DepthMeasurement<S>> measure_depth(const AxisImage<S>& image,
                                                         const LedSpacing<S>& spacing,
                                                         const DepthOptions<S>& options = {}) noexcept {
+  if (options.surface_leds) return detail::surface_measurement<S>(image, spacing, options);
   DepthMeasurement<S> m;
   auto t = detail::depth_terms<S>(image, spacing, options, &m.axis, &m.led_line_residual);
   if (!t) return t.error();
@@ -310,7 +358,8 @@ template <Scalar S>
 /// First-order propagation of independent isotropic pixel noise to d0: sigma_spot (px) on the
 /// spot centre, sigma_led (px) on each LED centre. The analytic gradient is exact at collinear
 /// points (the direction of the fitted line then has no first-order effect on the coordinates).
-/// Same errors as measure_depth, plus kInvalidArgument for a negative or non-finite sigma.
+/// Same errors as measure_depth, plus kInvalidArgument for a negative or non-finite sigma. With
+/// options.surface_leds set, surface_led_uncertainty (numerical gradient of the metric d0).
 template <Scalar S>
 [[nodiscard]] Result<DepthUncertainty<S>> depth_uncertainty(const AxisImage<S>& image,
                                                             const LedSpacing<S>& spacing, S sigma_spot,
@@ -318,6 +367,18 @@ template <Scalar S>
                                                             const DepthOptions<S>& options = {}) noexcept {
   if (!std::isfinite(sigma_spot) || !std::isfinite(sigma_led) || sigma_spot < S(0) || sigma_led < S(0))
     return fail(Errc::kInvalidArgument, "depth_uncertainty: sigma must be finite and >= 0");
+  if (options.surface_leds) {
+    TROCAR_TRY(detail::check_depth_options<S>(options));
+    auto su = surface_led_uncertainty<S>(image.spot, image.led1, image.led2, image.led3, spacing.p1p2(),
+                                         spacing.p1p3(), *options.surface_leds, sigma_spot, sigma_led,
+                                         detail::surface_tolerances<S>(options));
+    if (!su) return su.error();
+    DepthUncertainty<S> u;
+    u.d0 = su->d0;
+    u.sigma = su->sigma;
+    u.gradient = su->gradient;
+    return u;
+  }
   Line2<S> axis;
   auto tr = detail::depth_terms<S>(image, spacing, options, &axis, nullptr);
   if (!tr) return tr.error();
