@@ -249,7 +249,7 @@ TEST(LedPipeline, SurfaceLedsAgreeWithTheCrossRatioOfTheirTrueImages) {
 }
 
 struct MetricSummary {
-  int n{0};
+  int n{0}, n_cr{0};  // frames with a metric depth; of those, frames where eq. 2 accepted the same points
   double rms_z{0}, worst_z{0}, mean_sigma{0}, mean_err{0}, rms_err{0}, within_half_mm{0};
   double mean_err_cr{0}, mean_err_corrected{0}, rms_err_corrected{0}, rms_p{0}, max_p_true{0};
   Vec2<double> mean_p{Vec2<double>::Zero()};
@@ -290,6 +290,7 @@ MetricSummary summarise_metric(const PipelineRun& r) {
   s.mean_err_corrected /= nc;
   s.rms_err_corrected = std::sqrt(c2 / nc);
   s.rms_p = std::sqrt(p2 / n);
+  s.n_cr = n_cr;
   s.mean_p /= n;
   return s;
 }
@@ -298,11 +299,12 @@ void print_metric(const char* what, const PipelineRun& r, const MetricSummary& s
   std::printf(
       "%s: metric depth in %d of %d frames (eq. 2 refused %d): error mean %.3f mm, RMS %.3f mm, %.0f %% "
       "within 0.5 mm; mean "
-      "sigma_d0 %.3f mm, RMS z %.2f, worst |z| %.2f | eq. 2 with the same P: mean error %.2f mm; eq. 2 + r "
+      "sigma_d0 %.3f mm, RMS z %.2f, worst |z| %.2f | eq. 2 with the same P (%d frames): mean error %.2f mm; "
+      "eq. 2 + r "
       "cot(beta): mean %.3f, RMS %.3f mm | P - true axis point: RMS %.2f px, mean (%.2f, %.2f) px; "
       "diagonals of the true spots: worst %.3f px\n",
       what, s.n, r.frames, r.plain_refusals, 1e3 * s.mean_err, 1e3 * s.rms_err, 100.0 * s.within_half_mm,
-      1e3 * s.mean_sigma, s.rms_z, s.worst_z, 1e3 * s.mean_err_cr, 1e3 * s.mean_err_corrected,
+      1e3 * s.mean_sigma, s.rms_z, s.worst_z, s.n_cr, 1e3 * s.mean_err_cr, 1e3 * s.mean_err_corrected,
       1e3 * s.rms_err_corrected, s.rms_p, s.mean_p.x(), s.mean_p.y(), s.max_p_true);
 }
 
@@ -323,7 +325,7 @@ TEST(LedPipeline, SurfaceLedModelGivesTheTrueDepthWithinThePixelNoise) {
     EXPECT_LT(s.rms_z, 2.0);
     EXPECT_LT(s.worst_z, 5.0);
     // Eq. 2 misses by about r cot(beta) where it accepts the points; the metric model does not.
-    if (s.mean_err_cr != 0.0) {
+    if (s.n_cr > 0) {
       EXPECT_LT(std::abs(s.mean_err), 0.1 * std::abs(s.mean_err_cr));
     }
   }
