@@ -3,6 +3,9 @@ if(TARGET trocar_opencv AND TARGET trocar_ceres)
   # Accuracy medians over seeded trials beside OpenCV (and ViSP when found): docs/calib.md's table.
   add_executable(calib_accuracy calib_accuracy.cpp)
   target_link_libraries(calib_accuracy PRIVATE trocar_warnings trocar_opencv trocar_ceres)
+  # The study behind docs/calib.md's many-station translation result (not run by CI).
+  add_executable(calib_eiv_study calib_eiv_study.cpp)
+  target_link_libraries(calib_eiv_study PRIVATE trocar_warnings trocar_ceres)
 
   # Optional ViSP comparison (vpHandEyeCalibration, visp_vision); CI does not install ViSP. Debian's
   # libvisp-vision-dev ships no CMake config (that is in the much larger libvisp-dev), so the
