@@ -1,10 +1,15 @@
-// calib_eiv_study: where the translation bias of the hand-eye refinement at large N comes from.
-// Usage: calib_eiv_study [N = 4000] [seeds = 3] [sigma deg/mm = 1]
+// calib_eiv_study: where the translation bias of the first-order hand-eye refinement at large N
+// comes from (docs/calib.md, end of "Speed and accuracy"). Per seed: the cost of eiv_residual, Park,
+// refine_hand_eye with the exact likelihood (CPU time) and the first-order one, the first-order cost
+// with its weights from the measured, the true (oracle) and the predicted poses, and the exact
+// errors-in-variables problem solved by Ceres (DENSE_SCHUR, autodiff) as a reference; errors of t_X
+// in mm, also in the camera frame. Stations 5-20° from a nominal pose, target 0.5 m away.
+// Usage: calib_eiv_study [N = 4000] [seeds = 3] [sigma in deg and mm = 1]
 #include <ceres/ceres.h>
 
 #include <cstdio>
-#include <ctime>
 #include <cstdlib>
+#include <ctime>
 #include <trocar/calib/hand_eye_ceres.hpp>
 #include <vector>
 
@@ -187,7 +192,8 @@ int main(int argc, char** argv) {
     {
       const std::clock_t c0 = std::clock();
       const auto e = trocar::calib::refine_hand_eye(in, *init, o);
-      std::printf("    [refine_hand_eye %.1f ms CPU]\n", 1e3 * static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC);
+      std::printf("    [refine_hand_eye %.1f ms CPU]\n",
+                  1e3 * static_cast<double>(std::clock() - c0) / CLOCKS_PER_SEC);
       report("refine exact (Cauchy)", e->X, s);
       std::printf("    [%d iterations, sigma %.3f mm]\n", e->iterations,
                   std::sqrt(e->covariance_X.topLeftCorner<3, 3>().trace()) * 1e3);

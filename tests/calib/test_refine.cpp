@@ -176,12 +176,92 @@ TEST(HandEyeRefine, AnalyticJacobianMatchesAutoDiffThroughTrocarLie) {
   const auto init = calibrate_hand_eye(in);
   ASSERT_TRUE(init);
   HandEyeRefineOptions o = options_for(0.5, 0.5);
+  o.likelihood = trocar::calib::HandEyeLikelihood::kFirstOrder;  // the stage these Jacobians serve
   const auto a = refine_hand_eye(in, *init, o);
   o.jacobian = trocar::calib::HandEyeJacobian::kAutoDiff;
   const auto b = refine_hand_eye(in, *init, o);
   ASSERT_TRUE(a && b);
   EXPECT_LT(rotation_error(a->X, b->X), 1e-8);
   EXPECT_LT(translation_error(a->X, b->X), 1e-8);
+}
+
+TEST(HandEyeRefine, ExactLikelihoodJacobianMatchesAutoDiffThroughTrocarLie) {
+  // eiv_residual's closed-form Jacobians (X, Y and the robot-noise nuisance d) against ceres::Jet
+  // through so3::exp / so3::log, eye-in-hand and eye-to-hand, nuisances from 0 to 0.3 rad / 3 cm.
+  namespace d = trocar::calib::detail;
+  std::mt19937_64 rng(91);
+  std::normal_distribution<double> nd(0.0, 1.0);
+  const HandEyeScene s = HandEyeScene::make(17, 6, 5 * kDeg, 20 * kDeg, 0.5 * kDeg, 0.5e-3, false);
+  for (int k = 0; k < 40; ++k) {
+    const std::size_t i = static_cast<std::size_t>(k) % s.T_base_flange.size();
+    const bool eye_in_hand = k % 2 == 0;
+    const Pose3d X0 = s.X * trocar::test::random_pose(rng, 0.0, 30 * kDeg, 0.02);
+    const Pose3d Y0 = s.Y * trocar::test::random_pose(rng, 0.0, 30 * kDeg, 0.02);
+    const Pose3d G = eye_in_hand ? s.T_base_flange[i] : Pose3d(s.T_base_flange[i].inverse());
+    const double mag = k < 4 ? 0.0 : (k < 20 ? 0.02 : 0.3);
+    trocar::Vec6<double> dv;
+    for (int j = 0; j < 6; ++j) dv(j) = mag * nd(rng) * (j < 3 ? 0.1 : 1.0);
+    trocar::Vec6<double> r;
+    Eigen::Matrix<double, 6, 12> Jxy;
+    Mat6 Jd;
+    d::eiv_residual(G, s.T_cam_target[i], X0, Y0, dv, eye_in_hand, r, &Jxy, &Jd);
+    const double zero[6] = {0, 0, 0, 0, 0, 0};
+    const double* p[3] = {zero, zero, zero};
+    Eigen::Matrix<double, 6, 6, Eigen::RowMajor> Jad[3];
+    double* jad[3] = {Jad[0].data(), Jad[1].data(), Jad[2].data()};
+    double rd[6];
+    ceres::AutoDiffCostFunction<d::HandEyeEivAutoDiff, 6, 6, 6, 6> ad(
+        new d::HandEyeEivAutoDiff{G, s.T_cam_target[i], X0, Y0, dv, eye_in_hand});
+    ASSERT_TRUE(ad.Evaluate(p, rd, jad));
+    const Mat6 Jx = Jxy.leftCols<6>(), Jy = Jxy.rightCols<6>();
+    const Mat6* ours[3] = {&Jx, &Jy, &Jd};
+    for (int b = 0; b < 3; ++b) {
+      const double scale = std::max(1.0, Jad[b].cwiseAbs().maxCoeff());
+      EXPECT_LT((*ours[b] - Mat6(Jad[b])).cwiseAbs().maxCoeff(), 1e-9 * scale)
+          << "case " << k << " block " << b;
+    }
+    for (int j = 0; j < 6; ++j) EXPECT_NEAR(r(j), rd[j], 1e-12);
+  }
+}
+
+TEST(HandEyeRefine, NoTranslationBiasAtFourThousandStations) {
+  // Issue 16 point 8: N = 4000, σ = 1°/1 mm, stations 5-20° from a nominal pose, target 0.5 m away.
+  // The first-order likelihood's O(σ²) bias (about 3 mm, six predicted σ) does not average out with
+  // N; the exact errors-in-variables likelihood stays under 1 mm and within 3 predicted σ.
+  for (int k = 0; k < 3; ++k) {
+    const HandEyeScene s = HandEyeScene::make(77 + k, 4000, 5 * kDeg, 20 * kDeg, 1.0 * kDeg, 1e-3, false);
+    HandEyeRefineOptions o = options_for(1.0, 1.0);
+    const Errors e = refined_error(s, o);
+    std::printf("seed %d: exact %.3f mm (predicted sigma %.3f mm), %.4f deg\n", 77 + k, e.trans * 1e3,
+                e.sigma_trans * 1e3, e.rot / kDeg);
+    EXPECT_LT(e.trans, 1e-3);
+    EXPECT_LT(e.trans, 3.0 * e.sigma_trans);
+    EXPECT_LT(e.rot, 3.0 * e.sigma_rot);
+    if (k == 0) {  // the same bound catches the bias of the first-order likelihood
+      o.likelihood = trocar::calib::HandEyeLikelihood::kFirstOrder;
+      const Errors f = refined_error(s, o);
+      std::printf("seed %d: first order %.3f mm\n", 77 + k, f.trans * 1e3);
+      EXPECT_GT(f.trans, 3.0 * f.sigma_trans);
+    }
+  }
+  // eye-to-hand: the nuisance perturbs T_flange_base on the left
+  const HandEyeScene s = HandEyeScene::make(81, 4000, 5 * kDeg, 20 * kDeg, 0.0, 0.0, false);
+  std::mt19937_64 rng(5);
+  std::vector<Pose3d> robot, cam;
+  for (const Pose3d& T : s.T_base_flange_true) {
+    robot.push_back(trocar::test::perturb(rng, T, 1.0 * kDeg, 1e-3));
+    cam.push_back(trocar::test::perturb(rng, s.Y.inverse() * T * s.X, 1.0 * kDeg, 1e-3));
+  }
+  const EyeToHandSamples<double> in{robot, cam};
+  const auto init = calibrate_hand_eye(in);
+  ASSERT_TRUE(init);
+  const auto r = refine_hand_eye(in, *init, options_for(1.0, 1.0));
+  ASSERT_TRUE(r);
+  const double et = translation_error(r->X, s.Y),
+               st = std::sqrt(r->covariance_X.topLeftCorner<3, 3>().trace());
+  std::printf("eye-to-hand: exact %.3f mm (predicted sigma %.3f mm)\n", et * 1e3, st * 1e3);
+  EXPECT_LT(et, 1e-3);
+  EXPECT_LT(et, 3.0 * st);
 }
 
 TEST(HandEyeRefine, TwentyPercentOutlierStationsStayWithinTwiceTheCleanError) {
@@ -248,25 +328,31 @@ TEST(HandEyeRefine, EyeToHandAndBadInput) {
 }
 
 TEST(HandEyeRefine, DISABLED_ManyStationsTranslationStudy) {
-  // Study behind docs/calib.md's N = 4000 weak point (not a check): the translation error of X at
-  // N = 4000, σ = 1°/1 mm with the default settings, without a loss, and without a loss from the truth.
+  // Study behind docs/calib.md's N = 4000 result (not a check): the translation error of X at
+  // N = 4000, σ = 1°/1 mm with the exact likelihood (default) and the first-order one, with Cauchy,
+  // without a loss, and without a loss started from the truth.
+  using trocar::calib::HandEyeLikelihood;
   for (int k = 0; k < 3; ++k) {
     const HandEyeScene s = HandEyeScene::make(77 + k, 4000, 5 * kDeg, 20 * kDeg, 1.0 * kDeg, 1e-3, false);
     const EyeInHandSamples<double> in{s.T_base_flange, s.T_cam_target};
     const auto init = calibrate_hand_eye(in);
     ASSERT_TRUE(init);
-    HandEyeRefineOptions o = options_for(1.0, 1.0);
-    const auto a = refine_hand_eye(in, *init, o);
-    o.loss = RobustLoss::kNone;
-    const auto b = refine_hand_eye(in, *init, o);
-    const auto c = refine_hand_eye(in, trocar::calib::EyeInHandCalibration<double>{s.X, s.Y, {}}, o);
-    ASSERT_TRUE(a && b && c);
-    std::printf(
-        "seed %d: Park %.3f mm, Cauchy %.3f mm, no loss %.3f mm, no loss from truth %.3f mm, predicted %.3f "
-        "mm\n",
-        77 + k, translation_error(init->T_flange_cam, s.X) * 1e3, translation_error(a->X, s.X) * 1e3,
-        translation_error(b->X, s.X) * 1e3, translation_error(c->X, s.X) * 1e3,
-        std::sqrt(b->covariance_X.topLeftCorner<3, 3>().trace()) * 1e3);
+    const trocar::calib::EyeInHandCalibration<double> truth{s.X, s.Y, {}};
+    std::printf("seed %d: Park %.3f mm\n", 77 + k, translation_error(init->T_flange_cam, s.X) * 1e3);
+    for (HandEyeLikelihood l : {HandEyeLikelihood::kExact, HandEyeLikelihood::kFirstOrder}) {
+      HandEyeRefineOptions o = options_for(1.0, 1.0);
+      o.likelihood = l;
+      const auto a = refine_hand_eye(in, *init, o);
+      o.loss = RobustLoss::kNone;
+      const auto b = refine_hand_eye(in, *init, o);
+      const auto c = refine_hand_eye(in, truth, o);
+      ASSERT_TRUE(a && b && c);
+      std::printf("  %s: Cauchy %.3f mm, no loss %.3f mm, no loss from truth %.3f mm, predicted %.3f mm\n",
+                  l == HandEyeLikelihood::kExact ? "exact" : "first order",
+                  translation_error(a->X, s.X) * 1e3, translation_error(b->X, s.X) * 1e3,
+                  translation_error(c->X, s.X) * 1e3,
+                  std::sqrt(b->covariance_X.topLeftCorner<3, 3>().trace()) * 1e3);
+    }
   }
 }
 

@@ -1,6 +1,7 @@
 // Maximum-likelihood refinement of hand-eye calibration (Agustinos 2014 §II.B, Gras 2016 eq. (2))
-// with Ceres: X and Y of G_i X H_i = Y jointly over all stations, noise on robot and camera poses,
-// Huber/Cauchy loss, covariance of X and per-station residuals for outlier reporting.
+// with Ceres: X and Y of G_i X H_i = Y jointly over all stations, noise on robot and camera poses
+// (first-order, then exact errors-in-variables likelihood), Huber/Cauchy loss, covariance of X and
+// per-station residuals for outlier reporting.
 #pragma once
 
 #include <ceres/ceres.h>
@@ -22,8 +23,9 @@ namespace trocar::calib {
 
 enum class RobustLoss : std::uint8_t { kNone, kHuber, kCauchy };
 
-/// How the residual's Jacobian is computed: closed form (fast), or ceres::Jet through trocar's
-/// so3::exp and so3::log (the reference the closed form is tested against).
+/// How the first stage's Jacobian is computed: closed form (fast), or ceres::Jet through trocar's
+/// so3::exp and so3::log (the reference the closed form is tested against). The exact stage always
+/// uses its closed form (tested against HandEyeEivAutoDiff).
 enum class HandEyeJacobian : std::uint8_t { kAnalytic, kAutoDiff };
 
 /// Which likelihood is maximised: the per-station residual whitened to first order (fast, but its
@@ -47,7 +49,7 @@ struct HandEyeRefineOptions {
   double initial_scale_factor{
       2.0};             ///< first robust scale = this × median initial whitened norm (≥ loss_scale)
   bool reweight{true};  ///< rebuild the noise weights at the estimate between loss stages
-  HandEyeLikelihood likelihood{HandEyeLikelihood::kExact};
+  HandEyeLikelihood likelihood{HandEyeLikelihood::kExact};  ///< kExact: first order, then exact EIV
 };
 
 /// What the refinement found and how sure it is.
