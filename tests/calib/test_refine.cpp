@@ -1,9 +1,11 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <trocar/calib/hand_eye_ceres.hpp>
+#include <utility>
 #include <vector>
 
 #include "opencv_ref.hpp"
@@ -354,6 +356,100 @@ TEST(HandEyeRefine, DISABLED_ManyStationsTranslationStudy) {
                   std::sqrt(b->covariance_X.topLeftCorner<3, 3>().trace()) * 1e3);
     }
   }
+}
+
+// Ceres-side reference for the exact stage's covariance: the same errors-in-variables problem (X, Y and
+// every station's robot noise as parameters, camera residual and robot prior whitened by the given
+// sigmas) posed to Ceres and its covariance of X taken by ceres::Covariance (DENSE_SVD). Ours comes
+// from the Schur-reduced 12×12 information; the two are the same Gauss–Newton covariance, so they
+// must agree, which also pins the ordering (e_t, e_ω) of covariance_X.
+struct WhitenedEiv {
+  trocar::calib::detail::HandEyeEivAutoDiff r;
+  double inv_ct, inv_cr;
+  template <class T>
+  bool operator()(const T* x, const T* y, const T* dd, T* res) const {
+    if (!r(x, y, dd, res)) return false;
+    for (int k = 0; k < 3; ++k) {
+      res[k] *= T(inv_ct);
+      res[k + 3] *= T(inv_cr);
+    }
+    return true;
+  }
+};
+
+struct RobotPrior {
+  double inv_rt, inv_rr;
+  template <class T>
+  bool operator()(const T* dd, T* res) const {
+    for (int k = 0; k < 3; ++k) {
+      res[k] = dd[k] * T(inv_rt);
+      res[k + 3] = dd[k + 3] * T(inv_rr);
+    }
+    return true;
+  }
+};
+
+TEST(HandEyeRefine, ExactCovarianceEqualsCeresCovariance) {
+  const HandEyeScene s = HandEyeScene::make(31, 20, 5 * kDeg, 20 * kDeg, 0.5 * kDeg, 0.5e-3, false);
+  HandEyeRefineOptions o;
+  o.loss = RobustLoss::kNone;
+  o.sigma_robot_rotation = 0.3 * kDeg;
+  o.sigma_robot_translation = 0.4e-3;
+  o.sigma_camera_rotation = 0.6 * kDeg;
+  o.sigma_camera_translation = 0.8e-3;
+  const EyeInHandSamples<double> in{s.T_base_flange, s.T_cam_target};
+  const auto init = calibrate_hand_eye(in);
+  ASSERT_TRUE(init) << init.error().message;
+  const auto r = refine_hand_eye(in, *init, o);
+  ASSERT_TRUE(r) << r.error().message;
+  ASSERT_TRUE(r->covariance_valid);
+
+  const std::size_t n = s.T_base_flange.size();
+  double x[6] = {0, 0, 0, 0, 0, 0}, y[6] = {0, 0, 0, 0, 0, 0};
+  std::vector<std::array<double, 6>> dd(n);
+  ceres::Problem problem;
+  for (std::size_t i = 0; i < n; ++i) {
+    dd[i].fill(0.0);
+    WhitenedEiv c{{s.T_base_flange[i], s.T_cam_target[i], r->X, r->Y, trocar::Vec6<double>::Zero(), true},
+                  1.0 / o.sigma_camera_translation,
+                  1.0 / o.sigma_camera_rotation};
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<WhitenedEiv, 6, 6, 6, 6>(new WhitenedEiv(c)),
+                             nullptr, x, y, dd[i].data());
+    problem.AddResidualBlock(new ceres::AutoDiffCostFunction<RobotPrior, 6, 6>(new RobotPrior{
+                                 1.0 / o.sigma_robot_translation, 1.0 / o.sigma_robot_rotation}),
+                             nullptr, dd[i].data());
+  }
+  ceres::Solver::Options so;
+  so.linear_solver_type = ceres::DENSE_QR;
+  so.function_tolerance = 1e-14;
+  so.parameter_tolerance = 1e-14;
+  so.gradient_tolerance = 1e-14;
+  so.max_num_iterations = 50;
+  ceres::Solver::Summary sum;
+  ceres::Solve(so, &problem, &sum);
+  // our estimate is the optimum (the exact stage stops on steps under 0.01 predicted sigma): Ceres
+  // moves X by a small fraction of its sigma
+  const double st = std::sqrt(r->covariance_X.topLeftCorner<3, 3>().trace());
+  const double sr = std::sqrt(r->covariance_X.bottomRightCorner<3, 3>().trace());
+  EXPECT_LT(trocar::Vec3<double>(x[3], x[4], x[5]).norm(), 0.05 * st);
+  EXPECT_LT(trocar::Vec3<double>(x[0], x[1], x[2]).norm(), 0.05 * sr);
+
+  ceres::Covariance::Options co;
+  co.algorithm_type = ceres::DENSE_SVD;
+  ceres::Covariance cov(co);
+  const std::vector<std::pair<const double*, const double*>> blocks{{x, x}};
+  ASSERT_TRUE(cov.Compute(blocks, &problem));
+  Eigen::Matrix<double, 6, 6, Eigen::RowMajor> C;
+  ASSERT_TRUE(cov.GetCovarianceBlock(x, x, C.data()));
+  // Ceres' x is (α, τ); covariance_X is (e_t, e_ω)
+  Mat6 Cc;
+  Cc.topLeftCorner<3, 3>() = C.bottomRightCorner<3, 3>();
+  Cc.bottomRightCorner<3, 3>() = C.topLeftCorner<3, 3>();
+  Cc.topRightCorner<3, 3>() = C.bottomLeftCorner<3, 3>();
+  Cc.bottomLeftCorner<3, 3>() = C.topRightCorner<3, 3>();
+  const double rel = (Cc - r->covariance_X).norm() / Cc.norm();
+  std::printf("exact-stage covariance of X against ceres::Covariance: relative difference %.2e\n", rel);
+  EXPECT_LT(rel, 1e-3);
 }
 
 }  // namespace
