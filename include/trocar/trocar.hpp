@@ -32,6 +32,7 @@
 #include "trocar/geometry/registration.hpp"
 #include "trocar/geometry/registration_ransac.hpp"
 #include "trocar/geometry/spot_pattern.hpp"
+#include "trocar/geometry/surface_leds.hpp"
 #include "trocar/hw/camera.hpp"
 #include "trocar/hw/clock.hpp"
 #include "trocar/hw/concepts.hpp"
