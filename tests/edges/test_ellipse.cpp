@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <Eigen/Eigenvalues>
 #include <Eigen/LU>
 #include <algorithm>
 #include <cstdio>
@@ -152,6 +153,7 @@ Stats run_setting(double arc, double sigma, int n_points, int trials, std::uint3
     ungated.min_arc_degrees = 0.0;
     ungated.min_minor_to_noise = 0.0;
     ungated.min_turning_degrees = 0.0;
+    ungated.profile_max_arc_degrees = 0.0;
     auto fit = fit_ellipse<double>(pts, ungated);
     if (!fit) {
       ++errors;
@@ -199,10 +201,12 @@ TEST(EllipseFit, GeometricFitReachesTheKcrBoundAndBeatsOpenCV) {
                   s.kcr_ratio, s.med_geo, s.med_direct, s.med_cv, s.med_ams, s.med_cvdirect, s.covered,
                   s.undetermined);
       EXPECT_EQ(s.errors, 0) << "arc " << arc << " sigma " << sigma;
-      // Full arcs are always determined; on half arcs a few elongated ellipses cut across the
-      // minor axis are not (their centre is uncertain by more than half the major axis, or the
+      // Full arcs are always determined; on half arcs some are not: elongated ellipses cut across
+      // the minor axis (the centre's profile-likelihood sigma exceeds half the major axis, or the
       // points turn by less than min_turning_degrees about their circle and a circle fits them).
-      EXPECT_LE(s.undetermined, arc >= 360.0 ? 0 : kTrials / 20) << "arc " << arc << " sigma " << sigma;
+      // Measured 1 and 9 of 500 at 0.5 and 1 px without the profile check, 7 and 66 with it.
+      EXPECT_LE(s.undetermined, arc >= 360.0 ? 0 : (sigma >= 1.0 ? kTrials / 6 : kTrials / 20))
+          << "arc " << arc << " sigma " << sigma;
       EXPECT_GT(s.covered, 0.95) << "arc " << arc << " sigma " << sigma;
       if (kTrials >= 300) {  // the 10 % window needs enough trials to be a fair test
         EXPECT_GT(s.kcr_ratio, 0.9) << "arc " << arc << " sigma " << sigma;
@@ -468,11 +472,12 @@ TEST(EllipseFit, SixPointFitsOnQuarterArcsAreNeverAbsurdAndUnflagged) {
   }
 }
 
-// The covariance is honest on full and half arcs: over many seeded trials the centre's 95 % region
-// holds the truth in about 95 % of the returned fits (binomial sd 0.7 % at 1000 fits; the bounds
-// leave room for the linearisation at sigma = 1 px on 5-px ellipses: measured 0.89-0.95), with 50
-// points and with 6 (one degree of freedom: the F-scaled covariance). Short noisy arcs, where the
-// first-order covariance cannot be trusted, are mostly refused (the few returned are reported).
+// The covariance is honest on every arc: over many seeded trials the centre's 95 % region holds
+// the truth in about 95 % of the returned fits (binomial sd 0.7 % at 1000 fits; measured 0.86-0.95),
+// with 50 points and with 6 (one degree of freedom: the F-scaled covariance), in every row where 20
+// or more fits are returned; where fewer are (short noisy arcs, mostly refused), the uncovered ones
+// are under 1 % of the trials. Without the profile check 38 and 63 of 1000 fits on 90-degree arcs
+// (50 points) were returned, none covered.
 TEST(EllipseFit, CovarianceCoversTheTruthAtItsNominalRate) {
   std::printf("| arc | sigma px | points | returned | covered (95 %% region) |\n");
   std::uint32_t seed = 500;
@@ -482,6 +487,18 @@ TEST(EllipseFit, CovarianceCoversTheTruthAtItsNominalRate) {
         const Coverage c = coverage(arc, sigma, n, 1000, seed++);
         std::printf("| %.0f | %.1f | %d | %d | %.3f |\n", arc, sigma, n, c.returned, c.rate());
         EXPECT_EQ(c.absurd_unflagged, 0);
+        if (c.returned >= 20) {
+          EXPECT_GE(c.rate(), 0.85) << arc << " " << sigma << " " << n;
+        } else {
+          EXPECT_LT(c.returned - c.covered, 10) << "uncovered fits: " << arc << " " << sigma << " " << n;
+        }
+        // The arcs fitted well are kept: all full arcs with 50 points, most half arcs (measured
+        // 986 / 867 with 50 points, 422 / 242 with 6, at 0.5 / 1 px).
+        if (arc >= 360.0) {
+          EXPECT_GE(c.returned, n == 50 ? 1000 : 850) << sigma << " " << n;
+        } else if (arc >= 180.0) {
+          EXPECT_GE(c.returned, n == 50 ? 800 : 200) << sigma << " " << n;
+        }
         if (arc >= 180.0) {
           EXPECT_GT(c.rate(), n == 6 ? 0.85 : 0.88) << arc << " " << sigma << " " << n;
           EXPECT_LT(c.rate(), 0.99) << arc << " " << sigma << " " << n;
@@ -493,6 +510,52 @@ TEST(EllipseFit, CovarianceCoversTheTruthAtItsNominalRate) {
           EXPECT_LE(c.returned, cap) << "short noisy arcs are refused: " << arc << " " << sigma << " " << n;
         }
       }
+}
+
+// The profile check only ever widens the covariance of a returned fit, leaves the estimate and
+// the closed contours alone, and is what refuses most of the short noisy arcs still returned
+// without it.
+TEST(EllipseFit, ProfileCheckWidensOpenArcsAndRefusesFlatProfiles) {
+  EllipseFitOptions<double> off;
+  off.profile_max_arc_degrees = 0.0;
+  std::mt19937 rng(61);
+  std::uniform_real_distribution<double> start(0.0, 2 * std::numbers::pi);
+  int widened = 0, both = 0;
+  for (int t = 0; t < 200; ++t) {
+    const Ellipse<double> truth = tt::random_ellipse(rng);
+    const double arc = t % 2 ? 360.0 : 180.0;
+    const auto pts = tt::arc_points(truth, arc, 50, start(rng), 1.0, rng);
+    const auto with = fit_ellipse<double>(pts);
+    const auto without = fit_ellipse<double>(pts, off);
+    if (arc >= 360.0) {  // closed contours are not checked
+      ASSERT_TRUE(with && without);
+      EXPECT_EQ((with->covariance - without->covariance).norm(), 0.0);
+      continue;
+    }
+    if (!with || !without) continue;
+    ++both;
+    EXPECT_EQ(with->center, without->center);
+    EXPECT_EQ(with->a, without->a);
+    const Eigen::Matrix2d dc =
+        with->covariance.topLeftCorner<2, 2>() - without->covariance.topLeftCorner<2, 2>();
+    const Eigen::Vector2d ev = Eigen::SelfAdjointEigenSolver<Eigen::Matrix2d>(dc).eigenvalues();
+    EXPECT_GE(ev.minCoeff(), -1e-9 * without->covariance.norm()) << "the profile never narrows the region";
+    widened += ev.maxCoeff() > 1e-3 * without->covariance.topLeftCorner<2, 2>().norm();
+  }
+  std::printf("profile check on 100 half arcs at 1 px: %d returned, %d widened\n", both, widened);
+  EXPECT_GE(both, 80);
+  EXPECT_GE(widened, 10);  // the check does something on half arcs at 1 px
+  // On 90-degree arcs at 1 px it refuses most of what the other gates let through.
+  int returned_off = 0, returned_on = 0;
+  for (int t = 0; t < 500; ++t) {
+    const Ellipse<double> truth = tt::random_ellipse(rng);
+    const auto pts = tt::arc_points(truth, 90.0, 50, start(rng), 1.0, rng);
+    returned_off += fit_ellipse<double>(pts, off).has_value();
+    returned_on += fit_ellipse<double>(pts).has_value();
+  }
+  std::printf("90-degree arcs at 1 px: %d / 500 returned without the profile check, %d with\n", returned_off,
+              returned_on);
+  EXPECT_LE(2 * returned_on, returned_off);
 }
 
 TEST(EllipseFit, KnownNoiseGivesTheKcrCovariance) {

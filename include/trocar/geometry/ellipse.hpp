@@ -1,6 +1,7 @@
 // Ellipse fitting to 2-D points (the LED contours of Krupa 2003 §III, Fig. 6): the direct fit in
 // Halir and Flusser's stable form and a geometric (orthogonal-distance) refinement, computed in
-// double, with the RMS residual and an F-scaled covariance; short noisy arcs are refused.
+// double, with the RMS residual and an F-scaled covariance checked against the profile
+// likelihood on open arcs; short noisy arcs are refused.
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -33,8 +34,9 @@ struct Ellipse {
   /// Jacobian. sigma is EllipseFitOptions::noise_sigma when given (k = 1), else the residual
   /// estimate with dof degrees of freedom and k = dof (20^(2/dof) - 1) / (2 ln 20) (66.6 at 1 dof,
   /// 1.07 at 45, -> 1): the centre's chi^2(2) 95 % ellipse is then the exact 95 % region under
-  /// estimated noise (F distribution). The angle's variance is capped at pi^2 / 12 (uniform angle)
-  /// for circles, where it is undetermined.
+  /// estimated noise (F distribution). On open arcs of the geometric fit it is widened to hold the
+  /// centre's profile-likelihood region (EllipseFitOptions::profile_max_arc_degrees). The angle's
+  /// variance is capped at pi^2 / 12 (uniform angle) for circles, where it is undetermined.
   Eigen::Matrix<S, 5, 5> covariance{Eigen::Matrix<S, 5, 5>::Zero()};
   S noise_sigma{0};    ///< the point noise sigma behind the covariance (given or estimated), pixels
   int dof{0};          ///< residual degrees of freedom of the estimate (distinct points - 5); 0 if given
@@ -96,6 +98,17 @@ struct EllipseFitOptions {
   /// Not determined either when the semi-minor axis is below this many noise sigmas: a thin
   /// ellipse threaded through both sides of a noisy, nearly straight arc. 0 disables.
   S min_minor_to_noise{S(3)};
+  /// Profile check of open arcs (geometric fit; the points cover less than profile_max_arc_degrees
+  /// of the fitted ellipse and the centre's sigma exceeds short_arc_center_sigma_to_minor semi-minor
+  /// axes): the cost is minimised with the centre held at 1, 2, 4, ... profile_max_radii times the
+  /// 95 % region's half-width along the region's major axis, on both sides. The covariance is
+  /// widened (rank one) until its 95 % region holds the profile's; kInsufficientData when the
+  /// profile never rises to the region's level, falls below the fit's cost, leaves a centre sigma
+  /// above max_center_sigma_ratio a, or reaches an ellipse on which the points cover less than
+  /// profile_min_arc_degrees. Degrees; profile_max_arc_degrees = 0 disables.
+  S profile_max_arc_degrees{S(270)};
+  S profile_max_radii{S(8)};
+  S profile_min_arc_degrees{S(120)};
   /// Known noise of the points (pixels, > 0), or 0: estimate it from the residual.
   S noise_sigma{S(0)};
 };
@@ -297,7 +310,7 @@ inline Ellipse<S> make_ellipse(const Eigen::Matrix<S, 5, 1>& th, int n) noexcept
 /// the ellipse is determined.
 template <Scalar S>
 inline Status fill_quality(Ellipse<S>& e, const GeometricEval<S>& ev, const EllipseFitOptions<S>& opt,
-                           S spread, int distinct) noexcept {
+                           S spread, int distinct, S* sigma2_out = nullptr, S* k_out = nullptr) noexcept {
   if (e.a > opt.max_axis_to_spread * spread)
     return fail(Errc::kInsufficientData,
                 "fit_ellipse: the arc does not determine the ellipse (run-away axis)");
@@ -313,6 +326,7 @@ inline Status fill_quality(Ellipse<S>& e, const GeometricEval<S>& ev, const Elli
                 "fit_ellipse: quality needs more than 5 distinct points (no residual degree of freedom)");
   e.rms_residual = std::sqrt(ev.cost / S(n));
   S sigma2;
+  if (k_out) *k_out = S(1);
   if (opt.noise_sigma > S(0)) {
     sigma2 = opt.noise_sigma * opt.noise_sigma;
     e.dof = 0;
@@ -321,6 +335,7 @@ inline Status fill_quality(Ellipse<S>& e, const GeometricEval<S>& ev, const Elli
     const int nu = (distinct < kDistinctCap ? distinct : n) - 5;
     const S k = S(nu) * (std::pow(S(20), S(2) / S(nu)) - S(1)) / (S(2) * std::log(S(20)));
     sigma2 = k * ev.cost / S(n - 5);
+    if (k_out) *k_out = k;
     e.dof = nu;
   }
   e.noise_sigma = opt.noise_sigma > S(0) ? opt.noise_sigma : std::sqrt(ev.cost / S(n - 5));
@@ -351,6 +366,7 @@ inline Status fill_quality(Ellipse<S>& e, const GeometricEval<S>& ev, const Elli
         s4.asDiagonal() * ldlt.solve(Eigen::Matrix<S, 4, 4>::Identity()) * s4.asDiagonal();
   }
   cov *= sigma2;
+  if (sigma2_out) *sigma2_out = sigma2;
   if (!angle_known || cov(4, 4) > angle_cap) cov(4, 4) = angle_cap;
   e.covariance = cov;
   if (!e.covariance.allFinite() || !std::isfinite(e.rms_residual))
@@ -537,6 +553,9 @@ inline EllipseFitOptions<W> options_as(const EllipseFitOptions<S>& o) noexcept {
   r.min_minor_to_noise = W(o.min_minor_to_noise);
   r.short_arc_center_sigma_to_minor = W(o.short_arc_center_sigma_to_minor);
   r.min_turning_degrees = W(o.min_turning_degrees);
+  r.profile_max_arc_degrees = W(o.profile_max_arc_degrees);
+  r.profile_max_radii = W(o.profile_max_radii);
+  r.profile_min_arc_degrees = W(o.profile_min_arc_degrees);
   r.noise_sigma = W(o.noise_sigma);
   return r;
 }
@@ -695,6 +714,151 @@ inline Status check_arc(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 
               "min_turning_degrees)");
 }
 
+/// A point of the centre's profile cost: the sum of squared orthogonal distances minimised over
+/// (the centre's component across v, a, b, angle) with the centre's component along the unit
+/// vector v held at c0 + u v. th is the start on input and the minimiser on output; Levenberg-
+/// Marquardt stops when a step gains less than `stop`. Infinity when no valid ellipse is reached.
+template <Scalar S, Scalar P>
+inline S profile_point(std::span<const Vec2<P>> pts, const Vec2<S>& c0, const Vec2<S>& v, S u,
+                       Eigen::Matrix<S, 5, 1>& th, S stop) noexcept {
+  const Vec2<S> vp(-v.y(), v.x());
+  const S w = (th.template head<2>() - c0).dot(vp);
+  th.template head<2>() = c0 + u * v + w * vp;
+  if (!(th[2] > S(0)) || !(th[3] > S(0))) return std::numeric_limits<S>::infinity();
+  canonicalize(th);
+  // The free parameters (w, a, b, angle) map to theta through t.
+  Eigen::Matrix<S, 5, 4> t = Eigen::Matrix<S, 5, 4>::Zero();
+  t(0, 0) = vp.x();
+  t(1, 0) = vp.y();
+  t(2, 1) = t(3, 2) = t(4, 3) = S(1);
+  GeometricEval<S> ev = evaluate(pts, th);
+  S lambda = 0;
+  for (int it = 0; it < 12; ++it) {
+    const Eigen::Matrix<S, 4, 4> h = t.transpose() * ev.jtj * t;
+    const Eigen::Matrix<S, 4, 1> g = t.transpose() * ev.jtd;
+    Eigen::Matrix<S, 4, 1> sc;
+    for (int i = 0; i < 4; ++i) sc[i] = h(i, i) > S(0) ? S(1) / std::sqrt(h(i, i)) : S(1);
+    bool accepted = false;
+    S gain = 0;
+    for (int tries = 0; tries < 10 && !accepted; ++tries) {
+      Eigen::Matrix<S, 4, 4> hs = sc.asDiagonal() * h * sc.asDiagonal();
+      hs.diagonal().array() += lambda;
+      const Eigen::Matrix<S, 4, 1> step = -(sc.asDiagonal() * hs.ldlt().solve(sc.asDiagonal() * g)).eval();
+      Eigen::Matrix<S, 5, 1> cand = th + t * step;
+      if (!step.allFinite() || !(cand[2] > S(0)) || !(cand[3] > S(0))) {
+        lambda = std::max(lambda * S(10), S(1e-6));
+        continue;
+      }
+      canonicalize(cand);
+      const GeometricEval<S> ev2 = evaluate(pts, cand);
+      if (ev2.cost <= ev.cost) {
+        gain = ev.cost - ev2.cost;
+        th = cand;
+        ev = ev2;
+        lambda = lambda < S(1e-5) ? S(0) : lambda * S(0.1);
+        accepted = true;
+      } else {
+        lambda = std::max(lambda * S(10), S(1e-6));
+      }
+    }
+    if (!accepted || gain < stop) break;
+  }
+  return ev.cost;
+}
+
+/// The profile check (see EllipseFitOptions::profile_max_arc_degrees): walks the centre's profile
+/// cost outwards along the major axis of its covariance, on both sides, and widens e.covariance so
+/// that its 95 % region holds the profile's; kInsufficientData when the profile does not rise to
+/// the region's level within profile_max_radii half-widths or falls below the fit's cost. ev is
+/// the evaluation at th (the minimum) and sigma2 the variance factor of the covariance.
+template <Scalar S, Scalar P>
+inline Status check_profile(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th, Ellipse<S>& e,
+                            const GeometricEval<S>& ev, S sigma2, S kf,
+                            const EllipseFitOptions<S>& opt) noexcept {
+  if (!(opt.profile_max_arc_degrees > S(0)) || !(sigma2 > S(0)) || !(kf > S(0))) return ok();
+  if (e.center_sigma() <= opt.short_arc_center_sigma_to_minor * e.b) return ok();
+  if (!(arc_extent_degrees(pts, th) < opt.profile_max_arc_degrees)) return ok();
+  const S q = S(5.991464547107979);  // chi^2(2) 95 % quantile
+  // The linearisation is checked at the noise estimate taken as known (chi^2 level); the F factor kf
+  // of an estimated noise is applied again afterwards.
+  const S level = q * sigma2 / kf;  // the cost's rise at the region's edge in the quadratic model
+  Eigen::Matrix<S, 5, 5> cov = e.covariance / kf;
+  Eigen::SelfAdjointEigenSolver<Mat2<S>> es;
+  es.computeDirect(Mat2<S>(cov.template topLeftCorner<2, 2>()));
+  const S lmax = es.eigenvalues()[1];
+  if (!(lmax > S(0))) return ok();
+  const Vec2<S> v = es.eigenvectors().col(1);
+  const S r = std::sqrt(q * lmax);  // half-width of the 95 % region along v
+  // The quadratic model's profile path: theta moves by cov [v; 0] / lmax per pixel along v.
+  const Eigen::Matrix<S, 5, 1> path = cov.template leftCols<2>() * v / lmax;
+  const Vec2<S> c0 = th.template head<2>();
+  // Widen cov (rank one) until the centre offset of delta is inside its 95 % region.
+  auto widen = [&](Eigen::Matrix<S, 5, 1> delta) {
+    delta[4] = wrap_half_turn(delta[4]);
+    const Mat2<S> c = cov.template topLeftCorner<2, 2>();
+    const S det = c(0, 0) * c(1, 1) - c(0, 1) * c(1, 0);
+    const Vec2<S> dc = delta.template head<2>();
+    const S m =
+        (c(1, 1) * dc.x() * dc.x() - S(2) * c(0, 1) * dc.x() * dc.y() + c(0, 0) * dc.y() * dc.y()) / det;
+    if (m > q) cov += (m - q) / (q * m) * delta * delta.transpose();
+  };
+  const Status short_in_region = fail(
+      Errc::kInsufficientData,
+      "fit_ellipse: the arc is too short on an ellipse inside the 95 % region (profile_min_arc_degrees)");
+  for (const S side : {S(-1), S(1)}) {
+    Eigen::Matrix<S, 5, 1> cur = th;
+    S prev_u = 0, prev_d = 0;
+    bool reached = false;
+    // The walk goes on past the first rise above the level: a lower minimum may lie beyond a ridge.
+    for (S s = 1; s <= opt.profile_max_radii * (S(1) + S(1e-6)); s *= S(2)) {
+      const S u = side * s * r;
+      Eigen::Matrix<S, 5, 1> at = cur + (u - prev_u) * path;
+      const S cost = profile_point(pts, c0, v, u, at, S(1e-3) * level);
+      if (!std::isfinite(cost)) break;
+      const S d = (cost - ev.cost) / level;
+      if (d < S(-1e-3))
+        return fail(Errc::kInsufficientData,
+                    "fit_ellipse: a lower cost lies inside the covariance's 95 % region (a local minimum)");
+      if (d <= S(1)) {
+        if (arc_extent_degrees(pts, at) < opt.profile_min_arc_degrees) return short_in_region;
+        widen(at - th);
+      } else if (!reached) {
+        // The edge, between the last point inside and this one (linear in sqrt(rise), exact for
+        // a quadratic profile).
+        const S d0 = std::sqrt(std::max(prev_d, S(0)));
+        const S f = (S(1) - d0) / (std::sqrt(d) - d0);
+        Eigen::Matrix<S, 5, 1> step = at - cur;
+        step[4] = wrap_half_turn(step[4]);
+        widen((cur - th) + f * step);
+        if (arc_extent_degrees(pts, Eigen::Matrix<S, 5, 1>(cur + f * step)) < opt.profile_min_arc_degrees)
+          return short_in_region;
+        reached = true;
+      }
+      cur = at;
+      prev_u = u;
+      prev_d = d;
+    }
+    if (!reached)
+      return fail(
+          Errc::kInsufficientData,
+          "fit_ellipse: the centre's profile cost stays below the 95 % level beyond profile_max_radii "
+          "(first-order covariance invalid)");
+  }
+  cov *= kf;
+  const S angle_cap = std::numbers::pi_v<S> * std::numbers::pi_v<S> / S(12);
+  if (cov(4, 4) > angle_cap) {  // a congruence keeps cov positive semi-definite
+    const S f = std::sqrt(angle_cap / cov(4, 4));
+    cov.row(4) *= f;
+    cov.col(4) *= f;
+  }
+  if (!cov.allFinite()) return fail(Errc::kNotFinite, "fit_ellipse: non-finite covariance");
+  e.covariance = cov;
+  if (e.center_sigma() > opt.max_center_sigma_ratio * e.a)
+    return fail(Errc::kInsufficientData,
+                "fit_ellipse: the arc does not determine the ellipse (centre uncertainty of the profile)");
+  return ok();
+}
+
 template <Scalar S, Scalar P>
 inline Result<Ellipse<S>> fit_direct(std::span<const Vec2<P>> pts, const EllipseFitOptions<S>& opt,
                                      bool quality) noexcept {
@@ -772,7 +936,9 @@ inline Result<Ellipse<S>> fit_geometric(std::span<const Vec2<P>> pts,
   if (!th.allFinite()) return fail(Errc::kNotFinite, "fit_ellipse: non-finite result");
   Ellipse<S> e = detail::make_ellipse(th, n);
   e.iterations = it;
-  TROCAR_TRY(detail::fill_quality(e, ev, opt, spread, distinct));
+  S sigma2 = 0, kf = 1;
+  TROCAR_TRY(detail::fill_quality(e, ev, opt, spread, distinct, &sigma2, &kf));
+  TROCAR_TRY(detail::check_profile(pts, th, e, ev, sigma2, kf, opt));
   TROCAR_TRY(detail::check_arc(pts, th, e, opt, centroid, spread));
   return e;
 }
