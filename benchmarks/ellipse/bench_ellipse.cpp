@@ -51,6 +51,34 @@ void BM_FitGeometric(benchmark::State& state) {
   }
 }
 
+// An open arc, where the profile check runs: N points on a half arc of the same ellipse, 1 px.
+std::vector<Vec2<double>> half_arc_points(int n) {
+  std::mt19937 rng(7);
+  auto e = tt::random_ellipse(rng, 20.0, 60.0);
+  return tt::arc_points(e, 180.0, n, 0.3, 1.0, rng);
+}
+
+void BM_FitGeometricHalfArc(benchmark::State& state) {
+  const auto pts = half_arc_points(static_cast<int>(state.range(0)));
+  for (auto _ : state) {
+    auto r = trocar::geometry::fit_ellipse_geometric<double>(pts);
+    if (!r) state.SkipWithError(r.error().message);
+    benchmark::DoNotOptimize(r);
+  }
+}
+
+// The same without the profile check (its cost is the difference).
+void BM_FitGeometricHalfArcNoProfile(benchmark::State& state) {
+  const auto pts = half_arc_points(static_cast<int>(state.range(0)));
+  trocar::geometry::EllipseFitOptions<double> opt;
+  opt.profile_max_arc_degrees = 0.0;
+  for (auto _ : state) {
+    auto r = trocar::geometry::fit_ellipse_geometric<double>(pts, opt);
+    if (!r) state.SkipWithError(r.error().message);
+    benchmark::DoNotOptimize(r);
+  }
+}
+
 void BM_FitDirect_OpenCV(benchmark::State& state) {
   const auto pts = cv_points(static_cast<int>(state.range(0)));
   for (auto _ : state) {
@@ -103,6 +131,8 @@ void BM_LedStage(benchmark::State& state) {
 BENCHMARK(BM_FitDirect)->Arg(50)->Arg(200)->Arg(1000)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FitDirectWithQuality)->Arg(50)->Arg(200)->Arg(1000)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FitGeometric)->Arg(50)->Arg(200)->Arg(1000)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_FitGeometricHalfArc)->Arg(50)->Arg(200)->Arg(1000)->Unit(benchmark::kMicrosecond);
+BENCHMARK(BM_FitGeometricHalfArcNoProfile)->Arg(50)->Arg(200)->Arg(1000)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FitDirect_OpenCV)->Arg(50)->Arg(200)->Arg(1000)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_FitAMS_OpenCV)->Arg(50)->Arg(200)->Arg(1000)->Unit(benchmark::kMicrosecond);
 BENCHMARK(BM_Fit_OpenCV)->Arg(50)->Arg(200)->Arg(1000)->Unit(benchmark::kMicrosecond);
