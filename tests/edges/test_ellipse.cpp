@@ -359,11 +359,15 @@ TEST(EllipseFit, FloatScalarWorks) {
 TEST(EllipseFit, AllocatesNothing) {
   std::mt19937 rng(24);
   const auto pts = tt::arc_points(tt::random_ellipse(rng), 250.0, 200, 0.0, 0.3, rng);
+  // A noisy half arc, where the profile check runs (it widens this fit's covariance).
+  std::mt19937 r2(25);
+  const auto half = tt::arc_points(tt::random_ellipse(r2), 180.0, 200, 0.0, 1.0, r2);
   trocar::test::AllocationCounter counter;
   auto g = fit_ellipse<double>(pts);
   auto d = fit_ellipse_direct<double>(pts);
+  auto h = fit_ellipse<double>(half);
   EXPECT_EQ(counter.count(), 0u);
-  EXPECT_TRUE(g && d);
+  EXPECT_TRUE(g && d && h);
 }
 
 TEST(EllipseFit, OrthogonalDistanceIsExact) {
