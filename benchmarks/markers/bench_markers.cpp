@@ -138,10 +138,26 @@ void BM_Detect_Roi(benchmark::State& st, int w, int h) {
 struct OpenCvWay {
   cv::Mat kx = (cv::Mat_<float>(1, 5) << 1, 4, 6, 4, 1);
   cv::Mat ky = (cv::Mat_<float>(5, 1) << 1, -4, 6, -4, 1);
-  cv::Mat resp, mask[2], labels, stats, centroids;
+  cv::Mat resp, mask[2], labels, stats, centroids, comp, moved;
   std::vector<cv::Point> pts;
-  int operator()(const Image<std::uint8_t>& img, const std::int32_t thr[2], const CombingParams& cp) {
-    const cv::Mat src = cvx::as_mat<std::uint8_t>(img.cview());
+  /// With `shift` (the scene's motion between the fields, as the detector measured it): first
+  /// the odd (LED) field resampled at (x + dx, y + dy) by cv::warpAffine (bicubic) on the field's
+  /// own rows, as the detector's motion compensation does, and everything after on that frame.
+  int operator()(const Image<std::uint8_t>& img, const std::int32_t thr[2], const CombingParams& cp,
+                 const Vec2<double>* shift = nullptr) {
+    cv::Mat src = cvx::as_mat<std::uint8_t>(img.cview());
+    ImageView<const std::uint8_t> frame = img.cview();
+    if (shift != nullptr) {
+      src.copyTo(comp);
+      const cv::Mat odd(src.rows / 2, src.cols, CV_8U, src.data + src.step[0], src.step[0] * 2);
+      cv::Mat odd_out(comp.rows / 2, comp.cols, CV_8U, comp.data + comp.step[0], comp.step[0] * 2);
+      const cv::Mat M = (cv::Mat_<double>(2, 3) << 1, 0, shift->x(), 0, 1, shift->y() / 2.0);
+      cv::warpAffine(odd, moved, M, odd.size(), cv::INTER_CUBIC | cv::WARP_INVERSE_MAP, cv::BORDER_REPLICATE);
+      moved.copyTo(odd_out);
+      src = comp;
+      frame = ImageView<const std::uint8_t>(comp.data, comp.cols, comp.rows,
+                                            static_cast<std::ptrdiff_t>(comp.step[0]));
+    }
     cv::sepFilter2D(src, resp, CV_16S, kx, ky, cv::Point(-1, -1), 0.0, cv::BORDER_REFLECT_101);
     int found = 0;
     for (int f = 0; f < 2; ++f) {
@@ -149,8 +165,7 @@ struct OpenCvWay {
       cv::compare(field, cv::Scalar(thr[f]), mask[f], cv::CMP_GT);
       cv::findNonZero(mask[f], pts);
       for (const cv::Point& p : pts)
-        if (is_combing<const std::uint8_t>(img.cview(), p.x, 2 * p.y + f, cp))
-          mask[f].at<std::uint8_t>(p) = 0;
+        if (is_combing<const std::uint8_t>(frame, p.x, 2 * p.y + f, cp)) mask[f].at<std::uint8_t>(p) = 0;
       found += cv::connectedComponentsWithStats(mask[f], labels, stats, centroids, 8, CV_32S) - 1;
     }
     return found;
@@ -160,7 +175,7 @@ struct OpenCvWay {
 /// The thresholds and the combing parameters the detector used on `img` (so that the OpenCV way
 /// differs in the plumbing only).
 void detector_settings(MarkerDetector<std::uint8_t>& det, const Image<std::uint8_t>& img, std::int32_t thr[2],
-                       CombingParams& cp) {
+                       CombingParams& cp, Vec2<double>* shift = nullptr, bool* compensated = nullptr) {
   det.reset();
   const auto ref = det.detect(img.cview());
   thr[0] = ref ? ref->stats.threshold[0] : 1;
@@ -169,6 +184,14 @@ void detector_settings(MarkerDetector<std::uint8_t>& det, const Image<std::uint8
   if (ref)
     cp.tolerance =
         std::max(cp.tolerance, det.config().combing_sigmas * ref->stats.sigma[0] / kBlinkNoiseGain);
+  if (shift != nullptr && compensated != nullptr) {
+    *compensated = ref && ref->stats.compensated;
+    *shift = ref ? ref->stats.field_shift : Vec2<double>::Zero();
+    if (*compensated) {  // the detector's search on a compensated frame
+      cp.max_shift = std::min(cp.max_shift, det.config().compensated_max_shift);
+      cp.max_vertical = std::min(cp.max_vertical, 1);
+    }
+  }
 }
 
 void BM_Detect_OpenCV(benchmark::State& st, int w, int h) {
@@ -203,7 +226,13 @@ void BM_Detect_RealScene(benchmark::State& st, bool opencv) {
   auto det = *MarkerDetector<std::uint8_t>::create(MarkerDetectorConfig{});
   std::vector<std::array<std::int32_t, 2>> thr(set.size());
   std::vector<CombingParams> cps(set.size());
-  for (std::size_t i = 0; i < set.size(); ++i) detector_settings(det, set[i].image, thr[i].data(), cps[i]);
+  std::vector<Vec2<double>> shifts(set.size());
+  std::vector<char> comp(set.size(), 0);
+  for (std::size_t i = 0; i < set.size(); ++i) {
+    bool c = false;
+    detector_settings(det, set[i].image, thr[i].data(), cps[i], &shifts[i], &c);
+    comp[i] = c ? 1 : 0;
+  }
   OpenCvWay way;
   // Thread CPU time per frame: the wall clock of this shared machine counts other tenants' work.
   const auto cpu_us = [] {
@@ -218,7 +247,7 @@ void BM_Detect_RealScene(benchmark::State& st, bool opencv) {
     for (std::size_t i = 0; i < set.size(); ++i) {
       const double t0 = cpu_us();
       if (opencv) {
-        int n = way(set[i].image, thr[i].data(), cps[i]);
+        int n = way(set[i].image, thr[i].data(), cps[i], comp[i] != 0 ? &shifts[i] : nullptr);
         benchmark::DoNotOptimize(n);
       } else {
         det.reset();

@@ -304,6 +304,7 @@ TEST(MarkerDetector, NoMarkersMeansNothingFoundAndTheSafetyCheckFails) {
 TEST(MarkerDetector, FewPixelsFailTheSnrCheck) {
   MarkerDetectorConfig c;
   c.min_marker_pixels = 200;  // more than a radius-4 LED has on its field
+  c.min_marker_sigma = 0.0;   // the fixed count alone (the paper's rule)
   auto det = make_detector(c);
   auto d = det.detect(frame_with(standard_markers(), 1.0, 5).cview());
   ASSERT_TRUE(d);

@@ -120,3 +120,40 @@ TEST(FieldMotion, CompensatedFieldsAgreeWithinTheNoise) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(FieldMotion, SecondMotionOfAnObjectMovingFartherThanTheScene) {
+  // A textured object over a quarter of the columns moves by d2 (up to 7.3 rows vertically, more
+  // than the scene's range) while the scene moves by d. The object is a minority of the cells:
+  // the scene's shift is the estimate, the object's the second motion, refined below a whole pixel.
+  std::vector<std::int32_t> work(field_shift_workspace(384));
+  double worst_x = 0.0, worst_y = 0.0;
+  for (unsigned s = 0; s < 8; ++s) {
+    const Texture scene(200 + s), object(300 + s);
+    const Vec2<double> d(-4.5 + 1.1 * s, -1.5 + 0.4 * s);
+    const double sg = s % 2 == 0 ? 1.0 : -1.0;
+    const Vec2<double> d2(sg * (3.0 + 0.7 * s), -sg * (4.5 + 0.4 * s));  // up to 7.3 rows
+    const double x0 = 110.0 + 5.0 * s, x1 = x0 + 100.0;  // the object's columns in the even field
+    const auto at = [&](double x, double y, const Vec2<double>& o, const Vec2<double>& so) {
+      const double xo = x - o.x();
+      return xo >= x0 && xo < x1 ? object(xo, y - o.y()) : scene(x - so.x(), y - so.y());
+    };
+    const auto img = test::render<std::uint8_t>(
+        384, 288, [&](double x, double y) { return at(x, y, Vec2<double>::Zero(), Vec2<double>::Zero()); },
+        [&](double x, double y) { return at(x, y, d2, d); }, 2.0, 40 + s);
+    const FieldShift e = estimate_field_shift<std::uint8_t>(img.cview(), Field::Even, {}, work);
+    ASSERT_TRUE(e.has_second) << s;
+    EXPECT_LT((e.d - d).norm(), 1.0) << s;  // the object's border cells pull it a little
+    worst_x = std::max(worst_x, std::abs(e.second.x() - d2.x()));
+    worst_y = std::max(worst_y, std::abs(e.second.y() - d2.y()));
+  }
+  std::printf("second motion: worst error %.2f px horizontally, %.2f rows vertically\n", worst_x, worst_y);
+  // Cells across the object's border mix both motions (measured: 0.95 px, 0.88 rows at worst).
+  // The bound is what the combing test on the second motion's frame needs: its search covers the
+  // residual within 2 px (compensated_max_shift) and one row pair.
+  EXPECT_LT(worst_x, 1.5);
+  EXPECT_LT(worst_y, 1.2);
+}
+
+}  // namespace

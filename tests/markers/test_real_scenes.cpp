@@ -116,18 +116,18 @@ TEST(RealScenes, DefaultsOnSingleFrames) {
       static_cast<double>(free.false_markers) / free.frames, all.median_error());
   // The issue's goal: precision and recall >= 0.98, faint recall >= 0.9, <= 1 false marker per 20
   // marker-free frames, median error <= 0.3 px. Only the median error is met (docs/markers.md,
-  // "Quality on real scenes"); the rest is held where it is measured with motion compensation
-  // (precision 0.931, recall 0.847, faint recall 0.493, 7 false markers in 20 marker-free frames)
-  // less three binomial (Poisson) sigmas of the counts, so that a regression fails.
+  // "Quality on real scenes"); the rest is held where it is measured (precision 0.956, recall
+  // 0.910, faint recall 0.757, 8 false markers in 20 marker-free frames) less three binomial
+  // (Poisson) sigmas of the counts, so that a regression fails.
   const bool goal = all.precision() >= 0.98 && all.recall() >= 0.98 && all.faint_recall() >= 0.9 &&
                     free.false_markers * 20 <= free.frames;
   std::printf("issue 15 goal on single frames: %s\n", goal ? "met" : "NOT met");
   EXPECT_LE(all.median_error(), 0.3);
-  EXPECT_GE(all.precision(), 0.90);
-  EXPECT_GE(all.recall(), 0.80);
-  EXPECT_GE(all.faint_recall(), 0.37);
+  EXPECT_GE(all.precision(), 0.93);
+  EXPECT_GE(all.recall(), 0.87);
+  EXPECT_GE(all.faint_recall(), 0.64);
   EXPECT_LE(free.false_markers, 15);
-  // Without compensation (the detector before it) the same set gives recall 0.498: the
+  // Without compensation (the detector before it) the same set gives recall 0.542: the
   // compensation is what lifts it.
   auto still = vision::MarkerDetectorConfig{};
   still.compensate_motion = false;

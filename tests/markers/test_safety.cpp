@@ -59,6 +59,7 @@ TEST(MarkerSafety, SpansHoldOnlyPassingOrOnlyFailingBlobs) {
   auto ms = markers();
   for (std::size_t i = 0; i < ms.size(); ++i) ms[i].r = i == 0 || i == 3 ? 7.0 : 3.5;
   MarkerDetectorConfig c;
+  c.min_marker_sigma = 0.0;  // the fixed count alone (the paper's rule)
   c.min_marker_pixels = 40;  // between the 3.5-px discs (~19 px on their field) and the 7-px ones (~77)
   auto det = detector(c);
   const auto img = frame(ms, 1);
@@ -85,6 +86,7 @@ TEST(MarkerSafety, OneExpectedMarkerFailingItsSnrCheckStopsByDefault) {
   auto ms = markers();
   ms[1].r = 3.0;  // ~14 pixels on its field: a blob, but below the check
   MarkerDetectorConfig c;
+  c.min_marker_sigma = 0.0;  // the fixed count alone (the paper's rule)
   c.min_marker_pixels = 25;
   auto det = detector(c);
   for (unsigned s = 0; s < 5; ++s) {
@@ -221,6 +223,7 @@ TEST(MarkerSafety, VideoSaysUnconfirmedOnItsFirstFrame) {
   // And a real S/N failure says S/N.
   MarkerDetectorConfig strict = MarkerDetectorConfig::video();
   strict.min_marker_pixels = 1000;
+  strict.min_marker_sigma = 0.0;  // the fixed count alone
   auto det3 = detector(strict);
   ASSERT_TRUE(det3.detect(frame(markers(), 55).cview()));
   auto d3 = det3.detect(frame(markers(), 56).cview());

@@ -22,6 +22,7 @@ struct FieldShiftParams {
   int max_dy{4};   ///< vertical search range, frame rows, [0, 8]
   int rows{16};    ///< sampled rows of the kept field, [1, 16]
   int span{256};   ///< columns compared per sampled row (four cells), [16, 4096] (fewer on narrow frames)
+  int second_max_dy{9};  ///< vertical range of the second motion (an instrument's own), frame rows, [0, 15]
 };
 
 /// The other field's content at frame position (x + d.x, y + d.y) is the kept field's at (x, y).
@@ -31,7 +32,7 @@ struct FieldShift {
   double cost_zero{0.0};          ///< the same without motion
   int samples{0};                 ///< compared pixels per shift (0: frame too small, d = 0)
   bool on_border{false};          ///< the best shift is on the search range's border (no estimate)
-  Vec2<double> second{0.0, 0.0};  ///< a second motion (an object moving on its own), whole pixels and rows
+  Vec2<double> second{0.0, 0.0};  ///< a second motion (an object moving on its own), sub-pixel
   bool has_second{false};         ///< a minority of the sampled cells moves by `second`
   /// Whether compensating pays: the residual at the shift is below `gain` of the residual
   /// without motion and the shift is at least `min_shift` long.
@@ -184,26 +185,59 @@ template <class P>
       ++n_out;
     }
   if (n_out >= 2 && 2 * n_out <= ncells) {
+    // The outlier cells' costs over the second motion's own range (an instrument moves farther
+    // than the scene, vertically too): whole dx in [-max_dx, max_dx], odd dy in
+    // [-(second_max_dy | 1), second_max_dy | 1] (rows outside the frame are clamped: a poor match).
+    const int odd2 = std::clamp(p.second_max_dy, 0, 15) | 1;
+    const int last_other = (h - 1 - (1 - kf)) / 2;  // the other field's last row index
+    const auto other_row = [&](int y, int dy) noexcept {
+      const int k = std::clamp((y + dy - (1 - kf)) / 2, 0, last_other);
+      return frame.row(2 * k + (1 - kf));
+    };
+    const auto outlier_cost = [&](int dx, int dy, bool squared) noexcept {
+      double sum = 0.0;
+      for (int c = 0; c < ncells; ++c) {
+        if (!outlier[static_cast<std::size_t>(c)]) continue;
+        const int y = row_y(c / kSegs), x0 = cell_x0(c % kSegs);
+        const P* a = frame.row(y) + x0;
+        const P* b = other_row(y, dy) + x0 + dx;
+        if (squared) {
+          for (int i = 0; i < seg; ++i) {
+            const double e = static_cast<double>(a[i]) - static_cast<double>(b[i]);
+            sum += e * e;
+          }
+        } else {
+          std::int32_t s = 0;
+          for (int i = 0; i < seg; ++i)
+            s += std::abs(static_cast<std::int32_t>(a[i]) - static_cast<std::int32_t>(b[i]));
+          sum += s;
+        }
+      }
+      return sum;
+    };
     const double at_scene = [&] {
       double sum = 0.0;
       for (int c = 0; c < ncells; ++c)
         if (outlier[static_cast<std::size_t>(c)]) sum += cells[c * per_cell + bj * nx + bx + mx];
       return sum;
     }();
-    int b2x = 0, b2j = 0;
+    int b2x = 0, b2y = 1;
     double best2 = std::numeric_limits<double>::infinity();
-    for (int j = 0; j < ny; ++j)
-      for (int i = 0; i < nx; ++i) {
-        double sum = 0.0;
-        for (int c = 0; c < ncells; ++c)
-          if (outlier[static_cast<std::size_t>(c)]) sum += cells[c * per_cell + j * nx + i];
-        if (sum < best2) {
-          best2 = sum;
-          b2x = i - mx;
-          b2j = j;
+    for (int dy = -odd2; dy <= odd2; dy += 2)
+      for (int dx = -mx; dx <= mx; ++dx)
+        if (const double c = outlier_cost(dx, dy, false); c < best2) {
+          best2 = c;
+          b2x = dx;
+          b2y = dy;
         }
-      }
-    const Vec2<double> d2(b2x, 2 * b2j - odd);
+    // Sub-pixel, as the scene's shift: parabolas through the squared costs about the best.
+    double s2x = 0.0, s2y = 0.0;
+    const double q0 = outlier_cost(b2x, b2y, true);
+    if (b2x > -mx && b2x < mx)
+      s2x = detail::parabola_min(outlier_cost(b2x - 1, b2y, true), q0, outlier_cost(b2x + 1, b2y, true));
+    if (b2y > -odd2 && b2y < odd2)
+      s2y = detail::parabola_min(outlier_cost(b2x, b2y - 2, true), q0, outlier_cost(b2x, b2y + 2, true));
+    const Vec2<double> d2(b2x + s2x, b2y + 2.0 * s2y);
     // It must explain those cells clearly better than the scene's shift, and be another motion.
     if (best2 < 0.7 * at_scene && (d2 - out.d).norm() > 1.0) {
       out.second = d2;

@@ -62,6 +62,9 @@ struct MarkerDetectorConfig {
   double motion_min_shift{0.25};  ///< and the shift is at least this long (px)
   int compensated_max_shift{2};   ///< the combing test's horizontal range on the compensated frame (px)
   bool match_raw{true};           ///< also ask the combing test on the frame as it came
+  /// With a second motion (an instrument moving on its own): drop blobs that are its (dis)occlusion,
+  /// content one field shows and the other does not (docs/markers.md, "Motion compensation").
+  bool second_motion_occlusion{true};
 
   CombingParams combing{};     ///< motion-artifact test (its tolerance is set from the noise when
   double combing_sigmas{4.0};  ///< combing_sigmas > 0: tolerance = max(combing.tolerance, k * pixel sigma)
@@ -93,7 +96,11 @@ struct MarkerDetectorConfig {
   bool occlusion_test{false};  ///< (experimental, off: drops real spots too) drop blobs that look like a
                                ///< moving object's (dis)occlusion
   double occlusion_fraction{0.35};  ///< tolerance of that test, as a fraction of the blob's amplitude
-  int min_marker_pixels{8};         ///< the S/N check: a marker with fewer pixels fails it
+  int min_marker_pixels{8};         ///< the S/N check: a marker with fewer pixels fails it, unless...
+  /// ...its peak response is so close to the threshold that the smallest marker (a Gaussian of this
+  /// sigma, px) would show fewer: then it needs that many, at least min_blob_pixels, and a round
+  /// blob (0: the fixed count alone, the paper's rule).
+  double min_marker_sigma{1.0};
   /// The servo's rule (Krupa 2003 §III): laser_centre() stops unless this many laser spots passed
   /// the S/N check. 0 (default): all expected_lasers, the paper's rule; 1..expected_lasers lets the
   /// remembered pattern stand in for hidden spots. More passing blobs than expected always stop.
@@ -470,6 +477,8 @@ class MarkerDetector {
     if (c.min_blob_pixels < 1 || c.min_marker_pixels < 1)
       return fail(Errc::kInvalidArgument,
                   "MarkerDetector: min_blob_pixels and min_marker_pixels must be >= 1");
+    if (!(c.min_marker_sigma >= 0.0 && c.min_marker_sigma <= 64.0))
+      return fail(Errc::kInvalidArgument, "MarkerDetector: min_marker_sigma must be in [0, 64] px");
     if (c.max_blobs_per_field < 1 || c.max_blobs_per_field > 1024)
       return fail(Errc::kInvalidArgument, "MarkerDetector: max_blobs_per_field must be in [1, 1024]");
     if (c.roi_margin < 0 || c.roi_margin > 4096 || c.full_frame_every < 1)
@@ -733,8 +742,17 @@ class MarkerDetector {
     };
     // The configured search on the frame as it came and on the second motion's frame (an
     // instrument's (dis)occlusion and its motion's error need the range).
-    const bool hit = (cfg_.match_raw && ask(raw_, Vec2<double>::Zero(), cp)) ||
-                     (second_ && ask(comp2_view_, shift_.second, cp));
+    // Without a second motion the frame as it came is asked only for strong candidates and near
+    // the side borders: its wide search (2 max_shift + 1 shifts, 2 max_vertical rows) finds chance
+    // matches in textured background for a weak marker's pattern, which the compensated frame kept.
+    const bool strong =
+        !(static_cast<double>(c.response) <=
+          cfg_.faint_max_thresholds * static_cast<double>(thr_[static_cast<std::size_t>(c.y & 1)]));
+    const int band = border_band(cp);
+    const bool raw = cfg_.match_raw && (second_ || strong || c.x < band || c.x >= raw_.width() - band);
+    // The second motion's frame first: an object moving on its own is most of what these explain.
+    const bool hit =
+        (second_ && ask(comp2_view_, shift_.second, cp)) || (raw && ask(raw_, Vec2<double>::Zero(), cp));
     stats_.combing_raw += hit ? 1 : 0;
     return hit;
   }
@@ -906,9 +924,90 @@ class MarkerDetector {
     if (cfg_.fit_laser_spots) refine_spots(frame, pix_sigma);
     drop_unsplit();
     if (compensating_) unshift_leds();
+    if (second_ && cfg_.second_motion_occlusion)
+      drop_blobs_if([&](const Blob& b) noexcept { return occluded_by_second(raw_, b, cp.tolerance); },
+                    stats_.blobs_occlusion);
     if (cfg_.confirm_radius > 0.0) confirm_blobs();
     last_w_ = frame.width();
     last_h_ = frame.height();
+  }
+
+  // A field's value at frame position (x, y), bilinear across its rows and along them (clamped).
+  static double field_sample(ImageView<const Pixel> im, int f, double x, double y) noexcept {
+    const int w = im.width(), rows = (im.height() - f + 1) / 2;
+    x = std::clamp(x, 0.0, w - 1.001);
+    const double t = std::clamp((y - f) / 2.0, 0.0, rows - 1.001);
+    const int k = static_cast<int>(t), x0 = static_cast<int>(x);
+    const double a = t - k, b = x - x0;
+    const auto row = [&](int kk) noexcept {
+      const Pixel* r = im.row(2 * kk + f);
+      return (1.0 - b) * static_cast<double>(r[x0]) + b * static_cast<double>(r[std::min(x0 + 1, w - 1)]);
+    };
+    return (1.0 - a) * row(k) + a * row(std::min(k + 1, rows - 1));
+  }
+
+  // (Dis)occlusion by an object moving on its own (FieldShift::second): where the object covers in
+  // one field what the other field sees, the frame holds content that only one field shows, and
+  // no motion of the other field explains it. Such a blob's dark rows show the object (the lit
+  // field's view of it moved by the second motion), and the object's support lies beside it:
+  // - a laser-field blob at p: the LED field there, O(p + d), is the object seen by the laser field
+  //   at p + d - d2 (median |difference| within the tolerance), and around that place the laser
+  //   field is the object's (explained by d2, not by d) for at least a third of the pixels;
+  // - an LED-field blob at q: the laser field at q - d is the object, O(q - d + d2), and less than
+  //   half of the LED field's own pixels around the blob are the object's (an LED on the object
+  //   sits on its surface, which both fields see: its surroundings move by d2).
+  // Blobs are in frame coordinates (after unshift_leds()); `raw` is the frame as it came.
+  [[nodiscard]] bool occluded_by_second(ImageView<const Pixel> raw, const Blob& b,
+                                        double tol) const noexcept {
+    const int W = raw.width(), H = raw.height();
+    const int lf = first_row(cfg_.laser_field), of = 1 - lf;
+    const bool laser = first_row(b.field) == lf;
+    const Vec2<double> d = shift_.d, d2 = shift_.second;
+    // 1. The dark rows are the object (the median over the blob's pixels, by partial counting).
+    int n = 0, close = 0;
+    for (const BlobPixel& q : b.pixels) {
+      double dark, object;
+      if (laser) {
+        dark = field_sample(raw, of, q.x + d.x(), q.y + d.y());
+        object = field_sample(raw, lf, q.x + d.x() - d2.x(), q.y + d.y() - d2.y());
+      } else {
+        dark = field_sample(raw, lf, q.x - d.x(), q.y - d.y());
+        object = field_sample(raw, of, q.x - d.x() + d2.x(), q.y - d.y() + d2.y());
+      }
+      ++n;
+      close += std::abs(dark - object) <= tol ? 1 : 0;
+    }
+    if (n == 0 || 2 * close < n) return false;
+    // 2. The object's support beside it: the box grown by 4 px.
+    const int x0 = b.bbox.x - 4, x1 = b.bbox.right() + 4, y0 = b.bbox.y - 4, y1 = b.bbox.bottom() + 4;
+    int ring = 0, object = 0;
+    if (laser) {
+      const Vec2<double> off = d - d2;  // where the laser field sees the object the LED field shows
+      for (int y = y0; y <= y1; ++y)
+        for (int x = x0; x <= x1; ++x) {
+          const int qx = static_cast<int>(std::lround(x + off.x()));
+          int qy = static_cast<int>(std::lround(y + off.y()));
+          if ((qy & 1) != lf) ++qy;
+          if (qx < 2 || qy < 2 || qx >= W - 2 || qy >= H - 2) continue;
+          ++ring;
+          const double l = raw.row(qy)[qx];
+          const bool by2 = std::abs(l - field_sample(raw, of, qx + d2.x(), qy + d2.y())) <= tol;
+          const bool by1 = std::abs(l - field_sample(raw, of, qx + d.x(), qy + d.y())) <= 2.0 * tol;
+          object += by2 && !by1 ? 1 : 0;
+        }
+      return ring > 0 && 3 * object >= ring;
+    }
+    for (int y = y0; y <= y1; ++y) {
+      if ((y & 1) != of) continue;
+      for (int x = x0; x <= x1; ++x) {
+        if (x >= b.bbox.x - 1 && x <= b.bbox.right() && y >= b.bbox.y - 1 && y <= b.bbox.bottom()) continue;
+        if (x < 2 || y < 2 || x >= W - 2 || y >= H - 2) continue;
+        ++ring;
+        const double o = raw.row(y)[x];
+        object += std::abs(o - field_sample(raw, lf, x - d2.x(), y - d2.y())) <= tol ? 1 : 0;
+      }
+    }
+    return ring > 0 && 2 * object < ring;
   }
 
   // Combing that no resampling explains: where a moving object uncovers the background, one field
@@ -1875,7 +1974,7 @@ class MarkerDetector {
     b.centre = c;
     b.bbox = Rect{bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1};
     b.elongation = 1.0;  // cut to a disc
-    b.snr_passed = n >= cfg_.min_marker_pixels && by1 > by0;
+    b.snr_passed = snr_passes(b);
     return true;
   }
 
@@ -2114,6 +2213,33 @@ class MarkerDetector {
     }
     n_las_ = nl;
     n_led_ = ne;
+    for (int k = 0; k < nl; ++k) las[k].snr_passed = snr_passes(las[k]);
+    for (int k = 0; k < ne; ++k) led[k].snr_passed = snr_passes(led[k]);
+  }
+
+  // A weak marker's blob is round (the filter's spread is the same along both axes); an edge's
+  // residue is not. A blob of 4-8 pixels on two or three rows of its field has elongation <= 1.7.
+  static constexpr double kWeakMaxElongation = 2.0;
+
+  // The S/N check (Krupa 2003 §III: a minimum number of pixels per marker), the count tied to the
+  // expected image of a marker: one of peak response q times its field's threshold and light of
+  // std s (px) shows about pi (s^2 + 1) ln q pixels of its field above the threshold (the filter
+  // adds 1 px^2 of spread along each axis; one field holds half of the frame's pixels). A blob
+  // needs min_marker_pixels, or, when it is that weak, the count of the smallest marker
+  // (min_marker_sigma) at its peak, at least min_blob_pixels, and a round shape; and two rows of
+  // its field.
+  [[nodiscard]] bool snr_passes(const Blob& b) const noexcept {
+    if (b.bbox.height < 3) return false;  // a single row of its field
+    if (b.pixel_count >= cfg_.min_marker_pixels) return true;
+    if (!(cfg_.min_marker_sigma > 0.0) || b.pixel_count < cfg_.min_blob_pixels) return false;
+    if (b.elongation > kWeakMaxElongation) return false;
+    float peak = 0.0f;
+    for (const BlobPixel& q : b.pixels) peak = std::max(peak, q.response);
+    const double t = static_cast<double>(thr_[static_cast<std::size_t>(b.bbox.y & 1)]);
+    const double q = static_cast<double>(peak) / std::max(t, 1.0);
+    const double s2 = cfg_.min_marker_sigma * cfg_.min_marker_sigma;
+    const double expected = std::numbers::pi * (s2 + 1.0) * std::log(std::max(q, 1.0));
+    return static_cast<double>(b.pixel_count) >= expected;
   }
 
   [[nodiscard]] bool found_all() const noexcept {
