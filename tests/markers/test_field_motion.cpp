@@ -157,3 +157,28 @@ TEST(FieldMotion, SecondMotionOfAnObjectMovingFartherThanTheScene) {
 }
 
 }  // namespace
+
+namespace {
+
+TEST(FieldMotion, FixedPointResamplingWithinOneGreyLevelOfTheFloatOne) {
+  // The 8-bit overload (fixed point, AVX2 when the CPU has it) against the portable float version,
+  // at sub-pixel shifts of both signs and at the borders, on noise (every value 0..255).
+  std::mt19937 rng(7);
+  Image<std::uint8_t> img(301, 203);
+  for (int y = 0; y < img.height(); ++y)
+    for (int x = 0; x < img.width(); ++x) img(x, y) = static_cast<std::uint8_t>(rng() & 255u);
+  std::vector<float> tf(compensate_workspace(img.width()));
+  std::vector<std::int32_t> ti(compensate_workspace(img.width()));
+  Image<std::uint8_t> a(img.width(), img.height()), b(img.width(), img.height());
+  for (const Vec2<double>& d : {Vec2<double>(5.37, -2.41), Vec2<double>(-11.8, 3.9), Vec2<double>(0.25, 0.5)})
+    for (const Field keep : {Field::Even, Field::Odd}) {
+      compensate_field<std::uint8_t>(img.cview(), keep, d, a.view(), tf);
+      compensate_field(img.cview(), keep, d, b.view(), std::span<std::int32_t>(ti));
+      int worst = 0;
+      for (int y = 0; y < img.height(); ++y)
+        for (int x = 0; x < img.width(); ++x) worst = std::max(worst, std::abs(a(x, y) - b(x, y)));
+      EXPECT_LE(worst, 1) << d.transpose();
+    }
+}
+
+}  // namespace

@@ -116,7 +116,7 @@ TEST(RealScenes, DefaultsOnSingleFrames) {
       static_cast<double>(free.false_markers) / free.frames, all.median_error());
   // The goal: precision and recall >= 0.98, faint recall >= 0.9, <= 1 false marker per 20
   // marker-free frames, median error <= 0.3 px. Only the median error is met (docs/markers.md,
-  // "Quality on real scenes"); the rest is held where it is measured (precision 0.956, recall
+  // "Quality on real scenes"); the rest is held where it is measured (precision 0.953, recall
   // 0.910, faint recall 0.757, 8 false markers in 20 marker-free frames) less three binomial
   // (Poisson) sigmas of the counts, so that a regression fails.
   const bool goal = all.precision() >= 0.98 && all.recall() >= 0.98 && all.faint_recall() >= 0.9 &&

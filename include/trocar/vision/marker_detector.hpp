@@ -14,6 +14,7 @@
 #include <new>
 #include <numbers>
 #include <span>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Cholesky>
@@ -654,6 +655,8 @@ class MarkerDetector {
           shift_work_.resize(field_shift_workspace(frame.width()));
         if (comp_row_.size() < compensate_workspace(frame.width()))
           comp_row_.resize(compensate_workspace(frame.width()));
+        if (comp_row_i_.size() < compensate_workspace(frame.width()))
+          comp_row_i_.resize(compensate_workspace(frame.width()));
       }
       if (cand_.size() < cap) {
         cand_.resize(cap);
@@ -690,16 +693,24 @@ class MarkerDetector {
     raw_ = frame;
     const ImageView<Pixel> out(comp_.data(), frame.width(), frame.height(),
                                static_cast<std::ptrdiff_t>(frame.width() * sizeof(Pixel)));
-    compensate_field<Pixel>(frame, cfg_.laser_field, shift_.d, out, std::span(comp_row_));
+    resample_field(frame, shift_.d, out);
     compensating_ = true;
     second_ = shift_.has_second;
     if (second_) {
       const ImageView<Pixel> o2(comp2_.data(), frame.width(), frame.height(),
                                 static_cast<std::ptrdiff_t>(frame.width() * sizeof(Pixel)));
-      compensate_field<Pixel>(frame, cfg_.laser_field, shift_.second, o2, std::span(comp_row_));
+      resample_field(frame, shift_.second, o2);
       comp2_view_ = o2;
     }
     return ImageView<const Pixel>(out);
+  }
+
+  // The LED field resampled to the laser field's pose (8-bit: the fixed-point version).
+  void resample_field(ImageView<const Pixel> frame, const Vec2<double>& d, ImageView<Pixel> out) noexcept {
+    if constexpr (std::is_same_v<Pixel, std::uint8_t>)
+      compensate_field(frame, cfg_.laser_field, d, out, std::span(comp_row_i_));
+    else
+      compensate_field<Pixel>(frame, cfg_.laser_field, d, out, std::span(comp_row_));
   }
 
   // LED blobs found on the compensated frame lie at p - d: back to the frame's coordinates (the
@@ -2406,6 +2417,7 @@ class MarkerDetector {
   std::vector<Pixel> comp_;               // the motion-compensated frame (compensate_motion)
   std::vector<std::int32_t> shift_work_;  // estimate_field_shift's rows and cell costs
   std::vector<float> comp_row_;
+  std::vector<std::int32_t> comp_row_i_;  // the 8-bit fixed-point resampling's row
   FieldShift shift_{};
   bool compensating_{false};
   ImageView<const Pixel> raw_{};  // the frame as it came, while compensating_
