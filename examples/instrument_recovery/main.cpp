@@ -6,6 +6,7 @@
 #include <array>
 #include <cstdio>
 #include <cstdlib>
+#include <optional>
 #include <string>
 #include <trocar/opencv/plot.hpp>
 #include <vector>
@@ -15,6 +16,7 @@
 namespace {
 
 using trocar::Vec2;
+using trocar::Vec3;
 using trocar::control::Stage;
 namespace demo = trocar::demo;
 namespace plot = trocar::plot;
@@ -27,14 +29,85 @@ struct RunTimes {
   std::array<double, 6> step{};  // time spent in Scan..Position (first entry to next stage)
   bool reached{false};
   double total{0.0};
-  // Scored on the simulator's truth (never seen by the loop), from the first centring cycle to
-  // 2 s after step 6 is reached: the true axis point's image and the true d0.
-  double line_dev_px{0.0};      // largest distance from the straight line start -> (u*, v*)
-  double overshoot_img{0.0};    // largest excursion past (u*, v*) along that line / its length
-  double overshoot_depth{0.0};  // largest excursion of d0 past d0* / |d0 - d0*| when step 5 began
-  double final_px{0.0};         // |axis image - (u*, v*)| and |d0 - d0*| (mm) at the end
+  // Scored on the simulator's truth (never seen by the loop), from the first centring cycle to one
+  // breathing period (at least 2 s) after step 6 is reached. "true": the axis point and d0 on the
+  // breathing organ; "servo": the same for the organ held at rest (the tool's own motion, what the
+  // servo commands); "organ": the difference, the breathing seen along the axis.
+  double line_dev_px{0.0};        // true: largest distance from the straight line start -> (u*, v*)
+  double line_dev_servo_px{0.0};  // servo: the same
+  double overshoot_img{0.0};      // true: largest excursion past (u*, v*) along that line / its length
+  double overshoot_img_servo{0.0};
+  double overshoot_depth{0.0};  // true: largest excursion of d0 past its settled value / approach
+  double overshoot_depth_servo{0.0};
+  double organ_px{0.0};       // organ: largest image displacement of the axis point by breathing, px
+  double organ_mm{0.0};       // organ: largest change of d0 by breathing about its mean, mm
+  double approach_mm{0.0};    // |d0 - settled d0| when step 5 began (servo), mm
+  bool left_position{false};  // left step 6 (hold, scan) within the scoring window
+  double final_px{0.0};       // |axis image - (u*, v*)| and |d0 - d0*| (mm) at the end
   double final_mm{0.0};
 };
+
+// One scored sample: true and rest-organ axis point and d0.
+struct Sample {
+  double t{0.0};
+  bool depth{false};  // in step 5 or later
+  Vec2<double> uv{0.0, 0.0}, uv_rest{0.0, 0.0};
+  double d0{0.0}, d0_rest{0.0};
+};
+
+// Largest overshoot of x(t) past its settled value (the mean over the last `tail` samples), as a
+// fraction of the approach x(0) - settled; 0 when the approach is under `min_step`.
+template <class F>
+double overshoot(const std::vector<Sample>& v, std::size_t first, std::size_t tail, F x, double min_step,
+                 double* approach = nullptr) {
+  if (v.size() < first + tail + 2) return 0.0;
+  double fin = 0.0;
+  for (std::size_t i = v.size() - tail; i < v.size(); ++i) fin += x(v[i]) / static_cast<double>(tail);
+  const double e0 = x(v[first]) - fin;
+  if (approach) *approach = std::abs(e0);
+  if (std::abs(e0) < min_step) return 0.0;
+  double os = 0.0;
+  for (std::size_t i = first; i < v.size(); ++i) os = std::max(os, -(x(v[i]) - fin) / e0);
+  return os;
+}
+
+// Trajectory quality from the samples (see RunTimes).
+void score(const std::vector<Sample>& v, const demo::World& world, RunTimes& rt) {
+  if (v.size() < 10) return;
+  const std::size_t tail =
+      std::min<std::size_t>(v.size() / 2, static_cast<std::size_t>(world.breathing_period / 0.02));
+  const Vec2<double> target = world.centre_uv;
+  const auto line = [&](auto uv_of, double& dev, double& os) {
+    const Vec2<double> s0 = uv_of(v.front()), l = target - s0;
+    const double L = l.norm();
+    if (!(L > 1.0)) return;
+    const Vec2<double> dir = l / L;
+    for (const Sample& p : v) {
+      const Vec2<double> rel = uv_of(p) - s0;
+      dev = std::max(dev, std::abs(rel.x() * dir.y() - rel.y() * dir.x()));
+      os = std::max(os, (rel.dot(dir) - L) / L);
+    }
+  };
+  line([](const Sample& p) { return p.uv; }, rt.line_dev_px, rt.overshoot_img);
+  line([](const Sample& p) { return p.uv_rest; }, rt.line_dev_servo_px, rt.overshoot_img_servo);
+  std::size_t first = 0;
+  while (first < v.size() && !v[first].depth) ++first;
+  if (first < v.size()) {
+    rt.overshoot_depth = overshoot(
+        v, first, tail, [](const Sample& p) { return p.d0; }, 1e-3);
+    rt.overshoot_depth_servo = overshoot(
+        v, first, tail, [](const Sample& p) { return p.d0_rest; }, 1e-3, &rt.approach_mm);
+    rt.approach_mm *= 1e3;
+    double mean = 0.0;
+    for (std::size_t i = first; i < v.size(); ++i)
+      mean += (v[i].d0 - v[i].d0_rest) / double(v.size() - first);
+    for (std::size_t i = first; i < v.size(); ++i)
+      rt.organ_mm = std::max(rt.organ_mm, 1e3 * std::abs(v[i].d0 - v[i].d0_rest - mean));
+  }
+  for (const Sample& p : v) rt.organ_px = std::max(rt.organ_px, (p.uv - p.uv_rest).norm());
+  rt.final_px = (v.back().uv - target).norm();
+  rt.final_mm = 1e3 * std::abs(v.back().d0 - world.d0_target);
+}
 
 // Runs one world until the procedure reaches step 6 (or max_s). With `trace`, records the features
 // and, after reaching, gives two surgeon set-points (Fig. 16).
@@ -58,9 +131,16 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
   Stage last_logged = Stage::Failed;
   debug = debug || (std::getenv("TROCAR_DEBUG") != nullptr && trace);
   bool scoring = false;
-  Vec2<double> s0{0.0, 0.0};
   bool depth_started = false;
-  std::vector<double> depth_true;  // true d0 from step 5 on
+  // The organ at rest: the same surface without breathing (scoring only).
+  auto rest = world.organ;
+  {
+    auto b = rest.breathing();
+    b.amplitude = 0.0;
+    (void)rest.set_breathing(b);
+  }
+  const double hold_s = std::max(2.0, world.breathing_period);
+  std::vector<Sample> samples;
   double t_prev = 0.0;
   double reached_at = -1.0;
   int setpoints = 0;
@@ -87,33 +167,59 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
                   e.J(0, 1), e.J(1, 0), e.J(1, 1), e.condition, e.residual_px);
     }
     last_logged = r.stage;
+    if (debug && std::getenv("TROCAR_TRACE") && i % 10 == 0) {
+      const auto& tr = world.camera->truth();
+      int drawn = 0;
+      for (const auto& m : tr.lasers) drawn += m.drawn ? 1 : 0;
+      const auto& m0 = tr.lasers[0];
+      const trocar::Vec3<double> cc = tr.T_world_cam.translation();
+      const auto occ = world.organ.intersect(cc, (m0.p_world - cc).normalized(), r.time_s);
+      for (const auto& m : tr.lasers)
+        std::printf("    ; laser %d uv (%.1f %.1f) r %.1f drawn %d visible %d saturated %d\n", m.index,
+                    m.uv.x(), m.uv.y(), m.radius_px, m.drawn ? 1 : 0, m.visible ? 1 : 0,
+                    m.saturated_centre ? 1 : 0);
+      for (const auto& m : tr.leds)
+        std::printf("    ; led %d uv (%.1f %.1f) r %.1f drawn %d visible %d saturated %d\n", m.index,
+                    m.uv.x(), m.uv.y(), m.radius_px, m.drawn ? 1 : 0, m.visible ? 1 : 0,
+                    m.saturated_centre ? 1 : 0);
+      std::printf("    , drawn %d spot0 uv (%.0f %.0f) cam-dist %.3f first-hit %.3f\n", drawn, m0.uv.x(),
+                  m0.uv.y(), (m0.p_world - cc).norm(), occ ? occ->t : -1.0);
+      std::printf(
+          "    . t %6.2f %-11s true P (%7.1f %7.1f) hits %d visible spots %d, d0 %5.1f mm, sent (%.3f %.3f "
+          "%.4f)\n",
+          r.time_s, std::string(trocar::control::to_string(r.stage)).c_str(), tr.axis_point_uv.x(),
+          tr.axis_point_uv.y(), tr.axis_hits_organ ? 1 : 0, tr.visible_lasers, 1e3 * tr.d0, r.sent.wx,
+          r.sent.wy, r.sent.vz);
+    }
     {
       const auto& tr = world.camera->truth();
-      const Vec2<double> target = world.centre_uv;
-      if (!scoring && (r.stage == Stage::Centre || r.stage == Stage::Descend) && tr.axis_hits_organ) {
+      if (!scoring && (r.stage == Stage::Centre || r.stage == Stage::Descend) && tr.axis_hits_organ)
         scoring = true;
-        s0 = tr.axis_point_uv;
-      }
-      if (scoring && r.stage == Stage::DepthServo) depth_started = true;  // step 5 began: record d0
-      if (depth_started && tr.axis_hits_organ && (reached_at < 0.0 || r.time_s < reached_at + 2.0))
-        depth_true.push_back(tr.d0);
-      if (scoring && tr.axis_hits_organ && (reached_at < 0.0 || r.time_s < reached_at + 2.0)) {
-        const Vec2<double> line = target - s0;
-        const double L = line.norm();
-        if (L > 1.0) {
-          const Vec2<double> dir = line / L, rel = tr.axis_point_uv - s0;
-          const double along = rel.dot(dir);
-          const double across = std::abs(rel.x() * dir.y() - rel.y() * dir.x());
-          rt.line_dev_px = std::max(rt.line_dev_px, across);
-          rt.overshoot_img = std::max(rt.overshoot_img, (along - L) / L);
+      if (scoring && r.stage == Stage::DepthServo) depth_started = true;
+      // Scoring ends one breathing period after step 6, or when the procedure leaves it (a hold, a
+      // new scan: what follows is a new approach, not the trajectory of this one).
+      if (reached_at >= 0.0 && r.stage != Stage::Position) rt.left_position = true;
+      if (scoring && !rt.left_position && tr.axis_hits_organ &&
+          (reached_at < 0.0 || r.time_s < reached_at + hold_s)) {
+        const Vec3<double> tip = tr.T_world_tool.translation(), z = tr.T_world_tool.linear().col(2);
+        auto hit = rest.intersect(tip - 0.001 * z, z, r.time_s);
+        if (!hit) hit = rest.intersect(tip - 0.5 * z, z, r.time_s);
+        const auto uv = world.scene.camera().project(hit ? hit->point : tip);
+        if (hit && uv) {
+          Sample smp;
+          smp.t = r.time_s;
+          smp.depth = depth_started;
+          smp.uv = tr.axis_point_uv;
+          smp.uv_rest = *uv;
+          smp.d0 = tr.d0;
+          smp.d0_rest = (hit->point - (tip + world.scene.config().leds.offsets[0] * z)).norm();
+          samples.push_back(smp);
         }
-        rt.final_px = (tr.axis_point_uv - target).norm();
-        rt.final_mm = 1e3 * std::abs(tr.d0 - world.d0_target);
       }
-      if (!trace && reached_at >= 0.0 && r.time_s >= reached_at + 2.0) break;
+      if (!trace && reached_at >= 0.0 && r.time_s >= reached_at + hold_s) break;
     }
     const Stage s = r.stage == Stage::Hold ? prev : r.stage;
-    if (s != prev) {
+    if (s != prev && reached_at < 0.0) {
       if (static_cast<int>(prev) < 6) rt.step[static_cast<std::size_t>(prev)] += r.time_s - t_prev;
       t_prev = r.time_s;
       prev = s;
@@ -141,15 +247,7 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
       ++setpoints;
     }
   }
-  // Depth overshoot of the true d0 about the value it settles at (mean of its last 0.5 s): the
-  // cross ratio's bias (docs/servo.md) shifts where it settles, not how it gets there.
-  if (depth_true.size() > 50) {
-    double fin = 0.0;
-    for (std::size_t i = depth_true.size() - 25; i < depth_true.size(); ++i) fin += depth_true[i] / 25.0;
-    const double e0 = depth_true.front() - fin;
-    if (std::abs(e0) > 1e-3)
-      for (double d : depth_true) rt.overshoot_depth = std::max(rt.overshoot_depth, -(d - fin) / e0);
-  }
+  score(samples, world, rt);
   if (!rt.reached)
     std::printf(
         "seed %llu (%s): not at step 6 after %.0f s, stage %s%s%s\n", static_cast<unsigned long long>(seed),
@@ -183,9 +281,13 @@ int main() {
   if (const char* sd = std::getenv("TROCAR_SEED")) {
     const bool hidden = std::getenv("TROCAR_POSITIONING") == nullptr;
     const RunTimes r = run(std::strtoull(sd, nullptr, 10), hidden, 40.0, nullptr, 1.0, true);
-    std::printf("reached %d in %.2f s; line %.2f px, overshoot %.1f %% / %.1f %%, final %.2f px %.2f mm\n",
-                r.reached ? 1 : 0, r.total, r.line_dev_px, 100.0 * r.overshoot_img, 100.0 * r.overshoot_depth,
-                r.final_px, r.final_mm);
+    std::printf(
+        "reached %d in %.2f s (descend %.2f, depth %.2f); line %.2f px, overshoot image %.1f %% (servo %.1f "
+        "%%), "
+        "depth %.1f %% (servo %.1f %%, approach %.1f mm, organ %.1f mm), final %.2f px %.2f mm\n",
+        r.reached ? 1 : 0, r.total, r.step[3], r.step[4], r.line_dev_px, 100.0 * r.overshoot_img,
+        100.0 * r.overshoot_img_servo, 100.0 * r.overshoot_depth, 100.0 * r.overshoot_depth_servo,
+        r.approach_mm, r.organ_mm, r.final_px, r.final_mm);
     return 0;
   }
   // Fig. 15-16 from the first world.
@@ -208,11 +310,27 @@ int main() {
   if (std::getenv("TROCAR_QUICK")) return 0;
   // Table I: 10 randomised recoveries (hidden instrument) and 10 positionings (spot in view).
   std::array<std::vector<double>, 6> rec, pos;
-  // Trajectory quality of the 3-D positioning, with breathing (as in Table I) and without it (the
-  // method alone: breathing moves the spot by several pixels that a 1 rad/s loop cannot cancel).
-  std::array<std::vector<double>, 2> dev, os_img, os_depth;
+  // Trajectory quality of the 3-D positioning, with breathing (as in Table I) and without it.
+  struct Quality {
+    std::vector<double> dev, dev_servo, os_img, os_img_servo, os_depth, os_depth_servo, organ_px, organ_mm,
+        approach_mm;
+    void add(const RunTimes& r) {
+      dev.push_back(r.line_dev_px);
+      dev_servo.push_back(r.line_dev_servo_px);
+      os_img.push_back(100.0 * r.overshoot_img);
+      os_img_servo.push_back(100.0 * r.overshoot_img_servo);
+      os_depth.push_back(100.0 * r.overshoot_depth);
+      os_depth_servo.push_back(100.0 * r.overshoot_depth_servo);
+      organ_px.push_back(r.organ_px);
+      organ_mm.push_back(r.organ_mm);
+      approach_mm.push_back(r.approach_mm);
+    }
+  };
+  std::array<Quality, 2> q;
   std::vector<double> rec_all, pos_all;
   int rec_ok = 0, pos_ok = 0;
+  std::string per_seed;
+  char line[320];
   for (std::uint64_t seed = 101; seed < 111; ++seed) {
     const RunTimes r = run(seed, true, 40.0, nullptr);
     if (r.reached) {
@@ -227,19 +345,26 @@ int main() {
       for (int k = 2; k < 5; ++k)
         pos[static_cast<std::size_t>(k)].push_back(p.step[static_cast<std::size_t>(k)]);
       pos_all.push_back(p.step[2] + p.step[3] + p.step[4]);
-      dev[0].push_back(p.line_dev_px);
-      os_img[0].push_back(p.overshoot_img);
-      os_depth[0].push_back(p.overshoot_depth);
+      q[0].add(p);
     }
-    const RunTimes q = run(seed, false, 40.0, nullptr, 0.0);
-    if (q.reached) {
-      dev[1].push_back(q.line_dev_px);
-      os_img[1].push_back(q.overshoot_img);
-      os_depth[1].push_back(q.overshoot_depth);
-    } else {
+    const RunTimes nb = run(seed, false, 40.0, nullptr, 0.0);
+    if (nb.reached)
+      q[1].add(nb);
+    else
       std::printf("seed %llu (positioning, no breathing): not at step 6\n",
                   static_cast<unsigned long long>(seed));
-    }
+    std::snprintf(
+        line, sizeof line,
+        "seed %llu: recovery %s %5.2f s; positioning %s %5.2f s (descend %4.2f, depth %4.2f), "
+        "line %4.2f px, overshoot image %4.1f %% depth %5.1f %% (servo %4.1f %%, approach %4.1f mm, "
+        "organ %3.1f mm)%s; no breathing: image %4.1f %% depth %4.1f %%\n",
+        static_cast<unsigned long long>(seed), r.reached ? "ok  " : "FAIL",
+        r.step[0] + r.step[1] + r.step[2] + r.step[3], p.reached ? "ok  " : "FAIL",
+        p.step[2] + p.step[3] + p.step[4], p.step[3], p.step[4], p.line_dev_px, 100.0 * p.overshoot_img,
+        100.0 * p.overshoot_depth, 100.0 * p.overshoot_depth_servo, p.approach_mm, p.organ_mm,
+        p.left_position ? " left step 6" : "", 100.0 * nb.overshoot_img, 100.0 * nb.overshoot_depth);
+    std::fputs(line, stdout);
+    per_seed += line;
   }
   FILE* f = std::fopen("table_I.txt", "w");
   for (FILE* out : {stdout, f}) {
@@ -257,12 +382,19 @@ int main() {
     stats("all", pos_all, out);
     const char* cond[] = {"with breathing", "without breathing"};
     for (std::size_t k = 0; k < 2; ++k) {
-      std::fprintf(out, "3-D positioning trajectories, %s (%zu runs; true axis point and d0)\n", cond[k],
-                   dev[k].size());
-      print_mean(out, "  distance from the straight line", dev[k], 1.0, "px");
-      print_mean(out, "  image overshoot", os_img[k], 100.0, "%");
-      print_mean(out, "  depth overshoot", os_depth[k], 100.0, "%");
+      std::fprintf(out, "3-D positioning trajectories, %s (%zu runs)\n", cond[k], q[k].dev.size());
+      print_mean(out, "  true: distance from the line", q[k].dev, 1.0, "px");
+      print_mean(out, "  servo: distance from the line", q[k].dev_servo, 1.0, "px");
+      print_mean(out, "  true: image overshoot", q[k].os_img, 1.0, "%");
+      print_mean(out, "  servo: image overshoot", q[k].os_img_servo, 1.0, "%");
+      print_mean(out, "  true: depth overshoot", q[k].os_depth, 1.0, "%");
+      print_mean(out, "  servo: depth overshoot", q[k].os_depth_servo, 1.0, "%");
+      print_mean(out, "  organ: axis point moved by", q[k].organ_px, 1.0, "px");
+      print_mean(out, "  organ: d0 moved by", q[k].organ_mm, 1.0, "mm");
+      print_mean(out, "  approach of the depth servo", q[k].approach_mm, 1.0, "mm");
     }
+    std::fputs("per seed (with breathing):\n", out);
+    std::fputs(per_seed.c_str(), out);
   }
   if (f) std::fclose(f);
   return 0;

@@ -7,6 +7,7 @@
 #include <cstdint>
 #include <memory>
 #include <numbers>
+#include <optional>
 #include <trocar/control/laparoscope_loop.hpp>
 #include <trocar/core/random.hpp>
 #include <trocar/sim/endoscope.hpp>
@@ -67,31 +68,49 @@ struct World {
   if (!scene) return scene.error();
   const Vec3<double> look(rng.normal(0.0, 0.05), rng.normal(0.0, 0.05), 1.0);
   scene->set_camera_pose(sim::look_at<double>(Vec3<double>::Zero(), look, Vec3<double>(0, 1, 0)));
-  // Incision point beside the camera.
-  const double side = rng.bernoulli(0.5) ? 1.0 : -1.0, up = rng.bernoulli(0.5) ? 1.0 : -1.0;
-  const Vec3<double> trocar(side * rng.uniform(0.035, 0.06), up * rng.uniform(0.015, 0.04),
-                            rng.uniform(-0.01, 0.015));
-  // The instrument aims at an organ point seen (or not) at a random pixel.
-  const double phi = rng.uniform(0.0, 2.0 * std::numbers::pi);
-  const double rho = opt.hidden ? rng.uniform(0.7, 1.1) : rng.uniform(0.1, 0.35);
-  const Vec2<double> uv0(0.5 * (opt.width - 1) + rho * opt.width * std::cos(phi),
-                         0.5 * (opt.height - 1) + rho * opt.height * std::sin(phi));
+  // The holder's head (the laser collimators, LaserHolder::head_offset behind the tip) must start
+  // inside the cavity, or the beams would hit the abdominal wall from outside: redraw the incision
+  // point and the aim until the head at the smallest start depth and the incision point are inside
+  // (5 mm from the wall, more than the breathing). Seeds whose first draw passes are unchanged.
+  const auto inside = [&](const Vec3<double>& p) {
+    if (!cavity) return true;  // the plane is far beyond the incision point
+    const Vec3<double> q = R_organ.transpose() * (p - shift);
+    return q.cwiseQuotient(axes - Vec3<double>::Constant(0.005)).squaredNorm() < 1.0;
+  };
   const auto& cam = scene->camera();
-  auto hit = organ->intersect(cam.centre_world(), cam.ray_world(uv0), 0.0);
-  if (!hit) return fail(Errc::kNotVisible, "make_world: the chosen line of sight misses the organ");
-  const Vec3<double> z = (hit->point - trocar).normalized();
-  // Trocar frame: z towards the middle of the organ as seen by the camera.
-  auto mid = organ->intersect(cam.centre_world(),
-                              cam.ray_world(Vec2<double>(cfg.intrinsics.cx, cfg.intrinsics.cy)), 0.0);
-  if (!mid) return fail(Errc::kNotVisible, "make_world: the camera does not see the organ");
-  const Vec3<double> zq = (mid->point - trocar).normalized();
+  Vec3<double> trocar, z, x;
   Mat3<double> Rq;
-  Rq.col(2) = zq;
-  Rq.col(0) = zq.unitOrthogonal();
-  Rq.col(1) = zq.cross(Rq.col(0));
-  // Tool frame: LEDs (+x) facing the camera.
-  Vec3<double> x = cam.centre_world() - hit->point;
-  x = (x - z * z.dot(x)).normalized();
+  std::optional<sim::RayHit<double>> hit;
+  for (int attempt = 0;; ++attempt) {
+    const double side = rng.bernoulli(0.5) ? 1.0 : -1.0, up = rng.bernoulli(0.5) ? 1.0 : -1.0;
+    trocar = Vec3<double>(side * rng.uniform(0.035, 0.06), up * rng.uniform(0.015, 0.04),
+                          rng.uniform(-0.01, 0.015));
+    // The instrument aims at an organ point seen (or not) at a random pixel.
+    const double phi = rng.uniform(0.0, 2.0 * std::numbers::pi);
+    const double rho = opt.hidden ? rng.uniform(0.7, 1.1) : rng.uniform(0.1, 0.35);
+    const Vec2<double> uv0(0.5 * (opt.width - 1) + rho * opt.width * std::cos(phi),
+                           0.5 * (opt.height - 1) + rho * opt.height * std::sin(phi));
+    hit = organ->intersect(cam.centre_world(), cam.ray_world(uv0), 0.0);
+    if (!hit && attempt >= 20)
+      return fail(Errc::kNotVisible, "make_world: the chosen line of sight misses the organ");
+    if (!hit) continue;
+    z = (hit->point - trocar).normalized();
+    // Trocar frame: z towards the middle of the organ as seen by the camera.
+    auto mid = organ->intersect(cam.centre_world(),
+                                cam.ray_world(Vec2<double>(cfg.intrinsics.cx, cfg.intrinsics.cy)), 0.0);
+    if (!mid) return fail(Errc::kNotVisible, "make_world: the camera does not see the organ");
+    const Vec3<double> zq = (mid->point - trocar).normalized();
+    Rq.col(2) = zq;
+    Rq.col(0) = zq.unitOrthogonal();
+    Rq.col(1) = zq.cross(Rq.col(0));
+    // Tool frame: LEDs (+x) facing the camera.
+    x = cam.centre_world() - hit->point;
+    x = (x - z * z.dot(x)).normalized();
+    const double head = scene->config().lasers.head_offset;
+    const double start_depth = opt.hidden ? 0.025 : 0.05;  // the smallest drawn below
+    if (inside(trocar) && inside(trocar + (start_depth + head) * z)) break;
+    if (attempt >= 20) return fail(Errc::kNotVisible, "make_world: no incision point with the holder inside");
+  }
   Mat3<double> Rt;
   Rt.col(0) = x;
   Rt.col(1) = z.cross(x);

@@ -25,7 +25,7 @@ struct Plant {
   double d2{0.03}, D{0.11}, led_depth{0.05};
   double breathing_px{4.0}, breathing_period{4.0};
   double t{0.0};
-  bool spots_snr_fail{false}, leds_snr_fail{false}, spots_gone{false};
+  bool spots_snr_fail{false}, leds_snr_fail{false}, spots_gone{false}, leds_gone{false};
 
   [[nodiscard]] Vec2<double> uv() const {
     return uv0 + J * q +
@@ -42,7 +42,7 @@ struct Plant {
       in.spots = spots_snr_fail ? Seen::SnrFailed : Seen::Passed;
       in.spot_uv = p;
     }
-    if (in.spots == Seen::Passed && d2 > led_depth) {
+    if (in.spots == Seen::Passed && d2 > led_depth && !leds_gone) {
       in.leds = leds_snr_fail ? Seen::SnrFailed : Seen::Passed;
       in.d0 = D - d2;
     }
@@ -119,6 +119,81 @@ TEST(Recovery, RunsTheWholeProcedureAndIdentifiesTheJacobianDespiteBreathing) {
 void run_to(c::RecoveryProcedure& p, Plant& plant, Stage target) {
   for (int i = 0; i < 3000 && p.stage() != target; ++i) plant.apply(p.step(plant.observe()), 0.02);
   ASSERT_EQ(p.stage(), target);
+}
+
+// The planned set points (plan_paths): without breathing, on the exact plant, the depth ramp starts
+// at the rate the descent gave d0 and brakes at depth_path_accel, so v_z never jumps by more than
+// depth_path_accel dt nor exceeds depth_path_speed, and d0 arrives at d0* without passing it; the
+// image set point moves on the straight line and the spot does not pass (u*, v*).
+TEST(Recovery, PlannedRampsArriveWithoutOvershootWithinTheirRateAndAccelerationBounds) {
+  const auto cfg = config();
+  auto p = c::RecoveryProcedure::create(cfg);
+  ASSERT_TRUE(p);
+  Plant plant;
+  plant.breathing_px = 0.0;
+  run_to(*p, plant, Stage::Centre);
+  const Vec2<double> s0 = plant.uv(), line = cfg.spot_target - s0;
+  const Vec2<double> dir = line.normalized();
+  double max_across = 0.0, max_along = 0.0, min_d0 = 1.0, last_vz = cfg.descent_speed, max_dvz = 0.0;
+  double max_vz = 0.0, t_depth = -1.0, t_reached = -1.0, d0_first = 0.0;
+  for (int i = 0; i < 1000; ++i) {
+    const auto in = plant.observe();
+    const auto o = p->step(in);
+    ASSERT_FALSE(o.stop) << o.reason;
+    const Vec2<double> rel = plant.uv() - s0;
+    max_across = std::max(max_across, std::abs(rel.x() * dir.y() - rel.y() * dir.x()));
+    max_along = std::max(max_along, rel.dot(dir));
+    if (o.stage == Stage::DepthServo || o.stage == Stage::Position) {
+      if (t_depth < 0.0) {
+        t_depth = plant.t;
+        d0_first = in.d0;
+      }
+      min_d0 = std::min(min_d0, plant.D - plant.d2);
+      max_dvz = std::max(max_dvz, std::abs(o.velocity.vz - last_vz));
+      max_vz = std::max(max_vz, std::abs(o.velocity.vz));
+    }
+    if (t_reached < 0.0 && p->stage() == Stage::Position) t_reached = plant.t;
+    last_vz = o.velocity.vz;
+    plant.apply(o, 0.02);
+  }
+  ASSERT_GT(t_depth, 0.0);
+  ASSERT_GT(t_reached, 0.0);
+  EXPECT_LT(max_across, 0.5);                              // px, the straight line
+  EXPECT_LT(max_along, line.norm() + 0.01 * line.norm());  // no image overshoot (< 1 %)
+  EXPECT_GT(min_d0, cfg.d0_target - 1e-6);                 // no depth overshoot
+  EXPECT_LE(max_vz, cfg.depth_path_speed + 1e-9);
+  // The descent ran at descent_speed; the ramp starts at depth_path_speed: one step of a dt.
+  EXPECT_LE(max_dvz, std::max(cfg.depth_path_accel * 0.02, cfg.descent_speed - cfg.depth_path_speed) + 1e-9);
+  // Time: the ramp at its speed plus braking, with no exponential tail (1 mm is reached as the ramp
+  // arrives, within 0.1 s).
+  const double approach = d0_first - cfg.d0_target;
+  const double planned =
+      approach / cfg.depth_path_speed + cfg.depth_path_speed / (2.0 * cfg.depth_path_accel);
+  EXPECT_LT(t_reached - t_depth, planned + 0.1);
+}
+
+// LEDs missing for a moment in the depth servo: the depth set point goes on along its plan and
+// the tool follows it open loop instead of stalling; measured again, the servo closes the loop.
+TEST(Recovery, ShortLedDropoutInTheDepthServoDoesNotStallTheApproach) {
+  auto p = c::RecoveryProcedure::create(config());
+  Plant plant;
+  plant.breathing_px = 0.0;
+  run_to(*p, plant, Stage::DepthServo);
+  for (int i = 0; i < 10; ++i) plant.apply(p->step(plant.observe()), 0.02);
+  const double d2_before = plant.d2;
+  plant.leds_gone = true;
+  for (int i = 0; i < 25; ++i) {  // 0.5 s < lost_led_s
+    const auto o = p->step(plant.observe());
+    EXPECT_FALSE(o.stop);
+    EXPECT_GT(o.velocity.vz, 0.0);
+    plant.apply(o, 0.02);
+  }
+  EXPECT_EQ(p->stage(), Stage::DepthServo);
+  EXPECT_GT(plant.d2 - d2_before, 0.5 * 0.5 * config().depth_path_speed);
+  plant.leds_gone = false;
+  for (int i = 0; i < 300 && p->stage() != Stage::Position; ++i) plant.apply(p->step(plant.observe()), 0.02);
+  EXPECT_EQ(p->stage(), Stage::Position);
+  EXPECT_NEAR(plant.D - plant.d2, config().d0_target, 1e-3);
 }
 
 TEST(Recovery, FailedSnrCheckStopsInTheSameCycleInEveryServoStage) {

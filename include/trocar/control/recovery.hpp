@@ -93,7 +93,9 @@ struct ProcedureConfig {
   /// rate as a feedforward (MultistageLaw::tracking); K and k are unchanged. false: steps (the paper).
   bool plan_paths{true};
   double path_rate{0.3};           ///< tool-axis rotation rate along the image path, rad/s (< max_omega)
-  double depth_path_speed{0.016};  ///< rate of the depth set point, m/s (< max_vz)
+  double path_accel{2.0};          ///< its planned angular acceleration and braking, rad/s^2 (< the robot's)
+  double depth_path_speed{0.018};  ///< rate of the depth set point, m/s (< max_vz)
+  double depth_path_accel{0.1};    ///< its planned acceleration and braking, m/s^2 (< the robot's)
   double descent_speed{0.02};      ///< v_z of the descent, m/s
   double converged_px{3.0};        ///< image error that ends step 5 (and a set-point in step 6), px
   double converged_d0{0.001};      ///< depth error that ends step 5 (and a set-point in step 6), m
@@ -151,7 +153,7 @@ class BasicRecoveryProcedure {
         !pos(c.max_condition) || !pos(c.converged_px) || !pos(c.converged_d0) || !pos(c.max_d0) ||
         !pos(c.lost_spot_s) || !pos(c.lost_led_s) || !pos(c.hold_timeout_s) || !pos(c.max_cycle_s) ||
         !pos(c.withdraw_s) || !pos(c.descend_error_px) || !pos(c.max_ident_residual_px) ||
-        !pos(c.path_rate) || !pos(c.depth_path_speed))
+        !pos(c.path_rate) || !pos(c.depth_path_speed) || !pos(c.path_accel) || !pos(c.depth_path_accel))
       return fail(Errc::kInvalidArgument,
                   "RecoveryProcedure: gains, speeds, durations must be positive and finite");
     for (double t : c.timeout_s)
@@ -346,6 +348,7 @@ class BasicRecoveryProcedure {
   }
 
   ProcedureOutput stop_now(std::string_view why) noexcept {
+    last_vz_ = 0.0;
     ProcedureOutput o;
     o.stop = true;
     o.stage = stage_;
@@ -353,10 +356,12 @@ class BasicRecoveryProcedure {
     converged_ = false;
     return o;
   }
-  [[nodiscard]] ProcedureOutput move(double wx, double wy, double vz) const noexcept {
+  [[nodiscard]] ProcedureOutput move(double wx, double wy, double vz) noexcept {
     ProcedureOutput o;
     o.stage = stage_;
+    last_vz_ = std::isfinite(vz) ? vz : 0.0;
     if (!std::isfinite(wx) || !std::isfinite(wy) || !std::isfinite(vz)) {
+      last_vz_ = 0.0;
       o.stop = true;
       o.reason = "procedure: non-finite command";
       return o;
@@ -364,7 +369,7 @@ class BasicRecoveryProcedure {
     o.velocity = hw::RcmVelocity{wx, wy, vz, 0.0};
     return o;
   }
-  [[nodiscard]] ProcedureOutput hold_still() const noexcept { return move(0.0, 0.0, 0.0); }
+  [[nodiscard]] ProcedureOutput hold_still() noexcept { return move(0.0, 0.0, 0.0); }
 
   // Step 1: Archimedean spiral of the axis, r = pitch theta / (2 pi), at constant speed along it.
   // The axis offset in R_L moves as (omega_y, -omega_x) (eq. (12)).
@@ -449,8 +454,9 @@ class BasicRecoveryProcedure {
     return hold_still();
   }
 
-  [[nodiscard]] ProcedureOutput from_law(const Result<Vec3<double>>& w) const noexcept {
+  [[nodiscard]] ProcedureOutput from_law(const Result<Vec3<double>>& w) noexcept {
     if (!w) {
+      last_vz_ = 0.0;
       ProcedureOutput o;
       o.stop = true;
       o.stage = stage_;
@@ -460,53 +466,88 @@ class BasicRecoveryProcedure {
     return move(w->x(), w->y(), w->z());
   }
 
+  // One cycle of the planned approach of a set point x (rate v) to x_target. First x moves on by
+  // the rate of the last interval (dt, the time since the last cycle, unless `start`); then the rate
+  // for the next interval moves towards the fastest one that can still stop at the target by braking
+  // at `a` (about sqrt(2 a |e|), capped at v_max), changing by at most a dt, and never passes the
+  // target within one cycle. The set point arrives at rest and does not overshoot.
+  static void approach(double& x, double& v, double x_target, double v_max, double a, double dt,
+                       bool start) noexcept {
+    if (!start) {
+      const double before = x_target - x;
+      x += v * dt;
+      if ((x_target - x) * before <= 0.0) {
+        x = x_target;
+        v = 0.0;
+        return;
+      }
+    }
+    const double e = x_target - x;
+    if (std::abs(e) <= 1e-12) {
+      x = x_target;
+      v = 0.0;
+      return;
+    }
+    const double dir = e > 0.0 ? 1.0 : -1.0;
+    // Braking room for a sampled profile: the rate v may be held for one more interval and still
+    // stop within |e| (v dt + v^2 / (2 a) <= |e|).
+    const double v_stop = a * (std::sqrt(dt * dt + 2.0 * std::abs(e) / a) - dt);
+    const double v_want = dir * std::min(v_max, v_stop);
+    v += std::clamp(v_want - v, -a * dt, a * dt);
+    if (dt > 0.0 && v * dir * dt > std::abs(e)) v = e / dt;
+  }
+
   // The image set point of this cycle: (u*, v*), or the point of the straight path towards it
-  // (plan_paths), advanced at path_rate sigma_min(Jhat) px/s.
+  // (plan_paths), which starts at rest, runs at path_rate sigma_min(Jhat) px/s and accelerates and
+  // brakes at path_accel sigma_min(Jhat) px/s^2.
   void advance_image_path(const ProcedureInput& x) noexcept {
     if (!cfg_.plan_paths) {
       s_ref_ = cfg_.spot_target;
       s_ref_dot_.setZero();
       return;
     }
-    if (!path_started_) {
+    const bool start = !path_started_;
+    if (start) {
       s_ref_ = x.spot_uv;
+      path_speed_ = 0.0;
       path_started_ = true;
     }
     const Mat2<double>& J = law_->jacobian();
     // sigma_min(J): the image speed the path may ask for at path_rate in every direction.
     const double f2 = J.squaredNorm(), det = std::abs(J.determinant());
     const double smax = std::sqrt(0.5 * (f2 + std::sqrt(std::max(0.0, f2 * f2 - 4.0 * det * det))));
-    const double speed = cfg_.path_rate * (smax > 0.0 ? det / smax : 0.0);
+    const double smin = smax > 0.0 ? det / smax : 0.0;
     const Vec2<double> delta = cfg_.spot_target - s_ref_;
-    const double dist = delta.norm(), step = speed * dt_;
-    if (!(dist > step) || !(dist > 0.0)) {
+    const double dist = delta.norm();
+    if (!(dist > 0.0) || !(smin > 0.0)) {
       s_ref_ = cfg_.spot_target;
       s_ref_dot_.setZero();
-    } else {
-      s_ref_dot_ = delta * (speed / dist);
-      s_ref_ += delta * (step / dist);
+      path_speed_ = 0.0;
+      return;
     }
+    double along = 0.0;
+    approach(along, path_speed_, dist, cfg_.path_rate * smin, cfg_.path_accel * smin, dt_, start);
+    const Vec2<double> dir = delta / dist;
+    s_ref_ = along >= dist ? cfg_.spot_target : Vec2<double>(s_ref_ + along * dir);
+    s_ref_dot_ = path_speed_ * dir;
   }
 
-  // The depth set point of this cycle: d0*, or the point of the ramp from the first d0 towards it.
+  // The depth set point of this cycle: d0*, or the point of the planned ramp from the first d0
+  // towards it, which starts at the rate the descent gave d0 (-v_z), runs at depth_path_speed and
+  // brakes at depth_path_accel.
   void advance_depth_path(double d0) noexcept {
     if (!cfg_.plan_paths) {
       d0_ref_ = cfg_.d0_target;
       d0_ref_dot_ = 0.0;
       return;
     }
-    if (!d0_ref_started_) {
+    const bool start = !d0_ref_started_;
+    if (start) {
       d0_ref_ = d0;
+      d0_ref_dot_ = std::clamp(-last_vz_, -cfg_.depth_path_speed, cfg_.depth_path_speed);
       d0_ref_started_ = true;
     }
-    const double delta = cfg_.d0_target - d0_ref_, step = cfg_.depth_path_speed * dt_;
-    if (std::abs(delta) <= step) {
-      d0_ref_ = cfg_.d0_target;
-      d0_ref_dot_ = 0.0;
-    } else {
-      d0_ref_dot_ = std::copysign(cfg_.depth_path_speed, delta);
-      d0_ref_ += std::copysign(step, delta);
-    }
+    approach(d0_ref_, d0_ref_dot_, cfg_.d0_target, cfg_.depth_path_speed, cfg_.depth_path_accel, dt_, start);
   }
 
   // Step 3: eq. (7) with d_dot ~ 0 (Krupa 2003 §IV.C), v_z = 0.
@@ -539,7 +580,14 @@ class BasicRecoveryProcedure {
       converged_ = false;
       if (x.time_s - led_seen_time_ > cfg_.lost_led_s) enter(Stage::Descend, x.time_s);
       advance_image_path(x);
-      return from_law(law_->tracking(x.spot_uv, s_ref_, s_ref_dot_, 0.0));
+      // d0 unmeasured this cycle: the depth set point goes on along its plan and v_z follows it
+      // open loop (its feedforward only), so a short LED dropout does not stall the approach.
+      double vz = 0.0;
+      if (stage_ != Stage::Descend && d0_ref_started_) {
+        advance_depth_path(d0_ref_);
+        vz = -d0_ref_dot_;
+      }
+      return from_law(law_->tracking(x.spot_uv, s_ref_, s_ref_dot_, vz));
     }
     led_seen_time_ = x.time_s;
     advance_image_path(x);
@@ -586,6 +634,8 @@ class BasicRecoveryProcedure {
   Vec2<double> s_ref_dot_{Vec2<double>::Zero()};
   double d0_ref_{0.0};
   double d0_ref_dot_{0.0};
+  double path_speed_{0.0};  ///< rate of the image set point along its line, px/s
+  double last_vz_{0.0};     ///< v_z of the last law command (the depth ramp starts at its rate)
   // Identification.
   int phase_{-1};
   int snaps_{0};
