@@ -43,6 +43,7 @@ struct RunTimes {
   double organ_mm{0.0};       // organ: largest change of d0 by breathing about its mean, mm
   double approach_mm{0.0};    // |d0 - settled d0| when step 5 began (servo), mm
   bool left_position{false};  // left step 6 (hold, scan) within the scoring window
+  bool depth_scored{false};   // enough samples after step 6 to know where d0 settles
   double final_px{0.0};       // |axis image - (u*, v*)| and |d0 - d0*| (mm) at the end
   double final_mm{0.0};
 };
@@ -51,6 +52,7 @@ struct RunTimes {
 struct Sample {
   double t{0.0};
   bool depth{false};  // in step 5 or later
+  bool after{false};  // after step 6 was reached
   Vec2<double> uv{0.0, 0.0}, uv_rest{0.0, 0.0};
   double d0{0.0}, d0_rest{0.0};
 };
@@ -74,8 +76,11 @@ double overshoot(const std::vector<Sample>& v, std::size_t first, std::size_t ta
 // Trajectory quality from the samples (see RunTimes).
 void score(const std::vector<Sample>& v, const demo::World& world, RunTimes& rt) {
   if (v.size() < 10) return;
-  const std::size_t tail =
-      std::min<std::size_t>(v.size() / 2, static_cast<std::size_t>(world.breathing_period / 0.02));
+  // The settled value: the mean over the samples after step 6 was reached (one breathing period,
+  // or fewer when the procedure left step 6); under 0.5 s of them, the depth is not scored.
+  std::size_t tail = 0;
+  for (const Sample& p : v) tail += p.after ? 1 : 0;
+  rt.depth_scored = tail >= 25;
   const Vec2<double> target = world.centre_uv;
   const auto line = [&](auto uv_of, double& dev, double& os) {
     const Vec2<double> s0 = uv_of(v.front()), l = target - s0;
@@ -92,7 +97,7 @@ void score(const std::vector<Sample>& v, const demo::World& world, RunTimes& rt)
   line([](const Sample& p) { return p.uv_rest; }, rt.line_dev_servo_px, rt.overshoot_img_servo);
   std::size_t first = 0;
   while (first < v.size() && !v[first].depth) ++first;
-  if (first < v.size()) {
+  if (first < v.size() && rt.depth_scored) {
     rt.overshoot_depth = overshoot(
         v, first, tail, [](const Sample& p) { return p.d0; }, 1e-3);
     rt.overshoot_depth_servo = overshoot(
@@ -209,6 +214,7 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
           Sample smp;
           smp.t = r.time_s;
           smp.depth = depth_started;
+          smp.after = reached_at >= 0.0;
           smp.uv = tr.axis_point_uv;
           smp.uv_rest = *uv;
           smp.d0 = tr.d0;
@@ -319,9 +325,10 @@ int main() {
       dev_servo.push_back(r.line_dev_servo_px);
       os_img.push_back(100.0 * r.overshoot_img);
       os_img_servo.push_back(100.0 * r.overshoot_img_servo);
+      organ_px.push_back(r.organ_px);
+      if (!r.depth_scored) return;
       os_depth.push_back(100.0 * r.overshoot_depth);
       os_depth_servo.push_back(100.0 * r.overshoot_depth_servo);
-      organ_px.push_back(r.organ_px);
       organ_mm.push_back(r.organ_mm);
       approach_mm.push_back(r.approach_mm);
     }
@@ -387,6 +394,8 @@ int main() {
       print_mean(out, "  servo: distance from the line", q[k].dev_servo, 1.0, "px");
       print_mean(out, "  true: image overshoot", q[k].os_img, 1.0, "%");
       print_mean(out, "  servo: image overshoot", q[k].os_img_servo, 1.0, "%");
+      std::fprintf(out, "  (depth scored in %zu runs: the others left step 6 within 0.5 s)\n",
+                   q[k].os_depth.size());
       print_mean(out, "  true: depth overshoot", q[k].os_depth, 1.0, "%");
       print_mean(out, "  servo: depth overshoot", q[k].os_depth_servo, 1.0, "%");
       print_mean(out, "  organ: axis point moved by", q[k].organ_px, 1.0, "px");

@@ -93,7 +93,7 @@ struct ProcedureConfig {
   /// rate as a feedforward (MultistageLaw::tracking); K and k are unchanged. false: steps (the paper).
   bool plan_paths{true};
   double path_rate{0.3};           ///< tool-axis rotation rate along the image path, rad/s (< max_omega)
-  double path_accel{2.0};          ///< its planned angular acceleration and braking, rad/s^2 (< the robot's)
+  double path_accel{1000.0};       ///< its acceleration and braking, rad/s^2 (1000: a step of the rate)
   double depth_path_speed{0.018};  ///< rate of the depth set point, m/s (< max_vz)
   double depth_path_accel{0.1};    ///< its planned acceleration and braking, m/s^2 (< the robot's)
   double descent_speed{0.02};      ///< v_z of the descent, m/s
