@@ -2,6 +2,7 @@
 // with the real detector output in the loop (rendered interlaced frames at 50 Hz, breathing).
 // Writes image_trajectory.png, image_centring.png, depth_d0.png (as Fig. 15), setpoints.png (as
 // Fig. 16) and table_I.txt (as Table I: time per step over 10 randomised runs), and prints them.
+// TROCAR_SURFACE_LEDS=1 measures d0 with the metric surface-LED model instead of eq. (2).
 #include <algorithm>
 #include <array>
 #include <cstdio>
@@ -130,7 +131,8 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
   auto& world = **w;
   auto loop =
       trocar::control::LaparoscopeLoop<trocar::sim::SimInterlacedCamera, trocar::sim::RcmRobot>::create(
-          demo::loop_config(world), *world.camera, world.robot);
+          demo::loop_config(world, std::getenv("TROCAR_SURFACE_LEDS") != nullptr), *world.camera,
+          world.robot);
   if (!loop) return rt;
   Stage prev = Stage::Scan;
   Stage last_logged = Stage::Failed;

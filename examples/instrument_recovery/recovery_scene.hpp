@@ -137,7 +137,10 @@ struct World {
 }
 
 /// The loop configuration for a world: image size, set-points, LED spacing of the simulated tool.
-[[nodiscard]] inline control::LaparoscopeLoopConfig loop_config(const World& w) {
+/// surface_leds: d0 from the metric surface-LED model (camera intrinsics and the shaft radius known,
+/// geometry/surface_leds.hpp) instead of the paper's uncalibrated eq. (2), which assumes the LEDs on
+/// the axis and reads d0 off by r cot(beta) for LEDs on the shaft surface.
+[[nodiscard]] inline control::LaparoscopeLoopConfig loop_config(const World& w, bool surface_leds = false) {
   control::LaparoscopeLoopConfig c;
   const auto& k = w.scene.config();
   c.detector.confirm_radius = 6.0;
@@ -151,6 +154,7 @@ struct World {
   c.procedure.d0_target = w.d0_target;
   c.led_p1p2 = k.leds.offsets[0] - k.leds.offsets[1];
   c.led_p1p3 = k.leds.offsets[0] - k.leds.offsets[2];
+  if (surface_leds) c.depth.surface_leds = geometry::SurfaceLedModel<double>{k.intrinsics, k.tool_radius};
   return c;
 }
 
