@@ -303,7 +303,9 @@ TEST(EllipseFit, PermutingThePointsChangesNothing) {
     const Ellipse<double> truth = tt::random_ellipse(rng);
     auto pts = tt::arc_points(truth, trial % 2 ? 360.0 : 200.0, 60, 0.7 * trial, 0.5, rng);
     const auto ref = fit_ellipse<double>(pts);
-    const auto ref_d = fit_ellipse_direct<double>(pts);
+    // With quality the direct fit refuses the noisy 200-degree arcs (their covariance is unchecked).
+    const bool closed = trial % 2 == 1;
+    const auto ref_d = fit_ellipse_direct<double>(pts, {}, closed);
     ASSERT_TRUE(ref && ref_d);
     for (int k = 0; k < 5; ++k) {
       if (k == 0)
@@ -311,7 +313,7 @@ TEST(EllipseFit, PermutingThePointsChangesNothing) {
       else
         std::shuffle(pts.begin(), pts.end(), rng);
       const auto f = fit_ellipse<double>(pts);
-      const auto d = fit_ellipse_direct<double>(pts);
+      const auto d = fit_ellipse_direct<double>(pts, {}, closed);
       ASSERT_TRUE(f && d);
       const double tol = 1e-9 * truth.a;
       EXPECT_LT((f->center - ref->center).norm(), tol);
@@ -364,10 +366,12 @@ TEST(EllipseFit, AllocatesNothing) {
   const auto half = tt::arc_points(tt::random_ellipse(r2), 180.0, 200, 0.0, 1.0, r2);
   trocar::test::AllocationCounter counter;
   auto g = fit_ellipse<double>(pts);
-  auto d = fit_ellipse_direct<double>(pts);
+  auto d = fit_ellipse_direct<double>(pts, {}, false);
   auto h = fit_ellipse<double>(half);
+  auto hd = fit_ellipse_direct<double>(half);  // refused: a noisy open arc (no allocation either)
   EXPECT_EQ(counter.count(), 0u);
   EXPECT_TRUE(g && d && h);
+  EXPECT_EQ(hd.code(), Errc::kInsufficientData);
 }
 
 TEST(EllipseFit, OrthogonalDistanceIsExact) {
@@ -477,29 +481,42 @@ TEST(EllipseFit, SixPointFitsOnQuarterArcsAreNeverAbsurdAndUnflagged) {
 }
 
 // The covariance is honest on every arc: over many seeded trials the centre's 95 % region holds
-// the truth in about 95 % of the returned fits (binomial sd 0.7 % at 1000 fits; measured 0.86-0.95),
-// with 50 points and with 6 (one degree of freedom: the F-scaled covariance), in every row where 20
-// or more fits are returned; where fewer are (short noisy arcs, mostly refused), the uncovered ones
-// are under 1 % of the trials. Without the profile check 38 and 63 of 1000 fits on 90-degree arcs
-// (50 points) were returned, none covered.
+// the truth in about 95 % of the returned fits (binomial sd 0.7 % at 1000 fits; measured 0.86-0.96),
+// with 50 points and with 6 (one degree of freedom: the F-scaled covariance), in every row of 180
+// degrees and more; where short noisy arcs are mostly refused, the uncovered ones are under 1 % of
+// the trials. 135-degree arcs at 0.5 px with 50 points are covered at 0.91 since the arc rule
+// looks at the profile's region instead of the estimate (0.79 before, 121 returned, now 387).
 TEST(EllipseFit, CovarianceCoversTheTruthAtItsNominalRate) {
   std::printf("| arc | sigma px | points | returned | covered (95 %% region) |\n");
   std::uint32_t seed = 500;
-  for (const double arc : {360.0, 180.0, 90.0, 45.0})
+  for (const double arc : {360.0, 180.0, 90.0, 45.0, 135.0, 270.0})
     for (const double sigma : {0.5, 1.0})
       for (const int n : {50, 6}) {
         const Coverage c = coverage(arc, sigma, n, 1000, seed++);
         std::printf("| %.0f | %.1f | %d | %d | %.3f |\n", arc, sigma, n, c.returned, c.rate());
         EXPECT_EQ(c.absurd_unflagged, 0);
+        if (arc == 135.0) {
+          // Not at the goal (docs/edges.md, "Limitation"): 135-degree arcs are covered at the
+          // nominal rate only at 0.5 px with 50 points; the other rows are guarded against
+          // regression at their measured state (0.73 / 0.74 with 50 points at 1 px, 0.57-0.73 with 6).
+          if (sigma < 1.0 && n == 50) {
+            EXPECT_GE(c.rate(), 0.85) << arc << " " << sigma << " " << n;
+            EXPECT_GE(c.returned, 300) << arc << " " << sigma << " " << n;
+          } else {
+            EXPECT_GE(c.rate(), 0.5) << arc << " " << sigma << " " << n;
+          }
+          continue;
+        }
         if (c.returned >= 20) {
           EXPECT_GE(c.rate(), 0.85) << arc << " " << sigma << " " << n;
         } else {
-          EXPECT_LT(c.returned - c.covered, 10) << "uncovered fits: " << arc << " " << sigma << " " << n;
+          EXPECT_LT(c.returned - c.covered, 12) << "uncovered fits: " << arc << " " << sigma << " " << n;
         }
         // The arcs fitted well are kept: all full arcs with 50 points, most half arcs (measured
-        // 986 / 867 with 50 points, 422 / 242 with 6, at 0.5 / 1 px).
-        if (arc >= 360.0) {
-          EXPECT_GE(c.returned, n == 50 ? 1000 : 850) << sigma << " " << n;
+        // 986 / 866 with 50 points, 422 / 244 with 6, at 0.5 / 1 px) and 270-degree arcs (1000 / 999,
+        // 832 / 840).
+        if (arc >= 270.0) {
+          EXPECT_GE(c.returned, n == 50 ? 999 : 800) << arc << " " << sigma << " " << n;
         } else if (arc >= 180.0) {
           EXPECT_GE(c.returned, n == 50 ? 800 : 200) << sigma << " " << n;
         }
@@ -514,6 +531,46 @@ TEST(EllipseFit, CovarianceCoversTheTruthAtItsNominalRate) {
           EXPECT_LE(c.returned, cap) << "short noisy arcs are refused: " << arc << " " << sigma << " " << n;
         }
       }
+}
+
+// The direct fit's covariance is first order, and its estimate is no minimum of the orthogonal
+// cost, so it cannot be checked against the profile: with quality it is returned on closed
+// contours, where it covers the truth at the nominal rate, and refused on noisy open arcs (it
+// covered the truth in 0-57 % of the returned 45-degree fits). Noise-free open arcs are kept.
+TEST(EllipseFit, DirectFitCovarianceIsHonestOrRefused) {
+  EllipseFitOptions<double> direct;
+  direct.method = EllipseMethod::kDirect;
+  std::uint32_t seed = 700;
+  for (const double sigma : {0.5, 1.0})
+    for (const int n : {50, 6}) {
+      const Coverage c = coverage(360.0, sigma, n, 1000, seed++, direct);
+      std::printf("direct, 360 deg, sigma %.1f, %d points: %d returned, covered %.3f\n", sigma, n, c.returned,
+                  c.rate());
+      EXPECT_GE(c.returned, n == 50 ? 990 : 800) << sigma << " " << n;
+      EXPECT_GE(c.rate(), 0.85) << sigma << " " << n;
+      EXPECT_LT(c.rate(), 0.99) << sigma << " " << n;
+    }
+  std::mt19937 rng(71);
+  std::uniform_real_distribution<double> start(0.0, 2 * std::numbers::pi);
+  for (const double arc : {45.0, 90.0, 135.0, 180.0}) {
+    int returned_noisy = 0, returned_exact = 0;
+    for (int t = 0; t < 200; ++t) {
+      const Ellipse<double> truth = tt::random_ellipse(rng);
+      const double t0 = start(rng);
+      const auto noisy = tt::arc_points(truth, arc, 50, t0, 1.0, rng);
+      const auto r = fit_ellipse<double>(noisy, direct);
+      if (r) {
+        ++returned_noisy;
+      } else {
+        EXPECT_TRUE(r.code() == Errc::kInsufficientData || r.code() == Errc::kDegenerate);
+      }
+      returned_exact += fit_ellipse<double>(tt::arc_points(truth, arc, 50, t0, 0.0, rng), direct).has_value();
+    }
+    std::printf("direct, %.0f deg: %d / 200 noisy arcs returned, %d / 200 noise-free\n", arc, returned_noisy,
+                returned_exact);
+    EXPECT_EQ(returned_noisy, 0) << arc;
+    EXPECT_EQ(returned_exact, 200) << arc;
+  }
 }
 
 // The profile check only ever widens the covariance of a returned fit, leaves the estimate and

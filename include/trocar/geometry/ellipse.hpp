@@ -101,11 +101,14 @@ struct EllipseFitOptions {
   /// Profile check of open arcs (geometric fit; the points cover less than profile_max_arc_degrees
   /// of the fitted ellipse and the centre's sigma exceeds short_arc_center_sigma_to_minor semi-minor
   /// axes): the cost is minimised with the centre held at 1, 2, 4, ... profile_max_radii times the
-  /// 95 % region's half-width along the region's major axis, on both sides. The covariance is
-  /// widened (rank one) until its 95 % region holds the profile's; kInsufficientData when the
-  /// profile never rises to the region's level, falls below the fit's cost, leaves a centre sigma
-  /// above max_center_sigma_ratio a, or reaches an ellipse on which the points cover less than
-  /// profile_min_arc_degrees. Degrees; profile_max_arc_degrees = 0 disables.
+  /// 95 % region's half-width along the region's major axis, on both sides, until it crosses the
+  /// region's level. The covariance is widened (rank one) until its 95 % region holds the
+  /// profile's; kInsufficientData when the profile never rises to the level, falls below the fit's
+  /// cost, leaves a centre sigma above max_center_sigma_ratio a, or reaches an ellipse on which the
+  /// points cover less than profile_min_arc_degrees (this rule then replaces min_arc_degrees, which
+  /// looks at the estimate alone). With quality, the direct fit refuses such arcs
+  /// (kInsufficientData): its estimate is no minimum, so its covariance cannot be checked.
+  /// Degrees; profile_max_arc_degrees = 0 disables.
   S profile_max_arc_degrees{S(270)};
   S profile_max_radii{S(8)};
   S profile_min_arc_degrees{S(120)};
@@ -521,7 +524,8 @@ inline Status direct_fit(std::span<const Vec2<P>> pts, Eigen::Matrix<S, 5, 1>& t
 /// Errors: fewer than 5 points (kInsufficientData), non-finite input (kNotFinite), coincident or
 /// collinear points or fewer than 5 distinct conic constraints (kDegenerate), no ellipse solution
 /// (kDegenerate). With `quality` the RMS orthogonal residual and the covariance are filled in and
-/// an undetermined ellipse returns kInsufficientData; without, both stay zero. No allocation.
+/// an undetermined ellipse returns kInsufficientData, as does a noisy open arc (see
+/// EllipseFitOptions::profile_max_arc_degrees); without, both stay zero. No allocation.
 template <Scalar S>
 [[nodiscard]] Result<Ellipse<S>> fit_ellipse_direct(std::span<const Vec2<S>> pts,
                                                     const EllipseFitOptions<S>& opt = {},
@@ -686,10 +690,11 @@ inline CircleTurn<S> circle_turn(std::span<const Vec2<P>> pts, const Vec2<S>& me
 /// min_turning_degrees).
 template <Scalar S, Scalar P>
 inline Status check_arc(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th, const Ellipse<S>& e,
-                        const EllipseFitOptions<S>& opt, const Vec2<S>& mean, S spread) noexcept {
+                        const EllipseFitOptions<S>& opt, const Vec2<S>& mean, S spread,
+                        bool arc_gate = true) noexcept {
   if (e.center_sigma() <= opt.short_arc_center_sigma_to_minor * e.b) return ok();
   const S extent = arc_extent_degrees(pts, th);
-  if (opt.min_arc_degrees > S(0) && extent < opt.min_arc_degrees)
+  if (arc_gate && opt.min_arc_degrees > S(0) && extent < opt.min_arc_degrees)
     return fail(
         Errc::kInsufficientData,
         "fit_ellipse: the arc is too short for its noise (covariance unreliable below min_arc_degrees)");
@@ -712,6 +717,62 @@ inline Status check_arc(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 
   return fail(Errc::kInsufficientData,
               "fit_ellipse: the points turn too little for their noise (covariance unreliable below "
               "min_turning_degrees)");
+}
+
+/// Levenberg-Marquardt on the orthogonal distances from th (in: the start, out: the minimum; ev
+/// its evaluation, it the iterations); kInsufficientData when the major axis runs away.
+template <Scalar S, Scalar P>
+inline Status refine(std::span<const Vec2<P>> pts, Eigen::Matrix<S, 5, 1>& th, GeometricEval<S>& ev, int& it,
+                     const EllipseFitOptions<S>& opt, S spread) noexcept {
+  ev = evaluate(pts, th);
+  // Gauss-Newton steps first (lambda = 0): the direct fit starts close, and damping would freeze
+  // the ill-conditioned directions of short arcs. Marquardt damping only after a failed step.
+  S lambda = S(0);
+  it = 0;
+  bool done = false;
+  for (; it < opt.max_iterations && !done; ++it) {
+    bool accepted = false;
+    for (int tries = 0; tries < 16; ++tries) {
+      // Solve on the diagonally scaled system, so that units (pixels, radians) do not matter.
+      Eigen::Matrix<S, 5, 1> sc;
+      for (int i = 0; i < 5; ++i) sc[i] = ev.jtj(i, i) > S(0) ? S(1) / std::sqrt(ev.jtj(i, i)) : S(1);
+      Eigen::Matrix<S, 5, 5> h = sc.asDiagonal() * ev.jtj * sc.asDiagonal();
+      h.diagonal().array() += lambda;
+      Eigen::LDLT<Eigen::Matrix<S, 5, 5>> ldlt(h);
+      const Eigen::Matrix<S, 5, 1> step = -(sc.asDiagonal() * ldlt.solve(sc.asDiagonal() * ev.jtd)).eval();
+      // Predicted decrease of the cost; when it is below rounding, the minimum is reached.
+      const S predicted = -step.dot(ev.jtd);
+      if (step.allFinite() && predicted <= S(16) * std::numeric_limits<S>::epsilon() * ev.cost) {
+        accepted = true;
+        done = true;
+        break;
+      }
+      Eigen::Matrix<S, 5, 1> cand = th + step;
+      if (!step.allFinite() || !(cand[2] > S(0)) || !(cand[3] > S(0))) {
+        lambda = std::max(lambda * S(10), S(1e-6));
+        continue;
+      }
+      canonicalize(cand);
+      const GeometricEval<S> ev2 = evaluate(pts, cand);
+      if (ev2.cost <= ev.cost) {
+        const S rel = std::max(step.template head<4>().cwiseAbs().maxCoeff() / th[2], std::abs(step[4]));
+        const bool tiny_gain = ev.cost - ev2.cost <= S(4) * std::numeric_limits<S>::epsilon() * ev.cost;
+        const bool undamped = lambda == S(0);
+        th = cand;
+        ev = ev2;
+        lambda = lambda < S(1e-5) ? S(0) : lambda * S(0.1);
+        accepted = true;
+        if ((rel <= opt.step_tolerance && undamped) || tiny_gain) done = true;
+        break;
+      }
+      lambda = std::max(lambda * S(10), S(1e-6));
+    }
+    if (!accepted) done = true;  // no step lowers the cost: a minimum to working precision
+    if (th[2] > opt.max_axis_to_spread * spread)
+      return fail(Errc::kInsufficientData,
+                  "fit_ellipse: the arc does not determine the ellipse (run-away axis)");
+  }
+  return ok();
 }
 
 /// A point of the centre's profile cost: the sum of squared orthogonal distances minimised over
@@ -738,12 +799,17 @@ inline S profile_point(std::span<const Vec2<P>> pts, const Vec2<S>& c0, const Ve
     const Eigen::Matrix<S, 4, 1> g = t.transpose() * ev.jtd;
     Eigen::Matrix<S, 4, 1> sc;
     for (int i = 0; i < 4; ++i) sc[i] = h(i, i) > S(0) ? S(1) / std::sqrt(h(i, i)) : S(1);
-    bool accepted = false;
+    bool accepted = false, converged = false;
     S gain = 0;
     for (int tries = 0; tries < 10 && !accepted; ++tries) {
       Eigen::Matrix<S, 4, 4> hs = sc.asDiagonal() * h * sc.asDiagonal();
       hs.diagonal().array() += lambda;
       const Eigen::Matrix<S, 4, 1> step = -(sc.asDiagonal() * hs.ldlt().solve(sc.asDiagonal() * g)).eval();
+      // The Gauss-Newton model's decrease: below `stop`, the minimum is reached without evaluating.
+      if (step.allFinite() && -(step.dot(g) + S(0.5) * step.dot(h * step)) < stop) {
+        converged = true;
+        break;
+      }
       Eigen::Matrix<S, 5, 1> cand = th + t * step;
       if (!step.allFinite() || !(cand[2] > S(0)) || !(cand[3] > S(0))) {
         lambda = std::max(lambda * S(10), S(1e-6));
@@ -761,7 +827,7 @@ inline S profile_point(std::span<const Vec2<P>> pts, const Vec2<S>& c0, const Ve
         lambda = std::max(lambda * S(10), S(1e-6));
       }
     }
-    if (!accepted || gain < stop) break;
+    if (converged || !accepted || gain < stop) break;
   }
   return ev.cost;
 }
@@ -773,8 +839,9 @@ inline S profile_point(std::span<const Vec2<P>> pts, const Vec2<S>& c0, const Ve
 /// the evaluation at th (the minimum) and sigma2 the variance factor of the covariance.
 template <Scalar S, Scalar P>
 inline Status check_profile(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th, Ellipse<S>& e,
-                            const GeometricEval<S>& ev, S sigma2, S kf,
-                            const EllipseFitOptions<S>& opt) noexcept {
+                            const GeometricEval<S>& ev, S sigma2, S kf, const EllipseFitOptions<S>& opt,
+                            bool& checked) noexcept {
+  checked = false;
   if (!(opt.profile_max_arc_degrees > S(0)) || !(sigma2 > S(0)) || !(kf > S(0))) return ok();
   if (e.center_sigma() <= opt.short_arc_center_sigma_to_minor * e.b) return ok();
   if (!(arc_extent_degrees(pts, th) < opt.profile_max_arc_degrees)) return ok();
@@ -788,6 +855,7 @@ inline Status check_profile(std::span<const Vec2<P>> pts, const Eigen::Matrix<S,
   const S lmax = es.eigenvalues()[1];
   if (!(lmax > S(0))) return ok();
   const Vec2<S> v = es.eigenvectors().col(1);
+  checked = true;
   const S r = std::sqrt(q * lmax);  // half-width of the 95 % region along v
   // The quadratic model's profile path: theta moves by cov [v; 0] / lmax per pixel along v.
   const Eigen::Matrix<S, 5, 1> path = cov.template leftCols<2>() * v / lmax;
@@ -806,13 +874,21 @@ inline Status check_profile(std::span<const Vec2<P>> pts, const Eigen::Matrix<S,
       Errc::kInsufficientData,
       "fit_ellipse: the arc is too short on an ellipse inside the 95 % region (profile_min_arc_degrees)");
   for (const S side : {S(-1), S(1)}) {
-    Eigen::Matrix<S, 5, 1> cur = th;
-    S prev_u = 0, prev_d = 0;
+    Eigen::Matrix<S, 5, 1> cur = th, before = th;
+    S prev_u = 0, prev_d = 0, before_u = 0;
     bool reached = false;
-    // The walk goes on past the first rise above the level: a lower minimum may lie beyond a ridge.
-    for (S s = 1; s <= opt.profile_max_radii * (S(1) + S(1e-6)); s *= S(2)) {
+    // The side ends where the profile crosses the level: beyond it the region is not affected.
+    for (S s = 1; s <= opt.profile_max_radii * (S(1) + S(1e-6)) && !reached; s *= S(2)) {
       const S u = side * s * r;
-      Eigen::Matrix<S, 5, 1> at = cur + (u - prev_u) * path;
+      // Start from the quadratic model's path, then from the secant of the last two minimisers.
+      Eigen::Matrix<S, 5, 1> at;
+      if (prev_u == S(0)) {
+        at = th + u * path;
+      } else {
+        Eigen::Matrix<S, 5, 1> sec = cur - before;
+        sec[4] = wrap_half_turn(sec[4]);
+        at = cur + (u - prev_u) / (prev_u - before_u) * sec;
+      }
       const S cost = profile_point(pts, c0, v, u, at, S(1e-3) * level);
       if (!std::isfinite(cost)) break;
       const S d = (cost - ev.cost) / level;
@@ -822,18 +898,20 @@ inline Status check_profile(std::span<const Vec2<P>> pts, const Eigen::Matrix<S,
       if (d <= S(1)) {
         if (arc_extent_degrees(pts, at) < opt.profile_min_arc_degrees) return short_in_region;
         widen(at - th);
-      } else if (!reached) {
+      } else {
         // The edge, between the last point inside and this one (linear in sqrt(rise), exact for
         // a quadratic profile).
         const S d0 = std::sqrt(std::max(prev_d, S(0)));
-        const S f = (S(1) - d0) / (std::sqrt(d) - d0);
         Eigen::Matrix<S, 5, 1> step = at - cur;
         step[4] = wrap_half_turn(step[4]);
-        widen((cur - th) + f * step);
-        if (arc_extent_degrees(pts, Eigen::Matrix<S, 5, 1>(cur + f * step)) < opt.profile_min_arc_degrees)
+        const Eigen::Matrix<S, 5, 1> edge = (cur - th) + (S(1) - d0) / (std::sqrt(d) - d0) * step;
+        widen(edge);
+        if (arc_extent_degrees(pts, Eigen::Matrix<S, 5, 1>(th + edge)) < opt.profile_min_arc_degrees)
           return short_in_region;
         reached = true;
       }
+      before = cur;
+      before_u = prev_u;
       cur = at;
       prev_u = u;
       prev_d = d;
@@ -872,6 +950,14 @@ inline Result<Ellipse<S>> fit_direct(std::span<const Vec2<P>> pts, const Ellipse
     const detail::GeometricEval<S> ev = detail::evaluate(pts, th);
     TROCAR_TRY(detail::fill_quality(e, ev, opt, spread, distinct));
     TROCAR_TRY(detail::check_arc(pts, th, e, opt, centroid, spread));
+    // The direct estimate is no minimum of the orthogonal cost, so its profile cannot be walked:
+    // on an open noisy arc its first-order covariance stays unchecked, and is not returned.
+    if (opt.profile_max_arc_degrees > S(0) && e.center_sigma() > opt.short_arc_center_sigma_to_minor * e.b &&
+        arc_extent_degrees(pts, th) < opt.profile_max_arc_degrees)
+      return fail(
+          Errc::kInsufficientData,
+          "fit_ellipse: the direct fit's covariance is unchecked on an open noisy arc (use kGeometric, "
+          "or no quality)");
   }
   return e;
 }
@@ -885,61 +971,19 @@ inline Result<Ellipse<S>> fit_geometric(std::span<const Vec2<P>> pts,
   int distinct = 0;
   Vec2<S> centroid;
   TROCAR_TRY(detail::direct_fit(pts, th, spread, distinct, centroid));
-  detail::GeometricEval<S> ev = detail::evaluate(pts, th);
-  // Gauss-Newton steps first (lambda = 0): the direct fit starts close, and damping would freeze
-  // the ill-conditioned directions of short arcs. Marquardt damping only after a failed step.
-  S lambda = S(0);
+  detail::GeometricEval<S> ev;
   int it = 0;
-  bool done = false;
-  for (; it < opt.max_iterations && !done; ++it) {
-    bool accepted = false;
-    for (int tries = 0; tries < 16; ++tries) {
-      // Solve on the diagonally scaled system, so that units (pixels, radians) do not matter.
-      Eigen::Matrix<S, 5, 1> sc;
-      for (int i = 0; i < 5; ++i) sc[i] = ev.jtj(i, i) > S(0) ? S(1) / std::sqrt(ev.jtj(i, i)) : S(1);
-      Eigen::Matrix<S, 5, 5> h = sc.asDiagonal() * ev.jtj * sc.asDiagonal();
-      h.diagonal().array() += lambda;
-      Eigen::LDLT<Eigen::Matrix<S, 5, 5>> ldlt(h);
-      const Eigen::Matrix<S, 5, 1> step = -(sc.asDiagonal() * ldlt.solve(sc.asDiagonal() * ev.jtd)).eval();
-      // Predicted decrease of the cost; when it is below rounding, the minimum is reached.
-      const S predicted = -step.dot(ev.jtd);
-      if (step.allFinite() && predicted <= S(16) * std::numeric_limits<S>::epsilon() * ev.cost) {
-        accepted = true;
-        done = true;
-        break;
-      }
-      Eigen::Matrix<S, 5, 1> cand = th + step;
-      if (!step.allFinite() || !(cand[2] > S(0)) || !(cand[3] > S(0))) {
-        lambda = std::max(lambda * S(10), S(1e-6));
-        continue;
-      }
-      detail::canonicalize(cand);
-      const detail::GeometricEval<S> ev2 = detail::evaluate(pts, cand);
-      if (ev2.cost <= ev.cost) {
-        const S rel = std::max(step.template head<4>().cwiseAbs().maxCoeff() / th[2], std::abs(step[4]));
-        const bool tiny_gain = ev.cost - ev2.cost <= S(4) * std::numeric_limits<S>::epsilon() * ev.cost;
-        const bool undamped = lambda == S(0);
-        th = cand;
-        ev = ev2;
-        lambda = lambda < S(1e-5) ? S(0) : lambda * S(0.1);
-        accepted = true;
-        if ((rel <= opt.step_tolerance && undamped) || tiny_gain) done = true;
-        break;
-      }
-      lambda = std::max(lambda * S(10), S(1e-6));
-    }
-    if (!accepted) done = true;  // no step lowers the cost: a minimum to working precision
-    if (th[2] > opt.max_axis_to_spread * spread)
-      return fail(Errc::kInsufficientData,
-                  "fit_ellipse: the arc does not determine the ellipse (run-away axis)");
-  }
+  TROCAR_TRY(detail::refine(pts, th, ev, it, opt, spread));
   if (!th.allFinite()) return fail(Errc::kNotFinite, "fit_ellipse: non-finite result");
   Ellipse<S> e = detail::make_ellipse(th, n);
   e.iterations = it;
   S sigma2 = 0, kf = 1;
   TROCAR_TRY(detail::fill_quality(e, ev, opt, spread, distinct, &sigma2, &kf));
-  TROCAR_TRY(detail::check_profile(pts, th, e, ev, sigma2, kf, opt));
-  TROCAR_TRY(detail::check_arc(pts, th, e, opt, centroid, spread));
+  bool profiled = false;
+  TROCAR_TRY(detail::check_profile(pts, th, e, ev, sigma2, kf, opt, profiled));
+  // The arc rule on the estimate alone keeps the over-curved fits of an arc just below
+  // min_arc_degrees; where the profile check ran, it applied the rule to the whole region instead.
+  TROCAR_TRY(detail::check_arc(pts, th, e, opt, centroid, spread, !profiled));
   return e;
 }
 
