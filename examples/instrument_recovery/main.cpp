@@ -129,10 +129,13 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
     return rt;
   }
   auto& world = **w;
+  auto cfg = demo::loop_config(world, std::getenv("TROCAR_SURFACE_LEDS") != nullptr);
+  // Studies: the time constants of the breathing-rejecting depth and spot (docs/servo.md).
+  if (const char* e = std::getenv("TROCAR_BREATHING_TAU")) cfg.procedure.breathing_tau_s = std::atof(e);
+  if (const char* e = std::getenv("TROCAR_IMAGE_TAU")) cfg.procedure.image_breathing_tau_s = std::atof(e);
   auto loop =
       trocar::control::LaparoscopeLoop<trocar::sim::SimInterlacedCamera, trocar::sim::RcmRobot>::create(
-          demo::loop_config(world, std::getenv("TROCAR_SURFACE_LEDS") != nullptr), *world.camera,
-          world.robot);
+          cfg, *world.camera, world.robot);
   if (!loop) return rt;
   Stage prev = Stage::Scan;
   Stage last_logged = Stage::Failed;

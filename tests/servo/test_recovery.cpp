@@ -1,8 +1,10 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <numbers>
 #include <trocar/control/recovery.hpp>
+#include <vector>
 
 #include "alloc_counter.hpp"
 
@@ -17,19 +19,23 @@ using c::Stage;
 
 // A synthetic plant for the procedure alone: the spot moves as uv = uv0 + J q + breathing(t), q
 // the integral of (omega_x, omega_y); d0 = D - d2; the spots are seen inside the 384 x 288 image,
-// the LEDs once the insertion d2 exceeds led_depth. Exact, noise-free unless noise_px > 0.
+// the LEDs once the insertion d2 exceeds led_depth. Exact, noise-free unless noise_px > 0. The organ
+// breathes with breathing_period: in the image along (0.6, 0.8), and along the tool axis (d0) by
+// breathing_d0 (m), both with the phase breathing_phase.
 struct Plant {
   Mat2<double> J{(Mat2<double>() << 300.0, 40.0, -30.0, 280.0).finished()};
   Vec2<double> uv0{-60.0, 150.0};
   Vec2<double> q{0.0, 0.0};
   double d2{0.03}, D{0.11}, led_depth{0.05};
-  double breathing_px{4.0}, breathing_period{4.0};
+  double breathing_px{4.0}, breathing_period{4.0}, breathing_d0{0.0}, breathing_phase{0.0};
   double t{0.0};
   bool spots_snr_fail{false}, leds_snr_fail{false}, spots_gone{false}, leds_gone{false};
 
   [[nodiscard]] Vec2<double> uv() const {
-    return uv0 + J * q +
-           Vec2<double>(0.6, 0.8) * breathing_px * std::sin(2.0 * std::numbers::pi * t / breathing_period);
+    return uv0 + J * q + Vec2<double>(0.6, 0.8) * breathing_px * breathing();
+  }
+  [[nodiscard]] double breathing() const {
+    return std::sin(2.0 * std::numbers::pi * t / breathing_period + breathing_phase);
   }
   [[nodiscard]] c::ProcedureInput observe() const {
     c::ProcedureInput in;
@@ -44,7 +50,7 @@ struct Plant {
     }
     if (in.spots == Seen::Passed && d2 > led_depth && !leds_gone) {
       in.leds = leds_snr_fail ? Seen::SnrFailed : Seen::Passed;
-      in.d0 = D - d2;
+      in.d0 = D - d2 + breathing_d0 * breathing();
     }
     return in;
   }
@@ -170,6 +176,88 @@ TEST(Recovery, PlannedRampsArriveWithoutOvershootWithinTheirRateAndAccelerationB
   const double planned =
       approach / cfg.depth_path_speed + cfg.depth_path_speed / (2.0 * cfg.depth_path_accel);
   EXPECT_LT(t_reached - t_depth, planned + 0.1);
+}
+
+// Breathing along the tool axis, which eq. (8) with d_dot ~ 0 leaves in the error (Krupa 2003 §IV.C):
+// the servo feeds back d0_hat (the commanded insertion, plus the measured d0 low-passed with
+// breathing_tau_s), so at the set point the tool's own depth (D - d2: the organ at rest) follows a
+// breathing of rate w with the gain k / sqrt(k^2 + w^2) / sqrt(1 + (w tau)^2) instead of
+// k / sqrt(k^2 + w^2) (the loop alone); the spot likewise with K and image_breathing_tau_s. 2.5 mm
+// of breathing on a 10 mm approach, 4 px in the image, 8 phases.
+struct BreathingRun {
+  double ripple{0.0};        // half the peak-to-peak of D - d2 over the last breathing period, m
+  double mean_error{0.0};    // its mean over that period minus d0*, m
+  double past{0.0};          // largest excursion of D - d2 past that mean, towards the organ, m
+  double image_ripple{0.0};  // the same half peak-to-peak for the spot's own motion J q, px
+};
+void run_breathing(double tau, double image_tau, double phase, BreathingRun& out) {
+  auto cfg = config();
+  cfg.breathing_tau_s = tau;
+  cfg.image_breathing_tau_s = image_tau;
+  auto p = c::RecoveryProcedure::create(cfg);
+  ASSERT_TRUE(p);
+  Plant plant;
+  plant.D = 0.08;  // the LEDs appear at d0 = 30 mm: a 10 mm approach
+  plant.breathing_d0 = 0.0025;
+  plant.breathing_phase = phase;
+  run_to(*p, plant, Stage::DepthServo);
+  std::vector<double> own;
+  std::vector<Vec2<double>> spot;
+  for (int i = 0; i < 600; ++i) {  // 12 s
+    plant.apply(p->step(plant.observe()), 0.02);
+    own.push_back(plant.D - plant.d2);
+    spot.push_back(plant.J * plant.q);
+  }
+  const std::size_t n = static_cast<std::size_t>(plant.breathing_period / 0.02);
+  const auto last = own.end() - static_cast<std::ptrdiff_t>(n);
+  double mean = 0.0;
+  for (auto it = last; it != own.end(); ++it) mean += *it / static_cast<double>(n);
+  const auto [lo, hi] = std::minmax_element(last, own.end());
+  out.ripple = 0.5 * (*hi - *lo);
+  out.mean_error = mean - cfg.d0_target;
+  out.past = mean - *std::min_element(own.begin(), own.end());
+  // The spot's own motion along the breathing direction (0.6, 0.8).
+  double s_lo = 1e9, s_hi = -1e9;
+  for (std::size_t i = spot.size() - n; i < spot.size(); ++i) {
+    const double a = spot[i].dot(Vec2<double>(0.6, 0.8));
+    s_lo = std::min(s_lo, a);
+    s_hi = std::max(s_hi, a);
+  }
+  out.image_ripple = 0.5 * (s_hi - s_lo);
+}
+
+TEST(Recovery, BreathingRejectingDepthKeepsTheToolStillAtTheSetPoint) {
+  const auto cfg = config();
+  // Both filters are options (off by default, docs/servo.md): 2 s for the depth, 1 s for the spot (J is
+  // constant on this plant).
+  const double A = 0.0025, w = 2.0 * std::numbers::pi / 4.0, k = cfg.depth_gain, tau = 2.0;
+  const double B = Plant{}.breathing_px, K = cfg.gain, tau_i = 1.0;
+  const double loop_gain = k / std::hypot(k, w), filter_gain = 1.0 / std::hypot(1.0, w * tau);
+  const double image_loop_gain = K / std::hypot(K, w), image_filter_gain = 1.0 / std::hypot(1.0, w * tau_i);
+  double past_filtered = 0.0, past_raw = 0.0;
+  for (int i = 0; i < 8; ++i) {
+    const double phase = 2.0 * std::numbers::pi * i / 8.0;
+    BreathingRun f, r;
+    run_breathing(tau, tau_i, phase, f);
+    run_breathing(0.0, 0.0, phase, r);
+    // Steady state: the gains above (25 % for what the sampled loop adds); the raw servo moves the
+    // tool by the loop's gain, more than three times as much.
+    EXPECT_LT(f.ripple, 1.25 * A * loop_gain * filter_gain) << i;
+    EXPECT_GT(r.ripple, 0.9 * A * loop_gain) << i;
+    // The same for the spot (4 px of breathing in the image, Jhat within 5 % of J).
+    EXPECT_LT(f.image_ripple, 1.25 * B * image_loop_gain * image_filter_gain) << i;
+    EXPECT_GT(r.image_ripple, 0.9 * B * image_loop_gain) << i;
+    // The organ's mean is reached: the first sample's breathing error decays with tau (8 s before the
+    // last period).
+    EXPECT_LT(std::abs(f.mean_error), A * std::exp(-8.0 / tau) + 1e-5) << i;
+    EXPECT_LT(std::abs(r.mean_error), 1e-4) << i;
+    // The excursion past the settled depth: never beyond the breathing (the low-pass stays within its
+    // range), and smaller on average than the raw servo's.
+    EXPECT_LT(f.past, A + 1e-4) << i;
+    past_filtered += f.past / 8.0;
+    past_raw += r.past / 8.0;
+  }
+  EXPECT_LT(past_filtered, 0.8 * past_raw);
 }
 
 // LEDs missing for a moment in the depth servo: the depth set point goes on along its plan and

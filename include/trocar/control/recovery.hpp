@@ -110,6 +110,15 @@ struct ProcedureConfig {
   /// Spots failing past hold_timeout_s (partly out of view, a surplus blob): scan again (open loop,
   /// no feature used) this many times before Failed (counted until step 6 is reached).
   int max_rescans{3};
+  /// Breathing rejection of the depth feedback: eq. (8) servoes on d0_hat, predicted each cycle by
+  /// the commanded insertion and pulled towards the measured d0 with this time constant, s (the
+  /// organ's motion reaches the tool low-passed, the tool's own motion without lag); 0: the raw d0
+  /// (default; 2 s halves the servo's depth overshoot with breathing, see docs/servo.md).
+  double breathing_tau_s{0.0};
+  /// The same for the spot in eq. (7) in steps 5-6, predicted by Jhat times the commanded rotation,
+  /// s (0: the raw spot; off by default: Jhat, identified before the insertion, overstates J_omega
+  /// near the organ, and the prediction then slows the image loop).
+  double image_breathing_tau_s{0.0};
   double max_cycle_s{0.2};  ///< a larger gap between two inputs: stop for that cycle
   std::array<double, 6> timeout_s{30.0, 4.0, 10.0, 10.0, 10.0, 30.0};  ///< Scan..Position, s
   Vec2<double> spot_target{383.5, 285.5};  ///< (u*, v*) of steps 3-5, px (the image centre)
@@ -153,7 +162,9 @@ class BasicRecoveryProcedure {
         !pos(c.max_condition) || !pos(c.converged_px) || !pos(c.converged_d0) || !pos(c.max_d0) ||
         !pos(c.lost_spot_s) || !pos(c.lost_led_s) || !pos(c.hold_timeout_s) || !pos(c.max_cycle_s) ||
         !pos(c.withdraw_s) || !pos(c.descend_error_px) || !pos(c.max_ident_residual_px) ||
-        !pos(c.path_rate) || !pos(c.depth_path_speed) || !pos(c.path_accel) || !pos(c.depth_path_accel))
+        !pos(c.path_rate) || !pos(c.depth_path_speed) || !pos(c.path_accel) || !pos(c.depth_path_accel) ||
+        !std::isfinite(c.breathing_tau_s) || c.breathing_tau_s < 0.0 ||
+        !std::isfinite(c.image_breathing_tau_s) || c.image_breathing_tau_s < 0.0)
       return fail(Errc::kInvalidArgument,
                   "RecoveryProcedure: gains, speeds, durations must be positive and finite");
     for (double t : c.timeout_s)
@@ -272,6 +283,8 @@ class BasicRecoveryProcedure {
       stage_start_ = resume_start_;
       path_started_ = false;  // the spot drifted while stopped: plan again from where it is
       d0_ref_started_ = false;
+      d0_hat_started_ = false;  // the gate braked the tool: the commanded insertion is not what it did
+      s_hat_started_ = false;
       if (stage_ == Stage::Identify) enter(Stage::Identify, in.time_s);  // its moves were cut: start again
     }
     // Lost spots in a servo stage: zero rotation for a moment, then back to the scan.
@@ -283,9 +296,19 @@ class BasicRecoveryProcedure {
           enter(Stage::Scan, in.time_s);
         else if (stage_ == Stage::Identify)
           enter(Stage::Identify, in.time_s);  // a missing sample spoils the moves: start them again
-        if (stage_ != Stage::Scan) return hold_still();
+        if (stage_ != Stage::Scan) {
+          s_hat_started_ = false;
+          return hold_still();
+        }
       }
     }
+    // On the way (steps 3-4) the spot is servoed as measured: the prediction's error from Jhat
+    // (several px over a long path) would bend the straight line. At the set points (steps 5-6) the
+    // path is short and the breathing is what remains.
+    if (stage_ == Stage::DepthServo || stage_ == Stage::Position)
+      x.spot_uv = estimate_spot(x.spot_uv);
+    else
+      s_hat_started_ = false;
     switch (stage_) {
       case Stage::Scan:
         return scan(x, dt);
@@ -312,6 +335,9 @@ class BasicRecoveryProcedure {
   [[nodiscard]] std::string_view failure() const noexcept { return fail_reason_; }
   /// True in DepthServo/Position with both errors within converged_px / converged_d0 this cycle.
   [[nodiscard]] bool converged() const noexcept { return converged_; }
+  /// The depth the depth servo feeds back (breathing_tau_s), m; the raw d0 when the filter is off.
+  /// Valid in DepthServo/Position once d0 was measured.
+  [[nodiscard]] double d0_estimate() const noexcept { return d0_hat_; }
 
  private:
   BasicRecoveryProcedure() = default;
@@ -344,11 +370,15 @@ class BasicRecoveryProcedure {
     }
     if (s == Stage::Descend || s == Stage::DepthServo || s == Stage::Position) led_seen_time_ = t;
     if (s == Stage::Centre || s == Stage::Scan || s == Stage::Identify) path_started_ = false;
-    if (s != Stage::DepthServo && s != Stage::Position) d0_ref_started_ = false;
+    if (s != Stage::DepthServo && s != Stage::Position) {
+      d0_ref_started_ = false;
+      d0_hat_started_ = false;
+    }
   }
 
   ProcedureOutput stop_now(std::string_view why) noexcept {
     last_vz_ = 0.0;
+    last_w_.setZero();
     ProcedureOutput o;
     o.stop = true;
     o.stage = stage_;
@@ -360,8 +390,10 @@ class BasicRecoveryProcedure {
     ProcedureOutput o;
     o.stage = stage_;
     last_vz_ = std::isfinite(vz) ? vz : 0.0;
+    last_w_ = Vec2<double>(wx, wy);
     if (!std::isfinite(wx) || !std::isfinite(wy) || !std::isfinite(vz)) {
       last_vz_ = 0.0;
+      last_w_.setZero();
       o.stop = true;
       o.reason = "procedure: non-finite command";
       return o;
@@ -457,6 +489,7 @@ class BasicRecoveryProcedure {
   [[nodiscard]] ProcedureOutput from_law(const Result<Vec3<double>>& w) noexcept {
     if (!w) {
       last_vz_ = 0.0;
+      last_w_.setZero();
       ProcedureOutput o;
       o.stop = true;
       o.stage = stage_;
@@ -550,6 +583,36 @@ class BasicRecoveryProcedure {
     approach(d0_ref_, d0_ref_dot_, cfg_.d0_target, cfg_.depth_path_speed, cfg_.depth_path_accel, dt_, start);
   }
 
+  // The breathing-rejecting depth: d0 = x + b, x the tool's part (d0_dot = -v_z, eq. (10)) and b the
+  // organ's. The prediction integrates the command of the last interval, so the tool's own motion
+  // enters the feedback at once; the measurement corrects it as a first-order low-pass of x + b with
+  // time constant tau, which passes a breathing of rate w with gain 1 / sqrt(1 + (w tau)^2) and the
+  // organ's mean position, or a tool that did not move as commanded, within a few tau.
+  // The same for the spot: s = Jhat q + b, predicted by Jhat times the last commanded rotation.
+  [[nodiscard]] Vec2<double> estimate_spot(const Vec2<double>& s) noexcept {
+    if (!(cfg_.image_breathing_tau_s > 0.0) || !s_hat_started_) {
+      s_hat_ = s;
+      s_hat_started_ = true;
+      return s_hat_;
+    }
+    s_hat_ += law_->jacobian() * last_w_ * dt_;
+    s_hat_ += std::min(1.0, dt_ / cfg_.image_breathing_tau_s) * (s - s_hat_);
+    return s_hat_;
+  }
+  void predict_d0() noexcept {
+    if (d0_hat_started_) d0_hat_ -= last_vz_ * dt_;
+  }
+  [[nodiscard]] double estimate_d0(double d0) noexcept {
+    if (!(cfg_.breathing_tau_s > 0.0) || !d0_hat_started_) {
+      d0_hat_ = d0;
+      d0_hat_started_ = true;
+      return d0_hat_;
+    }
+    predict_d0();
+    d0_hat_ += std::min(1.0, dt_ / cfg_.breathing_tau_s) * (d0 - d0_hat_);
+    return d0_hat_;
+  }
+
   // Step 3: eq. (7) with d_dot ~ 0 (Krupa 2003 §IV.C), v_z = 0.
   ProcedureOutput centre(const ProcedureInput& x) noexcept {
     advance_image_path(x);
@@ -584,6 +647,7 @@ class BasicRecoveryProcedure {
       // open loop (its feedforward only), so a short LED dropout does not stall the approach.
       double vz = 0.0;
       if (stage_ != Stage::Descend && d0_ref_started_) {
+        predict_d0();
         advance_depth_path(d0_ref_);
         vz = -d0_ref_dot_;
       }
@@ -591,10 +655,11 @@ class BasicRecoveryProcedure {
     }
     led_seen_time_ = x.time_s;
     advance_image_path(x);
-    advance_depth_path(x.d0);
-    const auto w = law_->depth_tracking(x.spot_uv, s_ref_, s_ref_dot_, x.d0, d0_ref_, d0_ref_dot_);
+    const double d0 = estimate_d0(x.d0);
+    advance_depth_path(d0);
+    const auto w = law_->depth_tracking(x.spot_uv, s_ref_, s_ref_dot_, d0, d0_ref_, d0_ref_dot_);
     const bool reached = (cfg_.spot_target - x.spot_uv).norm() < cfg_.converged_px &&
-                         std::abs(cfg_.d0_target - x.d0) < cfg_.converged_d0;
+                         std::abs(cfg_.d0_target - d0) < cfg_.converged_d0;
     // Reaching the set-points ends step 5; in step 6 it restarts the stage clock (the timeout bounds
     // the time to reach a set-point, not the time spent holding it).
     if (reached && stage_ == Stage::DepthServo) {
@@ -634,8 +699,13 @@ class BasicRecoveryProcedure {
   Vec2<double> s_ref_dot_{Vec2<double>::Zero()};
   double d0_ref_{0.0};
   double d0_ref_dot_{0.0};
-  double path_speed_{0.0};  ///< rate of the image set point along its line, px/s
-  double last_vz_{0.0};     ///< v_z of the last law command (the depth ramp starts at its rate)
+  bool d0_hat_started_{false};
+  double d0_hat_{0.0};  ///< the breathing-rejecting d0 of the depth feedback, m
+  bool s_hat_started_{false};
+  Vec2<double> s_hat_{Vec2<double>::Zero()};   ///< the breathing-rejecting spot of eq. (7), px
+  Vec2<double> last_w_{Vec2<double>::Zero()};  ///< rotation of the last command, rad/s
+  double path_speed_{0.0};                     ///< rate of the image set point along its line, px/s
+  double last_vz_{0.0};  ///< v_z of the last law command (the depth ramp starts at its rate)
   // Identification.
   int phase_{-1};
   int snaps_{0};
