@@ -11,24 +11,9 @@
 #include <limits>
 #include <type_traits>
 
-#if defined(__SSE2__)
-#include <emmintrin.h>
-#endif
-
 #include "trocar/core/image.hpp"
 #include "trocar/core/types.hpp"
-
-// The tolerance tests and fits below compare doubles exactly: the fast paths give the reference's
-// decisions only if every a * b + c is rounded twice, as written. Clang fuses such expressions
-// into FMA on FMA targets by default (-ffp-contract=on); that is turned off in these functions.
-// GCC fuses with -ffp-contract=fast, its default in gnu++ modes: on an FMA target (-march=haswell
-// or later) add -ffp-contract=off to keep the fast paths bit-exact with the reference (without it
-// a few decisions at a margin of ~1e-16 grey levels may differ; both are valid roundings).
-#if defined(__clang__)
-#define TROCAR_COMBING_NO_FP_CONTRACT _Pragma("clang fp contract(off)")
-#else
-#define TROCAR_COMBING_NO_FP_CONTRACT
-#endif
+#include "trocar/vision/detail/combing_sse2.hpp"
 
 namespace trocar::vision {
 
@@ -324,29 +309,8 @@ template <class T>
 void window_max_min(const T* const* rows, int nr, int c0, int c1, int& hi, int& lo) noexcept {
 #if defined(__SSE2__)
   if constexpr (sizeof(T) == 1 && std::is_unsigned_v<T>) {
-    const int len = c1 - c0 + 1;
-    if (len >= 16) {
-      __m128i vh = _mm_setzero_si128(), vl = _mm_set1_epi8(static_cast<char>(-1));
-      for (int r = 0; r < nr; ++r) {
-        const T* b = rows[r] + c0;
-        for (int c = 0;; c += 16) {
-          const int o = std::min(c, len - 16);
-          const __m128i v = _mm_loadu_si128(reinterpret_cast<const __m128i*>(b + o));
-          vh = _mm_max_epu8(vh, v);
-          vl = _mm_min_epu8(vl, v);
-          if (o == len - 16) break;
-        }
-      }
-      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 8));
-      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 8));
-      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 4));
-      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 4));
-      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 2));
-      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 2));
-      vh = _mm_max_epu8(vh, _mm_srli_si128(vh, 1));
-      vl = _mm_min_epu8(vl, _mm_srli_si128(vl, 1));
-      hi = _mm_cvtsi128_si32(vh) & 0xff;
-      lo = _mm_cvtsi128_si32(vl) & 0xff;
+    if (c1 - c0 + 1 >= 16) {
+      window_max_min_u8_sse2(reinterpret_cast<const std::uint8_t* const*>(rows), nr, c0, c1, hi, lo);
       return;
     }
   }
@@ -397,80 +361,10 @@ struct TolTable {
 /// are 1/16 of integer quadratics in b whose coefficients are summed once for all five phases.
 /// The check of each phase evaluates the same double expression (lo and up, exact in double at
 /// the quarter phases, are formed from the integers 4 lo and 4 up). The answer is an OR over the
-/// phases, so they are tried in the order that decides most often: in the detector's benchmark
-/// scene (1080p, breathing and an instrument) beta = 1 passes in 97.5 % of the calls, then
-/// 3/4 (77 %), 1/2 (63 %), 1/4 (58 %), 0 (56 %) (measured; the first implementation's order
-/// 0, 1/4, ... evaluated 2.4 phases a call, this one ~1.05).
+/// phases, so they are tried in the order that most often decides on video: beta = 1 first,
+/// then 3/4, 1/2, 1/4 and 0.
 /// The clipped pixels' envelope test is left to the caller (is_combing checks every such
 /// column's envelope before the fit).
-#if defined(__SSE2__)
-/// resample_fits_exact() of exactly four columns of 8-bit pixels (a[0..3] against the cells
-/// b0[0..4], b1[0..4]; the detector's one-sided patterns of half_width 3), the four columns at
-/// once: the same integer sums (16-bit lanes, products summed in 32 bits) and, per phase, the same
-/// double operations in the same order (SSE2 has no fused multiply-add), so the same answer.
-inline bool resample_fits_exact4(const std::uint8_t* a, const std::uint8_t* b0, const std::uint8_t* b1,
-                                 int sat, const CombingParams& p) noexcept {
-  TROCAR_COMBING_NO_FP_CONTRACT
-  const __m128i zero = _mm_setzero_si128();
-  const auto load4 = [zero](const std::uint8_t* q) noexcept {
-    std::int32_t w;
-    std::memcpy(&w, q, sizeof(w));
-    return _mm_unpacklo_epi8(_mm_cvtsi32_si128(w), zero);  // 16-bit lanes 0..3; 4..7 zero
-  };
-  const __m128i v = load4(a), p00 = load4(b0), p01 = load4(b0 + 1), p10 = load4(b1), p11 = load4(b1 + 1);
-  // Clipped columns (any of the five values >= sat) take no part in the fit nor the check.
-  const __m128i vmax = _mm_max_epi16(_mm_max_epi16(_mm_max_epi16(v, p00), _mm_max_epi16(p01, p10)), p11);
-  const __m128i clip = _mm_cmpgt_epi16(vmax, _mm_set1_epi16(static_cast<short>(std::min(sat, 256) - 1)));
-  const int cm = _mm_movemask_epi8(clip);
-  const int clipped = (cm & 1) | ((cm >> 1) & 2) | ((cm >> 2) & 4) | ((cm >> 3) & 8);
-  const __m128i keep = _mm_andnot_si128(clip, _mm_set1_epi16(-1));
-  const __m128i e = _mm_and_si128(_mm_sub_epi16(v, p00), keep);
-  const __m128i g = _mm_and_si128(_mm_sub_epi16(p10, p00), keep);
-  const __m128i f0 = _mm_sub_epi16(p01, p00), f1 = _mm_sub_epi16(p11, p10);
-  const __m128i f0k = _mm_and_si128(f0, keep);
-  const __m128i h = _mm_and_si128(_mm_sub_epi16(f1, f0), keep);
-  const auto hsum = [](__m128i q) noexcept {  // lanes 0 and 1 (2, 3 are zero)
-    return _mm_cvtsi128_si32(q) + _mm_cvtsi128_si32(_mm_srli_si128(q, 4));
-  };
-  const std::int32_t s_eg = hsum(_mm_madd_epi16(e, g));
-  const std::int32_t s_x = hsum(_mm_sub_epi32(_mm_madd_epi16(e, h), _mm_madd_epi16(f0k, g)));
-  const std::int32_t s_dh = hsum(_mm_madd_epi16(f0k, h));
-  const std::int32_t s_gg = hsum(_mm_madd_epi16(g, g));
-  const std::int32_t s_gh = hsum(_mm_madd_epi16(g, h));
-  const std::int32_t s_hh = hsum(_mm_madd_epi16(h, h));
-  // Doubles of columns 0, 1 (lo) and 2, 3 (hi) of 16-bit lanes.
-  const auto to_pd = [](__m128i q16, bool high) noexcept {
-    const __m128i q32 = _mm_srai_epi32(_mm_unpacklo_epi16(q16, q16), 16);
-    return _mm_cvtepi32_pd(high ? _mm_srli_si128(q32, 8) : q32);
-  };
-  const __m128d av_l = to_pd(v, false), av_h = to_pd(v, true);
-  const __m128d t0 = _mm_set1_pd(p.tolerance), rt = _mm_set1_pd(p.relative_tolerance);
-  const __m128d tol_l = _mm_add_pd(t0, _mm_mul_pd(rt, av_l)), tol_h = _mm_add_pd(t0, _mm_mul_pd(rt, av_h));
-  const __m128i c00 = _mm_slli_epi16(p00, 2), c10 = _mm_slli_epi16(p10, 2);
-  const __m128d quarter = _mm_set1_pd(0.25), sign = _mm_set1_pd(-0.0);
-  static constexpr int kOrder[5] = {4, 3, 2, 1, 0};
-  for (const int b : kOrder) {
-    const std::int32_t num16 = 16 * s_eg + 4 * b * s_x - b * b * s_dh;
-    const std::int32_t den16 = 16 * s_gg + 8 * b * s_gh + b * b * s_hh;
-    const double alpha =
-        den16 > 0 ? std::clamp(static_cast<double>(num16) / static_cast<double>(den16), 0.0, 1.0) : 0.5;
-    const __m128d al = _mm_set1_pd(alpha);
-    const __m128i bb = _mm_set1_epi16(static_cast<short>(b));
-    const __m128i lo16 = _mm_add_epi16(c00, _mm_mullo_epi16(bb, f0));
-    const __m128i up16 = _mm_add_epi16(c10, _mm_mullo_epi16(bb, f1));
-    int ok = clipped;
-    for (int half = 0; half < 2; ++half) {
-      const __m128d lo = _mm_mul_pd(quarter, to_pd(lo16, half == 1));
-      const __m128d up = _mm_mul_pd(quarter, to_pd(up16, half == 1));
-      const __m128d fit = _mm_add_pd(lo, _mm_mul_pd(al, _mm_sub_pd(up, lo)));
-      const __m128d dev = _mm_andnot_pd(sign, _mm_sub_pd(half == 1 ? av_h : av_l, fit));
-      ok |= _mm_movemask_pd(_mm_cmple_pd(dev, half == 1 ? tol_h : tol_l)) << (2 * half);
-    }
-    if (ok == 15) return true;
-  }
-  return false;
-}
-#endif
 
 template <class T>
 bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, int hi_i, int dx, int sat,
@@ -479,7 +373,8 @@ bool resample_fits_exact(const T* a, const T* b0, const T* b1, int x, int lo_i, 
 #if defined(__SSE2__)
   if constexpr (std::is_same_v<T, std::uint8_t>) {
     if (hi_i - lo_i == 3)
-      return resample_fits_exact4(a + x + lo_i, b0 + x + lo_i + dx, b1 + x + lo_i + dx, sat, p);
+      return resample_fits_exact4(a + x + lo_i, b0 + x + lo_i + dx, b1 + x + lo_i + dx, sat, p.tolerance,
+                                  p.relative_tolerance);
   }
 #endif
   using Acc = std::conditional_t<sizeof(T) == 1, std::int32_t, std::int64_t>;
@@ -782,6 +677,58 @@ template <class P>
   CombingRow<T> row;
   row.start(img, y, x, x, p);
   return row.test(x, hint);
+}
+
+/// The window rejection of is_combing() (Envelope, Resample) for a run of candidates [xa, xb]
+/// on row y: rej[x - xa] = 1 where the pixel is brighter or darker, by more than its tolerance,
+/// than every pixel of the other-field lines (y +- 1, and y +- 3 when max_vertical >= 2) within
+/// max(max_shift, 1) columns. is_combing() returns false for such a pixel: each match it tries (own-row
+/// zero-motion tests, the hint, the search) first requires the centre pixel inside the envelope
+/// of a 2x2 cell of those lines and columns. Only pixels at least max_shift + half_width from the
+/// side borders (where is_combing() applies the same rejection) are decided here; the others get
+/// 0 and are asked. The run is cut into segments of 16 pixels and each segment tested against
+/// the max/min over its pixels' windows together (a superset of each pixel's window: a pixel it
+/// rejects, its own window rejects; a few it does not reject are asked instead). 8-bit: through
+/// `table` when it holds p's tolerance.
+template <class Pixel>
+void combing_window(ImageView<const Pixel> frame, const CombingParams& p, int y, int xa, int xb,
+                    std::uint8_t* rej, const detail::TolTable& table) noexcept {
+  const int W = frame.width(), H = frame.height();
+  // Columns x - S .. x + S: the cells the search tries (shifts -max_shift .. max_shift - 1) and
+  // those of the own-row zero-motion tests (x - 1 .. x + 1), so S >= 1 even for max_shift 0.
+  const int S = std::max(p.max_shift, 1), w = p.half_width;
+  std::fill(rej, rej + (xb - xa + 1), std::uint8_t{0});
+  const int lo_x = std::max(xa, S + w), hi_x = std::min(xb, W - S - w - 2);
+  if (lo_x > hi_x) return;
+  const Pixel* rows[4];
+  int nr = 0;
+  for (int yy : {y - 3, y - 1, y + 1, y + 3}) {
+    if (yy < 0 || yy >= H || (p.max_vertical < 2 && (yy == y - 3 || yy == y + 3))) continue;
+    rows[nr++] = frame.row(yy);
+  }
+  if (nr == 0) return;
+  constexpr int kSeg = 16;
+  const Pixel* a = frame.row(y);
+  for (int s0 = lo_x; s0 <= hi_x; s0 += kSeg) {
+    const int s1 = std::min(hi_x, s0 + kSeg - 1);
+    int hi = 0, lo = 0;
+    detail::window_max_min<Pixel>(rows, nr, s0 - S, s1 + S, hi, lo);
+    if constexpr (sizeof(Pixel) == 1) {
+      if (table.matches(p)) {
+        // The same test through the tolerance bounds (detail::tol_bound): hi, lo are pixel values.
+        for (int x = s0; x <= s1; ++x) {
+          const detail::TolBound& b = table.bound[a[x]];
+          rej[x - xa] = (hi < b.hmin || lo > b.lmax) ? 1 : 0;
+        }
+        continue;
+      }
+    }
+    for (int x = s0; x <= s1; ++x) {
+      const int av0 = a[x];
+      const double tol0 = p.tolerance + p.relative_tolerance * static_cast<double>(av0);
+      rej[x - xa] = (av0 > hi + tol0 || av0 < lo - tol0) ? 1 : 0;
+    }
+  }
 }
 
 }  // namespace trocar::vision
