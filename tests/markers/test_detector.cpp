@@ -451,6 +451,11 @@ TEST(MarkerDetector, BadInputGivesClearErrors) {
   c.occlusion_fraction = -0.1;
   EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
   c = {};
+  c.compensated_relative_tolerance = -0.1;
+  EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
+  c.compensated_relative_tolerance = std::numeric_limits<double>::quiet_NaN();
+  EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
+  c = {};
   c.max_split_pixels = -1;
   EXPECT_EQ(MarkerDetector<std::uint8_t>::create(c).code(), Errc::kInvalidArgument);
   c.border_fraction = 1.5;

@@ -115,17 +115,18 @@ TEST(RealScenes, DefaultsOnSingleFrames) {
       all.precision(), all.recall(), all.faint_recall(),
       static_cast<double>(free.false_markers) / free.frames, all.median_error());
   // The issue's goal: precision and recall >= 0.98, faint recall >= 0.9, <= 1 false marker per 20
-  // marker-free frames, median error <= 0.3 px. Only the median error is met (docs/markers.md,
-  // "Quality on real scenes"); the rest is held where it is measured (precision 0.953, recall
-  // 0.910, faint recall 0.757, 8 false markers in 20 marker-free frames) less three binomial
-  // (Poisson) sigmas of the counts, so that a regression fails.
+  // marker-free frames, median error <= 0.3 px. The median error is met (docs/markers.md,
+  // "Quality on real scenes"); the rest is held where it is measured (precision 0.948, recall
+  // 0.947, faint recall 0.893, 10 false markers in 20 marker-free frames) less about three binomial
+  // (Poisson) sigmas of the counts (recall 0.009, faint recall 0.026), so that a regression fails;
+  // no floor is lowered below an earlier one (precision 0.93, 15 false markers).
   const bool goal = all.precision() >= 0.98 && all.recall() >= 0.98 && all.faint_recall() >= 0.9 &&
                     free.false_markers * 20 <= free.frames;
   std::printf("issue 15 goal on single frames: %s\n", goal ? "met" : "NOT met");
   EXPECT_LE(all.median_error(), 0.3);
   EXPECT_GE(all.precision(), 0.93);
-  EXPECT_GE(all.recall(), 0.87);
-  EXPECT_GE(all.faint_recall(), 0.64);
+  EXPECT_GE(all.recall(), 0.92);
+  EXPECT_GE(all.faint_recall(), 0.81);
   EXPECT_LE(free.false_markers, 15);
   // Without compensation (the detector before it) the same set gives recall 0.542: the
   // compensation is what lifts it.
@@ -135,6 +136,40 @@ TEST(RealScenes, DefaultsOnSingleFrames) {
   std::printf("without motion compensation: precision %.3f recall %.3f faint recall %.3f\n",
               s0[6].precision(), s0[6].recall(), s0[6].faint_recall());
   EXPECT_GT(all.recall(), s0[6].recall() + 0.2);
+  // A compensated frame's combing test with the relative tolerance of the frame as it came (3 % of
+  // the brightness) explains faint markers on bright tissue away: 0.757 faint recall against 0.893.
+  auto gain = vision::MarkerDetectorConfig{};
+  gain.compensated_relative_tolerance = gain.combing.relative_tolerance;
+  const auto s1 = test::real::score_set(the_set(), gain);
+  std::printf("compensated frame with the relative tolerance: faint recall %.3f\n", s1[6].faint_recall());
+  EXPECT_GT(all.faint_recall(), s1[6].faint_recall() + 0.06);
+}
+
+// Where a compensated frame's LED field is resampled from beyond the frame's side (the scene's
+// shift moves it out), the resampling clamps: that content is not the frame's, and nothing found
+// there may pass (an LED blob there would be reported outside the frame).
+TEST(RealScenes, NoPassingBlobOutsideTheFrame) {
+  TROCAR_NEED_PHOTOS();
+  auto det = vision::MarkerDetector<std::uint8_t>::create(vision::MarkerDetectorConfig{});
+  ASSERT_TRUE(det);
+  int compensated = 0;
+  for (const auto& fr : the_set()) {
+    det->reset();
+    auto d = det->detect(fr.image.cview());
+    ASSERT_TRUE(d);
+    compensated += d->stats.compensated ? 1 : 0;
+    const double W = fr.image.width(), H = fr.image.height();
+    for (const auto& list : {d->passing_lasers(), d->passing_leds()}) {
+      ASSERT_TRUE(list);
+      for (const auto& b : *list) {
+        EXPECT_GE(b.centre.x(), 0.0) << fr.photo;
+        EXPECT_GE(b.centre.y(), 0.0) << fr.photo;
+        EXPECT_LE(b.centre.x(), W - 1.0) << fr.photo;
+        EXPECT_LE(b.centre.y(), H - 1.0) << fr.photo;
+      }
+    }
+  }
+  EXPECT_GT(compensated, 100);  // the set's frames comb: most are compensated
 }
 
 // The first prototype of the motion compensation that is now in the detector (compensate_motion,

@@ -32,7 +32,11 @@ struct MarkerDetectorConfig {
   double motion_gain{0.97};      ///< compensate when the residual at the shift is below this of the still one
   double motion_min_shift{0.25};  ///< and the shift is at least this long (px)
   int compensated_max_shift{2};   ///< the combing test's horizontal range on the compensated frame (px)
-  bool match_raw{true};           ///< also ask the combing test on the frame as it came
+  /// The combing test's relative tolerance on the compensated frame [0, 1]: there the fields show
+  /// the scene at one pose and differ by noise and resampling error, not by a fraction of the
+  /// brightness (raise it to combing.relative_tolerance for a camera whose fields differ in gain).
+  double compensated_relative_tolerance{0.0};
+  bool match_raw{true};  ///< also ask the combing test on the frame as it came
   bool second_motion_occlusion{
       true};  ///< drop the (dis)occlusion blobs of a second motion (occluded_by_second)
 

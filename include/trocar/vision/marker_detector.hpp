@@ -75,7 +75,8 @@ class MarkerDetector {
                   "MarkerDetector: combing half_width [0,16], max_shift [0,64], max_vertical [0,3]");
     if (!(c.combing.tolerance >= 0.0 && c.combing.tolerance < 1e6) ||
         !(c.combing.relative_tolerance >= 0.0 && c.combing.relative_tolerance <= 1.0) ||
-        !(c.combing_sigmas >= 0.0 && c.combing_sigmas < 1e3))
+        !(c.combing_sigmas >= 0.0 && c.combing_sigmas < 1e3) ||
+        !(c.compensated_relative_tolerance >= 0.0 && c.compensated_relative_tolerance <= 1.0))
       return fail(Errc::kInvalidArgument, "MarkerDetector: combing tolerances out of range");
     if (c.min_blob_pixels < 1 || c.min_marker_pixels < 1)
       return fail(Errc::kInvalidArgument,
@@ -362,6 +363,15 @@ class MarkerDetector {
     return hit;
   }
 
+  // On a compensated frame an LED-field pixel at p shows the frame's LED field at p + d. Where
+  // that lies outside the frame (or within the filter's 2-px support of its border) the pixel is
+  // the resampling's clamped extrapolation, not content of the frame: its candidates are dropped.
+  [[nodiscard]] bool outside_source(const BlobPixel& c) const noexcept {
+    if (!compensating_ || (c.y & 1) == first_row(cfg_.laser_field)) return false;
+    const double x = c.x + shift_.d.x(), y = c.y + shift_.d.y();
+    return x < 2.0 || y < 2.0 || x > raw_.width() - 3.0 || y > raw_.height() - 3.0;
+  }
+
   BlinkRowBuffers<Pixel> buffers() noexcept {
     return BlinkRowBuffers<Pixel>{std::span<A>(vbuf_), std::span<A>(rbuf_)};
   }
@@ -441,6 +451,7 @@ class MarkerDetector {
     if (compensating_) {
       cp.max_shift = std::min(cp.max_shift, cfg_.compensated_max_shift);
       cp.max_vertical = std::min(cp.max_vertical, 1);
+      cp.relative_tolerance = cfg_.compensated_relative_tolerance;
     }
     int kept = 0;
     int begin = 0;
@@ -489,6 +500,7 @@ class MarkerDetector {
         };
         for (int k = i; k < j; ++k) {
           const BlobPixel c = cand_[static_cast<std::size_t>(k)];
+          if (outside_source(c)) continue;
           // Kept by the compensated frame but explained by another motion: a weak one is asked
           // again with its connected set (rescue_faint), as the test's other weak drops are.
           const auto other_motion = [&]() noexcept {
