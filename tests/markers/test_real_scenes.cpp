@@ -169,7 +169,7 @@ TEST(RealScenes, NoPassingBlobOutsideTheFrame) {
       }
     }
   }
-  EXPECT_GT(compensated, 100);  // the set's frames comb: most are compensated
+  EXPECT_GT(2 * compensated, static_cast<int>(the_set().size()));  // most frames comb: compensated
 }
 
 // The first prototype of the motion compensation that is now in the detector (compensate_motion,
