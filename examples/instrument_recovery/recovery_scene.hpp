@@ -139,7 +139,8 @@ struct World {
 /// The loop configuration for a world: image size, set-points, LED spacing of the simulated tool.
 /// surface_leds: d0 from the metric surface-LED model (camera intrinsics and the shaft radius known,
 /// geometry/surface_leds.hpp) instead of the paper's uncalibrated eq. (2), which assumes the LEDs on
-/// the axis and reads d0 off by r cot(beta) for LEDs on the shaft surface.
+/// the axis and reads d0 off by r cot(beta) for LEDs on the shaft surface; with the same knowledge
+/// the loop predicts its tool's image and takes spots touching it as hidden, not failing.
 [[nodiscard]] inline control::LaparoscopeLoopConfig loop_config(const World& w, bool surface_leds = false) {
   control::LaparoscopeLoopConfig c;
   const auto& k = w.scene.config();
@@ -154,7 +155,11 @@ struct World {
   c.procedure.d0_target = w.d0_target;
   c.led_p1p2 = k.leds.offsets[0] - k.leds.offsets[1];
   c.led_p1p3 = k.leds.offsets[0] - k.leds.offsets[2];
-  if (surface_leds) c.depth.surface_leds = geometry::SurfaceLedModel<double>{k.intrinsics, k.tool_radius};
+  if (surface_leds) {
+    c.depth.surface_leds = geometry::SurfaceLedModel<double>{k.intrinsics, k.tool_radius};
+    c.predict_tool_occlusion = true;
+    c.led_tip_offset = -k.leds.offsets[0];
+  }
   return c;
 }
 

@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -137,8 +139,69 @@ double mean(const std::vector<double>& x) {
   return x.empty() ? 1e9 : s / static_cast<double>(x.size());
 }
 
+// Why a servoed marker group failed its S/N check in one cycle, from the detection and the
+// simulator's truth (for the study's report only; nothing in the loop reads the truth).
+enum class Cause : int {
+  TipOcclusion,
+  SurplusSpot,
+  Highlight,
+  SpotMiss,
+  LedHighlight,
+  LedMiss,
+  LedDepth,
+  kCount
+};
+constexpr std::array<const char*, static_cast<int>(Cause::kCount)> kCauseName{
+    "spot at the tip",  "surplus spot", "spot in highlight", "spot missed",
+    "LED in highlight", "LED missed",   "LED depth check"};
+
+// Distance (px) from q to the image of the tool's shaft (tip to 40 mm up the shaft), less the
+// shaft's image radius: <= 0 inside it.
+double shaft_distance(const demo::World& w, const Vec2<double>& q) {
+  const auto& tr = w.camera->truth();
+  const auto& cam = w.scene.camera();
+  const trocar::Vec3<double> tip = tr.T_world_tool.translation(), z = tr.T_world_tool.linear().col(2);
+  const auto a = cam.project(tip), b = cam.project(tip - 0.04 * z);
+  if (!a || !b) return 1e9;
+  const double depth = (cam.T_cam_world() * tip).z();
+  const double r = w.scene.config().tool_radius * cam.intrinsics().fx / depth;
+  const Vec2<double> ab = *b - *a;
+  const double s = std::clamp((q - *a).dot(ab) / std::max(1e-9, ab.squaredNorm()), 0.0, 1.0);
+  return (q - (*a + s * ab)).norm() - r;
+}
+
+Cause classify(const demo::World& w, const trocar::vision::MarkerDetection* d, const c::ProcedureInput& in) {
+  const auto& tr = w.camera->truth();
+  const auto& k = w.scene.config();
+  const Vec2<double> mid(k.intrinsics.cx, k.intrinsics.cy);
+  const double hl = 1.5 * k.specular_radius_px;  // the highlight saturates within about 1.4 sigma
+  if (in.spots == c::Seen::SnrFailed) {
+    if (d != nullptr) {
+      const auto pass = d->passing_lasers();
+      if (pass && pass->size() > 4) return Cause::SurplusSpot;
+    }
+    for (const auto& m : tr.lasers)
+      if (m.drawn && shaft_distance(w, m.uv) < 3.0 * m.radius_px) return Cause::TipOcclusion;
+    for (const auto& m : tr.lasers)
+      if (m.drawn && (m.saturated_centre || (m.uv - mid).norm() < hl + 2.0 * m.radius_px))
+        return Cause::Highlight;
+    return Cause::SpotMiss;
+  }
+  if (d != nullptr && d->leds_for_servo()) return Cause::LedDepth;
+  for (const auto& m : tr.leds)
+    if (m.drawn && (m.saturated_centre || (m.uv - mid).norm() < hl + m.radius_px)) return Cause::LedHighlight;
+  return Cause::LedMiss;
+}
+
 struct Convergence {
   bool reached{false};
+  double t_reach{-1.0};       ///< time step 6 was first reached, s
+  double hold_s{0.0};         ///< time in S/N holds, s
+  double window_hold_s{0.0};  ///< of which in the averaging window
+  int rescans{0};             ///< returns to the scan after step 2 was entered
+  int absent{0};              ///< servo-stage cycles with too few spots (none failing)
+  std::array<int, static_cast<int>(Cause::kCount)> causes{};  ///< S/N-failing cycles by cause
+  Stage last{Stage::Scan};
   double px{1e9};           ///< |true axis point - (u*, v*)|, breathing-period mean
   double mm{1e9};           ///< |true d0 - d0*|, breathing-period mean
   double mm_measured{1e9};  ///< |measured d0 - d0*|, breathing-period mean
@@ -149,7 +212,7 @@ struct Convergence {
 // once the procedure reaches step 6, wait 1 s, then average over one breathing period (the
 // proportional loop cannot cancel a 4 s breathing instantaneously at 1 rad/s) the TRUE image of
 // the axis point on the organ and the TRUE depth d0 from the simulator.
-Convergence converge(std::uint64_t seed) {
+Convergence converge(std::uint64_t seed, bool surface_leds) {
   Convergence out;
   demo::WorldOptions opt;
   opt.hidden = false;
@@ -158,16 +221,29 @@ Convergence converge(std::uint64_t seed) {
   if (!w) return out;
   auto& world = **w;
   SpyRobot robot(world.robot);
-  auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(demo::loop_config(world),
-                                                                             *world.camera, robot);
+  auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(
+      demo::loop_config(world, surface_leds), *world.camera, robot);
   EXPECT_TRUE(loop);
   if (!loop) return out;
   std::vector<double> eu, ev, ed, em;
   double t_reach = -1.0;
+  bool identified = false;
+  Stage prev = Stage::Scan;
   for (int i = 0; i < 20 * 50; ++i) {
     const auto r = loop->cycle();
     if (t_reach < 0.0 && r.stage == Stage::Position) t_reach = r.time_s;
-    if (t_reach >= 0.0 && r.time_s > t_reach + 1.0) {
+    if (r.stage == Stage::Identify) identified = true;
+    if (identified && r.stage == Stage::Scan && prev != Stage::Scan) ++out.rescans;
+    if (identified && r.stage != Stage::Scan && r.features.spots == c::Seen::Absent) ++out.absent;
+    prev = r.stage;
+    out.last = r.stage;
+    const bool in_window = t_reach >= 0.0 && r.time_s > t_reach + 1.0;
+    if (r.stop && r.stop_cause == c::LoopStop::Procedure && r.stage == Stage::Hold) {
+      out.hold_s += 0.02;
+      if (in_window) out.window_hold_s += 0.02;
+      ++out.causes[static_cast<std::size_t>(classify(world, loop->last_detection(), r.features))];
+    }
+    if (in_window) {
       const auto& tr = world.camera->truth();
       eu.push_back(tr.axis_point_uv.x() - world.centre_uv.x());
       ev.push_back(tr.axis_point_uv.y() - world.centre_uv.y());
@@ -178,6 +254,7 @@ Convergence converge(std::uint64_t seed) {
   }
   out.bad = robot.bad_;
   out.reached = t_reach >= 0.0;
+  out.t_reach = t_reach;
   if (out.reached && !eu.empty()) {
     out.px = std::hypot(mean(eu), mean(ev));
     out.mm = 1e3 * std::abs(mean(ed));
@@ -192,20 +269,34 @@ struct Counts {
   int procedure{0};  ///< < 3 px (true axis point) and < 1 mm (measured d0): the procedure's own bounds
 };
 
-Counts count_converged(int runs, std::uint64_t first_seed) {
+Counts count_converged(int runs, std::uint64_t first_seed, bool surface_leds) {
   Counts n;
+  std::array<int, static_cast<int>(Cause::kCount)> causes{}, causes_missed{};
   for (int run = 0; run < runs; ++run) {
     const std::uint64_t seed = first_seed + static_cast<std::uint64_t>(run);
-    const Convergence c = converge(seed);
+    const Convergence c = converge(seed, surface_leds);
     EXPECT_EQ(c.bad, 0) << "seed " << seed;
-    std::printf("seed %llu: %s, %.2f px, true d0 %.2f mm, measured d0 %.2f mm off\n",
-                static_cast<unsigned long long>(seed), c.reached ? "step 6" : "not at step 6", c.px, c.mm,
-                c.mm_measured);
+    const bool goal = c.reached && c.px < 1.0 && c.mm < 0.5;
+    std::string why;
+    for (std::size_t k = 0; k < causes.size(); ++k) {
+      causes[k] += c.causes[k];
+      if (!goal) causes_missed[k] += c.causes[k];
+      if (c.causes[k] > 0) why += std::string(", ") + kCauseName[k] + " " + std::to_string(c.causes[k]);
+    }
+    std::printf(
+        "seed %llu: %s (%.2f s), %.2f px, true d0 %.2f mm, measured d0 %.2f mm off; holds %.2f s (%.2f s in "
+        "the window), %d rescans, %d cycles without enough spots, ends in %s%s\n",
+        static_cast<unsigned long long>(seed), c.reached ? "step 6" : "not at step 6", c.t_reach, c.px, c.mm,
+        c.mm_measured, c.hold_s, c.window_hold_s, c.rescans, c.absent,
+        std::string(c::to_string(c.last)).c_str(), why.c_str());
     if (!c.reached) continue;
     ++n.reached;
-    if (c.px < 1.0 && c.mm < 0.5) ++n.goal;
+    if (goal) ++n.goal;
     if (c.px < 3.0 && c.mm_measured < 1.0) ++n.procedure;
   }
+  for (std::size_t k = 0; k < causes.size(); ++k)
+    std::printf("S/N-failing cycles, %s: %d (%d in runs that missed the goal)\n", kCauseName[k], causes[k],
+                causes_missed[k]);
   std::printf(
       "closed loop: %d of %d runs reached step 6, %d within 1 px and 0.5 mm of the true axis point and d0, "
       "%d within 3 px and 1 mm (measured d0)\n",
@@ -224,7 +315,7 @@ TEST(ClosedLoop, ConvergesFromRandomStarts) {
 #else
   constexpr int kRuns = 8;
 #endif
-  const Counts n = count_converged(kRuns, 1000);
+  const Counts n = count_converged(kRuns, 1000, true);
   EXPECT_GE(n.reached, kRuns - 1);
   EXPECT_GE(n.procedure, kRuns - 1);
 }
@@ -232,7 +323,7 @@ TEST(ClosedLoop, ConvergesFromRandomStarts) {
 // The goal on 100 worlds (docs/servo.md gives the last result). Run with
 // --gtest_also_run_disabled_tests.
 TEST(ClosedLoop, DISABLED_ConvergesFromRandomStartsInAtLeast95Of100Runs) {
-  EXPECT_GE(count_converged(100, 1000).goal, 95);
+  EXPECT_GE(count_converged(100, 1000, true).goal, 95);
 }
 
 struct Rig {
@@ -262,6 +353,20 @@ bool run_until(Rig& r, Stage s, int max_cycles) {
   for (int i = 0; i < max_cycles; ++i)
     if (r.loop->cycle().stage == s) return true;
   return false;
+}
+
+// The tool-image prediction needs the calibrated camera and the shaft radius of the metric model.
+TEST(ClosedLoop, ToolOcclusionNeedsTheSurfaceLedModel) {
+  auto w = demo::make_world(5);
+  ASSERT_TRUE(w);
+  auto cfg = demo::loop_config(**w, true);
+  EXPECT_TRUE(
+      (c::LaparoscopeLoop<sim::SimInterlacedCamera, sim::RcmRobot>::create(cfg, *(*w)->camera, (*w)->robot)));
+  cfg.depth.surface_leds.reset();
+  const auto bad =
+      c::LaparoscopeLoop<sim::SimInterlacedCamera, sim::RcmRobot>::create(cfg, *(*w)->camera, (*w)->robot);
+  ASSERT_FALSE(bad);
+  EXPECT_EQ(bad.error().code, trocar::Errc::kInvalidArgument);
 }
 
 TEST(ClosedLoop, AllocatesNothingPerCycleAtSteadyState) {

@@ -80,4 +80,65 @@ TEST(SpotPattern, ErrorsForTooFewNonFiniteAndDegenerateSpots) {
   EXPECT_EQ(g::spot_axis_point<double>(std::span<const Vec2<double>>(q)).code(), Errc::kDegenerate);
 }
 
+// One spot hidden (behind the tool, in a highlight): the three others and the last four-spot
+// solution give the axis point on the complete diagonal, exactly when the wall's slant is the
+// remembered one, whichever spot is hidden, in any order and after the pattern moved in the image.
+TEST(SpotPattern, ThreeSpotsAndTheRememberedPatternGiveTheAxisPoint) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  const double f = 350.0;
+  const Vec2<double> c(191.5, 143.5);
+  double worst = 0.0;
+  for (int trial = 0; trial < 100; ++trial) {
+    const Vec3<double> head(0.05 * u(rng), 0.03 * u(rng), 0.02 * u(rng));
+    const Vec3<double> aim(0.02 * u(rng), 0.02 * u(rng), 0.1 + 0.02 * u(rng));
+    const Vec3<double> z = (aim - head).normalized();
+    const Vec3<double> x = z.unitOrthogonal(), y = z.cross(x);
+    const Vec3<double> n = Vec3<double>(0.8 * u(rng), 0.8 * u(rng), -1.0).normalized();
+    const auto hit = [&](const Vec3<double>& o, const Vec3<double>& d) {
+      return Vec3<double>(o + d * ((aim - o).dot(n) / d.dot(n)));
+    };
+    const double roll = std::numbers::pi * u(rng);
+    std::array<Vec2<double>, 4> spots{};
+    for (int k = 0; k < 4; ++k) {
+      const double a = roll + 0.5 * std::numbers::pi * k;
+      const Vec3<double> radial = std::cos(a) * x + std::sin(a) * y;
+      spots[static_cast<std::size_t>(k)] =
+          project(hit(head + 0.004 * radial, (z + 0.06 * radial).normalized()), f, c);
+    }
+    const Vec2<double> axis = project(hit(head, z), f, c);
+    auto last = g::spot_axis_point<double>(std::span<const Vec2<double>>(spots));
+    ASSERT_TRUE(last);
+    const Vec2<double> moved(8.0 * u(rng), 8.0 * u(rng));  // the pattern moved in the image since
+    for (int hidden = 0; hidden < 4; ++hidden) {
+      std::array<Vec2<double>, 3> three{};
+      for (int i = 0, j = 0; i < 4; ++i)
+        if (i != hidden)
+          three[static_cast<std::size_t>((j++ + trial) % 3)] = spots[static_cast<std::size_t>(i)] + moved;
+      auto p = g::spot_axis_point_three<double>(std::span<const Vec2<double>>(three), *last);
+      ASSERT_TRUE(p) << p.error().message;
+      worst = std::max(worst, (p->uv - axis - moved).norm());
+      EXPECT_NEAR(
+          (last->q[static_cast<std::size_t>(p->hidden)] - spots[static_cast<std::size_t>(hidden)]).norm(),
+          0.0, 1e-9);
+      EXPECT_LT(p->residual, 1e-9);
+    }
+  }
+  EXPECT_LT(worst, 1e-6);
+  // Errors: two spots, a non-finite one, and three blobs that are not the pattern.
+  const std::array<Vec2<double>, 4> sq{Vec2<double>(0, 0), Vec2<double>(10, 0), Vec2<double>(10, 10),
+                                       Vec2<double>(0, 10)};
+  auto last = g::spot_axis_point<double>(std::span<const Vec2<double>>(sq));
+  ASSERT_TRUE(last);
+  const std::array<Vec2<double>, 2> two{sq[0], sq[1]};
+  EXPECT_EQ(g::spot_axis_point_three<double>(std::span<const Vec2<double>>(two), *last).code(),
+            Errc::kInsufficientData);
+  std::array<Vec2<double>, 3> three{sq[0], sq[1], Vec2<double>(NAN, 0.0)};
+  EXPECT_EQ(g::spot_axis_point_three<double>(std::span<const Vec2<double>>(three), *last).code(),
+            Errc::kNotFinite);
+  three = {sq[0], sq[1], Vec2<double>(30.0, 0.0)};
+  EXPECT_EQ(g::spot_axis_point_three<double>(std::span<const Vec2<double>>(three), *last).code(),
+            Errc::kDegenerate);
+}
+
 }  // namespace

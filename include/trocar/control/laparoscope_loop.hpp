@@ -8,6 +8,7 @@
 #include <cmath>
 #include <concepts>
 #include <cstdint>
+#include <optional>
 #include <span>
 #include <string_view>
 #include <utility>
@@ -18,6 +19,7 @@
 #include "trocar/core/result.hpp"
 #include "trocar/geometry/cross_ratio.hpp"
 #include "trocar/geometry/spot_pattern.hpp"
+#include "trocar/geometry/surface_leds.hpp"
 #include "trocar/hw/concepts.hpp"
 #include "trocar/vision/blink_filter.hpp"
 #include "trocar/vision/led_stage.hpp"
@@ -49,6 +51,16 @@ struct LaparoscopeLoopConfig {
   /// axis point, if that offset is at most this old (s); else the spots' centre (Krupa 2003 §IV.A).
   double axis_offset_memory_s{2.0};
   bool axis_from_diagonals{true};  ///< false: P is the spots' centre, as in the paper
+  /// Predict the tool's own image from its LEDs (needs depth.surface_leds: the camera and the
+  /// shaft radius): a laser blob that touches it is taken as hidden by the tool (not expected)
+  /// instead of failing its S/N check, and P comes from the spots that do not touch it. Off: the
+  /// paper's rule, every expected spot that fails its check stops the servo.
+  bool predict_tool_occlusion{false};
+  double led_tip_offset{0.004};            ///< from P1 to the tool's tip along the axis, m
+  double tool_image_margin_px{2.0};        ///< added to the shaft's image radius, px
+  double tool_image_length{0.1};           ///< length of the predicted shaft from the tip, m
+  double tool_image_max_rotation{0.01};    ///< the prediction holds until the tool turned this much, rad
+  double tool_image_max_insertion{0.002};  ///< ... or moved this much along its axis, m
 };
 
 /// What one cycle saw and did (for logs, plots and tests).
@@ -80,6 +92,14 @@ class LaparoscopeLoop {
     if (!spacing) return spacing.error();
     auto gate = CommandGate<4>::create(hw::command_limits(robot.limits()), robot.period_s());
     if (!gate) return gate.error();
+    if (c.predict_tool_occlusion && !c.depth.surface_leds)
+      return fail(
+          Errc::kInvalidArgument,
+          "LaparoscopeLoop: predict_tool_occlusion needs depth.surface_leds (camera and shaft radius)");
+    if (c.predict_tool_occlusion &&
+        !(c.led_tip_offset >= 0.0 && c.tool_image_margin_px >= 0.0 && c.tool_image_length > 0.0 &&
+          c.tool_image_max_rotation >= 0.0 && c.tool_image_max_insertion >= 0.0))
+      return fail(Errc::kInvalidArgument, "LaparoscopeLoop: invalid tool-image settings");
     if (camera.width() < 8 || camera.height() < 8 || camera.height() % 2 != 0)
       return fail(Errc::kInvalidArgument,
                   "LaparoscopeLoop: the camera's frame must be at least 8x8, even height");
@@ -95,6 +115,7 @@ class LaparoscopeLoop {
     r.features = measure(frame->image, frame->timestamp_s);
     const ProcedureOutput out = procedure_.step(r.features);
     r.stage = out.stage;
+    if (out.stage == Stage::Scan) have_pattern_ = false;  // the tool goes elsewhere: forget the pattern
     if (out.stop) return send_stop(r, LoopStop::Procedure, out.reason);
     const hw::RcmCommand cmd = gate_.check(hw::to_vector(out.velocity));
     if (cmd.is_stop()) return send_stop(r, LoopStop::NotFinite, "loop: non-finite command", cmd);
@@ -151,6 +172,8 @@ class LaparoscopeLoop {
   }
 
   void note_robot(CycleReport& r) noexcept {
+    tool_rotation_ += std::hypot(r.sent.wx, r.sent.wy) * robot_->period_s();
+    tool_insertion_ += std::abs(r.sent.vz) * robot_->period_s();
     if (r.robot_status) {
       robot_failures_ = 0;
       return;
@@ -187,48 +210,23 @@ class LaparoscopeLoop {
     }
     detection_ = *d;
     have_detection_ = true;
-    auto c = d->laser_centre();
-    if (c) {
-      in.spots = Seen::Passed;
-      in.spot_uv = axis_point(*d, c->uv, t);
-    } else {
-      const int required =
-          cfg_.detector.servo_min_lasers > 0 ? cfg_.detector.servo_min_lasers : cfg_.detector.expected_lasers;
-      in.spots = missing_or_failed(*d, d->passing_lasers(), d->rejected_lasers(), required);
-    }
+    // The LED centres first: they also tell where the tool's own image is.
     auto leds = d->leds_for_servo();
+    geometry::AxisImage<double> ax;
+    const bool have_leds = leds && led_centres(img, *leds, ax);
+    if (have_leds) predict_tool(*d, ax);
+    in.spots = spots(*d, t, in.spot_uv);
+    if (in.spots == Seen::Passed) last_spot_ = in.spot_uv;
     if (!leds) {
       in.leds = missing_or_failed(*d, d->passing_leds(), d->rejected_leds(), cfg_.detector.expected_leds);
       return in;
     }
-    if (in.spots != Seen::Passed) {
-      in.leds = Seen::Absent;  // d0 needs the spot
+    if (in.spots != Seen::Passed || !have_leds) {
+      in.leds = Seen::Absent;  // d0 needs the spot (and three LED centres)
       return in;
     }
-    // LED centres: the LED stage's ellipses, or the detector's blob centres when the contours are
-    // too small to fit (a few rows per field at low resolution).
-    const Field f = other(cfg_.detector.laser_field);
-    fill_led_response(img, f, *leds);
-    geometry::AxisImage<double> ax;
     ax.spot = in.spot_uv;
-    auto e = stage_.process(led_field_.cview(), f, *leds, cfg_.led_stage);
-    if (e) {
-      ax.led1 = e->leds[0].center;
-      ax.led2 = e->leds[1].center;
-      ax.led3 = e->leds[2].center;
-    } else {
-      if (leds->size() < 3) {
-        in.leds = Seen::Absent;
-        return in;
-      }
-      ax.led1 = (*leds)[0].centre;
-      ax.led2 = (*leds)[1].centre;
-      ax.led3 = (*leds)[2].centre;
-    }
-    // Order p, p1, p2, p3 along the line: by distance from the spot.
-    if ((ax.led2 - ax.spot).squaredNorm() < (ax.led1 - ax.spot).squaredNorm()) std::swap(ax.led1, ax.led2);
-    if ((ax.led3 - ax.spot).squaredNorm() < (ax.led2 - ax.spot).squaredNorm()) std::swap(ax.led2, ax.led3);
-    if ((ax.led2 - ax.spot).squaredNorm() < (ax.led1 - ax.spot).squaredNorm()) std::swap(ax.led1, ax.led2);
+    order_from(ax, ax.spot);
     in.leds = Seen::SnrFailed;  // a depth that fails its geometric checks is garbage
     auto m = geometry::measure_depth<double>(ax, spacing_, cfg_.depth);
     if (!m) return in;
@@ -237,23 +235,192 @@ class LaparoscopeLoop {
     return in;
   }
 
+  // LED centres: the LED stage's ellipses, or the detector's blob centres when the contours are
+  // too small to fit (a few rows per field at low resolution). False with fewer than three.
+  bool led_centres(ImageView<const std::uint8_t> img, std::span<const vision::Blob> leds,
+                   geometry::AxisImage<double>& ax) noexcept {
+    const Field f = other(cfg_.detector.laser_field);
+    fill_led_response(img, f, leds);
+    auto e = stage_.process(led_field_.cview(), f, leds, cfg_.led_stage);
+    if (e) {
+      ax.led1 = e->leds[0].center;
+      ax.led2 = e->leds[1].center;
+      ax.led3 = e->leds[2].center;
+      return true;
+    }
+    if (leds.size() < 3) return false;
+    ax.led1 = leds[0].centre;
+    ax.led2 = leds[1].centre;
+    ax.led3 = leds[2].centre;
+    return true;
+  }
+
+  // Order p1, p2, p3 along the line: by distance from the spot.
+  static void order_from(geometry::AxisImage<double>& ax, const Vec2<double>& spot) noexcept {
+    if ((ax.led2 - spot).squaredNorm() < (ax.led1 - spot).squaredNorm()) std::swap(ax.led1, ax.led2);
+    if ((ax.led3 - spot).squaredNorm() < (ax.led2 - spot).squaredNorm()) std::swap(ax.led2, ax.led3);
+    if ((ax.led2 - spot).squaredNorm() < (ax.led1 - spot).squaredNorm()) std::swap(ax.led1, ax.led2);
+  }
+
+  // The tool's own image (predict_tool_occlusion): the 3-D LED line from the LED centres (the
+  // metric model's camera and spacing), the tip led_tip_offset beyond P1 on the axis (r from the
+  // LED line, away from the camera), the shaft back from it as a capsule of the shaft's radius.
+  void predict_tool(const vision::MarkerDetection& d, geometry::AxisImage<double> ax) noexcept {
+    if (!cfg_.predict_tool_occlusion || !cfg_.depth.surface_leds) return;
+    // P1 is the LED nearest the spots: any laser blob this frame, else the last spot.
+    Vec2<double> ref = last_spot_;
+    auto pass = d.passing_lasers();
+    auto rej = d.rejected_lasers();
+    if (pass && rej && pass->size() + rej->size() > 0) {
+      Vec2<double> sum = Vec2<double>::Zero();
+      for (const auto& b : *pass) sum += b.centre;
+      for (const auto& b : *rej) sum += b.centre;
+      ref = sum / static_cast<double>(pass->size() + rej->size());
+    }
+    order_from(ax, ref);
+    const auto& model = *cfg_.depth.surface_leds;
+    geometry::SurfaceLedTolerances<double> tol;
+    tol.max_line_distance = cfg_.depth.max_line_distance;
+    auto line = geometry::reconstruct_led_line<double>(ax.led1, ax.led2, ax.led3, spacing_.p1p2(),
+                                                       spacing_.p1p3(), model.camera, tol);
+    if (!line) return;
+    const Vec3<double> w = line->direction;
+    Vec3<double> n = -line->led1 - w * w.dot(-line->led1);  // from the LED line towards the camera
+    if (!(n.norm() > 0.0)) return;
+    n.normalize();
+    const Vec3<double> tip = line->led1 + cfg_.led_tip_offset * w - model.radius * n;
+    Vec3<double> far = tip - cfg_.tool_image_length * w;
+    constexpr double kNear = 1e-3;
+    if (!(tip.z() > kNear)) return;
+    if (far.z() < kNear) far = tip + (tip.z() - kNear) / (tip.z() - far.z()) * (far - tip);
+    const auto project = [&](const Vec3<double>& p) {
+      const hw::Intrinsics<double>& k = model.camera;
+      const double x = p.x() / p.z(), y = p.y() / p.z(), r2 = x * x + y * y;
+      const double f = 1.0 + k.k1 * r2 + k.k2 * r2 * r2;
+      return Vec2<double>(k.fx * x * f + k.skew * y * f + k.cx, k.fy * y * f + k.cy);
+    };
+    const double fmax = std::max(model.camera.fx, model.camera.fy);
+    tool_a_ = project(tip);
+    tool_b_ = project(far);
+    tool_ra_ = model.radius * fmax / tip.z();
+    tool_rb_ = model.radius * fmax / far.z();
+    have_tool_ =
+        tool_a_.allFinite() && tool_b_.allFinite() && std::isfinite(tool_ra_) && std::isfinite(tool_rb_);
+    tool_rotation_ = 0.0;
+    tool_insertion_ = 0.0;
+  }
+
+  [[nodiscard]] bool tool_predicted() const noexcept {
+    return cfg_.predict_tool_occlusion && have_tool_ && tool_rotation_ <= cfg_.tool_image_max_rotation &&
+           tool_insertion_ <= cfg_.tool_image_max_insertion;
+  }
+
+  // True when a pixel of the blob lies on the predicted tool image (its margin included).
+  [[nodiscard]] bool touches_tool(const vision::Blob& b) const noexcept {
+    const Vec2<double> ab = tool_b_ - tool_a_;
+    const double L2 = ab.squaredNorm();
+    for (const vision::BlobPixel& p : b.pixels) {
+      const Vec2<double> q(p.x, p.y);
+      const double s = L2 > 0.0 ? std::clamp((q - tool_a_).dot(ab) / L2, 0.0, 1.0) : 0.0;
+      const double r = tool_ra_ + s * (tool_rb_ - tool_ra_) + cfg_.tool_image_margin_px;
+      if ((q - (tool_a_ + s * ab)).squaredNorm() <= r * r) return true;
+    }
+    return false;
+  }
+
+  // The spots' verdict and P. Without a tool prediction: the detector's rule (laser_centre()).
+  // With one, laser blobs touching the tool's image are hidden by it: the others must pass (at
+  // least the required number, at most the expected one, none failing), and P comes from them.
+  Seen spots(const vision::MarkerDetection& d, double t, Vec2<double>& uv) noexcept {
+    const int required =
+        cfg_.detector.servo_min_lasers > 0 ? cfg_.detector.servo_min_lasers : cfg_.detector.expected_lasers;
+    auto c = d.laser_centre();
+    if (!tool_predicted() || d.stats.overflow) {
+      if (!c) return missing_or_failed(d, d.passing_lasers(), d.rejected_lasers(), required);
+      uv = axis_point(d, c->uv, t);
+      return Seen::Passed;
+    }
+    auto pass = d.passing_lasers();
+    auto rej = d.rejected_lasers();
+    if (!pass || !rej) return Seen::SnrFailed;
+    std::array<Vec2<double>, 8> kept{};
+    std::size_t n = 0;
+    int touching = 0;
+    for (const vision::Blob& b : *pass) {
+      if (touches_tool(b)) {
+        ++touching;
+      } else if (n < kept.size()) {
+        kept[n++] = b.centre;
+      } else {
+        return Seen::SnrFailed;
+      }
+    }
+    bool failing = false;
+    for (const vision::Blob& b : *rej) {
+      if (touches_tool(b)) {
+        ++touching;
+      } else {
+        failing = true;
+      }
+    }
+    if (touching == 0) {  // nothing hidden by the tool: the detector's own verdict
+      if (!c) return missing_or_failed(d, pass, rej, required);
+      uv = axis_point(d, c->uv, t);
+      return Seen::Passed;
+    }
+    // The detector's rule on the blobs the tool does not touch.
+    if (static_cast<int>(n) > cfg_.detector.expected_lasers) return Seen::SnrFailed;
+    if (static_cast<int>(n) < required) return failing ? Seen::SnrFailed : Seen::Absent;
+    uv = axis_point_of(std::span<const Vec2<double>>(kept.data(), n));
+    return uv.allFinite() ? Seen::Passed : Seen::SnrFailed;
+  }
+
   // P, the tool axis on the organ, in the image: see LaparoscopeLoopConfig::axis_from_diagonals.
+  // Four spots: the diagonals; three: the complete diagonal at the remembered parameter; else the
+  // detector's centre plus the last offset from it to the axis point.
   Vec2<double> axis_point(const vision::MarkerDetection& d, const Vec2<double>& centre, double t) noexcept {
     if (!cfg_.axis_from_diagonals) return centre;
     auto las = d.lasers_for_servo();
-    if (las && las->size() == 4) {
+    if (las && (las->size() == 4 || las->size() == 3)) {
       std::array<Vec2<double>, 4> p{};
-      for (std::size_t i = 0; i < 4; ++i) p[i] = (*las)[i].centre;
-      auto a = geometry::spot_axis_point<double>(std::span<const Vec2<double>>(p));
+      for (std::size_t i = 0; i < las->size(); ++i) p[i] = (*las)[i].centre;
+      const auto a = pattern_point(std::span<const Vec2<double>>(p.data(), las->size()));
       if (a) {
-        axis_offset_ = a->uv - centre;
+        axis_offset_ = *a - centre;
         axis_offset_time_ = t;
         have_axis_offset_ = true;
-        return a->uv;
+        return *a;
       }
     }
     if (have_axis_offset_ && t - axis_offset_time_ <= cfg_.axis_offset_memory_s) return centre + axis_offset_;
     return centre;
+  }
+
+  // P from spots known to be the pattern's (none hidden by the tool among them): 3 or 4 spots as
+  // above; without a pattern to go on, their centre (Krupa 2003 §IV.A).
+  Vec2<double> axis_point_of(std::span<const Vec2<double>> p) noexcept {
+    if (cfg_.axis_from_diagonals) {
+      const auto a = pattern_point(p);
+      if (a) return *a;
+    }
+    Vec2<double> sum = Vec2<double>::Zero();
+    for (const auto& q : p) sum += q;
+    return sum / static_cast<double>(std::max<std::size_t>(1, p.size()));
+  }
+
+  std::optional<Vec2<double>> pattern_point(std::span<const Vec2<double>> p) noexcept {
+    if (p.size() == 4) {
+      auto a = geometry::spot_axis_point<double>(p);
+      if (!a) return std::nullopt;
+      pattern_ = *a;
+      have_pattern_ = true;
+      return a->uv;
+    }
+    if (p.size() == 3 && have_pattern_) {
+      auto a = geometry::spot_axis_point_three<double>(p, pattern_);
+      if (a) return a->uv;
+    }
+    return std::nullopt;
   }
 
   // The detector's high-pass response on the LED field, around each LED blob only.
@@ -299,6 +466,15 @@ class LaparoscopeLoop {
   Vec2<double> axis_offset_{Vec2<double>::Zero()};
   double axis_offset_time_{0.0};
   bool have_axis_offset_{false};
+  geometry::SpotAxisPoint<double> pattern_{};  // the last four-spot pattern (reset by a scan)
+  bool have_pattern_{false};
+  Vec2<double> last_spot_{Vec2<double>::Zero()};
+  // The predicted tool image: a capsule from the tip's image a (radius ra) to b (rb), px, and
+  // the motion commanded since it was predicted.
+  Vec2<double> tool_a_{Vec2<double>::Zero()}, tool_b_{Vec2<double>::Zero()};
+  double tool_ra_{0.0}, tool_rb_{0.0};
+  bool have_tool_{false};
+  double tool_rotation_{0.0}, tool_insertion_{0.0};
 };
 
 }  // namespace trocar::control

@@ -1,11 +1,13 @@
 // The point where the tool axis meets the organ, seen in the image, from the four laser spots of
 // the laser-pointing holder (Krupa 2003 §II.B, Fig. 2): the intersection of the diagonals of the
-// spot quadrilateral, which stays on the axis where the spots' centre of mass (§IV.A) does not.
+// spot quadrilateral, which stays on the axis where the spots' centre of mass (§IV.A) does not; with
+// one spot hidden, the complete diagonal at the remembered parameter.
 #pragma once
 
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
 #include <span>
 
 #include "trocar/core/result.hpp"
@@ -21,6 +23,18 @@ struct SpotAxisPoint {
   /// 0 the point sits at a spot's end of its diagonal (a nearly degenerate quadrilateral).
   S margin{S(0)};
   S sine{S(0)};  ///< |sin| of the angle between the diagonals (1: perpendicular)
+  /// The spots in angular order about their mean: the diagonals are q[0] q[2] and q[1] q[3].
+  std::array<Vec2<S>, 4> q{};
+  S a{S(0.5)};  ///< uv = q[0] + a (q[2] - q[0])
+  S b{S(0.5)};  ///< uv = q[1] + b (q[3] - q[1])
+};
+
+/// The axis point from three spots, one of the four hidden, and its quality.
+template <Scalar S>
+struct ThreeSpotAxisPoint {
+  Vec2<S> uv{Vec2<S>::Zero()};  ///< on the complete diagonal at the remembered parameter (px)
+  int hidden{0};                ///< index (in the remembered SpotAxisPoint::q) of the hidden spot
+  S residual{S(0)};  ///< RMS distance of the three spots from the remembered ones, moved with them (px)
 };
 
 /// Why the diagonals: the beams are symmetric about the tool axis, each opposite pair in a plane
@@ -68,6 +82,71 @@ template <Scalar S>
     return fail(Errc::kDegenerate, "spot_axis_point: the spot quadrilateral is not convex");
   out.uv = q[0] + a * d1;
   if (!out.uv.allFinite()) return fail(Errc::kNotFinite, "spot_axis_point: overflow");
+  out.q = q;
+  out.a = a;
+  out.b = b;
+  return out;
+}
+
+/// The axis point when one of the four spots is hidden (behind the tool, in a highlight), from the
+/// three others and the last four-spot solution `last`. The axis point lies on the diagonal whose
+/// two spots are both seen (the same plane argument as spot_axis_point), at a parameter along it
+/// that changes only with the wall's slant relative to the beams: the remembered one (last.a or
+/// last.b). Which spot is hidden is found by matching the three to the remembered pattern moved by
+/// their mean displacement (all 4 x 6 assignments). kInsufficientData unless exactly three spots,
+/// kNotFinite for non-finite input, kDegenerate when the best match leaves an RMS residual above
+/// max_residual times the remembered pattern's mean diagonal (the pattern changed, or a blob is
+/// not one of the spots).
+template <Scalar S>
+[[nodiscard]] Result<ThreeSpotAxisPoint<S>> spot_axis_point_three(std::span<const Vec2<S>> spots,
+                                                                  const SpotAxisPoint<S>& last,
+                                                                  S max_residual = S(0.1)) noexcept {
+  if (spots.size() != 3)
+    return fail(Errc::kInsufficientData, "spot_axis_point_three: need exactly three spots");
+  for (const auto& p : spots)
+    if (!p.allFinite()) return fail(Errc::kNotFinite, "spot_axis_point_three: non-finite spot");
+  for (const auto& p : last.q)
+    if (!p.allFinite()) return fail(Errc::kNotFinite, "spot_axis_point_three: non-finite remembered pattern");
+  static constexpr std::array<std::array<int, 3>, 6> perms{
+      {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}}};
+  const Vec2<S> mean_now = (spots[0] + spots[1] + spots[2]) / S(3);
+  S best = std::numeric_limits<S>::infinity();
+  int best_m = 0;
+  std::array<int, 3> best_perm{0, 1, 2};
+  for (int m = 0; m < 4; ++m) {
+    std::array<int, 3> idx{(m + 1) % 4, (m + 2) % 4, (m + 3) % 4};
+    const Vec2<S> mean_then =
+        (last.q[static_cast<std::size_t>(idx[0])] + last.q[static_cast<std::size_t>(idx[1])] +
+         last.q[static_cast<std::size_t>(idx[2])]) /
+        S(3);
+    for (const auto& pm : perms) {
+      S cost = S(0);
+      for (std::size_t i = 0; i < 3; ++i)
+        cost += (spots[static_cast<std::size_t>(pm[i])] - mean_now -
+                 (last.q[static_cast<std::size_t>(idx[i])] - mean_then))
+                    .squaredNorm();
+      if (cost < best) {
+        best = cost;
+        best_m = m;
+        best_perm = pm;
+      }
+    }
+  }
+  const S diag = S(0.5) * ((last.q[2] - last.q[0]).norm() + (last.q[3] - last.q[1]).norm());
+  ThreeSpotAxisPoint<S> out;
+  out.hidden = best_m;
+  out.residual = std::sqrt(best / S(3));
+  if (!(diag > S(0)) || !(out.residual <= max_residual * diag))
+    return fail(Errc::kDegenerate,
+                "spot_axis_point_three: the three spots do not match the remembered pattern");
+  // The spot now matched to remembered index k.
+  std::array<Vec2<S>, 4> now{};
+  for (std::size_t i = 0; i < 3; ++i)
+    now[static_cast<std::size_t>((best_m + 1 + static_cast<int>(i)) % 4)] =
+        spots[static_cast<std::size_t>(best_perm[i])];
+  out.uv = best_m % 2 == 1 ? Vec2<S>(now[0] + last.a * (now[2] - now[0]))
+                           : Vec2<S>(now[1] + last.b * (now[3] - now[1]));
+  if (!out.uv.allFinite()) return fail(Errc::kNotFinite, "spot_axis_point_three: overflow");
   return out;
 }
 
