@@ -159,6 +159,7 @@ struct World {
     c.depth.surface_leds = geometry::SurfaceLedModel<double>{k.intrinsics, k.tool_radius};
     c.predict_tool_occlusion = true;
     c.led_tip_offset = -k.leds.offsets[0];
+    c.merge_spot_px = 2.0;
   }
   return c;
 }

@@ -146,14 +146,20 @@ enum class Cause : int {
   SurplusSpot,
   Highlight,
   SpotMiss,
+  SpotOther,
   LedHighlight,
   LedMiss,
   LedDepth,
   kCount
 };
-constexpr std::array<const char*, static_cast<int>(Cause::kCount)> kCauseName{
-    "spot at the tip",  "surplus spot", "spot in highlight", "spot missed",
-    "LED in highlight", "LED missed",   "LED depth check"};
+constexpr std::array<const char*, static_cast<int>(Cause::kCount)> kCauseName{"spot at the tip",
+                                                                              "surplus spot",
+                                                                              "spot near the highlight",
+                                                                              "spot missed by the detector",
+                                                                              "spot pattern",
+                                                                              "LED near the highlight",
+                                                                              "LED missed",
+                                                                              "LED depth check"};
 
 // Distance (px) from q to the image of the tool's shaft (tip to 40 mm up the shaft), less the
 // shaft's image radius: <= 0 inside it.
@@ -170,26 +176,55 @@ double shaft_distance(const demo::World& w, const Vec2<double>& q) {
   return (q - (*a + s * ab)).norm() - r;
 }
 
+// Grey levels the simulated highlight adds at q (400 exp(-r^2 / 2 sigma^2) at the image centre).
+double highlight_at(const demo::World& w, const Vec2<double>& q) {
+  const auto& k = w.scene.config();
+  const double s = k.specular_radius_px;
+  return k.specular
+             ? 400.0 * std::exp(-0.5 * (q - Vec2<double>(k.intrinsics.cx, k.intrinsics.cy)).squaredNorm() /
+                                (s * s))
+             : 0.0;
+}
+
+// The failing group's markers that no passing blob explains (within 3 px), by their situation in
+// the simulator: cut by the tool (centre within 2 sigma of its edge), on the highlight (which adds
+// more than 30 grey levels there), else missed by the detector.
 Cause classify(const demo::World& w, const trocar::vision::MarkerDetection* d, const c::ProcedureInput& in) {
   const auto& tr = w.camera->truth();
-  const auto& k = w.scene.config();
-  const Vec2<double> mid(k.intrinsics.cx, k.intrinsics.cy);
-  const double hl = 1.5 * k.specular_radius_px;  // the highlight saturates within about 1.4 sigma
+  const auto explained = [](const auto& set, const Vec2<double>& uv) {
+    if (!set) return false;
+    for (const auto& b : *set)
+      if ((b.centre - uv).norm() < 3.0) return true;
+    return false;
+  };
   if (in.spots == c::Seen::SnrFailed) {
-    if (d != nullptr) {
-      const auto pass = d->passing_lasers();
-      if (pass && pass->size() > 4) return Cause::SurplusSpot;
+    if (d == nullptr) return Cause::SpotMiss;
+    const auto pass = d->passing_lasers();
+    if (pass && pass->size() > 4) return Cause::SurplusSpot;
+    // A spot whose centre the tool covers is expected to be missing; the cause is a visible one.
+    bool hl = false, cut = false, miss = false, hidden = false;
+    for (const auto& m : tr.lasers) {
+      if (!m.drawn || explained(pass, m.uv)) continue;
+      if (!m.visible) {
+        hidden = true;
+      } else if (highlight_at(w, m.uv) > 30.0) {
+        hl = true;
+      } else if (shaft_distance(w, m.uv) < 2.0 * m.radius_px) {
+        cut = true;
+      } else {
+        miss = true;
+      }
     }
-    for (const auto& m : tr.lasers)
-      if (m.drawn && shaft_distance(w, m.uv) < 3.0 * m.radius_px) return Cause::TipOcclusion;
-    for (const auto& m : tr.lasers)
-      if (m.drawn && (m.saturated_centre || (m.uv - mid).norm() < hl + 2.0 * m.radius_px))
-        return Cause::Highlight;
-    return Cause::SpotMiss;
+    if (hl) return Cause::Highlight;
+    if (cut || hidden) return Cause::TipOcclusion;
+    return miss ? Cause::SpotMiss : Cause::SpotOther;
   }
   if (d != nullptr && d->leds_for_servo()) return Cause::LedDepth;
+  const auto pass = d != nullptr ? d->passing_leds()
+                                 : trocar::Result<std::span<const trocar::vision::Blob>>(
+                                       trocar::fail(trocar::Errc::kSafetyStop, "no detection"));
   for (const auto& m : tr.leds)
-    if (m.drawn && (m.saturated_centre || (m.uv - mid).norm() < hl + m.radius_px)) return Cause::LedHighlight;
+    if (m.drawn && !explained(pass, m.uv) && highlight_at(w, m.uv) > 30.0) return Cause::LedHighlight;
   return Cause::LedMiss;
 }
 
@@ -304,11 +339,14 @@ Counts count_converged(int runs, std::uint64_t first_seed, bool surface_leds) {
   return n;
 }
 
-// CI, 8 seeded worlds (2 under the sanitizers, which make each run slow): the loop reaches step 6
-// and holds the set-points within the procedure's own bounds (3 px on the TRUE axis point, 1 mm on
-// the measured d0, breathing-period means) in all but one. A loop that stalls, fails or servoes a
-// biased image point fails (seed 1000 is the one outside: a hold falls in its averaging window).
-// The goal against the true d0 is the 100-run test below (not met: docs/servo.md).
+// CI, 8 seeded worlds (2 under the sanitizers, which make each run slow), d0 from the metric
+// surface-LED model and the tool's image predicted (demo::loop_config(world, true)): the loop
+// reaches step 6 in all but one and holds the TRUE axis point within 1 px of (u*, v*) and the TRUE
+// d0 within 0.5 mm of d0* (the goal, breathing-period means) in at least 5. Over the 100
+// worlds below about 93 % reach step 6 and 60 % meet the goal (docs/servo.md), so 7 and 5 of 8 are
+// the expected counts less about one standard deviation; a loop that stalls, fails or servoes a
+// biased point or depth falls below them. The runs that miss are S/N holds near the target (spots
+// on the highlight's flank), which the study prints by cause.
 TEST(ClosedLoop, ConvergesFromRandomStarts) {
 #if defined(TROCAR_SANITIZE) || defined(__SANITIZE_ADDRESS__)
   constexpr int kRuns = 2;
@@ -317,13 +355,59 @@ TEST(ClosedLoop, ConvergesFromRandomStarts) {
 #endif
   const Counts n = count_converged(kRuns, 1000, true);
   EXPECT_GE(n.reached, kRuns - 1);
-  EXPECT_GE(n.procedure, kRuns - 1);
+  EXPECT_GE(n.goal, kRuns == 8 ? 5 : 1);
 }
 
 // The goal on 100 worlds (docs/servo.md gives the last result). Run with
 // --gtest_also_run_disabled_tests.
 TEST(ClosedLoop, DISABLED_ConvergesFromRandomStartsInAtLeast95Of100Runs) {
   EXPECT_GE(count_converged(100, 1000, true).goal, 95);
+}
+
+// The tool's image the loop predicts from its LEDs (metric model) is where the simulator draws the
+// tool: in every cycle with fresh LEDs the predicted tip lies within half the shaft's image radius
+// of the true tip's image, and every spot the shaft hides lies inside the predicted capsule.
+TEST(ClosedLoop, PredictsItsToolImageFromTheLeds) {
+  demo::WorldOptions opt;
+  opt.hidden = false;
+  int checked = 0, hidden_checked = 0;
+  double tip_sum = 0.0, tip_max = 0.0;
+  for (std::uint64_t seed : {1007u, 1020u}) {
+    auto w = demo::make_world(seed, opt);
+    ASSERT_TRUE(w);
+    auto& world = **w;
+    const auto cfg = demo::loop_config(world, true);
+    auto loop =
+        c::LaparoscopeLoop<sim::SimInterlacedCamera, sim::RcmRobot>::create(cfg, *world.camera, world.robot);
+    ASSERT_TRUE(loop);
+    for (int i = 0; i < 8 * 50; ++i) {
+      const auto r = loop->cycle();
+      const auto tool = loop->tool_image();
+      if (!tool || r.features.leds != c::Seen::Passed) continue;
+      const auto& tr = world.camera->truth();
+      const auto tip = world.scene.camera().project(tr.T_world_tool.translation());
+      ASSERT_TRUE(tip);
+      const double e = (tool->tip_uv - *tip).norm();
+      EXPECT_LT(e, 0.5 * tool->tip_radius_px) << "seed " << seed << " t " << r.time_s;
+      tip_sum += e;
+      tip_max = std::max(tip_max, e);
+      ++checked;
+      const Vec2<double> ab = tool->shaft_uv - tool->tip_uv;
+      for (const auto& m : tr.lasers) {
+        if (!m.drawn || m.visible) continue;
+        const double s = std::clamp((m.uv - tool->tip_uv).dot(ab) / ab.squaredNorm(), 0.0, 1.0);
+        const double r_px = tool->tip_radius_px + s * (tool->shaft_radius_px - tool->tip_radius_px);
+        EXPECT_LT((m.uv - (tool->tip_uv + s * ab)).norm(), r_px + cfg.tool_image_margin_px)
+            << "seed " << seed;
+        ++hidden_checked;
+      }
+    }
+  }
+  EXPECT_GT(checked, 100);
+  EXPECT_GT(hidden_checked, 0);
+  std::printf(
+      "tool image: %d cycles checked, tip error mean %.2f px, max %.2f px; %d hidden spots inside it\n",
+      checked, tip_sum / std::max(1, checked), tip_max, hidden_checked);
 }
 
 struct Rig {

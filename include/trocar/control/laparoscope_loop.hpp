@@ -61,6 +61,9 @@ struct LaparoscopeLoopConfig {
   double tool_image_length{0.1};           ///< length of the predicted shaft from the tip, m
   double tool_image_max_rotation{0.01};    ///< the prediction holds until the tool turned this much, rad
   double tool_image_max_insertion{0.002};  ///< ... or moved this much along its axis, m
+  /// Two passing laser blobs closer than this (px) are one spot the detector split (a spot on a
+  /// highlight's flank), not a surplus spot; 0: off (every passing blob counts).
+  double merge_spot_px{0.0};
 };
 
 /// What one cycle saw and did (for logs, plots and tests).
@@ -74,6 +77,15 @@ struct CycleReport {
   bool saturated{false};
   std::string_view reason{};
   Status robot_status{};
+};
+
+/// The tool's own image as the loop predicts it from the LEDs (predict_tool_occlusion): a capsule
+/// from the tip's image to a point of the shaft tool_image_length back, px.
+struct ToolImage {
+  Vec2<double> tip_uv{Vec2<double>::Zero()};
+  Vec2<double> shaft_uv{Vec2<double>::Zero()};
+  double tip_radius_px{0.0};    ///< the shaft's image radius at the tip
+  double shaft_radius_px{0.0};  ///< ... and at shaft_uv
 };
 
 /// The loop: one cycle() per frame. Not thread-safe; cycle() is noexcept and allocation-free after
@@ -98,7 +110,7 @@ class LaparoscopeLoop {
           "LaparoscopeLoop: predict_tool_occlusion needs depth.surface_leds (camera and shaft radius)");
     if (c.predict_tool_occlusion &&
         !(c.led_tip_offset >= 0.0 && c.tool_image_margin_px >= 0.0 && c.tool_image_length > 0.0 &&
-          c.tool_image_max_rotation >= 0.0 && c.tool_image_max_insertion >= 0.0))
+          c.tool_image_max_rotation >= 0.0 && c.tool_image_max_insertion >= 0.0 && c.merge_spot_px >= 0.0))
       return fail(Errc::kInvalidArgument, "LaparoscopeLoop: invalid tool-image settings");
     if (camera.width() < 8 || camera.height() < 8 || camera.height() % 2 != 0)
       return fail(Errc::kInvalidArgument,
@@ -131,6 +143,12 @@ class LaparoscopeLoop {
   [[nodiscard]] const RecoveryProcedure& procedure() const noexcept { return procedure_; }
   [[nodiscard]] const vision::MarkerDetection* last_detection() const noexcept {
     return have_detection_ ? &detection_ : nullptr;
+  }
+  /// The predicted tool image while it holds (the tool has not moved beyond the set bounds since
+  /// the LEDs it comes from); nullopt without prediction (for display, logging and tests).
+  [[nodiscard]] std::optional<ToolImage> tool_image() const noexcept {
+    if (!tool_predicted()) return std::nullopt;
+    return ToolImage{tool_a_, tool_b_, tool_ra_, tool_rb_};
   }
 
  private:
@@ -334,45 +352,60 @@ class LaparoscopeLoop {
   Seen spots(const vision::MarkerDetection& d, double t, Vec2<double>& uv) noexcept {
     const int required =
         cfg_.detector.servo_min_lasers > 0 ? cfg_.detector.servo_min_lasers : cfg_.detector.expected_lasers;
+    const int expected = cfg_.detector.expected_lasers;
     auto c = d.laser_centre();
-    if (!tool_predicted() || d.stats.overflow) {
-      if (!c) return missing_or_failed(d, d.passing_lasers(), d.rejected_lasers(), required);
+    auto pass = d.passing_lasers();
+    auto rej = d.rejected_lasers();
+    const bool predicted = tool_predicted();
+    if ((!predicted && !(cfg_.merge_spot_px > 0.0)) || d.stats.overflow || !pass || !rej) {
+      if (!c) return missing_or_failed(d, pass, rej, required);
       uv = axis_point(d, c->uv, t);
       return Seen::Passed;
     }
-    auto pass = d.passing_lasers();
-    auto rej = d.rejected_lasers();
-    if (!pass || !rej) return Seen::SnrFailed;
+    // Passing blobs closer than merge_spot_px are one spot the detector split (weighted centre).
     std::array<Vec2<double>, 8> kept{};
+    std::array<double, 8> weight{};
     std::size_t n = 0;
-    int touching = 0;
+    int touching = 0, merged = 0;
     for (const vision::Blob& b : *pass) {
-      if (touches_tool(b)) {
+      if (predicted && touches_tool(b)) {
         ++touching;
-      } else if (n < kept.size()) {
-        kept[n++] = b.centre;
-      } else {
-        return Seen::SnrFailed;
+        continue;
       }
+      bool joined = false;
+      for (std::size_t i = 0; i < n && !joined; ++i) {
+        if ((kept[i] - b.centre).norm() >= cfg_.merge_spot_px) continue;
+        const double wb = static_cast<double>(b.pixel_count);
+        kept[i] = (weight[i] * kept[i] + wb * b.centre) / (weight[i] + wb);
+        weight[i] += wb;
+        joined = true;
+        ++merged;
+      }
+      if (joined) continue;
+      if (n == kept.size()) return Seen::SnrFailed;
+      kept[n] = b.centre;
+      weight[n++] = static_cast<double>(b.pixel_count);
     }
     bool failing = false;
     for (const vision::Blob& b : *rej) {
-      if (touches_tool(b)) {
+      if (predicted && touches_tool(b)) {
         ++touching;
       } else {
         failing = true;
       }
     }
-    if (touching == 0) {  // nothing hidden by the tool: the detector's own verdict
-      if (!c) return missing_or_failed(d, pass, rej, required);
-      uv = axis_point(d, c->uv, t);
-      return Seen::Passed;
+    // The detector's rule on the spots the tool does not touch (a blob on the tool's image is
+    // never used: cut by the tool, its centre is biased).
+    const int m = static_cast<int>(n);
+    if (touching > 0 || merged > 0) {
+      if (m > expected) return Seen::SnrFailed;
+      if (m < required) return failing ? Seen::SnrFailed : Seen::Absent;
+      uv = axis_point_of(std::span<const Vec2<double>>(kept.data(), n));
+      return uv.allFinite() ? Seen::Passed : Seen::SnrFailed;
     }
-    // The detector's rule on the blobs the tool does not touch.
-    if (static_cast<int>(n) > cfg_.detector.expected_lasers) return Seen::SnrFailed;
-    if (static_cast<int>(n) < required) return failing ? Seen::SnrFailed : Seen::Absent;
-    uv = axis_point_of(std::span<const Vec2<double>>(kept.data(), n));
-    return uv.allFinite() ? Seen::Passed : Seen::SnrFailed;
+    if (!c) return missing_or_failed(d, pass, rej, required);
+    uv = axis_point(d, c->uv, t);
+    return Seen::Passed;
   }
 
   // P, the tool axis on the organ, in the image: see LaparoscopeLoopConfig::axis_from_diagonals.
