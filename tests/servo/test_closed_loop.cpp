@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -137,8 +139,104 @@ double mean(const std::vector<double>& x) {
   return x.empty() ? 1e9 : s / static_cast<double>(x.size());
 }
 
+// Why a servoed marker group failed its S/N check in one cycle, from the detection and the
+// simulator's truth (for the study's report only; nothing in the loop reads the truth).
+enum class Cause : int {
+  TipOcclusion,
+  SurplusSpot,
+  Highlight,
+  SpotMiss,
+  SpotOther,
+  LedHighlight,
+  LedMiss,
+  LedDepth,
+  kCount
+};
+constexpr std::array<const char*, static_cast<int>(Cause::kCount)> kCauseName{"spot at the tip",
+                                                                              "surplus spot",
+                                                                              "spot near the highlight",
+                                                                              "spot missed by the detector",
+                                                                              "spot pattern",
+                                                                              "LED near the highlight",
+                                                                              "LED missed",
+                                                                              "LED depth check"};
+
+// Distance (px) from q to the image of the tool's shaft (tip to 40 mm up the shaft), less the
+// shaft's image radius: <= 0 inside it.
+double shaft_distance(const demo::World& w, const Vec2<double>& q) {
+  const auto& tr = w.camera->truth();
+  const auto& cam = w.scene.camera();
+  const trocar::Vec3<double> tip = tr.T_world_tool.translation(), z = tr.T_world_tool.linear().col(2);
+  const auto a = cam.project(tip), b = cam.project(tip - 0.04 * z);
+  if (!a || !b) return 1e9;
+  const double depth = (cam.T_cam_world() * tip).z();
+  const double r = w.scene.config().tool_radius * cam.intrinsics().fx / depth;
+  const Vec2<double> ab = *b - *a;
+  const double s = std::clamp((q - *a).dot(ab) / std::max(1e-9, ab.squaredNorm()), 0.0, 1.0);
+  return (q - (*a + s * ab)).norm() - r;
+}
+
+// Grey levels the simulated highlight adds at q (400 exp(-r^2 / 2 sigma^2) at the image centre).
+double highlight_at(const demo::World& w, const Vec2<double>& q) {
+  const auto& k = w.scene.config();
+  const double s = k.specular_radius_px;
+  return k.specular
+             ? 400.0 * std::exp(-0.5 * (q - Vec2<double>(k.intrinsics.cx, k.intrinsics.cy)).squaredNorm() /
+                                (s * s))
+             : 0.0;
+}
+
+// The failing group's markers that no passing blob explains (within 3 px), by their situation in
+// the simulator: cut by the tool (centre within 2 sigma of its edge), on the highlight (which adds
+// more than 30 grey levels there), else missed by the detector.
+Cause classify(const demo::World& w, const trocar::vision::MarkerDetection* d, const c::ProcedureInput& in) {
+  const auto& tr = w.camera->truth();
+  const auto explained = [](const auto& set, const Vec2<double>& uv) {
+    if (!set) return false;
+    for (const auto& b : *set)
+      if ((b.centre - uv).norm() < 3.0) return true;
+    return false;
+  };
+  if (in.spots == c::Seen::SnrFailed) {
+    if (d == nullptr) return Cause::SpotMiss;
+    const auto pass = d->passing_lasers();
+    if (pass && pass->size() > 4) return Cause::SurplusSpot;
+    // A spot whose centre the tool covers is expected to be missing; the cause is a visible one.
+    bool hl = false, cut = false, miss = false, hidden = false;
+    for (const auto& m : tr.lasers) {
+      if (!m.drawn || explained(pass, m.uv)) continue;
+      if (!m.visible) {
+        hidden = true;
+      } else if (highlight_at(w, m.uv) > 30.0) {
+        hl = true;
+      } else if (shaft_distance(w, m.uv) < 2.0 * m.radius_px) {
+        cut = true;
+      } else {
+        miss = true;
+      }
+    }
+    if (hl) return Cause::Highlight;
+    if (cut || hidden) return Cause::TipOcclusion;
+    return miss ? Cause::SpotMiss : Cause::SpotOther;
+  }
+  if (d != nullptr && d->leds_for_servo()) return Cause::LedDepth;
+  const auto pass = d != nullptr ? d->passing_leds()
+                                 : trocar::Result<std::span<const trocar::vision::Blob>>(
+                                       trocar::fail(trocar::Errc::kSafetyStop, "no detection"));
+  for (const auto& m : tr.leds)
+    if (m.drawn && !explained(pass, m.uv) && highlight_at(w, m.uv) > 30.0) return Cause::LedHighlight;
+  return Cause::LedMiss;
+}
+
 struct Convergence {
   bool reached{false};
+  double t_reach{-1.0};       ///< time step 6 was first reached, s
+  double hold_s{0.0};         ///< time in S/N holds, s
+  double window_hold_s{0.0};  ///< of which in the averaging window
+  int rescans{0};             ///< returns to the scan after step 2 was entered
+  int absent{0};              ///< servo-stage cycles with too few spots (none failing)
+  std::array<int, static_cast<int>(Cause::kCount)> causes{};  ///< S/N-failing cycles by cause
+  Stage last{Stage::Scan};
   double px{1e9};           ///< |true axis point - (u*, v*)|, breathing-period mean
   double mm{1e9};           ///< |true d0 - d0*|, breathing-period mean
   double mm_measured{1e9};  ///< |measured d0 - d0*|, breathing-period mean
@@ -149,7 +247,7 @@ struct Convergence {
 // once the procedure reaches step 6, wait 1 s, then average over one breathing period (the
 // proportional loop cannot cancel a 4 s breathing instantaneously at 1 rad/s) the TRUE image of
 // the axis point on the organ and the TRUE depth d0 from the simulator.
-Convergence converge(std::uint64_t seed) {
+Convergence converge(std::uint64_t seed, bool surface_leds) {
   Convergence out;
   demo::WorldOptions opt;
   opt.hidden = false;
@@ -158,16 +256,29 @@ Convergence converge(std::uint64_t seed) {
   if (!w) return out;
   auto& world = **w;
   SpyRobot robot(world.robot);
-  auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(demo::loop_config(world),
-                                                                             *world.camera, robot);
+  auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(
+      demo::loop_config(world, surface_leds), *world.camera, robot);
   EXPECT_TRUE(loop);
   if (!loop) return out;
   std::vector<double> eu, ev, ed, em;
   double t_reach = -1.0;
+  bool identified = false;
+  Stage prev = Stage::Scan;
   for (int i = 0; i < 20 * 50; ++i) {
     const auto r = loop->cycle();
     if (t_reach < 0.0 && r.stage == Stage::Position) t_reach = r.time_s;
-    if (t_reach >= 0.0 && r.time_s > t_reach + 1.0) {
+    if (r.stage == Stage::Identify) identified = true;
+    if (identified && r.stage == Stage::Scan && prev != Stage::Scan) ++out.rescans;
+    if (identified && r.stage != Stage::Scan && r.features.spots == c::Seen::Absent) ++out.absent;
+    prev = r.stage;
+    out.last = r.stage;
+    const bool in_window = t_reach >= 0.0 && r.time_s > t_reach + 1.0;
+    if (r.stop && r.stop_cause == c::LoopStop::Procedure && r.stage == Stage::Hold) {
+      out.hold_s += 0.02;
+      if (in_window) out.window_hold_s += 0.02;
+      ++out.causes[static_cast<std::size_t>(classify(world, loop->last_detection(), r.features))];
+    }
+    if (in_window) {
       const auto& tr = world.camera->truth();
       eu.push_back(tr.axis_point_uv.x() - world.centre_uv.x());
       ev.push_back(tr.axis_point_uv.y() - world.centre_uv.y());
@@ -178,6 +289,7 @@ Convergence converge(std::uint64_t seed) {
   }
   out.bad = robot.bad_;
   out.reached = t_reach >= 0.0;
+  out.t_reach = t_reach;
   if (out.reached && !eu.empty()) {
     out.px = std::hypot(mean(eu), mean(ev));
     out.mm = 1e3 * std::abs(mean(ed));
@@ -192,20 +304,34 @@ struct Counts {
   int procedure{0};  ///< < 3 px (true axis point) and < 1 mm (measured d0): the procedure's own bounds
 };
 
-Counts count_converged(int runs, std::uint64_t first_seed) {
+Counts count_converged(int runs, std::uint64_t first_seed, bool surface_leds) {
   Counts n;
+  std::array<int, static_cast<int>(Cause::kCount)> causes{}, causes_missed{};
   for (int run = 0; run < runs; ++run) {
     const std::uint64_t seed = first_seed + static_cast<std::uint64_t>(run);
-    const Convergence c = converge(seed);
+    const Convergence c = converge(seed, surface_leds);
     EXPECT_EQ(c.bad, 0) << "seed " << seed;
-    std::printf("seed %llu: %s, %.2f px, true d0 %.2f mm, measured d0 %.2f mm off\n",
-                static_cast<unsigned long long>(seed), c.reached ? "step 6" : "not at step 6", c.px, c.mm,
-                c.mm_measured);
+    const bool goal = c.reached && c.px < 1.0 && c.mm < 0.5;
+    std::string why;
+    for (std::size_t k = 0; k < causes.size(); ++k) {
+      causes[k] += c.causes[k];
+      if (!goal) causes_missed[k] += c.causes[k];
+      if (c.causes[k] > 0) why += std::string(", ") + kCauseName[k] + " " + std::to_string(c.causes[k]);
+    }
+    std::printf(
+        "seed %llu: %s (%.2f s), %.2f px, true d0 %.2f mm, measured d0 %.2f mm off; holds %.2f s (%.2f s in "
+        "the window), %d rescans, %d cycles without enough spots, ends in %s%s\n",
+        static_cast<unsigned long long>(seed), c.reached ? "step 6" : "not at step 6", c.t_reach, c.px, c.mm,
+        c.mm_measured, c.hold_s, c.window_hold_s, c.rescans, c.absent,
+        std::string(c::to_string(c.last)).c_str(), why.c_str());
     if (!c.reached) continue;
     ++n.reached;
-    if (c.px < 1.0 && c.mm < 0.5) ++n.goal;
+    if (goal) ++n.goal;
     if (c.px < 3.0 && c.mm_measured < 1.0) ++n.procedure;
   }
+  for (std::size_t k = 0; k < causes.size(); ++k)
+    std::printf("S/N-failing cycles, %s: %d (%d in runs that missed the goal)\n", kCauseName[k], causes[k],
+                causes_missed[k]);
   std::printf(
       "closed loop: %d of %d runs reached step 6, %d within 1 px and 0.5 mm of the true axis point and d0, "
       "%d within 3 px and 1 mm (measured d0)\n",
@@ -213,26 +339,75 @@ Counts count_converged(int runs, std::uint64_t first_seed) {
   return n;
 }
 
-// CI, 8 seeded worlds (2 under the sanitizers, which make each run slow): the loop reaches step 6
-// and holds the set-points within the procedure's own bounds (3 px on the TRUE axis point, 1 mm on
-// the measured d0, breathing-period means) in all but one. A loop that stalls, fails or servoes a
-// biased image point fails (seed 1000 is the one outside: a hold falls in its averaging window).
-// The goal against the true d0 is the 100-run test below (not met: docs/servo.md).
+// CI, 8 seeded worlds (2 under the sanitizers, which make each run slow), d0 from the metric
+// surface-LED model and the tool's image predicted (demo::loop_config(world, true)): the loop
+// reaches step 6 in all but one and holds the TRUE axis point within 1 px of (u*, v*) and the TRUE
+// d0 within 0.5 mm of d0* (the goal, breathing-period means) in at least 5. Over the 100
+// worlds below about 93 % reach step 6 and 60 % meet the goal (docs/servo.md), so 7 and 5 of 8 are
+// the expected counts less about one standard deviation; a loop that stalls, fails or servoes a
+// biased point or depth falls below them. The runs that miss are S/N holds near the target (spots
+// on the highlight's flank), which the study prints by cause.
 TEST(ClosedLoop, ConvergesFromRandomStarts) {
 #if defined(TROCAR_SANITIZE) || defined(__SANITIZE_ADDRESS__)
   constexpr int kRuns = 2;
 #else
   constexpr int kRuns = 8;
 #endif
-  const Counts n = count_converged(kRuns, 1000);
+  const Counts n = count_converged(kRuns, 1000, true);
   EXPECT_GE(n.reached, kRuns - 1);
-  EXPECT_GE(n.procedure, kRuns - 1);
+  EXPECT_GE(n.goal, kRuns == 8 ? 5 : 1);
 }
 
 // The goal on 100 worlds (docs/servo.md gives the last result). Run with
 // --gtest_also_run_disabled_tests.
 TEST(ClosedLoop, DISABLED_ConvergesFromRandomStartsInAtLeast95Of100Runs) {
-  EXPECT_GE(count_converged(100, 1000).goal, 95);
+  EXPECT_GE(count_converged(100, 1000, true).goal, 95);
+}
+
+// The tool's image the loop predicts from its LEDs (metric model) is where the simulator draws the
+// tool: in every cycle with fresh LEDs the predicted tip lies within half the shaft's image radius
+// of the true tip's image, and every spot the shaft hides lies inside the predicted capsule.
+TEST(ClosedLoop, PredictsItsToolImageFromTheLeds) {
+  demo::WorldOptions opt;
+  opt.hidden = false;
+  int checked = 0, hidden_checked = 0;
+  double tip_sum = 0.0, tip_max = 0.0;
+  for (std::uint64_t seed : {1007u, 1020u}) {
+    auto w = demo::make_world(seed, opt);
+    ASSERT_TRUE(w);
+    auto& world = **w;
+    const auto cfg = demo::loop_config(world, true);
+    auto loop =
+        c::LaparoscopeLoop<sim::SimInterlacedCamera, sim::RcmRobot>::create(cfg, *world.camera, world.robot);
+    ASSERT_TRUE(loop);
+    for (int i = 0; i < 8 * 50; ++i) {
+      const auto r = loop->cycle();
+      const auto tool = loop->tool_image();
+      if (!tool || r.features.leds != c::Seen::Passed) continue;
+      const auto& tr = world.camera->truth();
+      const auto tip = world.scene.camera().project(tr.T_world_tool.translation());
+      ASSERT_TRUE(tip);
+      const double e = (tool->tip_uv - *tip).norm();
+      EXPECT_LT(e, 0.5 * tool->tip_radius_px) << "seed " << seed << " t " << r.time_s;
+      tip_sum += e;
+      tip_max = std::max(tip_max, e);
+      ++checked;
+      const Vec2<double> ab = tool->shaft_uv - tool->tip_uv;
+      for (const auto& m : tr.lasers) {
+        if (!m.drawn || m.visible) continue;
+        const double s = std::clamp((m.uv - tool->tip_uv).dot(ab) / ab.squaredNorm(), 0.0, 1.0);
+        const double r_px = tool->tip_radius_px + s * (tool->shaft_radius_px - tool->tip_radius_px);
+        EXPECT_LT((m.uv - (tool->tip_uv + s * ab)).norm(), r_px + cfg.tool_image_margin_px)
+            << "seed " << seed;
+        ++hidden_checked;
+      }
+    }
+  }
+  EXPECT_GT(checked, 100);
+  EXPECT_GT(hidden_checked, 0);
+  std::printf(
+      "tool image: %d cycles checked, tip error mean %.2f px, max %.2f px; %d hidden spots inside it\n",
+      checked, tip_sum / std::max(1, checked), tip_max, hidden_checked);
 }
 
 struct Rig {
@@ -262,6 +437,20 @@ bool run_until(Rig& r, Stage s, int max_cycles) {
   for (int i = 0; i < max_cycles; ++i)
     if (r.loop->cycle().stage == s) return true;
   return false;
+}
+
+// The tool-image prediction needs the calibrated camera and the shaft radius of the metric model.
+TEST(ClosedLoop, ToolOcclusionNeedsTheSurfaceLedModel) {
+  auto w = demo::make_world(5);
+  ASSERT_TRUE(w);
+  auto cfg = demo::loop_config(**w, true);
+  EXPECT_TRUE(
+      (c::LaparoscopeLoop<sim::SimInterlacedCamera, sim::RcmRobot>::create(cfg, *(*w)->camera, (*w)->robot)));
+  cfg.depth.surface_leds.reset();
+  const auto bad =
+      c::LaparoscopeLoop<sim::SimInterlacedCamera, sim::RcmRobot>::create(cfg, *(*w)->camera, (*w)->robot);
+  ASSERT_FALSE(bad);
+  EXPECT_EQ(bad.error().code, trocar::Errc::kInvalidArgument);
 }
 
 TEST(ClosedLoop, AllocatesNothingPerCycleAtSteadyState) {
