@@ -35,10 +35,14 @@ if(_ceres_srcs)
   target_link_libraries(trocar_header_check_ceres PRIVATE trocar_ceres trocar_warnings)
 endif()
 
-# The check is about includes and warnings, not code: -O0 (the last -O wins) keeps its cost to
-# parsing; instantiations are not optimised.
+# Each TU is compiled at -O2 (the last -O wins), the level of scripts/header_times.sh, through
+# scripts/cpucc.sh, which logs its CPU seconds: the package_header_times test prints that log, so
+# the cost of every header alone is measured by the build that checks it, not by a second compile.
+set(TROCAR_HEADER_TIMES_LOG ${PROJECT_BINARY_DIR}/header_check/cpu_seconds.log)
 foreach(_t trocar_header_check_core trocar_header_check_opencv trocar_header_check_ceres)
   if(TARGET ${_t})
-    target_compile_options(${_t} PRIVATE -O0)
+    target_compile_options(${_t} PRIVATE -O2)
+    set_target_properties(${_t} PROPERTIES CXX_COMPILER_LAUNCHER
+      "${PROJECT_SOURCE_DIR}/scripts/cpucc.sh;--log;${TROCAR_HEADER_TIMES_LOG};${CMAKE_CXX_COMPILER_LAUNCHER}")
   endif()
 endforeach()

@@ -42,10 +42,18 @@ ensure_packages() {
 }
 
 # configure_preset <preset> [cmake arguments...]
+# With TROCAR_CPU_LOG=<file>, every compile and link goes through scripts/cpucc.sh, which appends
+# its CPU seconds to <file> (scripts/cpu_table.sh sums them per target).
 configure_preset() {
   local preset="$1"
   shift
-  cmake --preset "$preset" "$@" >/dev/null
+  local launcher=()
+  if [ -n "${TROCAR_CPU_LOG:-}" ]; then
+    export CPUCC_LOG="$TROCAR_CPU_LOG"
+    launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER="$ROOT/scripts/cpucc.sh"
+              -DCMAKE_CXX_LINKER_LAUNCHER="$ROOT/scripts/cpucc.sh")
+  fi
+  cmake --preset "$preset" "${launcher[@]}" "$@" >/dev/null
 }
 
 # build_preset <preset> [target...]: configure and build (every target when none is named).

@@ -27,16 +27,28 @@ if(NOT TROCAR_SANITIZE)
     set_tests_properties(package_consumer_${_variant} PROPERTIES LABELS "package" TIMEOUT 600)
   endforeach()
   set_tests_properties(package_consumer_full PROPERTIES DEPENDS package_consumer_core)
+  # Seconds on the release build, for ctest -j to start the long tests first (see COST in
+  # cmake/TrocarDev.cmake).
+  set_tests_properties(package_consumer_core PROPERTIES COST 9)
+  set_tests_properties(package_consumer_full PROPERTIES COST 20)
 
-  # Compile cost of each public header alone (CPU seconds at -O2); prints, asserts nothing.
-  get_target_property(_eigen_inc Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
-  set(_ht_includes)
-  foreach(_d IN LISTS _eigen_inc)
-    list(APPEND _ht_includes -I${_d})
-  endforeach()
-  add_test(NAME package_header_times
-           COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/header_times.sh --cxx ${CMAKE_CXX_COMPILER}
-                   ${_ht_includes})
+  # Compile cost of each public header alone (CPU seconds at -O2); prints, asserts nothing. With
+  # the header check on, its build has measured every header already (cmake/HeaderCheck.cmake):
+  # the test prints that log instead of compiling all the headers a second time.
+  if(TROCAR_HEADER_CHECK)
+    add_test(NAME package_header_times
+             COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/header_times.sh
+                     --from-log ${PROJECT_BINARY_DIR}/header_check/cpu_seconds.log)
+  else()
+    get_target_property(_eigen_inc Eigen3::Eigen INTERFACE_INCLUDE_DIRECTORIES)
+    set(_ht_includes)
+    foreach(_d IN LISTS _eigen_inc)
+      list(APPEND _ht_includes -I${_d})
+    endforeach()
+    add_test(NAME package_header_times
+             COMMAND bash ${PROJECT_SOURCE_DIR}/scripts/header_times.sh --cxx ${CMAKE_CXX_COMPILER}
+                     ${_ht_includes})
+  endif()
   set_tests_properties(package_header_times PROPERTIES LABELS "package" TIMEOUT 900)
 
   add_test(NAME package_layering

@@ -5,3 +5,8 @@ if(TARGET trocar_ceres)
   list(APPEND _calib_libs trocar_ceres)
 endif()
 trocar_add_test(test_calib LABELS calib SOURCES ${_calib_sources} LIBS ${_calib_libs})
+# median() is defined in both test_hand_eye.cpp and test_refine.cpp: not one translation unit.
+if(TARGET trocar_ceres)
+  set_source_files_properties(test_refine.cpp PROPERTIES SKIP_UNITY_BUILD_INCLUSION ON)
+endif()
+set_tests_properties(test_calib PROPERTIES COST 7)

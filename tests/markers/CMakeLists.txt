@@ -50,3 +50,8 @@ if(NOT TROCAR_SANITIZE)
     set_tests_properties(markers_fuzz PROPERTIES LABELS "markers" TIMEOUT 600)
   endif()
 endif()
+# Run times in seconds (release; 80 s under the sanitizers), for ctest -j to start these first.
+set_tests_properties(test_markers PROPERTIES COST 40)
+if(TEST markers_fuzz)
+  set_tests_properties(markers_fuzz PROPERTIES COST 42)
+endif()
