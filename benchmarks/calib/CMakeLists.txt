@@ -1,11 +1,17 @@
 if(TARGET trocar_opencv AND TARGET trocar_ceres)
   trocar_add_benchmark(bench_calib SOURCES bench_calib.cpp LIBS trocar_opencv trocar_ceres)
+  # Study programs, not run by CI, so not in `all` (they are Ceres-heavy translation units):
+  # `cmake --build --preset release --target trocar_studies` builds them.
   # Accuracy medians over seeded trials beside OpenCV (and ViSP when found): docs/calib.md's table.
-  add_executable(calib_accuracy calib_accuracy.cpp)
+  add_executable(calib_accuracy EXCLUDE_FROM_ALL calib_accuracy.cpp)
   target_link_libraries(calib_accuracy PRIVATE trocar_warnings trocar_opencv trocar_ceres)
-  # The study behind docs/calib.md's many-station translation result (not run by CI).
-  add_executable(calib_eiv_study calib_eiv_study.cpp)
+  # The study behind docs/calib.md's many-station translation result.
+  add_executable(calib_eiv_study EXCLUDE_FROM_ALL calib_eiv_study.cpp)
   target_link_libraries(calib_eiv_study PRIVATE trocar_warnings trocar_ceres)
+  if(NOT TARGET trocar_studies)
+    add_custom_target(trocar_studies)
+  endif()
+  add_dependencies(trocar_studies calib_accuracy calib_eiv_study)
 
   # Optional ViSP comparison (vpHandEyeCalibration, visp_vision); CI does not install ViSP. Debian's
   # libvisp-vision-dev ships no CMake config (that is in the much larger libvisp-dev), so the
