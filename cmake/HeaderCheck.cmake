@@ -39,10 +39,14 @@ endif()
 # scripts/cpucc.sh, which logs its CPU seconds: the package_header_times test prints that log, so
 # the cost of every header alone is measured by the build that checks it, not by a second compile.
 set(TROCAR_HEADER_TIMES_LOG ${PROJECT_BINARY_DIR}/header_check/cpu_seconds.log)
+# A user's own launcher (ccache, ...) runs inside ours; an empty one must not become an argument.
+set(_trocar_header_launcher "${PROJECT_SOURCE_DIR}/scripts/cpucc.sh" --log "${TROCAR_HEADER_TIMES_LOG}")
+if(CMAKE_CXX_COMPILER_LAUNCHER)
+  list(APPEND _trocar_header_launcher ${CMAKE_CXX_COMPILER_LAUNCHER})
+endif()
 foreach(_t trocar_header_check_core trocar_header_check_opencv trocar_header_check_ceres)
   if(TARGET ${_t})
     target_compile_options(${_t} PRIVATE -O2)
-    set_target_properties(${_t} PROPERTIES CXX_COMPILER_LAUNCHER
-      "${PROJECT_SOURCE_DIR}/scripts/cpucc.sh;--log;${TROCAR_HEADER_TIMES_LOG};${CMAKE_CXX_COMPILER_LAUNCHER}")
+    set_target_properties(${_t} PROPERTIES CXX_COMPILER_LAUNCHER "${_trocar_header_launcher}")
   endif()
 endforeach()
