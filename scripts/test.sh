@@ -10,20 +10,23 @@ cd "$ROOT"
 PHASES=()
 TIMES_FILE="$(mktemp)"
 trap 'rm -f "$TIMES_FILE"' EXIT
-# cpu_seconds: user + system seconds of the finished children of this shell (bash's times).
+# cpu_seconds: user + system seconds of the finished children of this shell (bash's times). The
+# builtin must run in this shell, not in a $(...) subshell, whose own children are none.
 cpu_seconds() {
   times >"$TIMES_FILE"
-  awk 'NR == 2 { s = 0; for (i = 1; i <= 2; i++) { split($i, a, "m"); s += a[1] * 60 + a[2] }
-                 printf "%.0f", s }' "$TIMES_FILE"
+  CPU_S=$(awk 'NR == 2 { s = 0; for (i = 1; i <= 2; i++) { split($i, a, "m"); s += a[1] * 60 + a[2] }
+                         printf "%.0f", s }' "$TIMES_FILE")
 }
 # phase <name> <command>...: run it and remember its wall and CPU time.
 phase() {
   local name="$1" t0 c0
   shift
   t0=$(date +%s)
-  c0=$(cpu_seconds)
+  cpu_seconds
+  c0=$CPU_S
   "$@"
-  PHASES+=("$name $(($(date +%s) - t0)) $(($(cpu_seconds) - c0))")
+  cpu_seconds
+  PHASES+=("$name $(($(date +%s) - t0)) $((CPU_S - c0))")
 }
 start=$(date +%s)
 phase packages ensure_packages
