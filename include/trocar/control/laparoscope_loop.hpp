@@ -228,10 +228,12 @@ class LaparoscopeLoop {
     }
     detection_ = *d;
     have_detection_ = true;
-    // The LED centres first: they also tell where the tool's own image is.
+    // With the tool image predicted, the LED centres come first (they tell where the tool is);
+    // else only once the spots passed, since d0 needs both.
     auto leds = d->leds_for_servo();
     geometry::AxisImage<double> ax;
-    const bool have_leds = leds && led_centres(img, *leds, ax);
+    const bool leds_first = leds && cfg_.predict_tool_occlusion;
+    bool have_leds = leds_first && led_centres(img, *leds, ax);
     if (have_leds) predict_tool(*d, ax);
     in.spots = spots(*d, t, in.spot_uv);
     if (in.spots == Seen::Passed) last_spot_ = in.spot_uv;
@@ -239,6 +241,7 @@ class LaparoscopeLoop {
       in.leds = missing_or_failed(*d, d->passing_leds(), d->rejected_leds(), cfg_.detector.expected_leds);
       return in;
     }
+    if (in.spots == Seen::Passed && !leds_first) have_leds = led_centres(img, *leds, ax);
     if (in.spots != Seen::Passed || !have_leds) {
       in.leds = Seen::Absent;  // d0 needs the spot (and three LED centres)
       return in;
