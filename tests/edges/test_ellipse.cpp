@@ -204,8 +204,9 @@ TEST(EllipseFit, GeometricFitReachesTheKcrBoundAndBeatsOpenCV) {
       // Full arcs are always determined; on half arcs some are not: elongated ellipses cut across
       // the minor axis (the centre's profile-likelihood sigma exceeds half the major axis, or the
       // points turn by less than min_turning_degrees about their circle and a circle fits them).
-      // Measured 1 and 9 of 500 at 0.5 and 1 px without the profile check, 7 and 66 with it.
-      EXPECT_LE(s.undetermined, arc >= 360.0 ? 0 : (sigma >= 1.0 ? kTrials / 6 : kTrials / 20))
+      // Measured 1 and 9 of 500 at 0.5 and 1 px without the profile check, 7 and 66 with it, 21 and
+      // 86 with the medial rule too (thin half ellipses whose noise reaches across them).
+      EXPECT_LE(s.undetermined, arc >= 360.0 ? 0 : (sigma >= 1.0 ? kTrials / 5 : kTrials / 20))
           << "arc " << arc << " sigma " << sigma;
       EXPECT_GT(s.covered, 0.95) << "arc " << arc << " sigma " << sigma;
       if (kTrials >= 300) {  // the 10 % window needs enough trials to be a fair test
@@ -427,7 +428,7 @@ namespace {
 // Share of returned fits whose centre covariance puts the truth inside its chi^2(2) 95 % region,
 // and how many were returned, over `trials` seeded arcs.
 struct Coverage {
-  int returned{0}, covered{0}, absurd_unflagged{0};
+  int returned{0}, covered{0}, absurd_unflagged{0}, flagged{0};  // flagged: no covariance, not counted
   [[nodiscard]] double rate() const { return returned > 0 ? double(covered) / returned : 0.0; }
 };
 
@@ -443,6 +444,11 @@ Coverage coverage(double arc, double sigma, int n_points, int trials, std::uint3
     if (!fit) {
       EXPECT_TRUE(fit.code() == Errc::kInsufficientData || fit.code() == Errc::kDegenerate)
           << fit.error().message;
+      continue;
+    }
+    if (!fit->covariance_determined) {
+      EXPECT_FALSE(std::isfinite(fit->center_sigma()));
+      ++c.flagged;
       continue;
     }
     ++c.returned;
@@ -481,56 +487,105 @@ TEST(EllipseFit, SixPointFitsOnQuarterArcsAreNeverAbsurdAndUnflagged) {
 }
 
 // The covariance is honest on every arc: over many seeded trials the centre's 95 % region holds
-// the truth in about 95 % of the returned fits (binomial sd 0.7 % at 1000 fits; measured 0.86-0.96),
-// with 50 points and with 6 (one degree of freedom: the F-scaled covariance), in every row of 180
-// degrees and more; where short noisy arcs are mostly refused, the uncovered ones are under 1 % of
-// the trials. 135-degree arcs at 0.5 px with 50 points are covered at 0.91 since the arc rule
-// looks at the profile's region instead of the estimate (0.79 before, 121 returned, now 387).
+// the truth in about 95 % of the returned fits (binomial sd 0.7 % at 1000 fits; measured 0.86-0.96)
+// in every row of 180 degrees and more; where short noisy arcs are mostly refused, few returned fits
+// miss. Fits returned with covariance_determined = false (6 points on open arcs: one residual
+// degree of freedom) count as not returned. Goal: covered >= 0.85, or at most one uncovered fit per
+// 1000 trials; 50-point 45 / 90-degree rows and the 135-degree row at 1 px are not there yet
+// (docs/edges.md, "Limitation") and are held at their measured state.
 TEST(EllipseFit, CovarianceCoversTheTruthAtItsNominalRate) {
-  std::printf("| arc | sigma px | points | returned | covered (95 %% region) |\n");
+  std::printf("| arc | sigma px | points | returned | covered (95 %% region) | uncovered | flagged |\n");
   std::uint32_t seed = 500;
   for (const double arc : {360.0, 180.0, 90.0, 45.0, 135.0, 270.0})
     for (const double sigma : {0.5, 1.0})
       for (const int n : {50, 6}) {
         const Coverage c = coverage(arc, sigma, n, 1000, seed++);
-        std::printf("| %.0f | %.1f | %d | %d | %.3f |\n", arc, sigma, n, c.returned, c.rate());
+        const int uncovered = c.returned - c.covered;
+        std::printf("| %.0f | %.1f | %d | %d | %.3f | %d | %d |\n", arc, sigma, n, c.returned, c.rate(),
+                    uncovered, c.flagged);
         EXPECT_EQ(c.absurd_unflagged, 0);
-        if (arc == 135.0) {
-          // Not at the goal (docs/edges.md, "Limitation"): 135-degree arcs are covered at the
-          // nominal rate only at 0.5 px with 50 points; the other rows are guarded against
-          // regression at their measured state (0.73 / 0.74 with 50 points at 1 px, 0.57-0.73 with 6).
-          if (sigma < 1.0 && n == 50) {
-            EXPECT_GE(c.rate(), 0.85) << arc << " " << sigma << " " << n;
-            EXPECT_GE(c.returned, 300) << arc << " " << sigma << " " << n;
-          } else {
-            EXPECT_GE(c.rate(), 0.5) << arc << " " << sigma << " " << n;
-          }
-          continue;
-        }
-        if (c.returned >= 20) {
-          EXPECT_GE(c.rate(), 0.85) << arc << " " << sigma << " " << n;
+        const bool goal = c.rate() >= 0.85 || uncovered <= 1;
+        if (n == 6 || arc >= 180.0 || (arc == 135.0 && sigma < 1.0)) {
+          EXPECT_TRUE(goal) << arc << " " << sigma << " " << n << ": " << c.rate() << ", " << uncovered;
+        } else if (arc == 135.0) {
+          // Measured 0.825 of 103 (0.733 of 116 before the medial rule).
+          EXPECT_GE(c.rate(), 0.8) << arc << " " << sigma << " " << n;
         } else {
-          EXPECT_LT(c.returned - c.covered, 12) << "uncovered fits: " << arc << " " << sigma << " " << n;
+          // 50 points, 45 and 90 degrees: measured 1-3 uncovered (4-10 before the medial rule).
+          EXPECT_LE(uncovered, 3) << arc << " " << sigma << " " << n;
         }
-        // The arcs fitted well are kept: all full arcs with 50 points, most half arcs (measured
-        // 986 / 866 with 50 points, 422 / 244 with 6, at 0.5 / 1 px) and 270-degree arcs (1000 / 999,
-        // 832 / 840).
+        if (arc == 135.0 && sigma < 1.0 && n == 50) {
+          EXPECT_GE(c.returned, 300);
+        }
+        // The arcs fitted well are kept: all full arcs with 50 points, 95 % of the half arcs the
+        // fit returned before the medial rule (986 / 866 with 50 points at 0.5 / 1 px; now 964 / 826)
+        // and the 270-degree arcs (999 / 994). With 6 points open arcs are returned flagged.
         if (arc >= 270.0) {
-          EXPECT_GE(c.returned, n == 50 ? 999 : 800) << arc << " " << sigma << " " << n;
-        } else if (arc >= 180.0) {
-          EXPECT_GE(c.returned, n == 50 ? 800 : 200) << sigma << " " << n;
+          EXPECT_GE(c.returned, n == 50 ? (arc >= 360.0 ? 1000 : 990) : 750)
+              << arc << " " << sigma << " " << n;
+        } else if (arc >= 180.0 && n == 50) {
+          EXPECT_GE(c.returned, sigma < 1.0 ? 937 : 820) << sigma << " " << n;
         }
-        if (arc >= 180.0) {
+        if (n == 6 && arc < 270.0) {
+          EXPECT_GE(c.flagged, arc >= 180.0 ? 200 : 1) << arc << " " << sigma;
+        }
+        if (arc >= 180.0 && c.returned >= 100) {
           EXPECT_GT(c.rate(), n == 6 ? 0.85 : 0.88) << arc << " " << sigma << " " << n;
           EXPECT_LT(c.rate(), 0.99) << arc << " " << sigma << " " << n;
-        } else {
-          // Short noisy arcs do not determine the centre (the returned fits cover it in 0-20 %), so
-          // they are refused: at most 2 % of 45-degree arcs and of 6-point arcs, 7 % of 50-point
-          // 90-degree arcs (before the turning test: 87-174 of 1000 with 50 points, 28-49 with 6).
-          const int cap = (arc <= 45.0 || n == 6) ? 20 : 70;
-          EXPECT_LE(c.returned, cap) << "short noisy arcs are refused: " << arc << " " << sigma << " " << n;
+        } else if (arc < 135.0) {
+          // Short noisy arcs do not determine the centre, so they are refused (before the turning
+          // test: 87-174 of 1000 with 50 points, 28-49 with 6).
+          EXPECT_LE(c.returned, 20) << "short noisy arcs are refused: " << arc << " " << sigma << " " << n;
         }
       }
+}
+
+// With one residual degree of freedom the noise estimate cannot judge an open arc: the fit is
+// returned with covariance_determined = false and an infinite covariance (never a false bound);
+// a known noise gives the covariance back, and closed contours keep theirs.
+TEST(EllipseFit, OneDegreeOfFreedomOnOpenArcsFlagsTheCovariance) {
+  std::mt19937 rng(81);
+  std::uniform_real_distribution<double> start(0.0, 2 * std::numbers::pi);
+  EllipseFitOptions<double> known;
+  known.noise_sigma = 0.5;
+  int flagged = 0, returned = 0, closed_ok = 0;
+  for (int t = 0; t < 100; ++t) {
+    const Ellipse<double> truth = tt::random_ellipse(rng, 20.0, 60.0);
+    const double t0 = start(rng);
+    const auto open = tt::arc_points(truth, 180.0, 6, t0, 0.5, rng);
+    const auto f = fit_ellipse<double>(open);
+    if (f) {
+      ++returned;
+      if (!f->covariance_determined) {
+        ++flagged;
+        EXPECT_EQ(f->dof, 1);
+        EXPECT_TRUE(std::isinf(f->covariance(0, 0)) && std::isinf(f->center_sigma()));
+      }
+    }
+    const auto g = fit_ellipse<double>(open, known);
+    if (g) {
+      EXPECT_TRUE(g->covariance_determined && std::isfinite(g->center_sigma()));
+    }
+    const auto closed = fit_ellipse<double>(tt::arc_points(truth, 360.0, 6, t0, 0.5, rng));
+    closed_ok += closed && closed->covariance_determined;
+    EllipseFitOptions<double> off;
+    off.min_open_arc_dof = 0;
+    const auto h = fit_ellipse<double>(open, off);
+    if (h) {
+      EXPECT_TRUE(h->covariance_determined);
+    }
+  }
+  std::printf("6 points, half arcs: %d returned, %d flagged; closed: %d with covariance\n", returned, flagged,
+              closed_ok);
+  EXPECT_EQ(flagged, returned);
+  EXPECT_GE(returned, 30);
+  EXPECT_GE(closed_ok, 80);
+  // Seven points (two degrees of freedom) keep their covariance.
+  const auto seven =
+      fit_ellipse<double>(tt::arc_points(tt::ellipse(50, 50, 30, 20, 0.2), 180.0, 7, 0.3, 0.5, rng));
+  if (seven) {
+    EXPECT_TRUE(seven->covariance_determined);
+  }
 }
 
 // The direct fit's covariance is first order, and its estimate is no minimum of the orthogonal
@@ -604,7 +659,7 @@ TEST(EllipseFit, ProfileCheckWidensOpenArcsAndRefusesFlatProfiles) {
     widened += ev.maxCoeff() > 1e-3 * without->covariance.topLeftCorner<2, 2>().norm();
   }
   std::printf("profile check on 100 half arcs at 1 px: %d returned, %d widened\n", both, widened);
-  EXPECT_GE(both, 80);
+  EXPECT_GE(both, 75);     // measured 78 (80 before the medial rule refused the thinnest)
   EXPECT_GE(widened, 10);  // the check does something on half arcs at 1 px
   // On 90-degree arcs at 1 px it refuses most of what the other gates let through.
   int returned_off = 0, returned_on = 0;

@@ -1,7 +1,7 @@
 // Ellipse fitting to 2-D points (the LED contours of Krupa 2003 §III, Fig. 6): the direct fit in
 // Halir and Flusser's stable form and a geometric (orthogonal-distance) refinement, computed in
 // double, with the RMS residual and an F-scaled covariance checked against the profile
-// likelihood on open arcs; short noisy arcs are refused.
+// likelihood on open arcs; short noisy arcs, and fits the noise folds across, are refused.
 #pragma once
 
 #include <Eigen/Cholesky>
@@ -38,7 +38,11 @@ struct Ellipse {
   /// centre's profile-likelihood region (EllipseFitOptions::profile_max_arc_degrees). The angle's
   /// variance is capped at pi^2 / 12 (uniform angle) for circles, where it is undetermined.
   Eigen::Matrix<S, 5, 5> covariance{Eigen::Matrix<S, 5, 5>::Zero()};
-  S noise_sigma{0};    ///< the point noise sigma behind the covariance (given or estimated), pixels
+  S noise_sigma{0};  ///< the point noise sigma behind the covariance (given or estimated), pixels
+  /// False when the fit is returned without a usable covariance: an open noisy arc whose noise is
+  /// estimated with fewer than EllipseFitOptions::min_open_arc_dof residual degrees of freedom.
+  /// The covariance's diagonal is then +infinity (and center_sigma() infinite), never a false bound.
+  bool covariance_determined{true};
   int dof{0};          ///< residual degrees of freedom of the estimate (distinct points - 5); 0 if given
   int point_count{0};  ///< number of points fitted
   int iterations{0};   ///< Levenberg-Marquardt iterations (0 for the direct fit)
@@ -98,6 +102,19 @@ struct EllipseFitOptions {
   /// Not determined either when the semi-minor axis is below this many noise sigmas: a thin
   /// ellipse threaded through both sides of a noisy, nearly straight arc. 0 disables.
   S min_minor_to_noise{S(3)};
+  /// Open noisy arcs (the points cover less than profile_max_arc_degrees of the fitted ellipse and
+  /// the centre's sigma exceeds short_arc_center_sigma_to_minor semi-minor axes): not determined when, at a
+  /// point's foot, the ellipse's medial axis (where the nearest point jumps to the other side) is closer than
+  /// this many noise sigmas along the inward normal (b at the minor vertex, the curvature radius b^2 / a at
+  /// the major one). The noise then carries points across it, and the orthogonal- distance model behind the
+  /// covariance fails: a small or thin ellipse wrapped around a noisy short arc. 0 disables.
+  S min_medial_to_noise{S(2)};
+  /// Open arcs (under profile_max_arc_degrees of the fitted ellipse) with an estimated noise: with
+  /// fewer residual degrees of freedom than this, the noise estimate is too uncertain to judge the
+  /// arc (at 1 degree of freedom sigma-hat is below half of sigma in 38 % of the fits; the noise
+  /// test on the centre's sigma is luck too, so it is not applied), and the fit is returned with
+  /// Ellipse::covariance_determined = false. A given noise_sigma lifts this. 0 disables.
+  int min_open_arc_dof{2};
   /// Profile check of open arcs (geometric fit; the points cover less than profile_max_arc_degrees
   /// of the fitted ellipse and the centre's sigma exceeds short_arc_center_sigma_to_minor semi-minor
   /// axes): the cost is minimised with the centre held at 1, 2, 4, ... profile_max_radii times the
@@ -555,6 +572,8 @@ inline EllipseFitOptions<W> options_as(const EllipseFitOptions<S>& o) noexcept {
   r.max_axis_to_spread = W(o.max_axis_to_spread);
   r.min_arc_degrees = W(o.min_arc_degrees);
   r.min_minor_to_noise = W(o.min_minor_to_noise);
+  r.min_medial_to_noise = W(o.min_medial_to_noise);
+  r.min_open_arc_dof = o.min_open_arc_dof;
   r.short_arc_center_sigma_to_minor = W(o.short_arc_center_sigma_to_minor);
   r.min_turning_degrees = W(o.min_turning_degrees);
   r.profile_max_arc_degrees = W(o.profile_max_arc_degrees);
@@ -577,6 +596,7 @@ inline Ellipse<S> ellipse_as(const Ellipse<W>& e) noexcept {
   r.covariance = e.covariance.template cast<S>();
   r.noise_sigma = S(e.noise_sigma);
   r.dof = e.dof;
+  r.covariance_determined = e.covariance_determined;
   r.point_count = e.point_count;
   r.iterations = e.iterations;
   return r;
@@ -610,6 +630,24 @@ inline S arc_extent_degrees(std::span<const Vec2<P>> pts, const Eigen::Matrix<S,
     }
   }
   return S(360) - S(360) / S(kBins) * S(gap);
+}
+
+/// The smallest distance, over the foot points of pts on the ellipse th, from the foot inwards
+/// along the normal to the ellipse's medial axis (the part of the major axis where the nearest
+/// point of the ellipse jumps to the other side), pixels: b sqrt(sin^2 t + (b/a)^2 cos^2 t) at the
+/// foot (a cos t, b sin t); b at the minor vertex, the curvature radius b^2 / a at the major one.
+template <Scalar S, Scalar P>
+inline S min_medial_distance(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th) noexcept {
+  const S c = std::cos(th[4]), s = std::sin(th[4]);
+  S rmin = std::numeric_limits<S>::infinity();
+  for (const Vec2<P>& p : pts) {
+    const S dx = S(p.x()) - th[0], dy = S(p.y()) - th[1];
+    const FootPoint<S> fp = foot_point(th[2], th[3], c * dx + s * dy, -s * dx + c * dy);
+    const S x = fp.foot.x() / th[2], y = fp.foot.y() / th[3];  // (cos t, sin t)
+    const S q = th[2] * th[2] * y * y + th[3] * th[3] * x * x;
+    rmin = std::min(rmin, th[3] / th[2] * std::sqrt(q));
+  }
+  return rmin;
 }
 
 /// The best circle through the points: how far they turn about its centre and its residual.
@@ -684,6 +722,20 @@ inline CircleTurn<S> circle_turn(std::span<const Vec2<P>> pts, const Vec2<S>& me
   }
   out.degrees = S(360) - S(360) / S(kBins) * S(gap);
   return out;
+}
+
+/// kInsufficientData when, on an open noisy arc, the noise reaches across the ellipse's medial axis
+/// (see EllipseFitOptions::min_medial_to_noise).
+template <Scalar S, Scalar P>
+inline Status check_medial(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th,
+                           const Ellipse<S>& e, const EllipseFitOptions<S>& opt) noexcept {
+  if (!(opt.min_medial_to_noise > S(0)) || e.center_sigma() <= opt.short_arc_center_sigma_to_minor * e.b)
+    return ok();
+  if (!(arc_extent_degrees(pts, th) < opt.profile_max_arc_degrees)) return ok();
+  if (!(min_medial_distance(pts, th) < opt.min_medial_to_noise * e.noise_sigma)) return ok();
+  return fail(Errc::kInsufficientData,
+              "fit_ellipse: the noise reaches across the ellipse on an open arc (medial distance below "
+              "min_medial_to_noise sigmas)");
 }
 
 /// kInsufficientData for a short, noisy arc (see EllipseFitOptions::min_arc_degrees and
@@ -937,6 +989,19 @@ inline Status check_profile(std::span<const Vec2<P>> pts, const Eigen::Matrix<S,
   return ok();
 }
 
+/// One residual degree of freedom cannot judge an open arc: its noise estimate is luck, and the
+/// gates passed the fits whose estimate happened to be small. Keep the fit, not a false bound (see
+/// EllipseFitOptions::min_open_arc_dof).
+template <Scalar S, Scalar P>
+inline void flag_few_dof(std::span<const Vec2<P>> pts, const Eigen::Matrix<S, 5, 1>& th, Ellipse<S>& e,
+                         const EllipseFitOptions<S>& opt) noexcept {
+  if (opt.noise_sigma > S(0) || !(e.dof < opt.min_open_arc_dof)) return;
+  if (!(arc_extent_degrees(pts, th) < opt.profile_max_arc_degrees)) return;
+  e.covariance_determined = false;
+  e.covariance.setZero();
+  e.covariance.diagonal().setConstant(std::numeric_limits<S>::infinity());
+}
+
 template <Scalar S, Scalar P>
 inline Result<Ellipse<S>> fit_direct(std::span<const Vec2<P>> pts, const EllipseFitOptions<S>& opt,
                                      bool quality) noexcept {
@@ -958,6 +1023,7 @@ inline Result<Ellipse<S>> fit_direct(std::span<const Vec2<P>> pts, const Ellipse
           Errc::kInsufficientData,
           "fit_ellipse: the direct fit's covariance is unchecked on an open noisy arc (use kGeometric, "
           "or no quality)");
+    flag_few_dof(pts, th, e, opt);
   }
   return e;
 }
@@ -979,11 +1045,13 @@ inline Result<Ellipse<S>> fit_geometric(std::span<const Vec2<P>> pts,
   e.iterations = it;
   S sigma2 = 0, kf = 1;
   TROCAR_TRY(detail::fill_quality(e, ev, opt, spread, distinct, &sigma2, &kf));
+  TROCAR_TRY(detail::check_medial(pts, th, e, opt));
   bool profiled = false;
   TROCAR_TRY(detail::check_profile(pts, th, e, ev, sigma2, kf, opt, profiled));
   // The arc rule on the estimate alone keeps the over-curved fits of an arc just below
   // min_arc_degrees; where the profile check ran, it applied the rule to the whole region instead.
   TROCAR_TRY(detail::check_arc(pts, th, e, opt, centroid, spread, !profiled));
+  flag_few_dof(pts, th, e, opt);
   return e;
 }
 
