@@ -1,5 +1,5 @@
 trocar_add_test(test_markers LABELS markers SOURCES test_blink_filter.cpp test_combing.cpp test_detector.cpp test_field_motion.cpp
-                test_safety.cpp test_sim.cpp
+                test_safety.cpp test_saturation.cpp test_sim.cpp
                 test_real_scenes.cpp LIBS trocar_opencv opencv_video)
 if(TROCAR_SANITIZE)
   target_compile_definitions(test_markers PRIVATE TROCAR_MARKERS_SANITIZED=1)

@@ -8,6 +8,7 @@
 #include "trocar/core/types.hpp"
 #include "trocar/vision/combing.hpp"
 #include "trocar/vision/field_motion.hpp"
+#include "trocar/vision/saturation.hpp"
 
 namespace trocar::vision {
 
@@ -74,6 +75,8 @@ struct MarkerDetectorConfig {
       true};  ///< the screened scan (screened_scan): same candidates of passing markers, less time
   bool combing_prefilter{
       true};  ///< decide the combing window rejection per run (combing_window): same result
+
+  SaturationParams saturation{};  ///< laser spots touching saturated pixels (vision/saturation.hpp)
 
   /// The configuration for video, a detector fed consecutive frames: the defaults plus temporal
   /// confirmation (confirm_radius 4 px), which removes the false markers a moving instrument's

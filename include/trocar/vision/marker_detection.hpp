@@ -100,6 +100,18 @@ struct MarkerDetection {
                   "markers: surplus LED blobs passed the S/N check (more than expected_leds)");
     return std::span<const Blob>(led_, static_cast<std::size_t>(led_pass_));
   }
+  /// Why laser_centre() passes or stops: kPassed; kUnconfirmed (an expected spot failed only the
+  /// temporal confirmation); kPartlyUnobservable (a spot on a saturated highlight whose observable
+  /// part does not pass the S/N rule); kFailedSnr otherwise (too few pixels, not seen, surplus,
+  /// overflow or stale). For logging and for a procedure's choice after the stop; the servo's rule
+  /// is laser_centre()'s.
+  [[nodiscard]] MarkerVerdict laser_verdict() const noexcept {
+    if (laser_centre()) return MarkerVerdict::kPassed;
+    if (!common_status() || las_pass_ >= min_lasers_) return MarkerVerdict::kFailedSnr;
+    if (las_pass_ + las_unconfirmed_ >= min_lasers_) return MarkerVerdict::kUnconfirmed;
+    if (las_unobservable_ > 0) return MarkerVerdict::kPartlyUnobservable;
+    return MarkerVerdict::kFailedSnr;
+  }
   /// Both groups' verdict: ok when laser_centre() and leds_for_servo() both succeed.
   [[nodiscard]] Status servo_status() const noexcept {
     TROCAR_TRY(laser_centre());
@@ -149,6 +161,10 @@ struct MarkerDetection {
       if (las_pass_ + las_unconfirmed_ >= min_lasers_)
         return fail(Errc::kSafetyStop,
                     "markers: a laser spot is unconfirmed (nothing near it in the previous frame)");
+      if (las_unobservable_ > 0)
+        return fail(Errc::kSafetyStop,
+                    "markers: a laser spot is partly unobservable (on a saturated highlight) and its "
+                    "observable part fails the S/N check");
       return fail(Errc::kSafetyStop,
                   "markers: an expected laser spot failed the S/N check (too few pixels, or not seen)");
     }
@@ -159,7 +175,7 @@ struct MarkerDetection {
   }
   const Blob* las_{nullptr};  // passing first, then rejected
   const Blob* led_{nullptr};
-  int n_las_{0}, las_pass_{0}, las_unconfirmed_{0};
+  int n_las_{0}, las_pass_{0}, las_unconfirmed_{0}, las_unobservable_{0};
   int n_led_{0}, led_pass_{0}, led_unconfirmed_{0};
   int expected_lasers_{1}, min_lasers_{1}, expected_leds_{0};
   bool first_frame_{false};  // the first frame after reset() (confirmation has no history)

@@ -29,6 +29,7 @@
 #include "trocar/vision/marker_config.hpp"
 #include "trocar/vision/marker_detection.hpp"
 #include "trocar/vision/occlusion.hpp"
+#include "trocar/vision/saturation.hpp"
 #include "trocar/vision/screened_scan.hpp"
 #include "trocar/vision/spot_fit.hpp"
 #include "trocar/vision/temporal_confirmation.hpp"
@@ -117,6 +118,11 @@ class MarkerDetector {
       return fail(
           Errc::kInvalidArgument,
           "MarkerDetector: motion max_dx [0,32], max_dy [0,8], rows [1,16], span [16,4096], gain (0,1]");
+    if (c.saturation.margin < 1 || c.saturation.margin > 16 || c.saturation.max_box < 8 ||
+        c.saturation.max_box > 64 ||
+        !(c.saturation.max_centre_sigma > 0.0 && c.saturation.max_centre_sigma < 1e3))
+      return fail(Errc::kInvalidArgument,
+                  "MarkerDetector: saturation margin [1,16], max_box [8,64], max_centre_sigma (0,1000)");
     const auto valid_field = [](Field f) noexcept { return f == Field::Even || f == Field::Odd; };
     if (!valid_field(c.laser_field) || !valid_field(c.first_field))
       return fail(Errc::kInvalidArgument, "MarkerDetector: laser_field and first_field must be Even or Odd");
@@ -259,6 +265,7 @@ class MarkerDetector {
         runs_.resize(cap);
         accs_.resize(cap);
       }
+      if (cfg_.saturation.enabled && sat_pix_.size() < kSatPixels) sat_pix_.resize(kSatPixels);
       if (blobs_.size() < 2 * static_cast<std::size_t>(cfg_.max_blobs_per_field))
         blobs_.resize(2 * static_cast<std::size_t>(cfg_.max_blobs_per_field));
     } catch (...) {
@@ -543,8 +550,10 @@ class MarkerDetector {
     if (cfg_.occlusion_test)
       drop_blobs_if([&](const Blob& b) noexcept { return occlusion_like(frame, b, cfg_.occlusion_fraction); },
                     stats_.blobs_occlusion);
+    if (cfg_.saturation.enabled) regrow_saturated(frame);
     if (cfg_.fit_laser_spots) refine_spots(frame, pix_sigma);
     drop_unsplit();
+    centre_quality();
     if (compensating_) unshift_leds();
     if (second_ && cfg_.second_motion_occlusion)
       drop_blobs_if(
@@ -716,6 +725,11 @@ class MarkerDetector {
         }
       }
       b.centre = b.centroid + d;
+      b.centre_fitted = true;
+      const double sigma_m =
+          std::max(kDemodulatedNoiseGain * pix_sigma,
+                   spot_fit_residual_sigma<Pixel>(frame, r, parity, b.centroid, sat, floor_m, c));
+      b.centre_sigma = spot_centre_sigma(N, c, sigma_m);
       // A spot merged with combing: much of the blob lies outside the fitted spot.
       if (cfg_.split_merged_spots && !to_split(b)) {
         const double r2 = 9.0 * sigma2;
@@ -732,6 +746,115 @@ class MarkerDetector {
       for (int k = 0; k < n_las_; ++k)
         if (to_split(blobs_[static_cast<std::size_t>(k)]))
           split_spot(frame, blobs_[static_cast<std::size_t>(k)], pix_sigma);
+  }
+
+  // The demodulated amplitude I(y) - (I(y-1) + I(y+1)) / 2 has sqrt(1 + 1/2) times the pixel noise.
+  static constexpr double kDemodulatedNoiseGain = 1.2247448713915890;
+  // Workspace of regrow_saturated(): regrown spots' pixels per frame (later spots keep their own).
+  static constexpr std::size_t kSatPixels = 8192;
+
+  // Laser spots touching unobservable pixels (saturation.hpp): regrown on their observable lit
+  // pixels (the combing test cannot judge pixels next to a clipped plateau: the plateau, moved,
+  // explains any clipped value), parts of one spot joined across the unobservable gap, and the
+  // S/N count renewed on the observable part.
+  void regrow_saturated(ImageView<const Pixel> frame) noexcept {
+    const SaturationParams& sp = cfg_.saturation;
+    const int sat = clip_level();
+    const int cap = static_cast<int>(sat_pix_.size());
+    int used = 0;
+    Blob* las = blobs_.data();
+    std::array<bool, 1024> gone{};
+    bool any_gone = false;
+    for (int k = 0; k < n_las_; ++k) {
+      Blob& b = las[k];
+      // Only a blob that fails on its own pixels: one that passes keeps them, its centre and verdict.
+      if (b.snr_passed || gone[static_cast<std::size_t>(k)] || b.bbox.width > sp.max_box ||
+          b.bbox.height > sp.max_box)
+        continue;
+      const std::int32_t thr = thr_[static_cast<std::size_t>(b.bbox.y & 1)];
+      const double t_amp = static_cast<double>(thr) / kBlinkLitGain;
+      // Cheap first: a clipped pixel of its field in the grown box (where the combing test may
+      // have explained lit pixels by the clipped plateau).
+      const Rect g = Rect{b.bbox.x - sp.margin, b.bbox.y - sp.margin, b.bbox.width + 2 * sp.margin,
+                          b.bbox.height + 2 * sp.margin}
+                         .intersect(Rect{2, 2, frame.width() - 4, frame.height() - 4});
+      bool touches = false;
+      for (int y = g.y + (((g.y ^ b.bbox.y) & 1) != 0 ? 1 : 0); y < g.bottom() && !touches; y += 2) {
+        const Pixel* row = frame.row(y);
+        for (int x = g.x; x < g.right() && !touches; ++x) touches = static_cast<int>(row[x]) >= sat;
+      }
+      if (!touches) continue;
+      const SaturatedSpot r = regrow_saturated_spot<Pixel>(frame, b, sp.margin, thr, sat, t_amp, sat_work_,
+                                                           sat_pix_.data() + used, cap - used);
+      b.unobservable = r.unobservable;
+      if (r.lit <= b.pixel_count || used + r.lit >= cap) continue;
+      // A spot, even one half on the plateau, is round; a band (a moving edge's combing along a
+      // clipped stripe) is not: it keeps its own pixels.
+      // A part of a spot that passed on its own: that spot stays as it is, this part goes.
+      bool part_of_passing = false;
+      for (int j = 0; j < n_las_ && !part_of_passing; ++j) {
+        if (j == k || gone[static_cast<std::size_t>(j)] || !las[j].snr_passed) continue;
+        for (const BlobPixel& q : las[j].pixels)
+          if (saturated_reached(sat_work_, r.window, q.x, q.y)) {
+            part_of_passing = true;
+            las[j].unobservable = std::max(las[j].unobservable, r.unobservable);
+            break;
+          }
+      }
+      if (part_of_passing) {
+        gone[static_cast<std::size_t>(k)] = true;
+        any_gone = true;
+        continue;
+      }
+      Blob grown = b;
+      set_blob_pixels(grown,
+                      std::span<const BlobPixel>(sat_pix_.data() + used, static_cast<std::size_t>(r.lit)));
+      if (grown.elongation > cfg_.max_elongation) continue;
+      b = grown;
+      b.regrown = true;
+      used += r.lit;
+      for (int j = 0; j < n_las_; ++j) {
+        if (j == k || gone[static_cast<std::size_t>(j)]) continue;
+        for (const BlobPixel& q : las[j].pixels)
+          if (saturated_reached(sat_work_, r.window, q.x, q.y)) {
+            gone[static_cast<std::size_t>(j)] = true;  // a part of this spot: joined
+            any_gone = true;
+            break;
+          }
+      }
+      b.snr_passed = snr_passes(b);
+    }
+    if (!any_gone) return;
+    int w = 0;
+    for (int k = 0; k < n_las_; ++k)
+      if (!gone[static_cast<std::size_t>(k)]) las[w++] = las[k];
+    n_las_ = w;
+  }
+
+  // Every blob's centre uncertainty where no fit gave one (the response-weighted centroid, pixels'
+  // noise taken as independent); then the rule for partly unobservable spots: they pass only with
+  // a fitted centre whose sigma is at most saturation.max_centre_sigma (so do regrown ones).
+  void centre_quality() noexcept {
+    const auto centroid_sigma = [&](Blob& b) noexcept {
+      if (b.centre_fitted || !(b.response_sum > 0.0)) return;
+      double sxx = 0.0, syy = 0.0;
+      for (const BlobPixel& q : b.pixels) {
+        sxx += (q.x - b.centroid.x()) * (q.x - b.centroid.x());
+        syy += (q.y - b.centroid.y()) * (q.y - b.centroid.y());
+      }
+      b.centre_sigma =
+          sigma_[static_cast<std::size_t>(b.bbox.y & 1)] * std::sqrt(std::max(sxx, syy)) / b.response_sum;
+    };
+    Blob* las = blobs_.data();
+    Blob* led = blobs_.data() + cfg_.max_blobs_per_field;
+    for (int k = 0; k < n_led_; ++k) centroid_sigma(led[k]);
+    for (int k = 0; k < n_las_; ++k) {
+      Blob& b = las[k];
+      centroid_sigma(b);
+      if ((b.unobservable > 0 || b.regrown) && b.snr_passed &&
+          !(b.centre_fitted && b.centre_sigma <= cfg_.saturation.max_centre_sigma))
+        b.snr_passed = false;
+    }
   }
 
   // Blobs kept only to be split (elongated laser blobs): the shape test applies to them.
@@ -753,8 +876,10 @@ class MarkerDetector {
 
   // A laser spot merged with combing: cut to the spot a Gaussian fit finds (spot_fit.hpp).
   void split_spot(ImageView<const Pixel> frame, Blob& b, double pix_sigma) noexcept {
-    if (split_merged_spot<Pixel>(frame, b, sorted_.data(), pix_sigma, clip_level(), cfg_.max_split_pixels))
+    if (split_merged_spot<Pixel>(frame, b, sorted_.data(), pix_sigma, clip_level(), cfg_.max_split_pixels)) {
       b.snr_passed = snr_passes(b);
+      b.centre_fitted = true;
+    }
   }
 
   // Labelling (labelling.hpp) on the detector's candidates and workspace.
@@ -968,6 +1093,17 @@ class MarkerDetector {
     };
     Blob* las = blobs_.data();
     Blob* led = blobs_.data() + cfg_.max_blobs_per_field;
+    const auto verdicts = [](Blob* arr, int n) noexcept {
+      for (int i = 0; i < n; ++i) {
+        Blob& b = arr[i];
+        b.verdict = b.snr_passed         ? MarkerVerdict::kPassed
+                    : b.unconfirmed      ? MarkerVerdict::kUnconfirmed
+                    : b.unobservable > 0 ? MarkerVerdict::kPartlyUnobservable
+                                         : MarkerVerdict::kFailedSnr;
+      }
+    };
+    verdicts(las, n_las_);
+    verdicts(led, n_led_);
     const int lp = passing_first(las, n_las_);
     const int ep = passing_first(led, n_led_);
     MarkerDetection d;
@@ -979,6 +1115,8 @@ class MarkerDetector {
     d.led_pass_ = ep;
     for (int i = lp; i < n_las_; ++i) d.las_unconfirmed_ += las[i].unconfirmed ? 1 : 0;
     for (int i = ep; i < n_led_; ++i) d.led_unconfirmed_ += led[i].unconfirmed ? 1 : 0;
+    for (int i = lp; i < n_las_; ++i)
+      d.las_unobservable_ += las[i].verdict == MarkerVerdict::kPartlyUnobservable ? 1 : 0;
     d.expected_lasers_ = cfg_.expected_lasers;
     d.min_lasers_ = cfg_.servo_min_lasers > 0 ? cfg_.servo_min_lasers : cfg_.expected_lasers;
     d.expected_leds_ = cfg_.expected_leds;
@@ -1039,6 +1177,8 @@ class MarkerDetector {
   std::vector<Run> runs_;
   std::vector<Acc> accs_;
   std::vector<Blob> blobs_;
+  std::vector<BlobPixel> sat_pix_;  // regrown spots' pixels (regrow_saturated)
+  SaturatedSpotWork sat_work_{};
   std::array<int, 17> region_end_{};
   int region_end_count_{0};
   std::array<Rect, 16> rois_{};

@@ -35,6 +35,59 @@ void spot_sums(ImageView<const Pixel> frame, const Rect& r, int parity, const Ve
   detail::spot_sums_body<Pixel>(frame, r, parity, c, sat, floor_m, out);
 }
 
+/// The noise of the demodulated amplitude m as the fit's residuals show it: sqrt(sum w (ln m -
+/// f.c)^2 / (n - 4)) over the pixels spot_sums() used (w = m^2, so each term is about the squared
+/// residual of m): the pixel noise plus what of the background the demodulation leaves (texture,
+/// curvature). `c` the fit's coefficients about `centre` (spot_sums()'s c). 0 with fewer than 5 pixels.
+template <class Pixel>
+[[nodiscard]] double spot_fit_residual_sigma(ImageView<const Pixel> frame, const Rect& r, int parity,
+                                             const Vec2<double>& centre, int sat, double floor_m,
+                                             const Eigen::Vector4d& c) noexcept {
+  double s = 0.0;
+  int n = 0;
+  for (int y = r.y + (((r.y & 1) != parity) ? 1 : 0); y < r.bottom(); y += 2) {
+    const Pixel* up = frame.row(y - 1);
+    const Pixel* row = frame.row(y);
+    const Pixel* dn = frame.row(y + 1);
+    const double yy = y - centre.y();
+    for (int x = r.x; x < r.right(); ++x) {
+      const int av = row[x], u = up[x], d = dn[x];
+      if (av >= sat || u >= sat || d >= sat) continue;
+      const int twice_m = 2 * av - u - d;
+      const double m = 0.5 * twice_m;
+      if (m <= floor_m) continue;
+      const double xx = x - centre.x();
+      const double e =
+          detail::log_half<Pixel>(twice_m) - (c(0) + c(1) * xx + c(2) * yy + c(3) * (xx * xx + yy * yy));
+      s += m * m * e * e;
+      ++n;
+    }
+  }
+  return n > 4 ? std::sqrt(s / (n - 4)) : 0.0;
+}
+
+/// The 1-sigma of a log-linear spot fit's centre along its least certain direction (px). The fit
+/// ln m = c0 + c1 x + c2 y + c3 (x^2 + y^2) weighted by m^2 has cov(c) = sigma_m^2 N^-1 (N the
+/// weighted normal matrix, sigma_m the noise of the demodulated amplitude m), and the centre
+/// (-c1 / 2 c3, -c2 / 2 c3) its gradient G: cov = G cov(c) G^T. Infinity when N is singular.
+[[nodiscard]] inline double spot_centre_sigma(const Eigen::Matrix4d& N, const Eigen::Vector4d& c,
+                                              double sigma_m) noexcept {
+  const Eigen::LDLT<Eigen::Matrix4d> ldlt(N);
+  if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 0.0))
+    return std::numeric_limits<double>::infinity();
+  const Eigen::Matrix4d inv = ldlt.solve(Eigen::Matrix4d::Identity());
+  Eigen::Matrix<double, 2, 4> G = Eigen::Matrix<double, 2, 4>::Zero();
+  const double k = -0.5 / c(3);
+  G(0, 1) = k;
+  G(1, 2) = k;
+  G(0, 3) = 0.5 * c(1) / (c(3) * c(3));
+  G(1, 3) = 0.5 * c(2) / (c(3) * c(3));
+  const Eigen::Matrix2d cov = sigma_m * sigma_m * (G * inv * G.transpose());
+  const double tr = cov.trace(), det = cov.determinant();
+  const double l1 = 0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
+  return std::isfinite(l1) ? std::sqrt(std::max(0.0, l1)) : std::numeric_limits<double>::infinity();
+}
+
 /// One fit of split_merged_spot() around `seed`; true when a compact spot was found and the blob was
 /// cut (its S/N verdict is the caller's to renew).
 template <class Pixel>
@@ -120,7 +173,9 @@ bool fit_split_spot(ImageView<const Pixel> frame, Blob& b, BlobPixel* base, doub
     }
     window = std::clamp(3.0 * p(3), 5.0, 30.0);
   }
-  rms = std::sqrt(cost(p, false, nullptr, nullptr) / std::max(1, used));
+  M7 JtJ_end = M7::Zero();
+  V7 Jtr_end = V7::Zero();
+  rms = std::sqrt(cost(p, true, &JtJ_end, &Jtr_end) / std::max(1, used));
   if (used < 12) return false;  // the final window holds too few unclipped pixels to judge the fit
   // A compact bright spot: amplitude well above the noise and the fit residual, centre near
   // the seed, a plausible width, and at least a third of its core present in the blob.
@@ -162,6 +217,12 @@ bool fit_split_spot(ImageView<const Pixel> frame, Blob& b, BlobPixel* base, doub
   b.centre = c;
   b.bbox = Rect{bx0, by0, bx1 - bx0 + 1, by1 - by0 + 1};
   b.elongation = 1.0;  // cut to a disc
+  // The centre's covariance: the residual's variance (at least the pixel noise) times (J^T J)^-1.
+  const Eigen::Matrix2d cov =
+      (JtJ_end.ldlt().solve(M7::Identity())).block<2, 2>(1, 1) * std::max(rms * rms, pix_sigma * pix_sigma);
+  const double tr = cov.trace(), det = cov.determinant();
+  const double l1 = 0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
+  b.centre_sigma = std::isfinite(l1) ? std::sqrt(std::max(0.0, l1)) : std::numeric_limits<double>::infinity();
   return true;
 }
 
