@@ -47,6 +47,11 @@ struct RunTimes {
   bool depth_scored{false};   // enough samples after step 6 to know where d0 settles
   double final_px{0.0};       // |axis image - (u*, v*)| and |d0 - d0*| (mm) at the end
   double final_mm{0.0};
+  double max_w{0.0};   // largest |wx|, |wy| sent to the robot, rad/s
+  double max_vz{0.0};  // largest |vz| sent, m/s
+  double max_dw{0.0};  // largest change of wx, wy between two cycles / period, rad/s^2
+  double max_dvz{0.0};
+  bool ff_image_on{false}, ff_depth_on{false};  // the breathing feed-forward on when scoring ended
 };
 
 // One scored sample: true and rest-organ axis point and d0.
@@ -133,6 +138,9 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
   // Studies: the time constants of the breathing-rejecting depth and spot (docs/servo.md).
   if (const char* e = std::getenv("TROCAR_BREATHING_TAU")) cfg.procedure.breathing_tau_s = std::atof(e);
   if (const char* e = std::getenv("TROCAR_IMAGE_TAU")) cfg.procedure.image_breathing_tau_s = std::atof(e);
+  // The breathing feed-forward (breathing_predictor.hpp) and its learning rest after identification.
+  if (const char* e = std::getenv("TROCAR_FF")) cfg.procedure.breathing_feedforward = std::atoi(e) != 0;
+  if (const char* e = std::getenv("TROCAR_LEARN_S")) cfg.procedure.breathing_learn_s = std::atof(e);
   auto loop =
       trocar::control::LaparoscopeLoop<trocar::sim::SimInterlacedCamera, trocar::sim::RcmRobot>::create(
           cfg, *world.camera, world.robot);
@@ -155,8 +163,15 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
   double reached_at = -1.0;
   int setpoints = 0;
   const int n = static_cast<int>(max_s / 0.02);
+  trocar::hw::RcmVelocity last_sent{};
   for (int i = 0; i < n; ++i) {
     const auto r = loop->cycle();
+    rt.max_w = std::max({rt.max_w, std::abs(r.sent.wx), std::abs(r.sent.wy)});
+    rt.max_vz = std::max(rt.max_vz, std::abs(r.sent.vz));
+    rt.max_dw = std::max(
+        {rt.max_dw, std::abs(r.sent.wx - last_sent.wx) / 0.02, std::abs(r.sent.wy - last_sent.wy) / 0.02});
+    rt.max_dvz = std::max(rt.max_dvz, std::abs(r.sent.vz - last_sent.vz) / 0.02);
+    last_sent = r.sent;
     if (debug && (r.stage != last_logged || r.stop))
       std::printf("  t %6.2f  %-11s spots %d (%6.1f %6.1f) leds %d d0 %6.1f mm%s%s\n", r.time_s,
                   std::string(trocar::control::to_string(r.stage)).c_str(),
@@ -227,7 +242,11 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
           samples.push_back(smp);
         }
       }
-      if (!trace && reached_at >= 0.0 && r.time_s >= reached_at + hold_s) break;
+      if (!trace && reached_at >= 0.0 && r.time_s >= reached_at + hold_s) {
+        rt.ff_image_on = loop->procedure().image_breathing().on;
+        rt.ff_depth_on = loop->procedure().depth_breathing().on;
+        break;
+      }
     }
     const Stage s = r.stage == Stage::Hold ? prev : r.stage;
     if (s != prev && reached_at < 0.0) {
@@ -342,7 +361,8 @@ int main() {
   std::vector<double> rec_all, pos_all;
   int rec_ok = 0, pos_ok = 0;
   std::string per_seed;
-  char line[320];
+  char line[512];
+  double sent_w = 0.0, sent_vz = 0.0;
   for (std::uint64_t seed = 101; seed < 111; ++seed) {
     const RunTimes r = run(seed, true, 40.0, nullptr);
     if (r.reached) {
@@ -369,12 +389,17 @@ int main() {
         line, sizeof line,
         "seed %llu: recovery %s %5.2f s; positioning %s %5.2f s (descend %4.2f, depth %4.2f), "
         "line %4.2f px, overshoot image %4.1f %% depth %5.1f %% (servo %4.1f %%, approach %4.1f mm, "
-        "organ %3.1f mm)%s; no breathing: image %4.1f %% depth %4.1f %%\n",
+        "organ %3.1f mm)%s; no breathing: image %4.1f %% depth %4.1f %%; sent max %.2f rad/s %.1f mm/s, "
+        "%.1f rad/s2 %.2f m/s2; feed-forward image %s depth %s\n",
         static_cast<unsigned long long>(seed), r.reached ? "ok  " : "FAIL",
         r.step[0] + r.step[1] + r.step[2] + r.step[3], p.reached ? "ok  " : "FAIL",
         p.step[2] + p.step[3] + p.step[4], p.step[3], p.step[4], p.line_dev_px, 100.0 * p.overshoot_img,
         100.0 * p.overshoot_depth, 100.0 * p.overshoot_depth_servo, p.approach_mm, p.organ_mm,
-        p.left_position ? " left step 6" : "", 100.0 * nb.overshoot_img, 100.0 * nb.overshoot_depth);
+        p.left_position ? " left step 6" : "", 100.0 * nb.overshoot_img, 100.0 * nb.overshoot_depth,
+        std::max(r.max_w, p.max_w), 1e3 * std::max(r.max_vz, p.max_vz), std::max(r.max_dw, p.max_dw),
+        std::max(r.max_dvz, p.max_dvz), p.ff_image_on ? "on" : "off", p.ff_depth_on ? "on" : "off");
+    sent_w = std::max({sent_w, r.max_w, p.max_w});
+    sent_vz = std::max({sent_vz, r.max_vz, p.max_vz});
     std::fputs(line, stdout);
     per_seed += line;
   }
@@ -407,6 +432,8 @@ int main() {
       print_mean(out, "  organ: d0 moved by", q[k].organ_mm, 1.0, "mm");
       print_mean(out, "  approach of the depth servo", q[k].approach_mm, 1.0, "mm");
     }
+    std::fprintf(out, "largest command sent (recoveries and positionings): %.3f rad/s, %.1f mm/s\n", sent_w,
+                 1e3 * sent_vz);
     std::fputs("per seed (with breathing):\n", out);
     std::fputs(per_seed.c_str(), out);
   }

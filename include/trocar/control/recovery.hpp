@@ -12,6 +12,7 @@
 #include <optional>
 #include <string_view>
 
+#include "trocar/control/breathing_predictor.hpp"
 #include "trocar/control/identification.hpp"
 #include "trocar/control/multistage_law.hpp"
 #include "trocar/core/result.hpp"
@@ -119,6 +120,15 @@ struct ProcedureConfig {
   /// s (0: the raw spot; off by default: Jhat, identified before the insertion, overstates J_omega
   /// near the organ, and the prediction then slows the image loop).
   double image_breathing_tau_s{0.0};
+  /// Breathing feed-forward (breathing_predictor.hpp): the organ's motion seen in the image,
+  /// s - Jhat q (q the integral of the commanded rotation), and along the axis, d0 + the commanded
+  /// insertion, are learned and predicted; their predicted rates enter eq. (7) and (8) as feedforward
+  /// (K and k unchanged), each only while its predictor reports a good prediction.
+  bool breathing_feedforward{false};
+  BreathingPredictorConfig breathing{};
+  /// After the identification, rest this long at most (s) until the image predictor is on, so that the
+  /// breathing is known before the approach (0: no rest; the predictors learn while servoing).
+  double breathing_learn_s{0.0};
   double max_cycle_s{0.2};  ///< a larger gap between two inputs: stop for that cycle
   std::array<double, 6> timeout_s{30.0, 4.0, 10.0, 10.0, 10.0, 30.0};  ///< Scan..Position, s
   Vec2<double> spot_target{383.5, 285.5};  ///< (u*, v*) of steps 3-5, px (the image centre)
@@ -183,9 +193,17 @@ class BasicRecoveryProcedure {
     g.max_condition = c.max_condition;
     auto law = MultistageLaw<double>::create(g, Mat2<double>::Identity());
     if (!law) return law.error();
+    if (!std::isfinite(c.breathing_learn_s) || c.breathing_learn_s < 0.0)
+      return fail(Errc::kInvalidArgument, "RecoveryProcedure: breathing_learn_s must be >= 0");
+    auto bi = ImagePredictor::create(c.breathing);
+    if (!bi) return bi.error();
+    auto bd = DepthPredictor::create(c.breathing);
+    if (!bd) return bd.error();
     BasicRecoveryProcedure p;
     p.cfg_ = c;
     p.law_.emplace(*law);
+    p.bp_img_.emplace(*bi);
+    p.bp_depth_.emplace(*bd);
     return p;
   }
 
@@ -212,6 +230,7 @@ class BasicRecoveryProcedure {
     est_.residual_px = 0.0;
     est_.moves = 0;
     have_J_ = true;
+    img_rebase_ = true;  // b = s - Jhat q changes with Jhat: continue it from the model
     return ok();
   }
 
@@ -237,10 +256,13 @@ class BasicRecoveryProcedure {
     last_time_ = in.time_s;
     if (!(dt >= 0.0) || dt > cfg_.max_cycle_s) return stop_now("procedure: gap between cycles too long");
     dt_ = dt;
+    // The tool's own motion as commanded over the last interval (for the breathing signals).
+    q_cmd_ += last_w_ * dt;
+    z_cmd_ += last_vz_ * dt;
     ProcedureInput x = sanitise(in);
     if (stage_ == Stage::Failed) return stop_now(fail_reason_);
     const double t_stage = in.time_s - stage_start_;
-    if (stage_ != Stage::Hold && stage_ != Stage::Failed &&
+    if (stage_ != Stage::Hold && stage_ != Stage::Failed && !learning_ &&
         t_stage > cfg_.timeout_s[static_cast<std::size_t>(stage_)]) {
       fail_reason_ = "procedure: stage timeout";
       enter(Stage::Failed, in.time_s);
@@ -285,6 +307,7 @@ class BasicRecoveryProcedure {
       d0_ref_started_ = false;
       d0_hat_started_ = false;  // the gate braked the tool: the commanded insertion is not what it did
       s_hat_started_ = false;
+      img_rebase_ = depth_rebase_ = true;                                // likewise for the breathing signals
       if (stage_ == Stage::Identify) enter(Stage::Identify, in.time_s);  // its moves were cut: start again
     }
     // Lost spots in a servo stage: zero rotation for a moment, then back to the scan.
@@ -309,6 +332,7 @@ class BasicRecoveryProcedure {
       x.spot_uv = estimate_spot(x.spot_uv);
     else
       s_hat_started_ = false;
+    observe_breathing(x);
     switch (stage_) {
       case Stage::Scan:
         return scan(x, dt);
@@ -338,6 +362,12 @@ class BasicRecoveryProcedure {
   /// The depth the depth servo feeds back (breathing_tau_s), m; the raw d0 when the filter is off.
   /// Valid in DepthServo/Position once d0 was measured.
   [[nodiscard]] double d0_estimate() const noexcept { return d0_hat_; }
+  /// The breathing predictors' state: in the image (s - Jhat q) and along the axis (d0 + insertion).
+  [[nodiscard]] BreathingQuality image_breathing() const noexcept { return bp_img_->quality(); }
+  [[nodiscard]] BreathingQuality depth_breathing() const noexcept { return bp_depth_->quality(); }
+  /// This cycle's feed-forward rates: of the spot (px/s) and of d0 (m/s); zero when off.
+  [[nodiscard]] Vec2<double> image_feedforward() const noexcept { return ff_s_; }
+  [[nodiscard]] double depth_feedforward() const noexcept { return ff_d_; }
 
  private:
   BasicRecoveryProcedure() = default;
@@ -358,6 +388,8 @@ class BasicRecoveryProcedure {
   }
 
   void enter(Stage s, double t) noexcept {
+    if (s == Stage::Scan || s == Stage::Identify) img_rebase_ = true;
+    learning_ = false;
     stage_ = s;
     stage_start_ = t;
     confirm_ = 0;
@@ -433,6 +465,11 @@ class BasicRecoveryProcedure {
   // the end of every rest. Fit ds_i = J dq_i + b + c t_i (breathing drift and its trend) by least
   // squares.
   ProcedureOutput identify(const ProcedureInput& x, double dt) noexcept {
+    if (learning_) {
+      // Rest after the moves until the breathing is predicted well (or breathing_learn_s is over).
+      if (bp_img_->quality().on || x.time_s >= learn_until_) enter(Stage::Centre, x.time_s);
+      return hold_still();
+    }
     static constexpr std::array<std::array<int, 2>, kMoves> pattern{
         {{1, 0}, {0, 1}, {0, -1}, {-1, 0}, {-1, 0}, {0, -1}, {0, 1}, {1, 0}}};
     const double t = x.time_s - stage_start_;
@@ -474,6 +511,11 @@ class BasicRecoveryProcedure {
       est_.moves = kMoves;
       attempts_ = 0;
       enter(Stage::Centre, now);
+      if (cfg_.breathing_feedforward && cfg_.breathing_learn_s > 0.0 && !bp_img_->quality().on) {
+        stage_ = Stage::Identify;  // the stage clock was restarted by enter(): the rest is bounded
+        learning_ = true;          // by breathing_learn_s, not by the identification's timeout
+        learn_until_ = now + cfg_.breathing_learn_s;
+      }
       return hold_still();
     }
     if (s) have_J_ = false;
@@ -613,10 +655,50 @@ class BasicRecoveryProcedure {
     return d0_hat_;
   }
 
+  // The breathing signals and this cycle's feed-forward. The organ's motion in the image is the spot
+  // minus what the commanded rotations did to it (Jhat q), fed while the image set point rests (on
+  // a path Jhat's error would leak the tool's own motion into it); along the axis it is d0 plus the
+  // commanded insertion (eq. (10): d0_dot = -v_z, exact). After a hold or a new Jhat the signal is
+  // continued from the model (an offset), since the tool did not move as commanded.
+  void observe_breathing(const ProcedureInput& x) noexcept {
+    ff_s_.setZero();
+    ff_d_ = 0.0;
+    if (!cfg_.breathing_feedforward) return;
+    const bool servo = stage_ == Stage::Centre || stage_ == Stage::Descend || stage_ == Stage::DepthServo ||
+                       stage_ == Stage::Position;
+    const bool img_ok = have_J_ && x.spots == Seen::Passed && (servo || learning_) && !(path_speed_ > 0.0);
+    Vec2<double> b = x.spot_uv - law_->jacobian() * q_cmd_;
+    if (img_ok && img_rebase_) {
+      img_offset_ =
+          bp_img_->quality().locked ? Vec2<double>(bp_img_->predict(x.time_s) - b) : Vec2<double>::Zero();
+      img_rebase_ = false;
+    }
+    b += img_offset_;
+    const bool b_ok = img_ok && b.allFinite();
+    bp_img_->update(x.time_s, b_ok ? b : Vec2<double>::Zero(), {b_ok, b_ok});
+    const bool depth_ok =
+        x.leds == Seen::Passed && (stage_ == Stage::DepthServo || stage_ == Stage::Position);
+    double bd = x.d0 + z_cmd_;
+    if (depth_ok && depth_rebase_) {
+      depth_offset_ = bp_depth_->quality().locked ? bp_depth_->predict(x.time_s)(0) - bd : 0.0;
+      depth_rebase_ = false;
+    }
+    bd += depth_offset_;
+    const bool d_ok = depth_ok && std::isfinite(bd);
+    bp_depth_->update(x.time_s, Eigen::Matrix<double, 1, 1>(d_ok ? bd : 0.0), {d_ok});
+    const BreathingQuality qi = bp_img_->quality();
+    if (qi.locked) bp_depth_->adopt_period(qi.period_s, qi.correlation);
+    if (!servo) return;
+    ff_s_ = bp_img_->rate();
+    ff_d_ = bp_depth_->rate()(0);
+    if (!ff_s_.allFinite()) ff_s_.setZero();
+    if (!std::isfinite(ff_d_)) ff_d_ = 0.0;
+  }
+
   // Step 3: eq. (7) with d_dot ~ 0 (Krupa 2003 §IV.C), v_z = 0.
   ProcedureOutput centre(const ProcedureInput& x) noexcept {
     advance_image_path(x);
-    const auto w = law_->tracking(x.spot_uv, s_ref_, s_ref_dot_, 0.0);
+    const auto w = law_->tracking(x.spot_uv, s_ref_, s_ref_dot_ - ff_s_, 0.0);
     if (cfg_.descend_at_once || (cfg_.spot_target - x.spot_uv).norm() < cfg_.descend_error_px)
       enter(Stage::Descend, x.time_s);
     return from_law(w);
@@ -634,7 +716,7 @@ class BasicRecoveryProcedure {
     }
     advance_image_path(x);
     const double vz = x.time_s < withdraw_until_ ? -law_->gains().descent_speed : law_->gains().descent_speed;
-    return from_law(law_->tracking(x.spot_uv, s_ref_, s_ref_dot_, vz));
+    return from_law(law_->tracking(x.spot_uv, s_ref_, s_ref_dot_ - ff_s_, vz));
   }
 
   // Step 5: eq. (7) and eq. (8) with d_dot ~ 0; M_I of eq. (10) decouples them.
@@ -649,15 +731,16 @@ class BasicRecoveryProcedure {
       if (stage_ != Stage::Descend && d0_ref_started_) {
         predict_d0();
         advance_depth_path(d0_ref_);
-        vz = -d0_ref_dot_;
+        vz = -d0_ref_dot_ + ff_d_;
       }
-      return from_law(law_->tracking(x.spot_uv, s_ref_, s_ref_dot_, vz));
+      return from_law(law_->tracking(x.spot_uv, s_ref_, s_ref_dot_ - ff_s_, vz));
     }
     led_seen_time_ = x.time_s;
     advance_image_path(x);
     const double d0 = estimate_d0(x.d0);
     advance_depth_path(d0);
-    const auto w = law_->depth_tracking(x.spot_uv, s_ref_, s_ref_dot_, d0, d0_ref_, d0_ref_dot_);
+    const auto w =
+        law_->depth_tracking(x.spot_uv, s_ref_, s_ref_dot_ - ff_s_, d0, d0_ref_, d0_ref_dot_ - ff_d_);
     const bool reached = (cfg_.spot_target - x.spot_uv).norm() < cfg_.converged_px &&
                          std::abs(cfg_.d0_target - d0) < cfg_.converged_d0;
     // Reaching the set-points ends step 5; in step 6 it restarts the stage clock (the timeout bounds
@@ -706,6 +789,21 @@ class BasicRecoveryProcedure {
   Vec2<double> last_w_{Vec2<double>::Zero()};  ///< rotation of the last command, rad/s
   double path_speed_{0.0};                     ///< rate of the image set point along its line, px/s
   double last_vz_{0.0};  ///< v_z of the last law command (the depth ramp starts at its rate)
+  // Breathing feed-forward.
+  using ImagePredictor = BreathingPredictor<2, 3>;
+  using DepthPredictor = BreathingPredictor<1, 2>;
+  std::optional<ImagePredictor> bp_img_{};
+  std::optional<DepthPredictor> bp_depth_{};
+  Vec2<double> q_cmd_{Vec2<double>::Zero()};  ///< integral of the commanded rotation, rad
+  double z_cmd_{0.0};                         ///< integral of the commanded insertion, m
+  Vec2<double> img_offset_{Vec2<double>::Zero()};
+  double depth_offset_{0.0};
+  bool img_rebase_{true};
+  bool depth_rebase_{true};
+  Vec2<double> ff_s_{Vec2<double>::Zero()};  ///< this cycle's predicted spot rate, px/s
+  double ff_d_{0.0};                         ///< this cycle's predicted d0 rate, m/s
+  bool learning_{false};
+  double learn_until_{0.0};
   // Identification.
   int phase_{-1};
   int snaps_{0};
