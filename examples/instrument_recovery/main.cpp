@@ -192,6 +192,15 @@ RunTimes run(std::uint64_t seed, bool hidden, double max_s, Trace* trace, double
                   e.J(0, 1), e.J(1, 0), e.J(1, 1), e.condition, e.residual_px);
     }
     last_logged = r.stage;
+    if (debug && std::getenv("TROCAR_FF_TRACE") && i % 25 == 0) {
+      const auto qi = loop->procedure().image_breathing(), qd = loop->procedure().depth_breathing();
+      std::printf(
+          "    ff t %6.2f %-11s spot (%6.1f %6.1f) image T %.2f corr %.2f err %.2f on %d; depth T %.2f err "
+          "%.2f on %d\n",
+          r.time_s, std::string(trocar::control::to_string(r.stage)).c_str(), r.features.spot_uv.x(),
+          r.features.spot_uv.y(), qi.period_s, qi.correlation, qi.error_ratio, qi.on ? 1 : 0, qd.period_s,
+          qd.error_ratio, qd.on ? 1 : 0);
+    }
     if (debug && std::getenv("TROCAR_TRACE") && i % 10 == 0) {
       const auto& tr = world.camera->truth();
       int drawn = 0;

@@ -668,6 +668,10 @@ class BasicRecoveryProcedure {
                        stage_ == Stage::Position;
     const bool img_ok = have_J_ && x.spots == Seen::Passed && (servo || learning_) && !(path_speed_ > 0.0);
     Vec2<double> b = x.spot_uv - law_->jacobian() * q_cmd_;
+    // After any interruption (a path, a lost spot) the offset of b is unknown (Jhat's error times
+    // the motion meanwhile): continue the signal from the model.
+    if (img_ok && !img_fed_) img_rebase_ = true;
+    img_fed_ = img_ok;
     if (img_ok && img_rebase_) {
       img_offset_ =
           bp_img_->quality().locked ? Vec2<double>(bp_img_->predict(x.time_s) - b) : Vec2<double>::Zero();
@@ -799,6 +803,7 @@ class BasicRecoveryProcedure {
   Vec2<double> img_offset_{Vec2<double>::Zero()};
   double depth_offset_{0.0};
   bool img_rebase_{true};
+  bool img_fed_{false};  ///< the image predictor was fed in the last cycle
   bool depth_rebase_{true};
   Vec2<double> ff_s_{Vec2<double>::Zero()};  ///< this cycle's predicted spot rate, px/s
   double ff_d_{0.0};                         ///< this cycle's predicted d0 rate, m/s
