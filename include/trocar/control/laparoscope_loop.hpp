@@ -62,8 +62,19 @@ struct LaparoscopeLoopConfig {
   double tool_image_max_rotation{0.01};    ///< the prediction holds until the tool turned this much, rad
   double tool_image_max_insertion{0.002};  ///< ... or moved this much along its axis, m
   /// Two passing laser blobs closer than this (px) are one spot the detector split (a spot on a
-  /// highlight's flank), not a surplus spot; 0: off (every passing blob counts).
-  double merge_spot_px{0.0};
+  /// highlight's flank), not a surplus spot; 0: off (with merge_overlapping_spots off too, every
+  /// passing blob counts).
+  double merge_spot_px{2.0};
+  /// Two passing laser blobs whose equivalent discs overlap (radius sqrt(2 n / pi) for n pixels on
+  /// one field's rows) are one split spot as well: two spots of the pattern lie many radii apart.
+  bool merge_overlapping_spots{true};
+  /// A spot with fewer pixels than this fraction of the largest of the four is cut (by the tool, a
+  /// highlight) and its centre biased: P then comes from the other three and the remembered pattern,
+  /// which it does not update; 0: every passing spot is used as it is.
+  double pattern_min_pixel_ratio{0.35};
+  /// The tool's tip must stay at least this far from the organ at the depth set-point d0* (the tip
+  /// lies led_tip_offset beyond P1): create() and set_target() refuse a smaller d0*, m.
+  double min_tip_clearance{0.002};
 };
 
 /// What one cycle saw and did (for logs, plots and tests).
@@ -112,6 +123,12 @@ class LaparoscopeLoop {
         !(c.led_tip_offset >= 0.0 && c.tool_image_margin_px >= 0.0 && c.tool_image_length > 0.0 &&
           c.tool_image_max_rotation >= 0.0 && c.tool_image_max_insertion >= 0.0 && c.merge_spot_px >= 0.0))
       return fail(Errc::kInvalidArgument, "LaparoscopeLoop: invalid tool-image settings");
+    if (!(c.merge_spot_px >= 0.0) || !(c.pattern_min_pixel_ratio >= 0.0 && c.pattern_min_pixel_ratio < 1.0) ||
+        !(c.led_tip_offset >= 0.0) || !(c.min_tip_clearance >= 0.0))
+      return fail(Errc::kInvalidArgument, "LaparoscopeLoop: invalid spot merging, pattern or tip settings");
+    if (!(c.procedure.d0_target > c.led_tip_offset + c.min_tip_clearance))
+      return fail(Errc::kInvalidArgument,
+                  "LaparoscopeLoop: d0* would put the tool's tip within min_tip_clearance of the organ");
     if (camera.width() < 8 || camera.height() < 8 || camera.height() % 2 != 0)
       return fail(Errc::kInvalidArgument,
                   "LaparoscopeLoop: the camera's frame must be at least 8x8, even height");
@@ -137,6 +154,15 @@ class LaparoscopeLoop {
     r.robot_status = robot_->send(cmd);
     note_robot(r);
     return r;
+  }
+
+  /// The surgeon's set-points of step 6 (RecoveryProcedure::set_target), refusing first a d0* that
+  /// would bring the tool's tip within min_tip_clearance of the organ (kInvalidArgument).
+  Status set_target(const Vec2<double>& uv, double d0) noexcept {
+    if (!(d0 > cfg_.led_tip_offset + cfg_.min_tip_clearance))
+      return fail(Errc::kInvalidArgument,
+                  "LaparoscopeLoop: d0* would put the tool's tip within min_tip_clearance of the organ");
+    return procedure_.set_target(uv, d0);
   }
 
   [[nodiscard]] RecoveryProcedure& procedure() noexcept { return procedure_; }
@@ -236,7 +262,10 @@ class LaparoscopeLoop {
     bool have_leds = leds_first && led_centres(img, *leds, ax);
     if (have_leds) predict_tool(*d, ax);
     in.spots = spots(*d, t, in.spot_uv);
-    if (in.spots == Seen::Passed) last_spot_ = in.spot_uv;
+    if (in.spots == Seen::Passed) {
+      last_spot_ = in.spot_uv;
+      have_last_spot_ = true;
+    }
     if (!leds) {
       in.leds = missing_or_failed(*d, d->passing_leds(), d->rejected_leds(), cfg_.detector.expected_leds);
       return in;
@@ -321,9 +350,24 @@ class LaparoscopeLoop {
       return Vec2<double>(k.fx * x * f + k.skew * y * f + k.cx, k.fy * y * f + k.cy);
     };
     const double fmax = std::max(model.camera.fx, model.camera.fy);
-    tool_a_ = project(tip);
+    const Vec2<double> tip_uv = project(tip);
+    const double tip_r = model.radius * fmax / tip.z();
+    // Order along the axis survives the projection: the tip's image lies between P1's and the
+    // axis point's (the last P), within the tip's image radius. A reconstruction that puts it
+    // elsewhere (LEDs mis-ordered or mis-centred) is not the tool: the last prediction is dropped.
+    if (have_last_spot_) {
+      const Vec2<double> a = ax.led1, ab = last_spot_ - ax.led1;
+      const double L = ab.norm();
+      const double s = L > 0.0 ? (tip_uv - a).dot(ab) / (L * L) : 0.0;
+      const double slack = L > 0.0 ? tip_r / L : 0.0;
+      if (!(s >= -slack && s <= 1.0 + slack)) {
+        have_tool_ = false;
+        return;
+      }
+    }
+    tool_a_ = tip_uv;
     tool_b_ = project(far);
-    tool_ra_ = model.radius * fmax / tip.z();
+    tool_ra_ = tip_r;
     tool_rb_ = model.radius * fmax / far.z();
     have_tool_ =
         tool_a_.allFinite() && tool_b_.allFinite() && std::isfinite(tool_ra_) && std::isfinite(tool_rb_);
@@ -360,16 +404,18 @@ class LaparoscopeLoop {
     auto pass = d.passing_lasers();
     auto rej = d.rejected_lasers();
     const bool predicted = tool_predicted();
-    if ((!predicted && !(cfg_.merge_spot_px > 0.0)) || d.stats.overflow || !pass || !rej) {
+    const bool merging = cfg_.merge_spot_px > 0.0 || cfg_.merge_overlapping_spots;
+    if ((!predicted && !merging) || d.stats.overflow || !pass || !rej) {
       if (!c) return missing_or_failed(d, pass, rej, required);
       uv = axis_point(d, c->uv, t);
       return Seen::Passed;
     }
-    // Passing blobs closer than merge_spot_px are one spot the detector split (weighted centre).
+    // Passing blobs closer than merge_spot_px, or whose discs overlap, are one spot the detector
+    // split (weighted centre).
     std::array<Vec2<double>, 8> kept{};
     std::array<double, 8> weight{};
     std::size_t n = 0;
-    int touching = 0, merged = 0;
+    int touching = 0, merged = 0, pieces = 0;
     for (const vision::Blob& b : *pass) {
       if (predicted && touches_tool(b)) {
         ++touching;
@@ -377,7 +423,7 @@ class LaparoscopeLoop {
       }
       bool joined = false;
       for (std::size_t i = 0; i < n && !joined; ++i) {
-        if ((kept[i] - b.centre).norm() >= cfg_.merge_spot_px) continue;
+        if (!same_spot(kept[i], weight[i], b)) continue;
         const double wb = static_cast<double>(b.pixel_count);
         kept[i] = (weight[i] * kept[i] + wb * b.centre) / (weight[i] + wb);
         weight[i] += wb;
@@ -393,22 +439,38 @@ class LaparoscopeLoop {
     for (const vision::Blob& b : *rej) {
       if (predicted && touches_tool(b)) {
         ++touching;
-      } else {
-        failing = true;
+        continue;
       }
+      // A rejected piece of a passing spot (split on a highlight's flank) is not a failing spot.
+      bool piece = false;
+      for (std::size_t i = 0; i < n && !piece; ++i) piece = same_spot(kept[i], weight[i], b);
+      if (piece) ++pieces;
+      if (!piece) failing = true;
     }
     // The detector's rule on the spots the tool does not touch (a blob on the tool's image is
     // never used: cut by the tool, its centre is biased).
     const int m = static_cast<int>(n);
-    if (touching > 0 || merged > 0) {
+    if (touching > 0 || merged > 0 || pieces > 0) {
       if (m > expected) return Seen::SnrFailed;
       if (m < required) return failing ? Seen::SnrFailed : Seen::Absent;
-      uv = axis_point_of(std::span<const Vec2<double>>(kept.data(), n));
+      uv = axis_point_of(std::span<const Vec2<double>>(kept.data(), n),
+                         std::span<const double>(weight.data(), n));
       return uv.allFinite() ? Seen::Passed : Seen::SnrFailed;
     }
     if (!c) return missing_or_failed(d, pass, rej, required);
     uv = axis_point(d, c->uv, t);
     return Seen::Passed;
+  }
+
+  // True when blob b is a piece of the spot at c made of w pixels (merge_spot_px,
+  // merge_overlapping_spots): a field's blob of n pixels covers about 2 n frame pixels.
+  [[nodiscard]] bool same_spot(const Vec2<double>& c, double w, const vision::Blob& b) const noexcept {
+    const double dist = (c - b.centre).norm();
+    if (dist < cfg_.merge_spot_px) return true;
+    if (!cfg_.merge_overlapping_spots) return false;
+    constexpr double kTwoOverPi = 0.6366197723675814;
+    const double r = std::sqrt(kTwoOverPi * w) + std::sqrt(kTwoOverPi * static_cast<double>(b.pixel_count));
+    return dist < r;
   }
 
   // P, the tool axis on the organ, in the image: see LaparoscopeLoopConfig::axis_from_diagonals.
@@ -419,8 +481,13 @@ class LaparoscopeLoop {
     auto las = d.lasers_for_servo();
     if (las && (las->size() == 4 || las->size() == 3)) {
       std::array<Vec2<double>, 4> p{};
-      for (std::size_t i = 0; i < las->size(); ++i) p[i] = (*las)[i].centre;
-      const auto a = pattern_point(std::span<const Vec2<double>>(p.data(), las->size()));
+      std::array<double, 4> w{};
+      for (std::size_t i = 0; i < las->size(); ++i) {
+        p[i] = (*las)[i].centre;
+        w[i] = static_cast<double>((*las)[i].pixel_count);
+      }
+      const auto a = pattern_point(std::span<const Vec2<double>>(p.data(), las->size()),
+                                   std::span<const double>(w.data(), las->size()));
       if (a) {
         axis_offset_ = *a - centre;
         axis_offset_time_ = t;
@@ -434,9 +501,9 @@ class LaparoscopeLoop {
 
   // P from spots known to be the pattern's (none hidden by the tool among them): 3 or 4 spots as
   // above; without a pattern to go on, their centre (Krupa 2003 §IV.A).
-  Vec2<double> axis_point_of(std::span<const Vec2<double>> p) noexcept {
+  Vec2<double> axis_point_of(std::span<const Vec2<double>> p, std::span<const double> w) noexcept {
     if (cfg_.axis_from_diagonals) {
-      const auto a = pattern_point(p);
+      const auto a = pattern_point(p, w);
       if (a) return *a;
     }
     Vec2<double> sum = Vec2<double>::Zero();
@@ -444,12 +511,31 @@ class LaparoscopeLoop {
     return sum / static_cast<double>(std::max<std::size_t>(1, p.size()));
   }
 
-  std::optional<Vec2<double>> pattern_point(std::span<const Vec2<double>> p) noexcept {
-    if (p.size() == 4) {
+  // w: the spots' pixel counts. Four spots, one of them cut (pattern_min_pixel_ratio): the other
+  // three and the remembered pattern, which a cut spot never updates.
+  std::optional<Vec2<double>> pattern_point(std::span<const Vec2<double>> p,
+                                            std::span<const double> w) noexcept {
+    if (p.size() == 4 && w.size() == 4) {
+      std::size_t small = 0;
+      double largest = 0.0;
+      for (std::size_t i = 0; i < 4; ++i) {
+        largest = std::max(largest, w[i]);
+        if (w[i] < w[small]) small = i;
+      }
+      const bool cut = w[small] < cfg_.pattern_min_pixel_ratio * largest;
+      if (cut && have_pattern_) {
+        std::array<Vec2<double>, 3> three{};
+        for (std::size_t i = 0, k = 0; i < 4; ++i)
+          if (i != small) three[k++] = p[i];
+        auto a3 = geometry::spot_axis_point_three<double>(std::span<const Vec2<double>>(three), pattern_);
+        if (a3) return a3->uv;
+      }
       auto a = geometry::spot_axis_point<double>(p);
       if (!a) return std::nullopt;
-      pattern_ = *a;
-      have_pattern_ = true;
+      if (!cut || !have_pattern_) {
+        pattern_ = *a;
+        have_pattern_ = true;
+      }
       return a->uv;
     }
     if (p.size() == 3 && have_pattern_) {
@@ -505,6 +591,7 @@ class LaparoscopeLoop {
   geometry::SpotAxisPoint<double> pattern_{};  // the last four-spot pattern (reset by a scan)
   bool have_pattern_{false};
   Vec2<double> last_spot_{Vec2<double>::Zero()};
+  bool have_last_spot_{false};
   // The predicted tool image: a capsule from the tip's image a (radius ra) to b (rb), px, and
   // the motion commanded since it was predicted.
   Vec2<double> tool_a_{Vec2<double>::Zero()}, tool_b_{Vec2<double>::Zero()};
