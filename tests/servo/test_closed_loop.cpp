@@ -233,6 +233,7 @@ struct Convergence {
   double t_reach{-1.0};       ///< time step 6 was first reached, s
   double hold_s{0.0};         ///< time in S/N holds, s
   double window_hold_s{0.0};  ///< of which in the averaging window
+  double t_window{-1.0};      ///< start of the averaging window, s (-1: no complete window)
   int rescans{0};             ///< returns to the scan after step 2 was entered
   int absent{0};              ///< servo-stage cycles with too few spots (none failing)
   std::array<int, static_cast<int>(Cause::kCount)> causes{};  ///< S/N-failing cycles by cause
@@ -243,10 +244,13 @@ struct Convergence {
   int bad{0};               ///< commands the spy robot found non-finite or unsaturated
 };
 
-// Krupa 2003 §V.B steps 2-5 from a random scene and start (spot in view, instrument hidden):
-// once the procedure reaches step 6, wait 1 s, then average over one breathing period (the
-// proportional loop cannot cancel a 4 s breathing instantaneously at 1 rad/s) the TRUE image of
-// the axis point on the organ and the TRUE depth d0 from the simulator.
+// Krupa 2003 §V.B steps 2-5 from a random scene and start (spot in view, instrument hidden),
+// scored on the TRUE image of the axis point on the organ and the TRUE depth d0 from the
+// simulator, averaged over one breathing period (a 1 rad/s proportional loop cannot cancel a 4 s
+// breathing at each instant). The period starts three time constants of the slower loop (3 / K or
+// 3 / k: 95 % of the arrival transient gone) after the procedure entered step 6, and must pass
+// with the procedure in step 6 (holds included); when it leaves step 6 for another stage (a new
+// scan, the descent again), the window waits for the next entry. Budget: 25 s per run.
 Convergence converge(std::uint64_t seed, bool surface_leds) {
   Convergence out;
   demo::WorldOptions opt;
@@ -256,23 +260,34 @@ Convergence converge(std::uint64_t seed, bool surface_leds) {
   if (!w) return out;
   auto& world = **w;
   SpyRobot robot(world.robot);
-  auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(
-      demo::loop_config(world, surface_leds), *world.camera, robot);
+  const auto cfg = demo::loop_config(world, surface_leds);
+  auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, SpyRobot>::create(cfg, *world.camera, robot);
   EXPECT_TRUE(loop);
   if (!loop) return out;
+  const double settle_s = 3.0 / std::min(cfg.procedure.gain, cfg.procedure.depth_gain);
   std::vector<double> eu, ev, ed, em;
-  double t_reach = -1.0;
-  bool identified = false;
+  double t_reach = -1.0, t_entered = -1.0;
+  bool identified = false, complete = false;
   Stage prev = Stage::Scan;
-  for (int i = 0; i < 20 * 50; ++i) {
+  for (int i = 0; i < 25 * 50 && !complete; ++i) {
     const auto r = loop->cycle();
+    if (r.stage == Stage::Position && t_entered < 0.0) t_entered = r.time_s;
+    if (r.stage != Stage::Position && r.stage != Stage::Hold && t_entered >= 0.0) {
+      t_entered = -1.0;  // left step 6: wait for the next entry
+      out.window_hold_s = 0.0;
+      eu.clear();
+      ev.clear();
+      ed.clear();
+      em.clear();
+    }
     if (t_reach < 0.0 && r.stage == Stage::Position) t_reach = r.time_s;
     if (r.stage == Stage::Identify) identified = true;
     if (identified && r.stage == Stage::Scan && prev != Stage::Scan) ++out.rescans;
     if (identified && r.stage != Stage::Scan && r.features.spots == c::Seen::Absent) ++out.absent;
     prev = r.stage;
     out.last = r.stage;
-    const bool in_window = t_reach >= 0.0 && r.time_s > t_reach + 1.0;
+    const bool in_window = t_entered >= 0.0 && r.time_s > t_entered + settle_s;
+    if (in_window && eu.empty()) out.t_window = r.time_s;
     if (r.stop && r.stop_cause == c::LoopStop::Procedure && r.stage == Stage::Hold) {
       out.hold_s += 0.02;
       if (in_window) out.window_hold_s += 0.02;
@@ -284,13 +299,14 @@ Convergence converge(std::uint64_t seed, bool surface_leds) {
       ev.push_back(tr.axis_point_uv.y() - world.centre_uv.y());
       ed.push_back(tr.d0 - world.d0_target);
       if (r.features.leds == c::Seen::Passed) em.push_back(r.features.d0 - world.d0_target);
-      if (static_cast<double>(eu.size()) * 0.02 >= world.breathing_period) break;
+      complete = static_cast<double>(eu.size()) * 0.02 >= world.breathing_period;
     }
   }
   out.bad = robot.bad_;
   out.reached = t_reach >= 0.0;
   out.t_reach = t_reach;
-  if (out.reached && !eu.empty()) {
+  if (!complete) out.t_window = -1.0;
+  if (out.reached && complete) {
     out.px = std::hypot(mean(eu), mean(ev));
     out.mm = 1e3 * std::abs(mean(ed));
     out.mm_measured = 1e3 * std::abs(mean(em));
@@ -319,10 +335,11 @@ Counts count_converged(int runs, std::uint64_t first_seed, bool surface_leds) {
       if (c.causes[k] > 0) why += std::string(", ") + kCauseName[k] + " " + std::to_string(c.causes[k]);
     }
     std::printf(
-        "seed %llu: %s (%.2f s), %.2f px, true d0 %.2f mm, measured d0 %.2f mm off; holds %.2f s (%.2f s in "
-        "the window), %d rescans, %d cycles without enough spots, ends in %s%s\n",
-        static_cast<unsigned long long>(seed), c.reached ? "step 6" : "not at step 6", c.t_reach, c.px, c.mm,
-        c.mm_measured, c.hold_s, c.window_hold_s, c.rescans, c.absent,
+        "seed %llu: %s (%.2f s, window from %.2f s), %.2f px, true d0 %.2f mm, measured d0 %.2f mm off; "
+        "holds "
+        "%.2f s (%.2f s in the window), %d rescans, %d cycles without enough spots, ends in %s%s\n",
+        static_cast<unsigned long long>(seed), c.reached ? "step 6" : "not at step 6", c.t_reach, c.t_window,
+        c.px, c.mm, c.mm_measured, c.hold_s, c.window_hold_s, c.rescans, c.absent,
         std::string(c::to_string(c.last)).c_str(), why.c_str());
     if (!c.reached) continue;
     ++n.reached;
@@ -340,13 +357,14 @@ Counts count_converged(int runs, std::uint64_t first_seed, bool surface_leds) {
 }
 
 // CI, 8 seeded worlds (2 under the sanitizers, which make each run slow), d0 from the metric
-// surface-LED model and the tool's image predicted (demo::loop_config(world, true)): the loop
-// reaches step 6 in all but one and holds the TRUE axis point within 1 px of (u*, v*) and the TRUE
-// d0 within 0.5 mm of d0* (the goal, breathing-period means) in at least 5. Over the 100
-// worlds below about 93 % reach step 6 and 60 % meet the goal (docs/servo.md), so 7 and 5 of 8 are
-// the expected counts less about one standard deviation; a loop that stalls, fails or servoes a
-// biased point or depth falls below them. The runs that miss are S/N holds near the target (spots
-// on the highlight's flank), which the study prints by cause.
+// surface-LED model, the tool's image predicted and split spots merged (demo::loop_config(world,
+// true)), scored as converge() says (a breathing period in step 6, 3 s after entering it): at
+// least 7 reach step 6 and 4 hold the TRUE axis point within 1 px of (u*, v*) and the TRUE d0
+// within 0.5 mm of d0* (the goal). The last run gave 8 and 5, the 100 worlds below 94 % and
+// 61 % (docs/servo.md), so the floors are the expected counts less about one standard deviation; a
+// loop that stalls, fails or servoes a biased point or depth falls below them. The runs that miss
+// leave step 6 after S/N holds near the target (spots on the highlight's flank), which the study
+// prints by cause.
 TEST(ClosedLoop, ConvergesFromRandomStarts) {
 #if defined(TROCAR_SANITIZE) || defined(__SANITIZE_ADDRESS__)
   constexpr int kRuns = 2;
@@ -355,7 +373,7 @@ TEST(ClosedLoop, ConvergesFromRandomStarts) {
 #endif
   const Counts n = count_converged(kRuns, 1000, true);
   EXPECT_GE(n.reached, kRuns - 1);
-  EXPECT_GE(n.goal, kRuns == 8 ? 5 : 1);
+  EXPECT_GE(n.goal, kRuns == 8 ? 4 : 1);
 }
 
 // The goal on 100 worlds (docs/servo.md gives the last result). Run with
@@ -451,6 +469,29 @@ TEST(ClosedLoop, ToolOcclusionNeedsTheSurfaceLedModel) {
       c::LaparoscopeLoop<sim::SimInterlacedCamera, sim::RcmRobot>::create(cfg, *(*w)->camera, (*w)->robot);
   ASSERT_FALSE(bad);
   EXPECT_EQ(bad.error().code, trocar::Errc::kInvalidArgument);
+}
+
+// A depth set-point that would bring the tool's tip (led_tip_offset beyond P1) within
+// min_tip_clearance of the organ is refused with a clear error, at creation and in step 6.
+TEST(ClosedLoop, RefusesADepthSetPointThatPutsTheTipOnTheOrgan) {
+  auto w = demo::make_world(5);
+  ASSERT_TRUE(w);
+  using Loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, sim::RcmRobot>;
+  auto cfg = demo::loop_config(**w, true);
+  const double floor_d0 = cfg.led_tip_offset + cfg.min_tip_clearance;
+  cfg.procedure.d0_target = 0.9 * floor_d0;
+  const auto bad = Loop::create(cfg, *(*w)->camera, (*w)->robot);
+  ASSERT_FALSE(bad);
+  EXPECT_EQ(bad.error().code, trocar::Errc::kInvalidArgument);
+  cfg.procedure.d0_target = 0.02;
+  auto loop = Loop::create(cfg, *(*w)->camera, (*w)->robot);
+  ASSERT_TRUE(loop);
+  const auto refused = loop->set_target((*w)->centre_uv, 0.99 * floor_d0);
+  ASSERT_FALSE(refused);
+  EXPECT_EQ(refused.error().code, trocar::Errc::kInvalidArgument);
+  EXPECT_DOUBLE_EQ(loop->procedure().config().d0_target, 0.02);  // unchanged
+  EXPECT_TRUE(loop->set_target((*w)->centre_uv, 1.5 * floor_d0));
+  EXPECT_DOUBLE_EQ(loop->procedure().config().d0_target, 1.5 * floor_d0);
 }
 
 TEST(ClosedLoop, AllocatesNothingPerCycleAtSteadyState) {
