@@ -127,6 +127,44 @@ void run_to(c::RecoveryProcedure& p, Plant& plant, Stage target) {
   ASSERT_EQ(p.stage(), target);
 }
 
+// Holds in step 6 that recur at one breathing phase (a spot meeting a highlight at each trough): on
+// resuming, the set points that had arrived stay at the targets, so the measured spot and d0 average
+// to them over the breathing periods. Planned again from the displaced spot and d0, every resume
+// would move the tool by the displacement (4 px, 2.5 mm here) within a fraction of a second, an
+// error the 1 rad/s loops then take about 1/k to remove: a mean bias of about amplitude / (k T),
+// 1 px and 0.6 mm. Stopping itself for two cycles biases by about amplitude x 0.04 s / T (0.03 mm).
+TEST(Recovery, HoldsRecurringAtOneBreathingPhaseLeaveTheMeanAtTheSetPoints) {
+  const auto cfg = config();
+  auto p = c::RecoveryProcedure::create(cfg);
+  ASSERT_TRUE(p);
+  Plant plant;
+  plant.breathing_d0 = 0.0025;
+  run_to(*p, plant, Stage::Position);
+  for (int i = 0; i < 150; ++i) plant.apply(p->step(plant.observe()), 0.02);  // 3 / k: transient gone
+  const int per_period = static_cast<int>(std::lround(plant.breathing_period / 0.02));
+  Vec2<double> mean_e = Vec2<double>::Zero();
+  double mean_d = 0.0;
+  int n = 0, holds = 0;
+  for (int i = 0; i < 5 * per_period; ++i) {
+    const double phase = std::fmod(plant.t / plant.breathing_period, 1.0);
+    plant.spots_snr_fail = phase >= 0.75 && phase < 0.75 + 0.04 / plant.breathing_period;  // the trough
+    const auto in = plant.observe();
+    const auto o = p->step(in);
+    if (o.stop) ++holds;
+    plant.apply(o, 0.02);
+    if (in.leds == Seen::Passed) {
+      mean_e += in.spot_uv - cfg.spot_target;
+      mean_d += in.d0 - cfg.d0_target;
+      ++n;
+    }
+  }
+  ASSERT_GT(n, 0);
+  EXPECT_GE(holds, 5);  // one hold per period at least
+  EXPECT_EQ(p->stage(), Stage::Position);
+  EXPECT_LT((mean_e / n).norm(), 0.3);
+  EXPECT_LT(std::abs(mean_d / n), 1.5e-4);
+}
+
 // The planned set points (plan_paths): without breathing, on the exact plant, the depth ramp starts
 // at the rate the descent gave d0 and brakes at depth_path_accel, so v_z never jumps by more than
 // depth_path_accel dt nor exceeds depth_path_speed, and d0 arrives at d0* without passing it; the

@@ -303,8 +303,13 @@ class BasicRecoveryProcedure {
       // Clean again: resume where we were, with that stage's clock.
       stage_ = resume_;
       stage_start_ = resume_start_;
-      path_started_ = false;  // the spot drifted while stopped: plan again from where it is
-      d0_ref_started_ = false;
+      // A path still on its way is planned again from where the spot drifted while stopped. One that
+      // had arrived keeps its set point, the target, which the stop did not move: planned again from
+      // the measured spot or d0, which the breathing displaces, it would move the tool by that
+      // displacement at the path's rate, far above the loop's bandwidth, and these kicks, repeated at
+      // the breathing phase at which the holds occur, bias the mean in step 6 (0.65 mm in d0).
+      if (!(s_ref_ == cfg_.spot_target && path_speed_ == 0.0)) path_started_ = false;
+      if (!(d0_ref_ == cfg_.d0_target && d0_ref_dot_ == 0.0)) d0_ref_started_ = false;
       d0_hat_started_ = false;  // the gate braked the tool: the commanded insertion is not what it did
       s_hat_started_ = false;
       img_rebase_ = depth_rebase_ = true;                                // likewise for the breathing signals
@@ -403,7 +408,7 @@ class BasicRecoveryProcedure {
     if (s == Stage::Descend || s == Stage::DepthServo || s == Stage::Position) led_seen_time_ = t;
     if (s == Stage::Centre || s == Stage::Scan || s == Stage::Identify) path_started_ = false;
     if (s != Stage::DepthServo && s != Stage::Position) {
-      d0_ref_started_ = false;
+      if (s != Stage::Hold) d0_ref_started_ = false;  // the resume decides (step())
       d0_hat_started_ = false;
     }
   }
