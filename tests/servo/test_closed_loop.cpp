@@ -359,9 +359,9 @@ Counts count_converged(int runs, std::uint64_t first_seed, bool surface_leds) {
 // CI, 8 seeded worlds (2 under the sanitizers, which make each run slow), d0 from the metric
 // surface-LED model, the tool's image predicted and split spots merged (demo::loop_config(world,
 // true)), scored as converge() says (a breathing period in step 6, 3 s after entering it): at
-// least 7 reach step 6 and 4 hold the TRUE axis point within 1 px of (u*, v*) and the TRUE d0
-// within 0.5 mm of d0* (the goal). The last run gave 8 and 5, the 100 worlds below 94 % and
-// 61 % (docs/servo.md), so the floors are the expected counts less about one standard deviation; a
+// least 7 reach step 6 and 5 hold the TRUE axis point within 1 px of (u*, v*) and the TRUE d0
+// within 0.5 mm of d0* (the goal). The last run gave 8 and 6, the 100 worlds below 97 % and
+// 83 % (docs/servo.md), so the floors are the expected counts less about one standard deviation; a
 // loop that stalls, fails or servoes a biased point or depth falls below them. The runs that miss
 // leave step 6 after S/N holds near the target (spots on the highlight's flank), which the study
 // prints by cause.
@@ -373,7 +373,7 @@ TEST(ClosedLoop, ConvergesFromRandomStarts) {
 #endif
   const Counts n = count_converged(kRuns, 1000, true);
   EXPECT_GE(n.reached, kRuns - 1);
-  EXPECT_GE(n.goal, kRuns == 8 ? 4 : 1);
+  EXPECT_GE(n.goal, kRuns == 8 ? 5 : 1);
 }
 
 // The goal on 100 worlds (docs/servo.md gives the last result). Run with
