@@ -22,7 +22,7 @@ using control::PlannerMode;
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 TEST(GazePanning, Eq1ZeroZoneLinearGrowthAndDirection) {
-  const control::GazePanningConfig<double> cfg;  // R = 0.1, Va_max = 0.15
+  const control::GazePanningConfig<double> cfg;  // R = 0.1, Va_max = 0.25
   const auto pan = *control::GazePanning<double>::create(cfg);
   Rng rng(5);
   for (int i = 0; i < 20000; ++i) {
@@ -38,14 +38,15 @@ TEST(GazePanning, Eq1ZeroZoneLinearGrowthAndDirection) {
     ASSERT_NEAR(v.normalized().dot(Vt / n), 1.0, 1e-12);  // along V_t
   }
   // Va_max at the middle of an edge.
-  EXPECT_NEAR(pan.screen_velocity(Vec2<double>(0.5, 0.0))->norm(), 0.15, 1e-12);
-  EXPECT_NEAR(pan.screen_velocity(Vec2<double>(0.0, -0.5))->norm(), 0.15, 1e-12);
+  EXPECT_NEAR(pan.screen_velocity(Vec2<double>(0.5, 0.0))->norm(), cfg.max_angular_rate, 1e-12);
+  EXPECT_NEAR(pan.screen_velocity(Vec2<double>(0.0, -0.5))->norm(), cfg.max_angular_rate, 1e-12);
 }
 
 TEST(GazePanning, ContinuousWithTheSlopeOfEq1) {
   // Lipschitz constant Va_max / (0.5 - R) (the zone's edge included): continuous transitions.
-  const auto pan = *control::GazePanning<double>::create();
-  const double L = 0.15 / 0.4;
+  const control::GazePanningConfig<double> cfg;
+  const auto pan = *control::GazePanning<double>::create(cfg);
+  const double L = cfg.max_angular_rate / (0.5 - cfg.zero_zone_radius);
   Rng rng(6);
   for (int i = 0; i < 20000; ++i) {
     const Vec2<double> a(rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5));
@@ -122,7 +123,7 @@ TEST(VelocityPlanner, LimitsHoldOnRandomInputsInEveryMode) {
 }
 
 TEST(VelocityPlanner, TracksWithinTheAccelerationTimeAndBrakesFasterOnOff) {
-  const control::VelocityPlannerConfig<double> cfg;  // 0.15 rad/s, 0.6 and 1.5 rad/s^2
+  const control::VelocityPlannerConfig<double> cfg;  // 0.25 rad/s, 0.6 and 1.5 rad/s^2
   Rng rng(10);
   const double dt = 0.01;
   for (int trial = 0; trial < 200; ++trial) {

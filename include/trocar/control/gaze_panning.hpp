@@ -11,11 +11,11 @@
 namespace trocar::control {
 
 /// Settings of the panning law. The paper gives neither R nor Va_max: the defaults are this
-/// library's (a zone of a tenth of the screen around the centre, 0.15 rad/s).
+/// library's (a zone of a tenth of the screen around the centre, 0.25 rad/s).
 template <Scalar S>
 struct GazePanningConfig {
   S zero_zone_radius{S(0.1)};   ///< R: radius of the zero-velocity zone, centred normalised units, [0, 0.5)
-  S max_angular_rate{S(0.15)};  ///< Va_max, rad/s (> 0), reached at the middle of a screen edge
+  S max_angular_rate{S(0.25)};  ///< Va_max, rad/s (> 0), reached at the middle of a screen edge
   /// A gaze farther than this outside the screen (centred |x| or |y| > 0.5 + off_screen_margin)
   /// is not steering the camera: the law returns zero there (the user looks elsewhere).
   S off_screen_margin{S(0.05)};

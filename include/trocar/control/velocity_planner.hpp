@@ -22,7 +22,7 @@ enum class PlannerMode : std::uint8_t {
 /// rotation vector of the camera; any unit works).
 template <Scalar S>
 struct VelocityPlannerConfig {
-  S max_velocity{S(0.15)};       ///< bound on |v|, > 0
+  S max_velocity{S(0.25)};       ///< bound on |v|, > 0
   S max_acceleration{S(0.6)};    ///< bound on |dv/dt| while tracking, > 0
   S brake_acceleration{S(1.5)};  ///< bound on |dv/dt| while braking, >= max_acceleration
 };
