@@ -29,6 +29,7 @@
 #include "trocar/core/ring_buffer.hpp"
 #include "trocar/core/types.hpp"
 #include "trocar/gaze/gaze_loop.hpp"
+#include "trocar/gaze/gaze_stereo.hpp"
 #include "trocar/gaze/intention.hpp"
 #include "trocar/geometry/cross_ratio.hpp"
 #include "trocar/geometry/ellipse.hpp"
