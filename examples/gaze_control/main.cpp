@@ -1,14 +1,18 @@
 // A simulated gaze-controlled stereoscope session (Gras 2016 §II): the user looks at the centre
 // to activate, pans to four targets on the tissue, blinks, looks away and comes back. Writes the
 // three panels of Gras 2016 Fig. 2 (eye visibility, gaze coordinates, states) and the camera's
-// angular velocity and tissue distance as PNG, and prints a summary.
+// angular velocity and tissue distance as PNG, and prints a summary. The zoom's depth comes from
+// trocar's stereo match at the gaze on rendered images of textured tissue.
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <opencv2/imgproc.hpp>
 #include <optional>
 #include <string>
+#include <trocar/core/image.hpp>
 #include <trocar/core/random.hpp>
 #include <trocar/gaze/gaze_loop.hpp>
+#include <trocar/gaze/gaze_stereo.hpp>
 #include <trocar/opencv/plot.hpp>
 #include <trocar/sim/cartesian_arm.hpp>
 #include <trocar/sim/clock.hpp>
@@ -79,26 +83,85 @@ class UserTracker {
 };
 static_assert(hw::EyeTracker<UserTracker>);
 
-/// Stereo at the gaze: a capture every 500 ms, delivered 500 ms later, 0.3 mm noise.
+/// Reflect a coordinate into [0, n - 1) (the texture tiles by mirroring).
+double reflect(double x, int n) {
+  const double p = 2.0 * (n - 1.001);
+  x = std::fmod(std::abs(x), p);
+  return x > 0.5 * p ? p - x : x;
+}
+
+/// The stereoscope: a rectified pair (5 mm baseline, the 70 degree view of gaze_ray) on the arm,
+/// looking at the textured tissue plane. Every 500 ms it renders both images and matches the
+/// gaze pixel (gaze::match_at_gaze); the point is delivered 500 ms later, as the paper's
+/// reconstruction took (hw-free: the rendering stands for the cameras).
 struct StereoAtGaze {
   const sim::CartesianArm* arm{nullptr};
+  cv::Mat texture;  // CV_32F grey
+  gaze::RectifiedStereo cam{320.0 / std::tan(35.0 * kPi / 180.0), 319.5, 239.5, 0.005, 0.0};
+  Image<std::uint8_t> left{640, 480}, right{640, 480};
   Rng rng{11};
   std::optional<gaze::GazePoint> pending{};
   double ready_at{0.0};
+  int matches{0}, refusals{0};
+  double abs_error_sum{0.0};
+
+  void render(const Pose3d& T_base_camera, double bx, Image<std::uint8_t>& img) noexcept {
+    const Mat3<double> R = T_base_camera.linear();
+    const Vec3<double> o = T_base_camera * Vec3<double>(bx, 0, 0);
+    const double k = 5000.0;  // texels per metre of tissue
+    for (int v = 0; v < 480; ++v)
+      for (int u = 0; u < 640; ++u) {
+        const Vec3<double> d = R * Vec3<double>((u - cam.cx) / cam.f, (v - cam.cy) / cam.f, 1.0);
+        const double s = (kPlaneZ - o.z()) / d.z();
+        const double x = reflect(texture.cols / 2.0 + (o.x() + s * d.x()) * k, texture.cols);
+        const double y = reflect(texture.rows / 2.0 + (o.y() + s * d.y()) * k, texture.rows);
+        const int x0 = static_cast<int>(x), y0 = static_cast<int>(y);
+        const double ax = x - x0, ay = y - y0;
+        const double g =
+            (1 - ay) * ((1 - ax) * texture.at<float>(y0, x0) + ax * texture.at<float>(y0, x0 + 1)) +
+            ay * ((1 - ax) * texture.at<float>(y0 + 1, x0) + ax * texture.at<float>(y0 + 1, x0 + 1));
+        img(u, v) = static_cast<std::uint8_t>(std::clamp(std::lround(g + rng.normal()), 0L, 255L));
+      }
+  }
+
   std::optional<gaze::GazePoint> depth_at(const Vec2<double>& g, double now) noexcept {
     if (pending && now >= ready_at) {
       auto out = pending;
       pending.reset();
       return out;
     }
-    if (!pending)
-      if (auto p = tissue_point(arm->T_base_tool(), g)) {
-        pending = gaze::GazePoint{now, Vec3<double>(*p * (1.0 + 0.0003 * rng.normal() / p->norm()))};
-        ready_at = now + 0.5;
-      }
+    if (pending) return std::nullopt;
+    const Pose3d T = arm->T_base_tool();
+    render(T, 0.0, left);
+    render(T, cam.baseline, right);
+    const auto m =
+        gaze::match_at_gaze<std::uint8_t>(left.cview(), right.cview(), gaze::gaze_to_pixel(g, 640, 480), cam);
+    if (!m) {
+      ++refusals;
+      return std::nullopt;
+    }
+    ++matches;
+    if (const auto truth = tissue_point(T, g)) abs_error_sum += std::abs(m->p_camera.z() - truth->z());
+    pending = gaze::GazePoint{now, m->p_camera};
+    ready_at = now + 0.5;
     return std::nullopt;
   }
 };
+
+/// A photograph of python3-skimage as the tissue's texture, or smoothed noise without it.
+cv::Mat tissue_texture() {
+  cv::Mat m = cv::imread("/usr/lib/python3/dist-packages/skimage/data/gravel.png", cv::IMREAD_GRAYSCALE), f;
+  if (m.empty()) {
+    Rng rng(5);
+    f.create(512, 512, CV_32F);
+    for (int y = 0; y < f.rows; ++y)
+      for (int x = 0; x < f.cols; ++x) f.at<float>(y, x) = static_cast<float>(128 + 50 * rng.normal());
+    cv::GaussianBlur(f, f, cv::Size(0, 0), 1.5);
+  } else {
+    m.convertTo(f, CV_32F);
+  }
+  return f;
+}
 
 /// One control cycle as recorded.
 struct Row {
@@ -138,7 +201,7 @@ int main() {
   gaze::GazeLoopConfig cfg;
   cfg.p_base_pivot = Vec3<double>(0, 0, -0.15);  // the trocar, 150 mm behind the lens
   auto loop_r = gaze::GazeLoop<UserTracker, sim::CartesianArm, sim::SimClock, StereoAtGaze>::create(
-      tracker, arm, clock, cfg, StereoAtGaze{&arm});
+      tracker, arm, clock, cfg, StereoAtGaze{&arm, tissue_texture()});
   if (!loop_r) {
     std::fprintf(stderr, "gaze_control: %s\n", loop_r.error().message);
     return 1;
@@ -266,6 +329,9 @@ int main() {
       "  peak camera rate %.3f rad/s (limit %.3f), peak angular acceleration %.2f rad/s^2 (braking limit "
       "%.2f)\n",
       w_max, cfg.planner.max_velocity, a_max, cfg.planner.brake_acceleration);
+  const StereoAtGaze& st = loop.depth_source();
+  std::printf("  stereo at the gaze: %d matches (mean |depth error| %.2f mm), %d refused\n", st.matches,
+              st.matches ? 1000.0 * st.abs_error_sum / st.matches : 0.0, st.refusals);
   std::printf("  tissue distance at the image centre: start %.1f mm, end %.1f mm (target 60 mm)\n",
               rows.front().depth_mm, rows.back().depth_mm);
 
