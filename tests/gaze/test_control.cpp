@@ -169,6 +169,24 @@ TEST(VelocityPlanner, NonFiniteInputBrakesAndConfigIsValidated) {
   EXPECT_EQ(counter.count(), 0u);
 }
 
+TEST(VelocityPlanner, FloatInstantiationsKeepTheLimits) {
+  auto p = *control::VelocityPlanner<float>::create();
+  auto z = *control::GazeZoom<float>::create();
+  ASSERT_TRUE(z.measure(0.08f, 0.0f));
+  for (int k = 0; k < 200; ++k) {
+    const auto out = p.step(Vec3<float>(1.0f, -1.0f, 0.0f), PlannerMode::kTrack, 0.01f);
+    ASSERT_TRUE(out);
+    ASSERT_LE(out->velocity.norm(), 0.25f * (1 + 1e-5f));
+    const float v = z.rate(0.01f * k).speed;
+    ASSERT_LE(std::abs(v), 0.01f);
+    z.advance(v, 0.01f, 0.01f * (k + 1));
+  }
+  EXPECT_NEAR(p.velocity().norm(), 0.25f, 1e-5f);
+  // Saturated for 1 s (20 -> 10 mm), then exp(-t) until the depth is 1.5 s old and the zoom stops.
+  EXPECT_NEAR(z.rate(2.0f).predicted_distance, 0.06f + 0.01f * std::exp(-0.5f), 2e-4f);
+  EXPECT_EQ(z.rate(2.0f).hold, control::ZoomHold::kStale);
+}
+
 /// A camera on an axis towards tissue at true depth d: the zoom steps at 100 Hz, a depth arrives
 /// every 500 ms from images 500 ms old, with Gaussian noise sigma.
 struct ZoomRun {

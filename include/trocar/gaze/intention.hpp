@@ -128,12 +128,12 @@ struct IntentionStep {
 ///
 /// Each sample is stored (timestamp, eye validity, mean gaze of the valid eyes) in a circular
 /// buffer holding the last buffer_s seconds. At each evaluation time t the checks count samples in
-/// (t - sequence_s, t]: missing fails when fewer than (1 - tolerance) rate sequence_s arrived, or
-/// the link is down; noisy fails when more than tolerance of the received samples have no valid
-/// eye; out fails when more than tolerance of the samples with a gaze point lie outside the screen
-/// grown by out_margin while ON (and outside the screen itself otherwise: the hysteresis); center
-/// hold is met when at most tolerance of the received samples lie outside the centred circle, the
-/// window is covered by history and the missing criterion holds over it. An eye whose coordinates
+/// (t - sequence_s + period / 2, t], exactly rate sequence_s slots: missing fails when fewer than (1 -
+/// tolerance) rate sequence_s arrived, or the link is down; noisy fails when more than tolerance of the
+/// received samples have no valid eye; out fails when more than tolerance of the samples with a gaze point
+/// lie outside the screen grown by out_margin while ON (and outside the screen itself otherwise: the
+/// hysteresis); center hold is met when at most tolerance of the received samples lie outside the centred
+/// circle, the window is covered by history and the missing criterion holds over it. An eye whose coordinates
 /// are not finite counts as not visible.
 class IntentionRecognizer {
  public:
