@@ -9,6 +9,7 @@
 #include "trocar/calib/pivot.hpp"
 #include "trocar/calib/sample_matching.hpp"
 #include "trocar/control/ibvs.hpp"
+#include "trocar/control/gaze_laser.hpp"
 #include "trocar/control/gaze_panning.hpp"
 #include "trocar/control/gaze_zoom.hpp"
 #include "trocar/control/identification.hpp"
