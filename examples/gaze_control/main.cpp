@@ -290,7 +290,7 @@ int main() {
     const auto p = tissue_point(arm.T_base_tool() * cfg.T_tool_camera, Vec2<double>(0.5, 0.5));
     r.depth_mm = p ? 1000.0 * p->z() : std::nan("");
     rows.push_back(r);
-    if (phase == Phase::kDone && t - phase_start > 3.0) break;
+    if (phase == Phase::kDone && t - phase_start > 4.0) break;
   }
 
   // ---- summary ----

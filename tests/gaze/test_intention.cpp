@@ -380,6 +380,32 @@ TEST(Intention, BadSamplesAreRefusedOrCountedAsBlind) {
   EXPECT_FALSE(fsm.check(nan, true).time_s != back.time_s);
 }
 
+TEST(Intention, TheReportedGazeFollowsTheNewestFixationAcrossASaccade) {
+  auto fsm = make_fsm();
+  Rng rng(8);
+  hw::GazeSample s;
+  gaze::IntentionStep st;
+  for (int i = 0; i < 120; ++i) {
+    const double x = i < 60 ? 0.2 : 0.8;  // a jump of 0.6 at sample 60
+    s.timestamp_s = i * kSlot;
+    s.left = {true, x + 0.003 * rng.normal(), 0.5 + 0.003 * rng.normal()};
+    s.right = {true, x + 0.003 * rng.normal(), 0.5 + 0.003 * rng.normal()};
+    st = fsm.update(s);
+    ASSERT_TRUE(st.has_gaze);
+    // Never a blend of the two fixations; the mean of up to 6 samples of jitter 0.003 / sqrt(2).
+    ASSERT_NEAR(st.gaze.x(), x, 0.01) << "sample " << i;
+  }
+  // Blind samples leave the last visible gaze, until the window holds none.
+  s.left.valid = s.right.valid = false;
+  s.timestamp_s = 120 * kSlot;
+  EXPECT_TRUE(fsm.update(s).has_gaze);
+  for (int i = 121; i < 130; ++i) {
+    s.timestamp_s = i * kSlot;
+    st = fsm.update(s);
+  }
+  EXPECT_FALSE(st.has_gaze);
+}
+
 TEST(Intention, ConfigIsValidated) {
   EXPECT_TRUE(gaze::IntentionRecognizer::create());
   const auto bad = [](auto mutate) {
@@ -402,6 +428,7 @@ TEST(Intention, ConfigIsValidated) {
   EXPECT_TRUE(bad([](auto& c) { c.noisy_pause_s = 0; }));
   EXPECT_TRUE(bad([](auto& c) { c.out_pause_s = std::numeric_limits<double>::infinity(); }));
   EXPECT_TRUE(bad([](auto& c) { c.gaze_window_s = 0; }));
+  EXPECT_TRUE(bad([](auto& c) { c.gaze_cluster = 0; }));
   // Table I's values are the defaults.
   const gaze::IntentionConfig d;
   EXPECT_EQ(d.center_hold.tolerance, 0.15);

@@ -90,6 +90,7 @@ struct IntentionConfig {
   double noisy_pause_s{0.5};         ///< pause timer after a failed noisy check, s (> 0)
   double out_pause_s{0.3};           ///< pause timer after a failed out check, s (> 0)
   double gaze_window_s{0.1};         ///< the reported gaze is the mean over this window, s (> 0)
+  double gaze_cluster{0.05};         ///< of the samples within this of the newest, per axis (> 0)
 };
 
 /// Which checks passed at the last evaluation (a check that could not be evaluated yet, for want
@@ -115,7 +116,7 @@ struct IntentionStep {
   Transition transition{Transition::kNone};  ///< why it changed (kNone when it did not)
   CheckResults checks{};
   bool has_gaze{false};           ///< a gaze point was seen in the last gaze_window_s
-  Vec2<double> gaze{0.5, 0.5};    ///< mean binocular gaze over gaze_window_s (finite)
+  Vec2<double> gaze{0.5, 0.5};    ///< mean binocular gaze over gaze_window_s near the newest (finite)
   double pause_remaining_s{0.0};  ///< time left on the pause timer (0 unless kPaused)
   bool sample_rejected{false};    ///< the sample was refused (non-finite or out-of-order timestamp)
 
@@ -172,6 +173,8 @@ class IntentionRecognizer {
       return fail(Errc::kInvalidArgument, "IntentionConfig: pause timers must be > 0");
     if (!finite_pos(c.gaze_window_s) || c.gaze_window_s > c.buffer_s)
       return fail(Errc::kInvalidArgument, "IntentionConfig: gaze_window_s must be in (0, buffer_s]");
+    if (!finite_pos(c.gaze_cluster))
+      return fail(Errc::kInvalidArgument, "IntentionConfig: gaze_cluster must be > 0");
     return ok();
   }
 
@@ -247,8 +250,6 @@ class IntentionRecognizer {
     int with_gaze{0};
     int outside_screen{0};
     int outside_center{0};
-    double gx{0.0};
-    double gy{0.0};
   };
 
   Counts count(double t, double length, double margin) const noexcept {
@@ -266,8 +267,6 @@ class IntentionRecognizer {
         continue;
       }
       ++c.with_gaze;
-      c.gx += e.x;
-      c.gy += e.y;
       if (e.x < -margin || e.x > 1.0 + margin || e.y < -margin || e.y > 1.0 + margin) ++c.outside_screen;
       const double dx = e.x - 0.5, dy = e.y - 0.5;
       if (dx * dx + dy * dy > config_.center_radius * config_.center_radius) ++c.outside_center;
@@ -290,6 +289,33 @@ class IntentionRecognizer {
 
   static double fraction(int num, int den) noexcept {
     return den > 0 ? static_cast<double>(num) / static_cast<double>(den) : 0.0;
+  }
+
+  /// Mean of the visible samples of the last gaze_window_s that lie within gaze_cluster of the
+  /// newest one (so that a saccade does not blend two fixations); false when none is visible.
+  bool recent_gaze(double t, Vec2<double>* gaze) const noexcept {
+    const double from = t - config_.gaze_window_s + 0.5 / config_.rate_hz;
+    const Entry* newest = nullptr;
+    double gx = 0.0, gy = 0.0;
+    int n = 0;
+    for (std::size_t k = buffer_.size(); k-- > 0;) {
+      const Entry& e = buffer_[k];
+      if (e.t > t) continue;
+      if (e.t <= from) break;
+      if (!e.visible) continue;
+      if (newest == nullptr) newest = &e;
+      if (std::abs(e.x - newest->x) > config_.gaze_cluster ||
+          std::abs(e.y - newest->y) > config_.gaze_cluster)
+        continue;
+      gx += e.x;
+      gy += e.y;
+      ++n;
+    }
+    if (n == 0) return false;
+    const Vec2<double> g(gx / n, gy / n);
+    if (!g.allFinite()) return false;  // overflow of huge coordinates: no gaze rather than NaN
+    *gaze = g;
+    return true;
   }
 
   IntentionStep evaluate(double t, bool connected) noexcept {
@@ -368,15 +394,7 @@ class IntentionRecognizer {
     r.transition = why;
     r.checks = ch;
     r.pause_remaining_s = state_ == IntentionState::kPaused ? std::max(0.0, pause_end_ - t) : 0.0;
-    const Counts cg = count(t, k.gaze_window_s, 0.0);
-    if (cg.with_gaze > 0) {
-      r.has_gaze = true;
-      r.gaze = Vec2<double>(cg.gx / cg.with_gaze, cg.gy / cg.with_gaze);
-      if (!r.gaze.allFinite()) {  // overflow of huge coordinates: no gaze rather than NaN
-        r.has_gaze = false;
-        r.gaze = Vec2<double>(0.5, 0.5);
-      }
-    }
+    r.has_gaze = recent_gaze(t, &r.gaze);
     return r;
   }
 
