@@ -194,3 +194,118 @@ TEST(TrifocalSteering, ConvergesWithTheCoarseCalibrationOfSectionVB) {
 }
 
 }  // namespace
+
+namespace {
+
+using namespace trocar;
+
+TEST(TrifocalSteering, RobustnessToCalibrationErrors) {
+  // Each error alone, then all together, scaled up until runs fail: the largest level at which
+  // every run of 8 converges within 60 iterations (printed; docs/steering.md lists it). The
+  // assertion: the coarse level of the tests (x1) always converges.
+  struct Axis {
+    const char* name;
+    test::CalibrationError unit;
+  };
+  const Axis axes[] = {{"translation 3 mm", {0.003, 0, 0, 0}},
+                       {"rotation 2.9 deg", {0, 0.05, 0, 0}},
+                       {"focal 10 %", {0, 0, 0.1, 0}},
+                       {"centre 20 px", {0, 0, 0, 20}},
+                       {"all of them", kCoarse}};
+  const double scales[] = {1, 2, 4, 8, 16, 32};
+  for (const Axis& a : axes) {
+    double largest = 0.0;
+    for (double k : scales) {
+      const test::CalibrationError e{a.unit.translation_m * k, a.unit.rotation_rad * k, a.unit.focal_rel * k,
+                                     a.unit.centre_px * k};
+      SteerSetup s = make_setup(sim::OrganShape::Hills, e, 7);
+      const Study st = run_study(s, kTrials < 8 ? kTrials : 8, 70);
+      if (k == 1.0) {
+        EXPECT_EQ(st.converged, st.runs) << a.name;
+      }
+      if (st.converged != st.runs) break;
+      largest = k;
+    }
+    std::printf("robustness, hills: %s x%.0f still converges every run\n", a.name, largest);
+  }
+}
+
+TEST(TrifocalSteering, DegenerateAndBadInputsAreRefused) {
+  SteerSetup s = make_setup(sim::OrganShape::Plane, {}, 8);
+  const sim::MirrorObservation o = s.rig.truth();
+  const Vec2<double> pL = o.view[0].uv, pR = o.view[1].uv;
+  const double nan = std::nan("");
+  EXPECT_EQ(s.law.compute(Vec2<double>(nan, 1), pR, pL, pR).error().code, Errc::kNotFinite);
+  EXPECT_EQ(s.law.compute(pL, pR, Vec2<double>(1, nan), pR).error().code, Errc::kNotFinite);
+  EXPECT_EQ(s.law.compute(pL, pR, pL, pR, Vec2<double>(nan, 0)).error().code, Errc::kNotFinite);
+  // Both epipolar planes the same (h_R parallel to h_L): the spot on the trifocal plane.
+  const Mat3<double>& F = s.law.calibration().F_0L;
+  EXPECT_EQ(control::trifocal_beam<double>(F, F, pL, pL).error().code, Errc::kDegenerate);
+  // A spot at the epipole of the laser in the left image (h_L = 0).
+  const Eigen::JacobiSVD<Mat3<double>> svd(F, Eigen::ComputeFullV);
+  const Vec3<double> e = svd.matrixV().col(2);
+  EXPECT_EQ(control::trifocal_beam<double>(F, s.law.calibration().F_0R, Vec2<double>(e.hnormalized()), pR)
+                .error()
+                .code,
+            Errc::kDegenerate);
+  // Construction: zero F, singular D, bad gain.
+  control::TrifocalCalibration<double> c = s.law.calibration();
+  c.F_0R.setZero();
+  EXPECT_EQ(control::TrifocalSteeringLaw<double>::create(c).error().code, Errc::kDegenerate);
+  c = s.law.calibration();
+  c.D << 1, 2, 2, 4;
+  EXPECT_EQ(control::TrifocalSteeringLaw<double>::create(c).error().code, Errc::kSingular);
+  control::TrifocalSteeringConfig bad;
+  bad.lambda = -1.0;
+  EXPECT_EQ(control::TrifocalSteeringLaw<double>::create(s.law.calibration(), bad).error().code,
+            Errc::kInvalidArgument);
+  // D from two moves about the same axis is refused.
+  const control::StereoSpot<double> rest{pL, pR};
+  EXPECT_EQ(control::identify_mirror_d<double>(F, s.law.calibration().F_0R, rest, rest, 0.01, rest, 0.01)
+                .error()
+                .code,
+            Errc::kSingular);
+  EXPECT_EQ(control::identify_mirror_d<double>(F, s.law.calibration().F_0R, rest, rest, 0.0, rest, 0.01)
+                .error()
+                .code,
+            Errc::kInvalidArgument);
+}
+
+TEST(TrifocalSteering, IdentifiedDMatchesTheMirrorsTrueDifferentialKinematics) {
+  // With exact F and no noise, D identified in the images maps the law's omega to the joint rate
+  // that turns the beam as eq. (18) says: check it on the true beam rate by finite differences.
+  auto rig = sim::make_default_mirror_rig(sim::OrganShape::Plane);
+  ASSERT_TRUE(rig);
+  Rng rng(9);
+  const test::RigFundamentals f = test::rig_fundamentals(*rig, {}, rng);
+  auto D = test::identify_d(*rig, f, 1e-5);
+  ASSERT_TRUE(D);
+  const double h = 1e-6;
+  for (int k = 0; k < 2; ++k) {
+    const Vec2<double> dq = k == 0 ? Vec2<double>(h, 0) : Vec2<double>(0, h);
+    const Vec3<double> z = rig->truth().beam_world;
+    const Vec3<double> zdot = (rig->truth_at(dq).beam_world - rig->truth_at(-dq).beam_world) / (2 * h);
+    const Vec3<double> omega = z.cross(zdot) / 2.0;  // eq. (18)-(19), k = 0
+    const Vec2<double> qdot = *D * omega.head<2>();
+    EXPECT_NEAR(qdot(k), 1.0, 2e-3);
+    EXPECT_NEAR(qdot(1 - k), 0.0, 2e-3);
+  }
+}
+
+TEST(TrifocalSteering, EvaluationAllocatesNothing) {
+  SteerSetup s = make_setup(sim::OrganShape::Hills, kCoarse, 10);
+  const Mat3<double> F_LR = s.f.F_LR;
+  double sink = 0.0;
+  test::AllocationCounter counter;
+  for (int i = 0; i < 200; ++i) {
+    const sim::MirrorObservation o = s.rig.observe();
+    const Vec2<double> target = o.view[0].measured + Vec2<double>(5, -3);
+    auto pR = geometry::transfer_point_anchored<double>(F_LR, target, o.view[0].measured, o.view[1].measured);
+    auto c = s.law.compute(o.view[0].measured, o.view[1].measured, target, *pR);
+    sink += c ? c->qdot.sum() : 0.0;
+  }
+  EXPECT_EQ(counter.count(), 0u);
+  EXPECT_TRUE(std::isfinite(sink));
+}
+
+}  // namespace

@@ -60,6 +60,9 @@ template <Scalar S>
   b.h_R = F_0R * p_R.homogeneous();
   if (!b.h_L.allFinite() || !b.h_R.allFinite())
     return fail(Errc::kNotFinite, "trifocal_beam: non-finite fundamental matrix");
+  if (!(b.h_L.norm() > S(1e-9) * F_0L.norm() * p_L.homogeneous().norm()) ||
+      !(b.h_R.norm() > S(1e-9) * F_0R.norm() * p_R.homogeneous().norm()))
+    return fail(Errc::kDegenerate, "trifocal_beam: a spot is at the laser's epipole (h vanishes)");
   const Vec3<S> c = b.h_R.cross(b.h_L);
   const S nc = c.norm();
   const S nn = b.h_L.norm() * b.h_R.norm();
