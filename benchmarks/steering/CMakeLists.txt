@@ -1,0 +1,1 @@
+trocar_add_benchmark(bench_steering SOURCES bench_steering.cpp LIBS trocar_opencv)
