@@ -1,0 +1,1 @@
+trocar_add_example(laser_steering SOURCES main.cpp LIBS trocar_opencv)
