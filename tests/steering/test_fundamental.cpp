@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core.hpp>
 #include <trocar/core/lie.hpp>
@@ -200,6 +201,10 @@ TEST(Fundamental, EightPointOnNoisyScenesIsAsGoodAsOpenCv) {
     ours += r;
     theirs += rc;
   }
+  std::printf(
+      "8-point, 60 matches, 0.5 px: RMS Sampson distance of the true points %.3f px (OpenCV FM_8POINT "
+      "%.3f)\n",
+      ours / kScenes, theirs / kScenes);
   EXPECT_LT(ours, 1.05 * theirs + 1e-9);
 }
 
@@ -244,6 +249,10 @@ TEST(Fundamental, RansacFindsTheInliersAmongThirtyPercentOutliersLikeOpenCv) {
     const double rc = rms_to_truth(opencv_fundamental(data, cv::FM_RANSAC, opt.threshold), v.exact);
     theirs += rc;
   }
+  std::printf(
+      "RANSAC, 140 matches, 30 %% outliers, 0.3 px: RMS Sampson distance of the true points %.3f px (OpenCV "
+      "FM_RANSAC %.3f)\n",
+      ours / kScenes, theirs / kScenes);
   EXPECT_LT(ours, theirs);
   EXPECT_LT(ours / kScenes, 0.5 * sigma);
 }
