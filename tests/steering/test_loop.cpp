@@ -182,6 +182,36 @@ TEST(SteeringLoop, InjectedFaultsStopTheMirrorAndNeverSendAnUncheckedCommand) {
   EXPECT_NEAR(b.rig.mirror().joint_positions()(0), b.rig.mirror().limits().max_angle, 1e-3);
 }
 
+TEST(SteeringLoop, ConvergesWithASynchronisedStereoPair) {
+  LoopBench b = make_bench(sim::OrganShape::Plane, {0.003, 0.05, 0.1, 20.0}, 25);
+  hw::StereoCalibration calib;
+  calib.left = b.rig.camera(0).intrinsics();
+  calib.right = b.rig.camera(1).intrinsics();
+  calib.T_left_right = b.rig.camera(0).T_world_cam().inverse() * b.rig.camera(1).T_world_cam();
+  auto stereo = sim::StereoPair<std::uint8_t>::create(calib, b.rig.camera(0).T_world_cam(), &b.clock);
+  ASSERT_TRUE(stereo);
+  for (auto* cam : {&stereo->left(), &stereo->right()}) {
+    cam->background = 10;
+    cam->spot = 255;
+  }
+  const sim::MirrorObservation goal = b.rig.truth_at(Vec2<double>(-0.012, 0.009));
+  control::SteeringTarget t;
+  t.p_L_star = goal.view[0].uv;
+  for (int i = 0; i < 60; ++i) {
+    const sim::MirrorObservation o = b.rig.truth();
+    stereo->set_points(&o.spot_world, 1);
+    auto s = b.loop.step(b.rig.mirror(), *stereo, b.clock, t);
+    ASSERT_TRUE(s);
+    EXPECT_TRUE(s->detected);
+    (void)b.rig.advance_frame();
+    (void)b.clock.advance(b.rig.frame_period_s());
+  }
+  EXPECT_LT((b.rig.truth().view[0].uv - goal.view[0].uv).norm(), 0.75);
+  stereo->left().set_fault(true);
+  EXPECT_FALSE(b.loop.step(b.rig.mirror(), *stereo, b.clock, t));
+  EXPECT_EQ(b.rig.mirror().commanded_velocity(), Vec2<double>::Zero());
+}
+
 TEST(SteeringLoop, CycleAllocatesNothing) {
   LoopBench b = make_bench(sim::OrganShape::Plane, {}, 24);
   control::SteeringTarget t;

@@ -309,3 +309,57 @@ TEST(TrifocalSteering, EvaluationAllocatesNothing) {
 }
 
 }  // namespace
+
+namespace {
+
+using namespace trocar;
+
+/// Mean image error (both cameras, px) while tracking a target that moves along a straight joint
+/// path at constant speed, over the second half of the run, with or without the feed-forward of eq. (21).
+double tracking_error(bool feed_forward, sim::OrganShape shape) {
+  SteerSetup s = make_setup(shape, {}, 12);
+  const Vec2<double> qa(-0.015, -0.01), qb(0.015, 0.012);
+  const int n = 100;  // 4 s: about 50 px/s in the images
+  const double T = s.rig.frame_period_s();
+  EXPECT_TRUE(test::move_mirror_to(s.rig, qa));
+  CommandGate<2> gate = mirror_gate(s.rig);
+  auto target = [&](double i) { return s.rig.truth_at(qa + (qb - qa) * (i / n)); };
+  double sum = 0.0;
+  int count = 0;
+  for (int i = 0; i < n; ++i) {
+    const sim::MirrorObservation o = s.rig.observe();
+    const sim::MirrorObservation t = target(i), t1 = target(i + 1);
+    const Vec2<double> vL =
+        feed_forward ? Vec2<double>((t1.view[0].uv - t.view[0].uv) / T) : Vec2<double>::Zero();
+    const Vec2<double> vR =
+        feed_forward ? Vec2<double>((t1.view[1].uv - t.view[1].uv) / T) : Vec2<double>::Zero();
+    auto c = s.law.compute(o.view[0].measured, o.view[1].measured, t.view[0].uv, t.view[1].uv, vL, vR);
+    EXPECT_TRUE(c);
+    if (!c) return 1e9;
+    (void)s.rig.mirror().command_velocity(gate.check(c->qdot));
+    (void)s.rig.advance_frame();
+    if (i >= n / 2) {
+      const sim::MirrorObservation now = s.rig.truth();
+      sum += 0.5 * ((now.view[0].uv - t1.view[0].uv).norm() + (now.view[1].uv - t1.view[1].uv).norm());
+      ++count;
+    }
+  }
+  return sum / count;
+}
+
+TEST(TrifocalSteering, FeedForwardRemovesTheTrackingLag) {
+  // Without the feed-forward a first-order loop lags a target moving at v by about v / lambda
+  // (measured 9.7 px); with it only the noise and the change of the rate along the path remain
+  // (measured 0.30 px).
+  for (sim::OrganShape shape : {sim::OrganShape::Plane, sim::OrganShape::Hills}) {
+    const double lag = tracking_error(false, shape);
+    const double ff = tracking_error(true, shape);
+    std::printf("tracking a target at ~50 px/s: mean error %.2f px without feed-forward, %.2f px with it\n",
+                lag, ff);
+    EXPECT_GT(lag, 5.0);
+    EXPECT_LT(ff, 1.0);
+    EXPECT_LT(ff, 0.1 * lag);
+  }
+}
+
+}  // namespace

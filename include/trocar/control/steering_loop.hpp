@@ -147,21 +147,21 @@ class TrifocalSteeringLoop {
       (void)s;
       return fail(Errc::kDeviceError, "TrifocalSteeringLoop: a camera failed to grab");
     }
-    const double now = clock.now();
-    if (!(now - fl->timestamp_s <= config_.max_frame_age_s) ||
-        !(now - fr->timestamp_s <= config_.max_frame_age_s)) {
-      SteeringStep s =
-          send_stop(mirror, StopReason::kTimeout, Errc::kOutOfRange, "TrifocalSteeringLoop: stale frame");
-      return finish(mirror, s);
+    return detect_and_step(mirror, *fl, *fr, clock.now(), target);
+  }
+
+  /// One cycle from a synchronised stereo pair and a clock (hw::StereoCamera): as the two-camera step.
+  template <hw::SteeringMirror M, hw::StereoCamera SC, hw::Clock C>
+  requires PixelType<typename SC::pixel_type>
+  [[nodiscard]] Result<SteeringStep> step(M& mirror, SC& stereo, const C& clock,
+                                          const SteeringTarget& target) noexcept {
+    auto f = stereo.grab();
+    if (!f) {
+      (void)send_stop(mirror, StopReason::kDeviceFault, Errc::kDeviceError,
+                      "TrifocalSteeringLoop: camera fault");
+      return fail(Errc::kDeviceError, "TrifocalSteeringLoop: the stereo camera failed to grab");
     }
-    auto pl = bright_spot_centroid(fl->image, config_.spot);
-    auto pr = bright_spot_centroid(fr->image, config_.spot);
-    if (!pl || !pr) {
-      SteeringStep s = send_stop(mirror, StopReason::kFeaturesLost, Errc::kNotVisible,
-                                 "TrifocalSteeringLoop: laser spot lost");
-      return finish(mirror, s);
-    }
-    return step_spots(mirror, StereoSpot<double>{*pl, *pr}, target);
+    return detect_and_step(mirror, f->left, f->right, clock.now(), target);
   }
 
   /// One cycle from spots measured elsewhere (a tracker of the user's). NaN spots, a degenerate
@@ -229,6 +229,25 @@ class TrifocalSteeringLoop {
                        const hw::MirrorLimits& limits, const SteeringLoopConfig& config,
                        const CommandGate<2>& gate) noexcept
       : law_(law), F_LR_(F_LR), limits_(limits), config_(config), gate_(gate) {}
+
+  template <hw::SteeringMirror M, class PL, class PR>
+  Result<SteeringStep> detect_and_step(M& mirror, const hw::Frame<PL>& fl, const hw::Frame<PR>& fr,
+                                       double now, const SteeringTarget& target) noexcept {
+    if (!(now - fl.timestamp_s <= config_.max_frame_age_s) ||
+        !(now - fr.timestamp_s <= config_.max_frame_age_s)) {
+      SteeringStep s =
+          send_stop(mirror, StopReason::kTimeout, Errc::kOutOfRange, "TrifocalSteeringLoop: stale frame");
+      return finish(mirror, s);
+    }
+    auto pl = bright_spot_centroid(fl.image, config_.spot);
+    auto pr = bright_spot_centroid(fr.image, config_.spot);
+    if (!pl || !pr) {
+      SteeringStep s = send_stop(mirror, StopReason::kFeaturesLost, Errc::kNotVisible,
+                                 "TrifocalSteeringLoop: laser spot lost");
+      return finish(mirror, s);
+    }
+    return step_spots(mirror, StereoSpot<double>{*pl, *pr}, target);
+  }
 
   template <hw::SteeringMirror M>
   SteeringStep send_stop(M& mirror, StopReason reason, Errc error, const char* why) noexcept {
