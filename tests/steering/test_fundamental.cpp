@@ -208,6 +208,20 @@ TEST(Fundamental, EightPointOnNoisyScenesIsAsGoodAsOpenCv) {
   EXPECT_LT(ours, 1.05 * theirs + 1e-9);
 }
 
+TEST(Fundamental, EightPointInFloatExplainsExactData) {
+  Rng rng(10);
+  for (int s = 0; s < kScenes; ++s) {
+    const TwoViews v = random_two_views(rng, 30);
+    std::vector<Correspondence<float>> f;
+    for (const auto& c : v.exact) f.push_back({c.p_i.cast<float>(), c.p_j.cast<float>()});
+    const auto e = geometry::fundamental_8point<float>(f);
+    ASSERT_TRUE(e);
+    // Float has 24 bits (6e-8 relative); the normal equations square the conditioning: measured
+    // at most 2.4e-4 px over the scenes.
+    EXPECT_LT(rms_to_truth(e->F.cast<double>(), v.exact), 2e-3);
+  }
+}
+
 TEST(Fundamental, RansacFindsTheInliersAmongThirtyPercentOutliersLikeOpenCv) {
   Rng rng(8);
   const double sigma = 0.3;

@@ -363,3 +363,28 @@ TEST(TrifocalSteering, FeedForwardRemovesTheTrackingLag) {
 }
 
 }  // namespace
+
+namespace {
+
+using namespace trocar;
+
+TEST(TrifocalSteering, FloatGivesTheDoubleCommandToSinglePrecision) {
+  SteerSetup s = make_setup(sim::OrganShape::Hills, kCoarse, 13);
+  const sim::MirrorObservation o = s.rig.truth();
+  const Vec2<double> tL = o.view[0].uv + Vec2<double>(-40, 25), tR = o.view[1].uv + Vec2<double>(-41, 24);
+  const auto d = s.law.compute(o.view[0].uv, o.view[1].uv, tL, tR);
+  ASSERT_TRUE(d);
+  const control::TrifocalCalibration<double>& c = s.law.calibration();
+  // Scale F to unit norm first: float has the range, but the products of eq. (22) lose digits
+  // otherwise.
+  const control::TrifocalCalibration<float> cf{(c.F_0L / c.F_0L.norm()).cast<float>(),
+                                               (c.F_0R / c.F_0R.norm()).cast<float>(), c.D.cast<float>()};
+  auto lf = control::TrifocalSteeringLaw<float>::create(cf, s.law.config());
+  ASSERT_TRUE(lf);
+  const auto f =
+      lf->compute(o.view[0].uv.cast<float>(), o.view[1].uv.cast<float>(), tL.cast<float>(), tR.cast<float>());
+  ASSERT_TRUE(f);
+  EXPECT_LT((f->qdot.cast<double>() - d->qdot).norm(), 1e-3 * d->qdot.norm());
+}
+
+}  // namespace
