@@ -157,7 +157,7 @@ bool hartley_normalisation(std::size_t n, Get get, Mat3<S>& T) noexcept {
   S mean = S(0);
   for (std::size_t k = 0; k < n; ++k) mean += (get(k) - c).norm();
   mean /= S(static_cast<double>(n));
-  if (!(mean > S(0)) || !std::isfinite(static_cast<double>(mean))) return false;
+  if (!(mean > S(0)) || !(mean < S(std::numeric_limits<double>::max()))) return false;  // NaN fails too
   using std::sqrt;
   const S s = sqrt(S(2)) / mean;
   T << s, S(0), -s * c.x(), S(0), s, -s * c.y(), S(0), S(0), S(1);
