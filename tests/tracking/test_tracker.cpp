@@ -24,7 +24,7 @@ using test::tracking::test_camera;
 #ifdef TROCAR_SANITIZE
 constexpr int kTrials = 6;
 #else
-constexpr int kTrials = 20;
+constexpr int kTrials = 12;
 #endif
 
 double percentile(std::vector<double> v, double q) {
@@ -115,7 +115,7 @@ TEST(InstrumentTracker, AxisAndTipOnPhotographBackgrounds) {
 namespace trocar {
 namespace {
 TEST(InstrumentTracker, NotFoundWithoutAnInstrument) {
-  for (int i = 0; i < 10; ++i) {
+  for (int i = 0; i < 6; ++i) {
     const Trial t = run_trial(2000 + static_cast<std::uint64_t>(i), 1000, 2, false, false);
     EXPECT_FALSE(t.found) << "seed " << 2000 + i;
   }

@@ -5,6 +5,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstddef>
@@ -106,6 +107,8 @@ struct HolderLoopConfig {
   double zone_fraction{0.5};         ///< kDegraded: the central zone's size over the image's, (0, 1)
   double recentre_px{3.0};           ///< kDegraded: servo until |s - s*| per coordinate is below this
   double max_frame_age_s{0.25};      ///< an older frame (by the clock) stops the holder
+  double min_depth_m{0.02};          ///< the feature's depth in the interaction matrix is clamped
+  double max_depth_m{0.25};          ///< to this range (the monocular depth is the weak estimate)
   Vec2<double> desired{-1.0, -1.0};  ///< s*, px; negative: the image centre
 };
 
@@ -158,7 +161,8 @@ requires(Robot::kJoints == 3 &&
       return fail(Errc::kNotFinite, "EndoscopeHolderLoop: non-finite hand-eye");
     if (!(config.lambda > 0.0 && config.lambda <= 1.0) ||
         !(config.zone_fraction > 0.0 && config.zone_fraction < 1.0) || !(config.recentre_px > 0.0) ||
-        !(config.max_frame_age_s > 0.0) || !config.desired.allFinite())
+        !(config.max_frame_age_s > 0.0) || !config.desired.allFinite() || !(config.min_depth_m > 0.0) ||
+        !(config.max_depth_m > config.min_depth_m))
       return fail(Errc::kInvalidArgument, "EndoscopeHolderLoop: settings out of range");
     if (config.mode == HolderMode::kIntersection ? p_cam_ref.size() < 2 : config.selected >= p_cam_ref.size())
       return fail(Errc::kInvalidArgument,
@@ -198,6 +202,7 @@ requires(Robot::kJoints == 3 &&
     Vec2<double> s;
     double z = 0.0;
     if (!measure(frame->image, s, z)) return send_stop(r, HolderStop::kLost, StopReason::kFeaturesLost);
+    z = std::clamp(z, config_.min_depth_m, config_.max_depth_m);
     r.feature = s;
     r.error = s - desired();
     if (config_.mode == HolderMode::kDegraded) {
@@ -289,7 +294,7 @@ requires(Robot::kJoints == 3 &&
       found_[i] = true;
       s = e->tip_px;
       z = e->tip.z();
-      return s.allFinite() && z > 1e-3;
+      return s.allFinite() && std::isfinite(z);
     }
     auto a = trackers_[0].update(img);
     auto b = trackers_[1].update(img);
@@ -311,7 +316,7 @@ requires(Robot::kJoints == 3 &&
     const Vec3<double> w = p1 - p2;
     const double t1 = (c * d2.dot(w) - d1.dot(w)) / den, t2 = (d2.dot(w) - c * d1.dot(w)) / den;
     z = 0.5 * ((p1 + t1 * d1).z() + (p2 + t2 * d2).z());
-    return std::isfinite(z) && z > 1e-3;
+    return std::isfinite(z);
   }
 
   Camera* camera_;

@@ -530,7 +530,8 @@ class InstrumentTracker {
     const Vec3<S>& d = estimate_.direction;
     const S rd = r.dot(d);
     const S den = S(1) - rd * rd;
-    const S lambda = den > S(1e-9) ? (rd * r.dot(p) - d.dot(p)) / den : S(0);
+    S lambda = den > S(1e-9) ? (rd * r.dot(p) - d.dot(p)) / den : S(0);
+    lambda = std::clamp(lambda, S(0), S(config_.length_m));
     estimate_.tip_depth_m = lambda;
     estimate_.tip = p + lambda * d;
   }
