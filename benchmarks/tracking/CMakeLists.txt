@@ -1,0 +1,1 @@
+trocar_add_benchmark(bench_tracking SOURCES bench_tracking.cpp LIBS trocar_opencv)

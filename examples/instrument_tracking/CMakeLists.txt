@@ -1,0 +1,1 @@
+trocar_add_example(instrument_tracking SOURCES main.cpp LIBS trocar_opencv)
