@@ -138,13 +138,13 @@ TEST(HolderLaw, InteractionTimesJacobianPredictsThePixelMotion) {
     EXPECT_LT((predicted - actual).norm(), 1e-3 * actual.norm() + 1e-9);
   }
   EXPECT_FALSE(control::point_interaction(cam, Vec2<double>(1, 1), -0.1).has_value());
-  EXPECT_FALSE(control::holder_ibvs(Eigen::Matrix<double, 2, 6>::Zero(),
-                                    m.camera_jacobian(Vec3<double>(0, 0, 0.05)), Vec2<double>(10, 0), 0.25,
-                                    kPeriod, false)
+  EXPECT_FALSE(control::holder_ibvs<double>(Eigen::Matrix<double, 2, 6>::Zero(),
+                                            m.camera_jacobian(Vec3<double>(0, 0, 0.05)), Vec2<double>(10, 0),
+                                            0.25, kPeriod, false)
                    .has_value());
-  EXPECT_FALSE(control::holder_ibvs(Eigen::Matrix<double, 2, 6>::Ones(),
-                                    m.camera_jacobian(Vec3<double>(0, 0, 0.05)), Vec2<double>(NAN, 0), 0.25,
-                                    kPeriod, false)
+  EXPECT_FALSE(control::holder_ibvs<double>(Eigen::Matrix<double, 2, 6>::Ones(),
+                                            m.camera_jacobian(Vec3<double>(0, 0, 0.05)), Vec2<double>(NAN, 0),
+                                            0.25, kPeriod, false)
                    .has_value());
 }
 

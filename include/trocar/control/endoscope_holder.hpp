@@ -25,45 +25,51 @@ namespace trocar::control {
 /// frame sits at the trocar point with z into the body; joints q = (pan about base z, tilt about
 /// the panned x, insertion along the scope) in (rad, rad, m); the flange frame is the scope turned
 /// by Rz(pan) Rx(tilt), at the insertion depth along its z; X = T_flange_cam is the hand-eye.
-struct HolderModel {
-  Pose3d X{Pose3d::Identity()};  ///< T_flange_cam (hand-eye, §II.B.3)
+template <Scalar S = double>
+struct BasicHolderModel {
+  Pose3<S> X{Pose3<S>::Identity()};  ///< T_flange_cam (hand-eye, §II.B.3)
 
-  [[nodiscard]] static Pose3d T_base_flange(const Vec3<double>& q) noexcept {
-    const Mat3<double> R =
-        (Eigen::AngleAxisd(q(0), Vec3<double>::UnitZ()) * Eigen::AngleAxisd(q(1), Vec3<double>::UnitX()))
+  [[nodiscard]] static Pose3<S> T_base_flange(const Vec3<S>& q) noexcept {
+    const Mat3<S> R =
+        (Eigen::AngleAxis<S>(q(0), Vec3<S>::UnitZ()) * Eigen::AngleAxis<S>(q(1), Vec3<S>::UnitX()))
             .toRotationMatrix();
-    return se3::make_pose<double>(R, R * Vec3<double>(0.0, 0.0, q(2)));
+    return se3::make_pose<S>(R, R * Vec3<S>(S(0), S(0), q(2)));
   }
-  [[nodiscard]] Pose3d T_base_cam(const Vec3<double>& q) const noexcept { return T_base_flange(q) * X; }
+  [[nodiscard]] Pose3<S> T_base_cam(const Vec3<S>& q) const noexcept { return T_base_flange(q) * X; }
 
   /// Camera twist (v, w) in the camera frame per unit joint rate: 6 x 3, by central differences.
-  [[nodiscard]] Eigen::Matrix<double, 6, 3> camera_jacobian(const Vec3<double>& q) const noexcept {
-    Eigen::Matrix<double, 6, 3> J;
-    const double h = 1e-6;
+  [[nodiscard]] Eigen::Matrix<S, 6, 3> camera_jacobian(const Vec3<S>& q) const noexcept {
+    Eigen::Matrix<S, 6, 3> J;
+    const S h = S(1e-6);
     for (int j = 0; j < 3; ++j) {
-      Vec3<double> qp = q, qm = q;
+      Vec3<S> qp = q, qm = q;
       qp(j) += h;
       qm(j) -= h;
-      const Pose3d D = T_base_cam(qm).inverse() * T_base_cam(qp);  // motion in the camera frame
-      const Mat3<double> R = D.linear();
-      J.block<3, 1>(0, j) = D.translation() / (2.0 * h);
-      J.block<3, 1>(3, j) = Vec3<double>(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1)) / (4.0 * h);
+      const Pose3<S> D = T_base_cam(qm).inverse() * T_base_cam(qp);  // motion in the camera frame
+      const Mat3<S> R = D.linear();
+      J.template block<3, 1>(0, j) = D.translation() / (S(2) * h);
+      J.template block<3, 1>(3, j) =
+          Vec3<S>(R(2, 1) - R(1, 2), R(0, 2) - R(2, 0), R(1, 0) - R(0, 1)) / (S(4) * h);
     }
     return J;
   }
 };
 
+/// The holder model in double, as the loop uses it.
+using HolderModel = BasicHolderModel<double>;
+
 /// Interaction matrix of an image point (pixels) for the camera twist (v, w) in the camera frame,
 /// at depth z (m): the classical point feature of the IBVS of Agustinos 2014 §III.B.
-[[nodiscard]] inline Result<Eigen::Matrix<double, 2, 6>> point_interaction(
-    const vision::PinholeModel<double>& cam, const Vec2<double>& uv, double z) noexcept {
+template <Scalar S>
+[[nodiscard]] Result<Eigen::Matrix<S, 2, 6>> point_interaction(const vision::PinholeModel<S>& cam,
+                                                               const Vec2<S>& uv, S z) noexcept {
   if (!uv.allFinite() || !std::isfinite(z))
     return fail(Errc::kNotFinite, "point_interaction: non-finite input");
-  if (!(z > 1e-4)) return fail(Errc::kOutOfRange, "point_interaction: depth must be positive");
-  const double y = (uv.y() - cam.cy) / cam.fy;
-  const double x = (uv.x() - cam.cx - cam.skew * y) / cam.fx;
-  Eigen::Matrix<double, 2, 6> L;
-  L << -1.0 / z, 0.0, x / z, x * y, -(1.0 + x * x), y, 0.0, -1.0 / z, y / z, 1.0 + y * y, -x * y, -x;
+  if (!(z > S(1e-4))) return fail(Errc::kOutOfRange, "point_interaction: depth must be positive");
+  const S y = (uv.y() - cam.cy) / cam.fy;
+  const S x = (uv.x() - cam.cx - cam.skew * y) / cam.fx;
+  Eigen::Matrix<S, 2, 6> L;
+  L << -S(1) / z, S(0), x / z, x * y, -(S(1) + x * x), y, S(0), -S(1) / z, y / z, S(1) + y * y, -x * y, -x;
   L.row(0) *= cam.fx;
   L.row(1) *= cam.fy;
   return L;
@@ -73,22 +79,22 @@ struct HolderModel {
 /// follows exactly shrinks the error by (1 - lambda) per cycle. With use_insertion the pseudo-
 /// inverse spans the three joints (minimum norm); otherwise the two rotations only (insertion 0).
 /// kSingular when L J is rank deficient.
-[[nodiscard]] inline Result<Vec3<double>> holder_ibvs(const Eigen::Matrix<double, 2, 6>& L,
-                                                      const Eigen::Matrix<double, 6, 3>& J,
-                                                      const Vec2<double>& error, double lambda,
-                                                      double period_s, bool use_insertion) noexcept {
+template <Scalar S>
+[[nodiscard]] Result<Vec3<S>> holder_ibvs(const Eigen::Matrix<S, 2, 6>& L, const Eigen::Matrix<S, 6, 3>& J,
+                                          const Vec2<S>& error, S lambda, S period_s,
+                                          bool use_insertion) noexcept {
   if (!error.allFinite() || !L.allFinite() || !J.allFinite())
     return fail(Errc::kNotFinite, "holder_ibvs: non-finite input");
-  if (!(lambda > 0.0 && lambda <= 1.0) || !(period_s > 0.0))
+  if (!(lambda > S(0) && lambda <= S(1)) || !(period_s > S(0)))
     return fail(Errc::kInvalidArgument, "holder_ibvs: lambda in (0, 1], period > 0");
-  Eigen::Matrix<double, 2, 3> M = L * J;
+  Eigen::Matrix<S, 2, 3> M = L * J;
   if (!use_insertion) M.col(2).setZero();
-  const Eigen::Matrix2d MMt = M * M.transpose();
-  const double det = MMt.determinant();
-  if (!(std::abs(det) > 1e-12 * MMt.squaredNorm()) || !std::isfinite(det))
+  const Eigen::Matrix<S, 2, 2> MMt = M * M.transpose();
+  const S det = MMt.determinant();
+  if (!(std::abs(det) > S(1e-12) * MMt.squaredNorm()) || !std::isfinite(det))
     return fail(Errc::kSingular, "holder_ibvs: the point's interaction with the joints is singular");
-  const Vec2<double> y = MMt.inverse() * error;
-  return Vec3<double>(-(lambda / period_s) * (M.transpose() * y));
+  const Vec2<S> y = MMt.inverse() * error;
+  return Vec3<S>(-(lambda / period_s) * (M.transpose() * y));
 }
 
 /// The command modes of Agustinos 2014 §III.C.
@@ -216,10 +222,10 @@ requires(Robot::kJoints == 3 &&
     }
     Vec3<double> raw = Vec3<double>::Zero();
     if (!r.holding) {
-      auto L = point_interaction(cam_, s, z);
+      auto L = point_interaction<double>(cam_, s, z);
       if (!L) return send_stop(r, HolderStop::kSingular, StopReason::kSafetyCheck);
-      auto v = holder_ibvs(*L, model_.camera_jacobian(q), r.error, config_.lambda, robot_->period_s(),
-                           config_.use_insertion);
+      auto v = holder_ibvs<double>(*L, model_.camera_jacobian(q), r.error, config_.lambda, robot_->period_s(),
+                                   config_.use_insertion);
       if (!v) return send_stop(r, HolderStop::kSingular, StopReason::kSafetyCheck);
       raw = *v;
     }

@@ -7,6 +7,8 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
+#include <limits>
+#include <type_traits>
 #include <vector>
 
 #include "trocar/control/endoscope_holder.hpp"
@@ -59,18 +61,21 @@ struct InstrumentTruth {
 };
 
 /// The scene: a textured tissue plane (z = 0 of T_world_tissue, the texture centred on its origin),
-/// instruments and speculars. render() is noexcept and allocation-free.
-class InstrumentScene {
+/// instruments and speculars, rendered into images of `Pixel` (grey levels 0-255, clamped to the
+/// pixel's range). render() is noexcept and allocation-free.
+template <PixelType Pixel = std::uint8_t>
+class BasicInstrumentScene {
  public:
   /// texture: grey levels (any range, mapped by gain and offset), metres per texel > 0.
-  [[nodiscard]] static Result<InstrumentScene> create(const Image<float>& texture, double metres_per_texel,
-                                                      const Pose3d& T_world_tissue) {
+  [[nodiscard]] static Result<BasicInstrumentScene> create(const Image<float>& texture,
+                                                           double metres_per_texel,
+                                                           const Pose3d& T_world_tissue) {
     if (texture.empty()) return fail(Errc::kEmptyInput, "InstrumentScene: empty texture");
     if (!(metres_per_texel > 0.0) || !std::isfinite(metres_per_texel))
       return fail(Errc::kInvalidArgument, "InstrumentScene: metres_per_texel must be positive");
     if (!T_world_tissue.matrix().allFinite())
       return fail(Errc::kNotFinite, "InstrumentScene: non-finite pose");
-    InstrumentScene s;
+    BasicInstrumentScene s;
     s.texture_ = texture;
     s.mpt_ = metres_per_texel;
     s.T_tissue_world_ = T_world_tissue.inverse();
@@ -85,7 +90,7 @@ class InstrumentScene {
   double falloff{0.35};     ///< light fall-off towards the image corners (fraction)
 
   /// Render the view of `camera` into `out` (the camera's size; 8 bit). Distortion is ignored.
-  Status render(const PinholeCamera<double>& camera, ImageView<std::uint8_t> out, Rng& rng) const noexcept {
+  Status render(const PinholeCamera<double>& camera, ImageView<Pixel> out, Rng& rng) const noexcept {
     const auto& k = camera.intrinsics();
     if (out.width() != k.width || out.height() != k.height)
       return fail(Errc::kInvalidArgument, "InstrumentScene::render: image is not the camera's size");
@@ -97,7 +102,7 @@ class InstrumentScene {
     const Vec3<double> ow = T_wc.translation();
     const double r_corner2 = 0.25 * (double(k.width) * k.width + double(k.height) * k.height) / (k.fx * k.fx);
     for (int y = 0; y < out.height(); ++y) {
-      std::uint8_t* row = out.row(y);
+      Pixel* row = out.row(y);
       for (int x = 0; x < out.width(); ++x) {
         const double ny = (y - k.cy) / k.fy;
         const double nx = (x - k.cx - k.skew * ny) / k.fx;
@@ -140,7 +145,11 @@ class InstrumentScene {
           hit_c[far] = -1.0;
         }
         value += noise_sigma * rng.normal();
-        row[x] = static_cast<std::uint8_t>(std::clamp(std::lround(value), 0L, 255L));
+        if constexpr (std::is_floating_point_v<Pixel>)
+          row[x] = static_cast<Pixel>(value);
+        else
+          row[x] = static_cast<Pixel>(
+              std::clamp(std::lround(value), 0L, static_cast<long>(std::numeric_limits<Pixel>::max())));
       }
     }
     return ok();
@@ -174,7 +183,7 @@ class InstrumentScene {
   }
 
  private:
-  InstrumentScene() = default;
+  BasicInstrumentScene() = default;
 
   /// Bilinear texel, the texture mirrored beyond its borders; plane coordinates in texels.
   [[nodiscard]] double texel(double u, double v) const noexcept {
@@ -229,9 +238,13 @@ class InstrumentScene {
   Pose3d T_tissue_world_{Pose3d::Identity()};
 };
 
+/// The scene rendering 8-bit frames.
+using InstrumentScene = BasicInstrumentScene<std::uint8_t>;
+
 /// A smooth procedural tissue texture (sum of random Gaussian blobs and fine grain), 0-255.
-[[nodiscard]] inline Image<float> procedural_tissue(int width, int height, Rng& rng) {
-  Image<float> img(width, height, 0.0f);
+template <class T = float>
+[[nodiscard]] Image<T> procedural_tissue(int width, int height, Rng& rng) {
+  Image<T> img(width, height, T(0));
   std::vector<Vec4<double>> blobs(60);
   for (auto& b : blobs)
     b = Vec4<double>(rng.uniform(0, width), rng.uniform(0, height), rng.uniform(8, 60), rng.uniform(-60, 60));
@@ -242,7 +255,7 @@ class InstrumentScene {
         const double d2 = ((x - b(0)) * (x - b(0)) + (y - b(1)) * (y - b(1))) / (b(2) * b(2));
         if (d2 < 9.0) v += b(3) * std::exp(-0.5 * d2);
       }
-      img(x, y) = static_cast<float>(std::clamp(v + 6.0 * rng.normal(), 0.0, 255.0));
+      img(x, y) = static_cast<T>(std::clamp(v + 6.0 * rng.normal(), 0.0, 255.0));
     }
   return img;
 }
@@ -250,13 +263,14 @@ class InstrumentScene {
 /// The laparoscope on the simulated holder (hw::ProgressiveCamera, mono): each grab() renders the
 /// scene from T_world_base * model.T_base_cam(q) with q the holder's joints, stamped by the clock.
 /// The image is allocated at construction; grab() allocates nothing.
-class HolderCamera {
+template <PixelType Pixel = std::uint8_t>
+class BasicHolderCamera {
  public:
-  using pixel_type = std::uint8_t;
+  using pixel_type = Pixel;
 
-  HolderCamera(const InstrumentScene& scene, const EndoscopeHolder& holder, const control::HolderModel& model,
-               const Pose3d& T_world_base, const PinholeCamera<double>& camera, const SimClock* clock,
-               std::uint64_t seed = 1)
+  BasicHolderCamera(const BasicInstrumentScene<Pixel>& scene, const EndoscopeHolder& holder,
+                    const control::HolderModel& model, const Pose3d& T_world_base,
+                    const PinholeCamera<double>& camera, const SimClock* clock, std::uint64_t seed = 1)
       : scene_(&scene),
         holder_(&holder),
         model_(model),
@@ -266,11 +280,11 @@ class HolderCamera {
         rng_(seed),
         image_(camera.width(), camera.height()) {}
 
-  Result<hw::Frame<std::uint8_t>> grab() noexcept {
+  Result<hw::Frame<Pixel>> grab() noexcept {
     if (fault_) return fail(Errc::kDeviceError, "HolderCamera: device fault");
     camera_.set_pose(pose());
     if (auto s = scene_->render(camera_, image_.view(), rng_); !s) return s.error();
-    hw::Frame<std::uint8_t> f;
+    hw::Frame<Pixel> f;
     f.image = image_.cview();
     f.timestamp_s = clock_ != nullptr ? clock_->now() : 0.04 * static_cast<double>(sequence_);
     f.sequence = sequence_++;
@@ -290,17 +304,20 @@ class HolderCamera {
   void set_fault(bool f) noexcept { fault_ = f; }
 
  private:
-  const InstrumentScene* scene_;
+  const BasicInstrumentScene<Pixel>* scene_;
   const EndoscopeHolder* holder_;
   control::HolderModel model_;
   Pose3d T_world_base_;
   PinholeCamera<double> camera_;
   const SimClock* clock_;
   Rng rng_;
-  Image<std::uint8_t> image_;
+  Image<Pixel> image_;
   std::uint64_t sequence_{0};
   bool fault_{false};
 };
+
+/// The holder's camera with 8-bit frames (what the holder loop takes).
+using HolderCamera = BasicHolderCamera<std::uint8_t>;
 
 static_assert(hw::ProgressiveCamera<HolderCamera>);
 
