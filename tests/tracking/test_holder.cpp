@@ -172,6 +172,9 @@ TEST(HolderLoop, DirectModeCentresTheTipWithinTheCyclesLambdaGives) {
 }
 
 TEST(HolderLoop, DegradedModeHoldsInsideTheZoneAndRecentresOutside) {
+#ifdef TROCAR_SANITIZE
+  GTEST_SKIP() << "closed loops of 30-60 cycles: release only (the direct mode runs under the sanitizers)";
+#endif
   Bench b(12, {Vec3<double>(0.006, 0.004, 0.07)}, {kInsertA});
   control::HolderLoopConfig c;
   c.mode = control::HolderMode::kDegraded;
@@ -210,6 +213,9 @@ TEST(HolderLoop, DegradedModeHoldsInsideTheZoneAndRecentresOutside) {
 }
 
 TEST(HolderLoop, FollowsTheInstrumentSelectedByItsInsertionPoint) {
+#ifdef TROCAR_SANITIZE
+  GTEST_SKIP() << "closed loops of 30-60 cycles: release only (the direct mode runs under the sanitizers)";
+#endif
   Bench b(13, {Vec3<double>(-0.02, 0.01, 0.07), Vec3<double>(0.02, -0.012, 0.075)}, {kInsertA, kInsertB});
   control::HolderLoopConfig c;
   c.selected = 1;
@@ -223,6 +229,9 @@ TEST(HolderLoop, FollowsTheInstrumentSelectedByItsInsertionPoint) {
 }
 
 TEST(HolderLoop, IntersectionModeCentresWhereTheAxesMeet) {
+#ifdef TROCAR_SANITIZE
+  GTEST_SKIP() << "closed loops of 30-60 cycles: release only (the direct mode runs under the sanitizers)";
+#endif
   Bench b(17, {Vec3<double>(0.018, 0.012, 0.07), Vec3<double>(-0.014, 0.016, 0.07)}, {kInsertA, kInsertB});
   control::HolderLoopConfig c;
   c.mode = control::HolderMode::kIntersection;
