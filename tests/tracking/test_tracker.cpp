@@ -122,3 +122,34 @@ TEST(InstrumentTracker, NotFoundWithoutAnInstrument) {
 }
 }  // namespace
 }  // namespace trocar
+
+namespace trocar {
+namespace {
+
+TEST(InstrumentTracker, UpdateAllocatesNothingAfterTheFirstFrame) {
+  Rng rng(77);
+  double tissue_z = 0.1;
+  auto scene = make_scene(rng, 3, &tissue_z);
+  const auto cam = test_camera();
+  scene.instruments.push_back(random_instrument(rng, cam, tissue_z));
+  auto tracker =
+      vision::InstrumentTracker<double>::create(vision::InstrumentTrackerConfig{}, cam.intrinsics(), 5);
+  ASSERT_TRUE(tracker.has_value());
+  (void)tracker->set_insertion_point(scene.truth(cam, 0).insertion_cam);
+  Image<std::uint8_t> img(cam.width(), cam.height());
+  (void)scene.render(cam, img.view(), rng);
+  ASSERT_TRUE(tracker->update(img.cview()).has_value());
+  test::AllocationCounter counter;
+  for (int f = 0; f < 2; ++f) {
+    (void)scene.render(cam, img.view(), rng);
+    const auto e = tracker->update(img.cview());
+    EXPECT_TRUE(e.has_value());
+    EXPECT_TRUE(e->direction.allFinite() && e->tip.allFinite() && e->tip_px.allFinite());
+  }
+  tracker->reset();
+  (void)tracker->update(img.cview());  // a fresh start reuses the same buffers
+  EXPECT_EQ(counter.count(), 0u);
+}
+
+}  // namespace
+}  // namespace trocar
