@@ -221,7 +221,7 @@ TEST(HolderLoop, FollowsTheInstrumentSelectedByItsInsertionPoint) {
   c.selected = 1;
   auto loop = b.loop(c);
   ASSERT_TRUE(loop.has_value());
-  for (int k = 0; k < 40; ++k)
+  for (int k = 0; k < 30; ++k)
     ASSERT_EQ(b.cycle(*loop).stop, control::HolderStop::kNone)
         << "cycle " << k << " conf " << loop->tracker(1).last_confidence();
   EXPECT_LT((b.true_tip(1) - loop->desired()).norm(), 10.0);

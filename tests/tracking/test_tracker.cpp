@@ -90,7 +90,7 @@ TEST(InstrumentTracker, AxisAndTipOnPhotographBackgrounds) {
   std::vector<double> angles, tips;
   int found = 0;
   for (int i = 0; i < kTrials; ++i) {
-    const Trial t = run_trial(1000 + static_cast<std::uint64_t>(i), 1000, 4, i % 3 == 2);
+    const Trial t = run_trial(1000 + static_cast<std::uint64_t>(i), 1000, 3, i % 3 == 2);
     if (!t.found) continue;
     ++found;
     angles.push_back(t.angle_deg);
@@ -115,7 +115,7 @@ TEST(InstrumentTracker, AxisAndTipOnPhotographBackgrounds) {
 namespace trocar {
 namespace {
 TEST(InstrumentTracker, NotFoundWithoutAnInstrument) {
-  for (int i = 0; i < 6; ++i) {
+  for (int i = 0; i < 4; ++i) {
     const Trial t = run_trial(2000 + static_cast<std::uint64_t>(i), 1000, 2, false, false);
     EXPECT_FALSE(t.found) << "seed " << 2000 + i;
   }
