@@ -167,6 +167,7 @@ TEST(HolderLoop, DirectModeCentresTheTipWithinTheCyclesLambdaGives) {
   std::printf("direct mode: |e0| %.1f px, 0.5 px reached at cycle %d (bound %d)\n", e0.norm(), reached, n);
   ASSERT_GE(reached, 0);
   EXPECT_LE(reached, n);
+  std::printf("direct mode: true tip %.2f px from the centre\n", (b.true_tip(0) - loop->desired()).norm());
   // The true tip is where the tracker says, to the tracker's accuracy (10 px, §IV).
   EXPECT_LT((b.true_tip(0) - loop->desired()).norm(), 10.0);
 }
@@ -209,6 +210,8 @@ TEST(HolderLoop, DegradedModeHoldsInsideTheZoneAndRecentresOutside) {
   }
   EXPECT_TRUE(servoed);
   EXPECT_TRUE(held_again);
+  std::printf("degraded mode: true tip %.2f px from the centre after recentring\n",
+              (b.true_tip(0) - loop->desired()).norm());
   EXPECT_LT((b.true_tip(0) - loop->desired()).norm(), 12.0);
 }
 
@@ -224,6 +227,8 @@ TEST(HolderLoop, FollowsTheInstrumentSelectedByItsInsertionPoint) {
   for (int k = 0; k < 30; ++k)
     ASSERT_EQ(b.cycle(*loop).stop, control::HolderStop::kNone)
         << "cycle " << k << " conf " << loop->tracker(1).last_confidence();
+  std::printf("selected instrument: true tip %.2f px from the centre\n",
+              (b.true_tip(1) - loop->desired()).norm());
   EXPECT_LT((b.true_tip(1) - loop->desired()).norm(), 10.0);
   EXPECT_GT((b.true_tip(0) - loop->desired()).norm(), 50.0);
 }
@@ -252,6 +257,8 @@ TEST(HolderLoop, IntersectionModeCentresWhereTheAxesMeet) {
   const auto t0 = b.scene.truth(cam, 0), t1 = b.scene.truth(cam, 1);
   const Vec3<double> x = t0.image.axis.l.cross(t1.image.axis.l);
   // Two axes, each good to about a degree, crossing at about 30 degrees: some 20 px.
+  std::printf("intersection: measured %.2f px, true %.2f px from the centre\n", last,
+              (x.head<2>() / x.z() - loop->desired()).norm());
   EXPECT_LT((x.head<2>() / x.z() - loop->desired()).norm(), 20.0);
 }
 

@@ -153,3 +153,27 @@ TEST(InstrumentTracker, UpdateAllocatesNothingAfterTheFirstFrame) {
 
 }  // namespace
 }  // namespace trocar
+
+namespace trocar {
+namespace {
+
+// The study behind docs/tracking.md's second table: Table II on other seeds (3000+), 20 views
+// each. Long (about a minute): run with --gtest_also_run_disabled_tests.
+TEST(InstrumentTracker, DISABLED_ParticleStudy) {
+  for (int n : {500, 1000, 2000, 5000}) {
+    std::vector<double> angles, tips;
+    for (int i = 0; i < 20; ++i) {
+      const Trial t = run_trial(3000 + static_cast<std::uint64_t>(i), n, 3, i % 3 == 2);
+      if (!t.found) continue;
+      angles.push_back(t.angle_deg);
+      if (t.tip_in_image) tips.push_back(t.tip_px);
+    }
+    std::printf(
+        "%5d particles: found %zu/20, 2-D angle median %.3f p90 %.3f deg, tip median %.2f p90 %.2f px\n", n,
+        angles.size(), percentile(angles, 0.5), percentile(angles, 0.9), percentile(tips, 0.5),
+        percentile(tips, 0.9));
+  }
+}
+
+}  // namespace
+}  // namespace trocar
