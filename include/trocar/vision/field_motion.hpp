@@ -125,22 +125,54 @@ template <class P>
     std::nth_element(v.begin(), mid, v.begin() + ncells);
     return static_cast<double>(*mid);
   };
+  // The median is needed only where it can be the minimum: a shift with fewer than
+  // ncells / 2 + 1 cells at or below a median already found has a larger median, and skipping
+  // it leaves the argmin (ties included) as the full search gives it. The bound starts at the
+  // median of the shift with the least total cost (a good guess, one selection); the two
+  // still shifts' medians are always taken (cost_zero).
   std::array<std::array<double, kMaxDx>, kMaxDy> cost{};
-  for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i)
-      cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(i)] = median(i, j);
+  const int need = ncells / 2 + 1;
+  const auto at_most = [&](int i, int j, double bound) noexcept {
+    int n = 0;
+    for (int c = 0; c < ncells; ++c) n += cells[c * per_cell + j * nx + i] <= bound ? 1 : 0;
+    return n >= need;
+  };
+  int gi = 0, gj = 0;
+  {
+    long long least = std::numeric_limits<long long>::max();
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i) {
+        long long sum = 0;
+        for (int c = 0; c < ncells; ++c) sum += cells[c * per_cell + j * nx + i];
+        if (sum < least) {
+          least = sum;
+          gi = i;
+          gj = j;
+        }
+      }
+  }
+  double bound = median(gi, gj);
   const auto at = [&](int dx, int j) noexcept {
     return cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(dx + mx)];
   };
   int bx = 0, bj = 0;
   double best = std::numeric_limits<double>::infinity();
   for (int j = 0; j < ny; ++j)
-    for (int dx = -mx; dx <= mx; ++dx)
-      if (const double c = at(dx, j); c < best || (c == best && std::abs(dx) < std::abs(bx))) {
+    for (int dx = -mx; dx <= mx; ++dx) {
+      const std::size_t sj = static_cast<std::size_t>(j), si = static_cast<std::size_t>(dx + mx);
+      const bool still = dx == 0 && (j == (odd - 1) / 2 || j == (odd + 1) / 2);
+      if (!still && !at_most(dx + mx, j, std::min(bound, best))) {
+        cost[sj][si] = std::numeric_limits<double>::infinity();  // above the minimum: not needed
+        continue;
+      }
+      const double c = median(dx + mx, j);
+      cost[sj][si] = c;
+      if (c < best || (c == best && std::abs(dx) < std::abs(bx))) {
         best = c;
         bx = dx;
         bj = j;
       }
+    }
   // Sub-pixel: parabolas through the median over the cells of the sum of squared differences at
   // the best shift and its neighbours (a squared cost is a parabola about its minimum where the
   // texture is locally linear; an absolute one is not).

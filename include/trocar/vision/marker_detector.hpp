@@ -336,22 +336,47 @@ class MarkerDetector {
     }
   }
 
+  // One of the frames raw_combing() asks (the second motion's, the frame as it came): the
+  // candidates of a run are tested through one CombingRow per row segment (the per-column work
+  // shared, as the compensated frame's test does) with that frame's own motion hints per field.
+  // Same decisions as is_combing() per pixel; only the speed differs.
+  struct OtherFrameRow {
+    CombingRow<Pixel> row;
+    int y{-1};
+    int x0{0}, end{-1};  // the segment `row` was started on
+    std::array<CombingHint, 2> hint{};
+  };
+
   // On a compensated frame, what moves on its own (an instrument over the scene) is combing of
   // the frame as it came: a candidate the compensated frame keeps is asked again there, at its
   // place in that frame (an LED field candidate moved back by the shift's whole pixels and rows).
-  bool raw_combing(const BlobPixel& c, const CombingParams& cp) noexcept {
+  // `run_last` is the last column of the candidate's run (the segments end there).
+  bool raw_combing(const BlobPixel& c, const CombingParams& cp, int run_last,
+                   std::array<OtherFrameRow, 2>& rows) noexcept {
     if (!compensating_ || cp.test == CombingTest::Off) return false;
     const bool led_row = (c.y & 1) != first_row(cfg_.laser_field);
     // Asks `img` at the candidate's place there: LED field content at p sits at p + d - d_img.
-    const auto ask = [&](ImageView<const Pixel> img, const Vec2<double>& d_img,
-                         const CombingParams& q) noexcept {
-      int x = c.x, y = c.y;
+    const auto ask = [&](ImageView<const Pixel> img, const Vec2<double>& d_img, const CombingParams& q,
+                         OtherFrameRow& r) noexcept {
+      int x = c.x, y = c.y, last = run_last;
       if (led_row) {
-        x = static_cast<int>(std::lround(c.x + shift_.d.x() - d_img.x()));
+        const int ox = static_cast<int>(std::lround(c.x + shift_.d.x() - d_img.x())) - c.x;
+        x = c.x + ox;
+        last = run_last + ox;
         y = c.y + 2 * static_cast<int>(std::lround((shift_.d.y() - d_img.y()) / 2.0));
         if (x < 2 || y < 2 || x >= img.width() - 2 || y >= img.height() - 2) return false;
       }
-      return is_combing<const Pixel>(img, x, y, q);
+      CombingHint* hint = &r.hint[static_cast<std::size_t>(y & 1)];
+      if (!CombingRow<Pixel>::supports(q)) return is_combing<const Pixel>(img, x, y, q, hint);
+      if (y != r.y || x < r.x0 || x > r.end) {
+        // A new segment from this pixel to the run's end, at most kMaxOtherSegment columns (the
+        // cells are computed on demand, so a long segment costs only where pixels are asked).
+        r.y = y;
+        r.x0 = x;
+        r.end = std::min({last, x + kMaxOtherSegment - 1, img.width() - 3});
+        r.row.start(img, y, x, r.end, q, &tol_full_);
+      }
+      return r.row.test(x, hint);
     };
     // The configured search on the frame as it came and on the second motion's frame (an
     // instrument's (dis)occlusion and its motion's error need the range).
@@ -364,11 +389,12 @@ class MarkerDetector {
     const int band = border_band(cp);
     const bool raw = cfg_.match_raw && (second_ || strong || c.x < band || c.x >= raw_.width() - band);
     // The second motion's frame first: an object moving on its own is most of what these explain.
-    const bool hit =
-        (second_ && ask(comp2_view_, shift_.second, cp)) || (raw && ask(raw_, Vec2<double>::Zero(), cp));
+    const bool hit = (second_ && ask(comp2_view_, shift_.second, cp, rows[0])) ||
+                     (raw && ask(raw_, Vec2<double>::Zero(), cp, rows[1]));
     stats_.combing_raw += hit ? 1 : 0;
     return hit;
   }
+  static constexpr int kMaxOtherSegment = 32;
 
   // On a compensated frame an LED-field pixel at p shows the frame's LED field at p + d. Where
   // that lies outside the frame (or within the filter's 2-px support of its border) the pixel is
@@ -474,8 +500,12 @@ class MarkerDetector {
     // decisions as is_combing(), the work on shared columns done once).
     const bool fast = CombingRow<Pixel>::supports(cp);
     // 8-bit: the tolerance bounds of all 256 values (rebuilt only when the tolerance changed).
-    if constexpr (sizeof(Pixel) == 1) tol_table_.update(cp);
+    if constexpr (sizeof(Pixel) == 1) {
+      tol_table_.update(cp);
+      if (compensating_) tol_full_.update(cp_full);
+    }
     CombingRow<Pixel> row;
+    std::array<OtherFrameRow, 2> other_rows;  // raw_combing(): the second motion's frame, the raw one
     const bool faint = cfg_.faint_rescue && cp.test != CombingTest::Off;
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
@@ -511,7 +541,7 @@ class MarkerDetector {
           // Kept by the compensated frame but explained by another motion: a weak one is asked
           // again with its connected set (rescue_faint), as the test's other weak drops are.
           const auto other_motion = [&]() noexcept {
-            if (!raw_combing(c, cp_full)) return false;
+            if (!raw_combing(c, cp_full, xa + (j - i) - 1, other_rows)) return false;
             if (faint && faint_candidate(frame, c, cp, band))
               cand_[static_cast<std::size_t>(kept++)] = BlobPixel{c.x, c.y, -c.response};
             return true;
@@ -1161,6 +1191,7 @@ class MarkerDetector {
   std::vector<std::uint64_t> mask_;       // screening marks (screened_scan)
   std::vector<std::uint8_t> rej_;         // combing window rejections of a run (combing_window)
   detail::TolTable tol_table_{};          // 8-bit: the combing tolerance bounds of every pixel value
+  detail::TolTable tol_full_{};           // the same for the configured search (raw_combing)
   std::vector<A> noise_;                  // sampled |R| of the noise estimate (estimate_thresholds)
   std::vector<BlobPixel> stage_;          // candidates of a screened row pair (screened_scan)
   std::vector<Pixel> comp_;               // the motion-compensated frame (compensate_motion)
