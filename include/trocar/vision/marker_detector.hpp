@@ -506,6 +506,7 @@ class MarkerDetector {
     }
     CombingRow<Pixel> row;
     std::array<OtherFrameRow, 2> other_rows;  // raw_combing(): the second motion's frame, the raw one
+    bool other_first = false;                 // the last raw_combing() asked explained its candidate
     const bool faint = cfg_.faint_rescue && cp.test != CombingTest::Off;
     for (int ri = 0; ri < region_end_count_; ++ri) {
       const int end = region_end_[static_cast<std::size_t>(ri)];
@@ -540,12 +541,24 @@ class MarkerDetector {
           if (outside_source(c)) continue;
           // Kept by the compensated frame but explained by another motion: a weak one is asked
           // again with its connected set (rescue_faint), as the test's other weak drops are.
+          bool asked = false;  // raw_combing() already asked (and missed)
           const auto other_motion = [&]() noexcept {
-            if (!raw_combing(c, cp_full, xa + (j - i) - 1, other_rows)) return false;
+            if (asked) return false;
+            const bool hit = raw_combing(c, cp_full, xa + (j - i) - 1, other_rows);
+            other_first = hit;
+            if (!hit) return false;
             if (faint && faint_candidate(frame, c, cp, band))
               cand_[static_cast<std::size_t>(kept++)] = BlobPixel{c.x, c.y, -c.response};
             return true;
           };
+          // Where the last candidate asked was explained by another motion (an instrument moving
+          // on its own), that motion is asked first: off the side bands a candidate it explains
+          // goes the same way whatever the compensated frame says (dropped, or to the faint
+          // rescue), so the compensated frame's test is skipped. The decisions do not change.
+          if (other_first && compensating_ && c.x >= band && c.x < frame.width() - band) {
+            if (other_motion()) continue;
+            asked = true;
+          }
           if (rej[k - i] != 0) {
             if (other_motion()) continue;
             ++stats_.combing_prefiltered;
