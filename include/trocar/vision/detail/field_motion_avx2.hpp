@@ -12,11 +12,39 @@
 #ifdef TROCAR_BLINK_AVX2_DISPATCH
 namespace trocar::vision::detail {
 
+// compensate_vertical_u8() with 16-bit multiply-adds: the rows' pixels and the Q12 weights as
+// 16-bit pairs (r0, r1) and (r2, r3), each pair's products summed in 32 bits; the same integers
+// (|u| <= 4096, so every partial sum fits), 16 columns per step.
+[[gnu::target("avx2")]] inline void compensate_vertical_u8_avx2(
+    const std::uint8_t* __restrict r0, const std::uint8_t* __restrict r1, const std::uint8_t* __restrict r2,
+    const std::uint8_t* __restrict r3, std::int32_t* __restrict v, int w, std::int32_t u0, std::int32_t u1,
+    std::int32_t u2, std::int32_t u3) noexcept {
+  const __m256i w01 = _mm256_set1_epi32(static_cast<std::int32_t>(
+      (static_cast<std::uint32_t>(u1) << 16) | (static_cast<std::uint32_t>(u0) & 0xffffU)));
+  const __m256i w23 = _mm256_set1_epi32(static_cast<std::int32_t>(
+      (static_cast<std::uint32_t>(u3) << 16) | (static_cast<std::uint32_t>(u2) & 0xffffU)));
+  int x = 0;
+  for (; x + 16 <= w; x += 16) {
+    const __m256i a0 = _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r0 + x)));
+    const __m256i a1 = _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r1 + x)));
+    const __m256i a2 = _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r2 + x)));
+    const __m256i a3 = _mm256_cvtepu8_epi16(_mm_loadu_si128(reinterpret_cast<const __m128i*>(r3 + x)));
+    // Per 128-bit lane: columns 0-3 | 8-11 (lo) and 4-7 | 12-15 (hi).
+    const __m256i lo = _mm256_add_epi32(_mm256_madd_epi16(_mm256_unpacklo_epi16(a0, a1), w01),
+                                        _mm256_madd_epi16(_mm256_unpacklo_epi16(a2, a3), w23));
+    const __m256i hi = _mm256_add_epi32(_mm256_madd_epi16(_mm256_unpackhi_epi16(a0, a1), w01),
+                                        _mm256_madd_epi16(_mm256_unpackhi_epi16(a2, a3), w23));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(v + x), _mm256_permute2x128_si256(lo, hi, 0x20));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(v + x + 8), _mm256_permute2x128_si256(lo, hi, 0x31));
+  }
+  for (; x < w; ++x) v[x] = u0 * r0[x] + u1 * r1[x] + u2 * r2[x] + u3 * r3[x];
+}
+
 [[gnu::target("avx2")]] inline void compensate_field_u8_avx2(ImageView<const std::uint8_t> in, Field keep,
                                                              const Vec2<double>& d,
                                                              ImageView<std::uint8_t> out,
                                                              std::int32_t* v) noexcept {
-  compensate_field_u8_body(in, keep, d, out, v);
+  compensate_field_u8_body(in, keep, d, out, v, compensate_vertical_u8_avx2);
 }
 
 }  // namespace trocar::vision::detail

@@ -19,13 +19,27 @@ inline std::array<float, 4> catmull_rom(double t) noexcept {
           static_cast<float>(0.5 * (-3 * t3 + 4 * t2 + t)), static_cast<float>(0.5 * (t3 - t2))};
 }
 
+// The vertical pass of the 8-bit resampling: v[x] = u0 r0[x] + u1 r1[x] + u2 r2[x] + u3 r3[x]
+// (Q12 weights, exact in int32).
+using CompensateVerticalU8 = void (*)(const std::uint8_t*, const std::uint8_t*, const std::uint8_t*,
+                                      const std::uint8_t*, std::int32_t*, int, std::int32_t, std::int32_t,
+                                      std::int32_t, std::int32_t) noexcept;
+
+inline void compensate_vertical_u8(const std::uint8_t* __restrict r0, const std::uint8_t* __restrict r1,
+                                   const std::uint8_t* __restrict r2, const std::uint8_t* __restrict r3,
+                                   std::int32_t* __restrict v, int w, std::int32_t u0, std::int32_t u1,
+                                   std::int32_t u2, std::int32_t u3) noexcept {
+  for (int x = 0; x < w; ++x) v[x] = u0 * r0[x] + u1 * r1[x] + u2 * r2[x] + u3 * r3[x];
+}
+
 // compensate_field() of an 8-bit frame in fixed point: Catmull-Rom weights in Q12 across the rows
 // and Q8 along them (|sum| < 2^31 for 8-bit values), rounded once at the end (within one grey
 // level of the float version). Integer loops vectorise fully (the float one converts twice).
 [[gnu::always_inline]] inline void compensate_field_u8_body(ImageView<const std::uint8_t> in, Field keep,
                                                             const Vec2<double>& d,
                                                             ImageView<std::uint8_t> out,
-                                                            std::int32_t* __restrict v) noexcept {
+                                                            std::int32_t* __restrict v,
+                                                            CompensateVerticalU8 vertical) noexcept {
   const int w = in.width(), h = in.height();
   const int kf = keep == Field::Even ? 0 : 1, of = 1 - kf;
   const int last = (h - 1 - of) / 2;
@@ -52,7 +66,7 @@ inline std::array<float, 4> catmull_rom(double t) noexcept {
     const std::uint8_t* __restrict r1 = in.row(2 * std::clamp(k, 0, last) + of);
     const std::uint8_t* __restrict r2 = in.row(2 * std::clamp(k + 1, 0, last) + of);
     const std::uint8_t* __restrict r3 = in.row(2 * std::clamp(k + 2, 0, last) + of);
-    for (int x = 0; x < w; ++x) v[x] = u0 * r0[x] + u1 * r1[x] + u2 * r2[x] + u3 * r3[x];
+    vertical(r0, r1, r2, r3, v, w, u0, u1, u2, u3);
     const int x_lo = std::clamp(1 - sx, 0, w), x_hi = std::clamp(w - 2 - sx, x_lo, w);
     const auto clamped = [&](int x) noexcept {
       std::int64_t s = 0;
@@ -75,7 +89,7 @@ inline std::array<float, 4> catmull_rom(double t) noexcept {
 
 inline void compensate_field_u8_generic(ImageView<const std::uint8_t> in, Field keep, const Vec2<double>& d,
                                         ImageView<std::uint8_t> out, std::int32_t* v) noexcept {
-  compensate_field_u8_body(in, keep, d, out, v);
+  compensate_field_u8_body(in, keep, d, out, v, compensate_vertical_u8);
 }
 
 }  // namespace trocar::vision::detail
