@@ -382,19 +382,27 @@ void compensate_field(ImageView<const P> in, Field keep, const Vec2<double>& d, 
   }
 }
 
-/// compensate_field() of an 8-bit frame in fixed point (AVX2 on x86-64 when the CPU has it; within
-/// one grey level of the float version). `tmp` holds compensate_workspace() int32. Allocates nothing.
-inline void compensate_field(ImageView<const std::uint8_t> in, Field keep, const Vec2<double>& d,
-                             ImageView<std::uint8_t> out, std::span<std::int32_t> tmp) noexcept {
+/// Rows y0 <= y < y1 of compensate_field()'s 8-bit output, the others left as they are (each row
+/// depends on the input only: a caller that reads a few rows resamples only those).
+inline void compensate_field_rows(ImageView<const std::uint8_t> in, Field keep, const Vec2<double>& d,
+                                  ImageView<std::uint8_t> out, std::span<std::int32_t> tmp, int y0,
+                                  int y1) noexcept {
   const int w = in.width(), h = in.height();
   if (out.width() != w || out.height() != h || tmp.size() < compensate_workspace(w)) return;
 #ifdef TROCAR_BLINK_AVX2_DISPATCH
   if (detail::cpu_has_avx2()) {
-    detail::compensate_field_u8_avx2(in, keep, d, out, tmp.data());
+    detail::compensate_field_u8_avx2(in, keep, d, out, tmp.data(), y0, y1);
     return;
   }
 #endif
-  detail::compensate_field_u8_generic(in, keep, d, out, tmp.data());
+  detail::compensate_field_u8_generic(in, keep, d, out, tmp.data(), y0, y1);
+}
+
+/// compensate_field() of an 8-bit frame in fixed point (AVX2 on x86-64 when the CPU has it; within
+/// one grey level of the float version). `tmp` holds compensate_workspace() int32. Allocates nothing.
+inline void compensate_field(ImageView<const std::uint8_t> in, Field keep, const Vec2<double>& d,
+                             ImageView<std::uint8_t> out, std::span<std::int32_t> tmp) noexcept {
+  compensate_field_rows(in, keep, d, out, tmp, 0, in.height());
 }
 
 }  // namespace trocar::vision

@@ -252,6 +252,8 @@ class MarkerDetector {
         const std::size_t n = w * static_cast<std::size_t>(frame.height());
         if (comp_.size() < n) comp_.resize(n);
         if (comp2_.size() < n) comp2_.resize(n);
+        if (comp2_ready_.size() < static_cast<std::size_t>(frame.height()))
+          comp2_ready_.resize(static_cast<std::size_t>(frame.height()));
         if (shift_work_.size() < field_shift_workspace(frame.width()))
           shift_work_.resize(field_shift_workspace(frame.width()));
         if (comp_row_.size() < compensate_workspace(frame.width()))
@@ -301,8 +303,13 @@ class MarkerDetector {
     if (second_) {
       const ImageView<Pixel> o2(comp2_.data(), frame.width(), frame.height(),
                                 static_cast<std::ptrdiff_t>(frame.width() * sizeof(Pixel)));
-      resample_field(frame, shift_.second, o2);
       comp2_view_ = o2;
+      // 8-bit: resampled row by row where raw_combing() asks it (second_rows()), since it is read
+      // only around the candidates the compensated frame keeps.
+      if constexpr (std::is_same_v<Pixel, std::uint8_t>)
+        std::fill(comp2_ready_.begin(), comp2_ready_.begin() + frame.height(), std::uint8_t{0});
+      else
+        resample_field(frame, shift_.second, o2);
     }
     return ImageView<const Pixel>(out);
   }
@@ -366,9 +373,14 @@ class MarkerDetector {
         y = c.y + 2 * static_cast<int>(std::lround((shift_.d.y() - d_img.y()) / 2.0));
         if (x < 2 || y < 2 || x >= img.width() - 2 || y >= img.height() - 2) return false;
       }
+      const bool second = img.data() == comp2_view_.data();
       CombingHint* hint = &r.hint[static_cast<std::size_t>(y & 1)];
-      if (!CombingRow<Pixel>::supports(q)) return is_combing<const Pixel>(img, x, y, q, hint);
+      if (!CombingRow<Pixel>::supports(q)) {
+        if (second) second_rows(y);
+        return is_combing<const Pixel>(img, x, y, q, hint);
+      }
       if (y != r.y || x < r.x0 || x > r.end) {
+        if (second && y != r.y) second_rows(y);
         // A new segment from this pixel to the run's end, at most kMaxOtherSegment columns (the
         // cells are computed on demand, so a long segment costs only where pixels are asked).
         r.y = y;
@@ -395,6 +407,29 @@ class MarkerDetector {
     return hit;
   }
   static constexpr int kMaxOtherSegment = 32;
+
+  // The second motion's frame (8-bit) around row y: rows y - 5 .. y + 5, which a combing test of
+  // row y reads, resampled where not done yet this frame.
+  void second_rows(int y) noexcept {
+    if constexpr (std::is_same_v<Pixel, std::uint8_t>) {
+      const int h = raw_.height();
+      const ImageView<Pixel> o2(comp2_.data(), raw_.width(), h,
+                                static_cast<std::ptrdiff_t>(raw_.width() * sizeof(Pixel)));
+      for (int r = std::max(0, y - 5), hi = std::min(h - 1, y + 5); r <= hi;) {
+        if (comp2_ready_[static_cast<std::size_t>(r)] != 0) {
+          ++r;
+          continue;
+        }
+        int e = r;
+        while (e + 1 <= hi && comp2_ready_[static_cast<std::size_t>(e + 1)] == 0) ++e;
+        compensate_field_rows(raw_, cfg_.laser_field, shift_.second, o2, std::span(comp_row_i_), r, e + 1);
+        std::fill(comp2_ready_.begin() + r, comp2_ready_.begin() + e + 1, std::uint8_t{1});
+        r = e + 1;
+      }
+    } else {
+      (void)y;
+    }
+  }
 
   // On a compensated frame an LED-field pixel at p shows the frame's LED field at p + d. Where
   // that lies outside the frame (or within the filter's 2-px support of its border) the pixel is
@@ -1216,6 +1251,7 @@ class MarkerDetector {
   ImageView<const Pixel> raw_{};  // the frame as it came, while compensating_
   std::vector<Pixel> comp2_;      // the frame compensated by the second motion (FieldShift::second)
   ImageView<const Pixel> comp2_view_{};
+  std::vector<std::uint8_t> comp2_ready_;  // 8-bit: rows of comp2_ resampled this frame (second_rows)
   bool second_{false};
   std::vector<BlobPixel> cand_, sorted_;
   std::vector<Run> runs_;

@@ -42,9 +42,9 @@ namespace trocar::vision::detail {
 
 [[gnu::target("avx2")]] inline void compensate_field_u8_avx2(ImageView<const std::uint8_t> in, Field keep,
                                                              const Vec2<double>& d,
-                                                             ImageView<std::uint8_t> out,
-                                                             std::int32_t* v) noexcept {
-  compensate_field_u8_body(in, keep, d, out, v, compensate_vertical_u8_avx2);
+                                                             ImageView<std::uint8_t> out, std::int32_t* v,
+                                                             int y0, int y1) noexcept {
+  compensate_field_u8_body(in, keep, d, out, v, compensate_vertical_u8_avx2, y0, y1);
 }
 
 }  // namespace trocar::vision::detail

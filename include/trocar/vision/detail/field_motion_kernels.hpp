@@ -35,11 +35,9 @@ inline void compensate_vertical_u8(const std::uint8_t* __restrict r0, const std:
 // compensate_field() of an 8-bit frame in fixed point: Catmull-Rom weights in Q12 across the rows
 // and Q8 along them (|sum| < 2^31 for 8-bit values), rounded once at the end (within one grey
 // level of the float version). Integer loops vectorise fully (the float one converts twice).
-[[gnu::always_inline]] inline void compensate_field_u8_body(ImageView<const std::uint8_t> in, Field keep,
-                                                            const Vec2<double>& d,
-                                                            ImageView<std::uint8_t> out,
-                                                            std::int32_t* __restrict v,
-                                                            CompensateVerticalU8 vertical) noexcept {
+[[gnu::always_inline]] inline void compensate_field_u8_body(
+    ImageView<const std::uint8_t> in, Field keep, const Vec2<double>& d, ImageView<std::uint8_t> out,
+    std::int32_t* __restrict v, CompensateVerticalU8 vertical, int y0, int y1) noexcept {
   const int w = in.width(), h = in.height();
   const int kf = keep == Field::Even ? 0 : 1, of = 1 - kf;
   const int last = (h - 1 - of) / 2;
@@ -48,7 +46,7 @@ inline void compensate_vertical_u8(const std::uint8_t* __restrict r0, const std:
   const auto wxf = catmull_rom(d.x() - ix);
   std::array<std::int32_t, 4> wx{};
   for (std::size_t j = 0; j < 4; ++j) wx[j] = static_cast<std::int32_t>(std::lround(wxf[j] * 256.0));
-  for (int y = 0; y < h; ++y) {
+  for (int y = std::max(y0, 0); y < std::min(y1, h); ++y) {
     std::uint8_t* o = out.row(y);
     if ((y & 1) == kf) {
       std::copy(in.row(y), in.row(y) + w, o);
@@ -87,9 +85,11 @@ inline void compensate_vertical_u8(const std::uint8_t* __restrict r0, const std:
   }
 }
 
+// Rows y0 <= y < y1 of the output (the others are left as they are).
 inline void compensate_field_u8_generic(ImageView<const std::uint8_t> in, Field keep, const Vec2<double>& d,
-                                        ImageView<std::uint8_t> out, std::int32_t* v) noexcept {
-  compensate_field_u8_body(in, keep, d, out, v, compensate_vertical_u8);
+                                        ImageView<std::uint8_t> out, std::int32_t* v, int y0,
+                                        int y1) noexcept {
+  compensate_field_u8_body(in, keep, d, out, v, compensate_vertical_u8, y0, y1);
 }
 
 }  // namespace trocar::vision::detail
