@@ -262,7 +262,23 @@ void BM_Detect_RealScene(benchmark::State& st, bool opencv) {
   std::sort(sorted.begin(), sorted.end());
   st.counters["frames"] = static_cast<double>(set.size());
   st.counters["median_frame_us"] = sorted[sorted.size() / 2];
+  st.counters["p90_frame_us"] = sorted[sorted.size() * 9 / 10];
   st.counters["worst_frame_us"] = sorted.back();
+  // The OpenCV way over the detector per frame (the detector's run before this one, same frames):
+  // the median of the per-frame ratios and the ratio of the medians.
+  static std::vector<double> trocar_best;
+  if (!opencv) {
+    trocar_best = best;
+  } else if (trocar_best.size() == best.size()) {
+    std::vector<double> ratio(best.size());
+    for (std::size_t i = 0; i < best.size(); ++i) ratio[i] = best[i] / trocar_best[i];
+    std::sort(ratio.begin(), ratio.end());
+    std::vector<double> t = trocar_best;
+    std::sort(t.begin(), t.end());
+    st.counters["median_ratio"] = ratio[ratio.size() / 2];
+    st.counters["worst_ratio"] = ratio.front();
+    st.counters["ratio_of_medians"] = sorted[sorted.size() / 2] / t[t.size() / 2];
+  }
   if (!opencv) st.counters["overflow_frames"] = overflow;
   st.SetItemsProcessed(static_cast<std::int64_t>(st.iterations() * set.size()));
 }

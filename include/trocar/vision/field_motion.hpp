@@ -96,6 +96,9 @@ template <class P>
     return (y & 1) != kf ? y + 1 : y;
   };
   const auto cell_x0 = [&](int sgi) noexcept { return mx + 2 + sgi * stride + (stride - seg) / 2; };
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  const bool avx2 = detail::cpu_has_avx2();
+#endif
   for (int k = 0; k < nrows; ++k) {
     const int y = row_y(k);  // y - odd >= 2 and y + odd <= h - 2: every compared row is inside
     for (int j = 0; j < ny; ++j) {
@@ -104,13 +107,15 @@ template <class P>
         const int x0 = cell_x0(sgi);
         std::int32_t* c = cells + (k * kSegs + sgi) * per_cell + j * nx;
         const P* a = frame.row(y) + x0;
-        for (int dx = -mx; dx <= mx; ++dx) {
-          const P* b = other + x0 + dx;
-          std::int32_t sum = 0;  // (a SAD of 8-bit rows: one instruction per 16 pixels)
-          for (int i = 0; i < seg; ++i)
-            sum += std::abs(static_cast<std::int32_t>(a[i]) - static_cast<std::int32_t>(b[i]));
-          c[dx + mx] = sum;
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+        if constexpr (std::is_same_v<P, std::uint8_t>) {
+          if (avx2) {
+            detail::shift_sads_u8_avx2(a, other + x0, seg, mx, c);
+            continue;
+          }
         }
+#endif
+        detail::shift_sads(a, other + x0, seg, mx, c);
       }
     }
   }
@@ -258,13 +263,31 @@ template <class P>
     }();
     int b2x = 0, b2y = 1;
     double best2 = std::numeric_limits<double>::infinity();
-    for (int dy = -odd2; dy <= odd2; dy += 2)
+    for (int dy = -odd2; dy <= odd2; dy += 2) {
+      // outlier_cost(dx, dy, false) for every dx at once: the cells' sums added in the same order.
+      std::array<double, kMaxDx> sum{};
+      std::array<std::int32_t, kMaxDx> one{};
+      for (int c = 0; c < ncells; ++c) {
+        if (!outlier[static_cast<std::size_t>(c)]) continue;
+        const int y = row_y(c / kSegs), x0 = cell_x0(c % kSegs);
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+        if constexpr (std::is_same_v<P, std::uint8_t>) {
+          if (avx2)
+            detail::shift_sads_u8_avx2(frame.row(y) + x0, other_row(y, dy) + x0, seg, mx, one.data());
+          else
+            detail::shift_sads(frame.row(y) + x0, other_row(y, dy) + x0, seg, mx, one.data());
+        } else
+#endif
+          detail::shift_sads(frame.row(y) + x0, other_row(y, dy) + x0, seg, mx, one.data());
+        for (int i = 0; i < nx; ++i) sum[static_cast<std::size_t>(i)] += one[static_cast<std::size_t>(i)];
+      }
       for (int dx = -mx; dx <= mx; ++dx)
-        if (const double c = outlier_cost(dx, dy, false); c < best2) {
+        if (const double c = sum[static_cast<std::size_t>(dx + mx)]; c < best2) {
           best2 = c;
           b2x = dx;
           b2y = dy;
         }
+    }
     // Sub-pixel, as the scene's shift: parabolas through the squared costs about the best.
     double s2x = 0.0, s2y = 0.0;
     const double q0 = outlier_cost(b2x, b2y, true);

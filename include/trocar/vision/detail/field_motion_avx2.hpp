@@ -3,6 +3,7 @@
 #pragma once
 
 #include <cstdint>
+#include <cstdlib>
 
 #include "trocar/core/image.hpp"
 #include "trocar/core/types.hpp"
@@ -11,6 +12,26 @@
 
 #ifdef TROCAR_BLINK_AVX2_DISPATCH
 namespace trocar::vision::detail {
+
+// shift_sads() of 8-bit rows: 32 columns a step (VPSADBW), the rest one by one; the same sums.
+[[gnu::target("avx2")]] inline void shift_sads_u8_avx2(const std::uint8_t* __restrict a,
+                                                       const std::uint8_t* __restrict b, int n, int mx,
+                                                       std::int32_t* out) noexcept {
+  const int n32 = n & ~31;
+  for (int dx = -mx; dx <= mx; ++dx) {
+    const std::uint8_t* q = b + dx;
+    __m256i acc = _mm256_setzero_si256();
+    for (int i = 0; i < n32; i += 32)
+      acc =
+          _mm256_add_epi64(acc, _mm256_sad_epu8(_mm256_loadu_si256(reinterpret_cast<const __m256i*>(a + i)),
+                                                _mm256_loadu_si256(reinterpret_cast<const __m256i*>(q + i))));
+    const __m128i s2 = _mm_add_epi64(_mm256_castsi256_si128(acc), _mm256_extracti128_si256(acc, 1));
+    std::int32_t sum = _mm_cvtsi128_si32(_mm_add_epi64(s2, _mm_unpackhi_epi64(s2, s2)));
+    for (int i = n32; i < n; ++i)
+      sum += std::abs(static_cast<std::int32_t>(a[i]) - static_cast<std::int32_t>(q[i]));
+    out[dx + mx] = sum;
+  }
+}
 
 // compensate_vertical_u8() with 16-bit multiply-adds: the rows' pixels and the Q12 weights as
 // 16-bit pairs (r0, r1) and (r2, r3), each pair's products summed in 32 bits; the same integers

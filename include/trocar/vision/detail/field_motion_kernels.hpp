@@ -6,6 +6,7 @@
 #include <array>
 #include <cmath>
 #include <cstdint>
+#include <cstdlib>
 
 #include "trocar/core/image.hpp"
 #include "trocar/core/types.hpp"
@@ -17,6 +18,20 @@ inline std::array<float, 4> catmull_rom(double t) noexcept {
   const double t2 = t * t, t3 = t2 * t;
   return {static_cast<float>(0.5 * (-t3 + 2 * t2 - t)), static_cast<float>(0.5 * (3 * t3 - 5 * t2 + 2)),
           static_cast<float>(0.5 * (-3 * t3 + 4 * t2 + t)), static_cast<float>(0.5 * (t3 - t2))};
+}
+
+// The shift search's sums of absolute differences of one cell: out[dx + mx] = sum over
+// i < n of |a[i] - b[i + dx]| for every dx in [-mx, mx].
+template <class P>
+inline void shift_sads(const P* __restrict a, const P* __restrict b, int n, int mx,
+                       std::int32_t* out) noexcept {
+  for (int dx = -mx; dx <= mx; ++dx) {
+    const P* q = b + dx;
+    std::int32_t sum = 0;  // (a SAD of 8-bit rows: one instruction per 16 pixels)
+    for (int i = 0; i < n; ++i)
+      sum += std::abs(static_cast<std::int32_t>(a[i]) - static_cast<std::int32_t>(q[i]));
+    out[dx + mx] = sum;
+  }
 }
 
 // The vertical pass of the 8-bit resampling: v[x] = u0 r0[x] + u1 r1[x] + u2 r2[x] + u3 r3[x]
