@@ -96,6 +96,9 @@ template <class P>
     return (y & 1) != kf ? y + 1 : y;
   };
   const auto cell_x0 = [&](int sgi) noexcept { return mx + 2 + sgi * stride + (stride - seg) / 2; };
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+  const bool avx2 = detail::cpu_has_avx2();
+#endif
   for (int k = 0; k < nrows; ++k) {
     const int y = row_y(k);  // y - odd >= 2 and y + odd <= h - 2: every compared row is inside
     for (int j = 0; j < ny; ++j) {
@@ -104,13 +107,15 @@ template <class P>
         const int x0 = cell_x0(sgi);
         std::int32_t* c = cells + (k * kSegs + sgi) * per_cell + j * nx;
         const P* a = frame.row(y) + x0;
-        for (int dx = -mx; dx <= mx; ++dx) {
-          const P* b = other + x0 + dx;
-          std::int32_t sum = 0;  // (a SAD of 8-bit rows: one instruction per 16 pixels)
-          for (int i = 0; i < seg; ++i)
-            sum += std::abs(static_cast<std::int32_t>(a[i]) - static_cast<std::int32_t>(b[i]));
-          c[dx + mx] = sum;
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+        if constexpr (std::is_same_v<P, std::uint8_t>) {
+          if (avx2) {
+            detail::shift_sads_u8_avx2(a, other + x0, seg, mx, c);
+            continue;
+          }
         }
+#endif
+        detail::shift_sads(a, other + x0, seg, mx, c);
       }
     }
   }
@@ -125,22 +130,54 @@ template <class P>
     std::nth_element(v.begin(), mid, v.begin() + ncells);
     return static_cast<double>(*mid);
   };
+  // The median is needed only where it can be the minimum: a shift with fewer than
+  // ncells / 2 + 1 cells at or below a median already found has a larger median, and skipping
+  // it leaves the argmin (ties included) as the full search gives it. The bound starts at the
+  // median of the shift with the least total cost (a good guess, one selection); the two
+  // still shifts' medians are always taken (cost_zero).
   std::array<std::array<double, kMaxDx>, kMaxDy> cost{};
-  for (int j = 0; j < ny; ++j)
-    for (int i = 0; i < nx; ++i)
-      cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(i)] = median(i, j);
+  const int need = ncells / 2 + 1;
+  const auto at_most = [&](int i, int j, double bound) noexcept {
+    int n = 0;
+    for (int c = 0; c < ncells; ++c) n += cells[c * per_cell + j * nx + i] <= bound ? 1 : 0;
+    return n >= need;
+  };
+  int gi = 0, gj = 0;
+  {
+    long long least = std::numeric_limits<long long>::max();
+    for (int j = 0; j < ny; ++j)
+      for (int i = 0; i < nx; ++i) {
+        long long sum = 0;
+        for (int c = 0; c < ncells; ++c) sum += cells[c * per_cell + j * nx + i];
+        if (sum < least) {
+          least = sum;
+          gi = i;
+          gj = j;
+        }
+      }
+  }
+  double bound = median(gi, gj);
   const auto at = [&](int dx, int j) noexcept {
     return cost[static_cast<std::size_t>(j)][static_cast<std::size_t>(dx + mx)];
   };
   int bx = 0, bj = 0;
   double best = std::numeric_limits<double>::infinity();
   for (int j = 0; j < ny; ++j)
-    for (int dx = -mx; dx <= mx; ++dx)
-      if (const double c = at(dx, j); c < best || (c == best && std::abs(dx) < std::abs(bx))) {
+    for (int dx = -mx; dx <= mx; ++dx) {
+      const std::size_t sj = static_cast<std::size_t>(j), si = static_cast<std::size_t>(dx + mx);
+      const bool still = dx == 0 && (j == (odd - 1) / 2 || j == (odd + 1) / 2);
+      if (!still && !at_most(dx + mx, j, std::min(bound, best))) {
+        cost[sj][si] = std::numeric_limits<double>::infinity();  // above the minimum: not needed
+        continue;
+      }
+      const double c = median(dx + mx, j);
+      cost[sj][si] = c;
+      if (c < best || (c == best && std::abs(dx) < std::abs(bx))) {
         best = c;
         bx = dx;
         bj = j;
       }
+    }
   // Sub-pixel: parabolas through the median over the cells of the sum of squared differences at
   // the best shift and its neighbours (a squared cost is a parabola about its minimum where the
   // texture is locally linear; an absolute one is not).
@@ -226,13 +263,31 @@ template <class P>
     }();
     int b2x = 0, b2y = 1;
     double best2 = std::numeric_limits<double>::infinity();
-    for (int dy = -odd2; dy <= odd2; dy += 2)
+    for (int dy = -odd2; dy <= odd2; dy += 2) {
+      // outlier_cost(dx, dy, false) for every dx at once: the cells' sums added in the same order.
+      std::array<double, kMaxDx> sum{};
+      std::array<std::int32_t, kMaxDx> one{};
+      for (int c = 0; c < ncells; ++c) {
+        if (!outlier[static_cast<std::size_t>(c)]) continue;
+        const int y = row_y(c / kSegs), x0 = cell_x0(c % kSegs);
+#ifdef TROCAR_BLINK_AVX2_DISPATCH
+        if constexpr (std::is_same_v<P, std::uint8_t>) {
+          if (avx2)
+            detail::shift_sads_u8_avx2(frame.row(y) + x0, other_row(y, dy) + x0, seg, mx, one.data());
+          else
+            detail::shift_sads(frame.row(y) + x0, other_row(y, dy) + x0, seg, mx, one.data());
+        } else
+#endif
+          detail::shift_sads(frame.row(y) + x0, other_row(y, dy) + x0, seg, mx, one.data());
+        for (int i = 0; i < nx; ++i) sum[static_cast<std::size_t>(i)] += one[static_cast<std::size_t>(i)];
+      }
       for (int dx = -mx; dx <= mx; ++dx)
-        if (const double c = outlier_cost(dx, dy, false); c < best2) {
+        if (const double c = sum[static_cast<std::size_t>(dx + mx)]; c < best2) {
           best2 = c;
           b2x = dx;
           b2y = dy;
         }
+    }
     // Sub-pixel, as the scene's shift: parabolas through the squared costs about the best.
     double s2x = 0.0, s2y = 0.0;
     const double q0 = outlier_cost(b2x, b2y, true);
@@ -350,19 +405,27 @@ void compensate_field(ImageView<const P> in, Field keep, const Vec2<double>& d, 
   }
 }
 
-/// compensate_field() of an 8-bit frame in fixed point (AVX2 on x86-64 when the CPU has it; within
-/// one grey level of the float version). `tmp` holds compensate_workspace() int32. Allocates nothing.
-inline void compensate_field(ImageView<const std::uint8_t> in, Field keep, const Vec2<double>& d,
-                             ImageView<std::uint8_t> out, std::span<std::int32_t> tmp) noexcept {
+/// Rows y0 <= y < y1 of compensate_field()'s 8-bit output, the others left as they are (each row
+/// depends on the input only: a caller that reads a few rows resamples only those).
+inline void compensate_field_rows(ImageView<const std::uint8_t> in, Field keep, const Vec2<double>& d,
+                                  ImageView<std::uint8_t> out, std::span<std::int32_t> tmp, int y0,
+                                  int y1) noexcept {
   const int w = in.width(), h = in.height();
   if (out.width() != w || out.height() != h || tmp.size() < compensate_workspace(w)) return;
 #ifdef TROCAR_BLINK_AVX2_DISPATCH
   if (detail::cpu_has_avx2()) {
-    detail::compensate_field_u8_avx2(in, keep, d, out, tmp.data());
+    detail::compensate_field_u8_avx2(in, keep, d, out, tmp.data(), y0, y1);
     return;
   }
 #endif
-  detail::compensate_field_u8_generic(in, keep, d, out, tmp.data());
+  detail::compensate_field_u8_generic(in, keep, d, out, tmp.data(), y0, y1);
+}
+
+/// compensate_field() of an 8-bit frame in fixed point (AVX2 on x86-64 when the CPU has it; within
+/// one grey level of the float version). `tmp` holds compensate_workspace() int32. Allocates nothing.
+inline void compensate_field(ImageView<const std::uint8_t> in, Field keep, const Vec2<double>& d,
+                             ImageView<std::uint8_t> out, std::span<std::int32_t> tmp) noexcept {
+  compensate_field_rows(in, keep, d, out, tmp, 0, in.height());
 }
 
 }  // namespace trocar::vision
