@@ -72,6 +72,10 @@ struct LaparoscopeLoopConfig {
   /// highlight) and its centre biased: P then comes from the other three and the remembered pattern,
   /// which it does not update; 0: every passing spot is used as it is.
   double pattern_min_pixel_ratio{0.35};
+  /// With a remembered four-spot pattern, two passing spots (the others hidden by the tool or lost
+  /// without a failing blob) give P from the pattern matched to them (spot_axis_point_two) instead
+  /// of leaving the servo without spots; false: fewer than the required spots are absent.
+  bool two_spot_pattern{true};
   /// The tool's tip must stay at least this far from the organ at the depth set-point d0* (the tip
   /// lies led_tip_offset beyond P1): create() and set_target() refuse a smaller d0*, m.
   double min_tip_clearance{0.002};
@@ -450,6 +454,12 @@ class LaparoscopeLoop {
     // The detector's rule on the spots the tool does not touch (a blob on the tool's image is
     // never used: cut by the tool, its centre is biased).
     const int m = static_cast<int>(n);
+    if (m == 2 && m < required && !failing && cfg_.two_spot_pattern && cfg_.axis_from_diagonals) {
+      if (const auto a = two_spot_point(std::span<const Vec2<double>>(kept.data(), n))) {
+        uv = *a;
+        return Seen::Passed;
+      }
+    }
     if (touching > 0 || merged > 0 || pieces > 0) {
       if (m > expected) return Seen::SnrFailed;
       if (m < required) return failing ? Seen::SnrFailed : Seen::Absent;
@@ -460,6 +470,23 @@ class LaparoscopeLoop {
     if (!c) return missing_or_failed(d, pass, rej, required);
     uv = axis_point(d, c->uv, t);
     return Seen::Passed;
+  }
+
+  // A three-spot frame moves the remembered pattern to where it is now (its diagonals' parameters
+  // stay the last four-spot frame's), so that a later two-spot frame starts from it.
+  void follow_pattern(const geometry::ThreeSpotAxisPoint<double>& a) noexcept {
+    pattern_.q = a.q;
+    pattern_.uv = a.uv;
+    pattern_shift_ = Vec2<double>::Zero();
+  }
+
+  // P from two spots and the remembered pattern, moved to where the last frames put it.
+  std::optional<Vec2<double>> two_spot_point(std::span<const Vec2<double>> p) noexcept {
+    if (!have_pattern_ || p.size() != 2) return std::nullopt;
+    auto a = geometry::spot_axis_point_two<double>(p, pattern_, pattern_shift_);
+    if (!a) return std::nullopt;
+    pattern_shift_ = a->uv - pattern_.uv;
+    return a->uv;
   }
 
   // True when blob b is a piece of the spot at c made of w pixels (merge_spot_px,
@@ -528,19 +555,26 @@ class LaparoscopeLoop {
         for (std::size_t i = 0, k = 0; i < 4; ++i)
           if (i != small) three[k++] = p[i];
         auto a3 = geometry::spot_axis_point_three<double>(std::span<const Vec2<double>>(three), pattern_);
-        if (a3) return a3->uv;
+        if (a3) {
+          follow_pattern(*a3);
+          return a3->uv;
+        }
       }
       auto a = geometry::spot_axis_point<double>(p);
       if (!a) return std::nullopt;
       if (!cut || !have_pattern_) {
         pattern_ = *a;
+        pattern_shift_ = Vec2<double>::Zero();
         have_pattern_ = true;
       }
       return a->uv;
     }
     if (p.size() == 3 && have_pattern_) {
       auto a = geometry::spot_axis_point_three<double>(p, pattern_);
-      if (a) return a->uv;
+      if (a) {
+        follow_pattern(*a);
+        return a->uv;
+      }
     }
     return std::nullopt;
   }
@@ -590,6 +624,7 @@ class LaparoscopeLoop {
   bool have_axis_offset_{false};
   geometry::SpotAxisPoint<double> pattern_{};  // the last four-spot pattern (reset by a scan)
   bool have_pattern_{false};
+  Vec2<double> pattern_shift_{Vec2<double>::Zero()};  // where the last frames moved the pattern, px
   Vec2<double> last_spot_{Vec2<double>::Zero()};
   bool have_last_spot_{false};
   // The predicted tool image: a capsule from the tip's image a (radius ra) to b (rb), px, and

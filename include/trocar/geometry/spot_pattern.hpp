@@ -1,7 +1,8 @@
 // The point where the tool axis meets the organ, seen in the image, from the four laser spots of
 // the laser-pointing holder (Krupa 2003 §II.B, Fig. 2): the intersection of the diagonals of the
 // spot quadrilateral, which stays on the axis where the spots' centre of mass (§IV.A) does not; with
-// one spot hidden, the complete diagonal at the remembered parameter.
+// one spot hidden, the complete diagonal at the remembered parameter; with two, the remembered
+// pattern matched to them.
 #pragma once
 
 #include <algorithm>
@@ -35,6 +36,18 @@ struct ThreeSpotAxisPoint {
   Vec2<S> uv{Vec2<S>::Zero()};  ///< on the complete diagonal at the remembered parameter (px)
   int hidden{0};                ///< index (in the remembered SpotAxisPoint::q) of the hidden spot
   S residual{S(0)};  ///< RMS distance of the three spots from the remembered ones, moved with them (px)
+  /// The pattern now, in the remembered order: the three spots, and the hidden one where the
+  /// remembered pattern moved with them puts it.
+  std::array<Vec2<S>, 4> q{};
+};
+
+/// The axis point when two of the four spots are hidden, and its quality.
+template <Scalar S>
+struct TwoSpotAxisPoint {
+  Vec2<S> uv{Vec2<S>::Zero()};  ///< the axis point (px)
+  std::array<int, 2> index{};   ///< indices (in the remembered SpotAxisPoint::q) of the two spots seen
+  S residual{S(0)};             ///< RMS distance of the two spots from the expected ones (px)
+  bool diagonal{false};         ///< the two are opposite: uv on their diagonal at the remembered parameter
 };
 
 /// Why the diagonals: the beams are symmetric about the tool axis, each opposite pair in a plane
@@ -144,9 +157,77 @@ template <Scalar S>
   for (std::size_t i = 0; i < 3; ++i)
     now[static_cast<std::size_t>((best_m + 1 + static_cast<int>(i)) % 4)] =
         spots[static_cast<std::size_t>(best_perm[i])];
+  now[static_cast<std::size_t>(best_m)] = last.q[static_cast<std::size_t>(best_m)] + mean_now -
+                                          (last.q[static_cast<std::size_t>((best_m + 1) % 4)] +
+                                           last.q[static_cast<std::size_t>((best_m + 2) % 4)] +
+                                           last.q[static_cast<std::size_t>((best_m + 3) % 4)]) /
+                                              S(3);
+  out.q = now;
   out.uv = best_m % 2 == 1 ? Vec2<S>(now[0] + last.a * (now[2] - now[0]))
                            : Vec2<S>(now[1] + last.b * (now[3] - now[1]));
   if (!out.uv.allFinite()) return fail(Errc::kNotFinite, "spot_axis_point_three: overflow");
+  return out;
+}
+
+/// The axis point when only two of the four spots are seen (one behind the tool, one lost on a
+/// highlight), from the remembered four-spot solution `last` moved by `shift` (where the loop
+/// expects the pattern now: the displacement measured in the last frames). Each spot is matched to
+/// a remembered one (all 12 ordered pairs, the smallest squared distance to the moved pattern); the
+/// match must be unambiguous (the second best at least twice as far, RMS) and the vector between
+/// the two spots must be the remembered one within max_residual times the pattern's mean diagonal
+/// (a rigid pattern). Opposite spots: the axis point on their diagonal at the remembered parameter
+/// (the plane argument of spot_axis_point). Adjacent spots: the remembered axis point moved with
+/// them, which assumes the pattern translates without changing its shape (the tool at rest, the
+/// organ breathing). kInsufficientData unless exactly two spots, kNotFinite for non-finite input,
+/// kDegenerate for an ambiguous or non-rigid match or a match farther than max_residual times the
+/// diagonal from the moved pattern.
+template <Scalar S>
+[[nodiscard]] Result<TwoSpotAxisPoint<S>> spot_axis_point_two(std::span<const Vec2<S>> spots,
+                                                              const SpotAxisPoint<S>& last,
+                                                              const Vec2<S>& shift,
+                                                              S max_residual = S(0.1)) noexcept {
+  if (spots.size() != 2) return fail(Errc::kInsufficientData, "spot_axis_point_two: need exactly two spots");
+  for (const auto& p : spots)
+    if (!p.allFinite()) return fail(Errc::kNotFinite, "spot_axis_point_two: non-finite spot");
+  for (const auto& p : last.q)
+    if (!p.allFinite() || !shift.allFinite())
+      return fail(Errc::kNotFinite, "spot_axis_point_two: non-finite remembered pattern");
+  S best = std::numeric_limits<S>::infinity(), second = best;
+  int bi = 0, bj = 1;
+  for (int i = 0; i < 4; ++i)
+    for (int j = 0; j < 4; ++j) {
+      if (i == j) continue;
+      const S cost = (spots[0] - last.q[static_cast<std::size_t>(i)] - shift).squaredNorm() +
+                     (spots[1] - last.q[static_cast<std::size_t>(j)] - shift).squaredNorm();
+      if (cost < best) {
+        second = best;
+        best = cost;
+        bi = i;
+        bj = j;
+      } else if (cost < second) {
+        second = cost;
+      }
+    }
+  const S diag = S(0.5) * ((last.q[2] - last.q[0]).norm() + (last.q[3] - last.q[1]).norm());
+  const Vec2<S>& qi = last.q[static_cast<std::size_t>(bi)];
+  const Vec2<S>& qj = last.q[static_cast<std::size_t>(bj)];
+  TwoSpotAxisPoint<S> out;
+  out.index = {bi, bj};
+  out.residual = std::sqrt(best / S(2));
+  const S shape = ((spots[1] - spots[0]) - (qj - qi)).norm();
+  if (!(diag > S(0)) || !(S(4) * best <= second) || !(shape <= max_residual * diag) ||
+      !(out.residual <= S(0.5) * diag))
+    return fail(Errc::kDegenerate, "spot_axis_point_two: the two spots do not match the remembered pattern");
+  out.diagonal = (bi - bj) % 2 == 0;
+  if (out.diagonal) {
+    // From the lower remembered index to the higher: q0 -> q2 (parameter a) or q1 -> q3 (b).
+    const Vec2<S>& lo = bi < bj ? spots[0] : spots[1];
+    const Vec2<S>& hi = bi < bj ? spots[1] : spots[0];
+    out.uv = lo + (std::min(bi, bj) == 0 ? last.a : last.b) * (hi - lo);
+  } else {
+    out.uv = last.uv + S(0.5) * ((spots[0] - qi) + (spots[1] - qj));
+  }
+  if (!out.uv.allFinite()) return fail(Errc::kNotFinite, "spot_axis_point_two: overflow");
   return out;
 }
 
