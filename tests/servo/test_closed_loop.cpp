@@ -359,12 +359,11 @@ Counts count_converged(int runs, std::uint64_t first_seed, bool surface_leds) {
 // CI, 8 seeded worlds (2 under the sanitizers, which make each run slow), d0 from the metric
 // surface-LED model, the tool's image predicted and split spots merged (demo::loop_config(world,
 // true)), scored as converge() says (a breathing period in step 6, 3 s after entering it): at
-// least 7 reach step 6 and 5 hold the TRUE axis point within 1 px of (u*, v*) and the TRUE d0
-// within 0.5 mm of d0* (the goal). The last run gave 8 and 6, the 100 worlds below 97 % and
-// 83 % (docs/servo.md), so the floors are the expected counts less about one standard deviation; a
-// loop that stalls, fails or servoes a biased point or depth falls below them. The runs that miss
-// leave step 6 after S/N holds near the target (spots on the highlight's flank), which the study
-// prints by cause.
+// least 7 reach step 6 and 6 hold the TRUE axis point within 1 px of (u*, v*) and the TRUE d0
+// within 0.5 mm of d0* (the goal). The last run gave 8 and 7, the 100 worlds below 100 %
+// and 94 % (docs/servo.md), so the floors are the expected counts less about one standard
+// deviation; a loop that stalls, fails or servoes a biased point or depth falls below them. The run
+// that misses (seed 1000) holds on spots at the highlight's flank, which the study prints by cause.
 TEST(ClosedLoop, ConvergesFromRandomStarts) {
 #if defined(TROCAR_SANITIZE) || defined(__SANITIZE_ADDRESS__)
   constexpr int kRuns = 2;
@@ -373,13 +372,78 @@ TEST(ClosedLoop, ConvergesFromRandomStarts) {
 #endif
   const Counts n = count_converged(kRuns, 1000, true);
   EXPECT_GE(n.reached, kRuns - 1);
-  EXPECT_GE(n.goal, kRuns == 8 ? 5 : 1);
+  EXPECT_GE(n.goal, kRuns == 8 ? 6 : 1);
 }
 
 // The goal on 100 worlds (docs/servo.md gives the last result). Run with
 // --gtest_also_run_disabled_tests.
 TEST(ClosedLoop, DISABLED_ConvergesFromRandomStartsInAtLeast95Of100Runs) {
   EXPECT_GE(count_converged(100, 1000, true).goal, 95);
+}
+
+// In step 6 the beams are switched off but two seen spots (adjacent or opposite; the tool may hide
+// one already), as a spot behind the tool and one lost on a highlight would leave them: with the
+// remembered pattern the loop keeps its spots, stays in step 6 and its P stays on the true axis
+// point; with two_spot_pattern = false it loses the spots and leaves step 6 for the scan.
+TEST(ClosedLoop, KeepsServoingOnTwoSpotsWithTheRememberedPattern) {
+  demo::WorldOptions opt;
+  opt.hidden = false;
+  int variants = 0;
+  for (const bool two : {true, false})
+    for (const bool opposite : {false, true}) {
+      auto w = demo::make_world(1001, opt);
+      ASSERT_TRUE(w);
+      auto& world = **w;
+      auto cfg = demo::loop_config(world, true);
+      cfg.two_spot_pattern = two;
+      auto loop = c::LaparoscopeLoop<sim::SimInterlacedCamera, sim::RcmRobot>::create(cfg, *world.camera,
+                                                                                      world.robot);
+      ASSERT_TRUE(loop);
+      double t_entered = -1.0;
+      for (int i = 0; i < 20 * 50; ++i) {
+        const auto r = loop->cycle();
+        if (r.stage == Stage::Position && t_entered < 0.0) t_entered = r.time_s;
+        if (t_entered >= 0.0 && r.time_s > t_entered + 3.0) break;
+      }
+      ASSERT_GE(t_entered, 0.0);
+      // A pair of seen spots of the wanted kind; every other beam off.
+      const auto& tr = world.camera->truth();
+      int keep_i = -1, keep_j = -1;
+      for (int i = 0; i < 4 && keep_i < 0; ++i)
+        for (int j = i + 1; j < 4 && keep_i < 0; ++j)
+          if (tr.lasers[static_cast<std::size_t>(i)].visible &&
+              tr.lasers[static_cast<std::size_t>(j)].visible && ((j - i) == 2) == opposite) {
+            keep_i = i;
+            keep_j = j;
+          }
+      if (keep_i < 0) continue;
+      ++variants;
+      auto& lasers = world.scene.mutable_config().lasers;
+      for (int k = 0; k < 4; ++k) lasers.enabled[static_cast<std::size_t>(k)] = k == keep_i || k == keep_j;
+      int passed = 0, cycles = 0, scans = 0;
+      double err = 0.0;
+      for (; cycles < 3 * 50; ++cycles) {
+        const auto r = loop->cycle();
+        if (r.stage == Stage::Scan) ++scans;
+        if (r.features.spots != c::Seen::Passed) continue;
+        ++passed;
+        err += (r.features.spot_uv - world.camera->truth().axis_point_uv).norm();
+      }
+      if (two) {
+        EXPECT_EQ(scans, 0) << "spots " << keep_i << " " << keep_j;
+        EXPECT_GT(passed, cycles * 3 / 4);  // the spots switched off fail their check for a few frames
+        EXPECT_LT(err / std::max(1, passed), 1.0);
+        EXPECT_EQ(loop->procedure().stage(), Stage::Position);
+      } else {
+        EXPECT_GT(scans, 0);
+        EXPECT_LT(passed, cycles / 10);
+      }
+      std::printf(
+          "two-spot pattern %s, spots %d and %d kept: %d of %d cycles with spots, P %.2f px from the truth, "
+          "%d in the scan\n",
+          two ? "on" : "off", keep_i, keep_j, passed, cycles, err / std::max(1, passed), scans);
+    }
+  EXPECT_GE(variants, 2);
 }
 
 // The tool's image the loop predicts from its LEDs (metric model) is where the simulator draws the
