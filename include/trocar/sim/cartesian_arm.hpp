@@ -33,9 +33,10 @@ struct CartesianArmConfig {
 /// bounded by its acceleration limit; the tool origin moves by the mean v over the step and the
 /// orientation by exp(mean w dt) applied on the left (base frame). A stop command or stop()
 /// brakes to rest at once. noexcept and allocation-free.
-class CartesianArm {
+template <typename S = double>
+class BasicCartesianArm {
  public:
-  [[nodiscard]] static Result<CartesianArm> create(const CartesianArmConfig& config) noexcept {
+  [[nodiscard]] static Result<BasicCartesianArm> create(const CartesianArmConfig& config) noexcept {
     if (!std::isfinite(config.period_s) || !(config.period_s > 0.0))
       return fail(Errc::kInvalidArgument, "CartesianArm: the period must be positive and finite");
     if (!positive(config.limits.max_velocity) || !positive(config.limits.max_acceleration))
@@ -45,7 +46,7 @@ class CartesianArm {
     const Mat3<double> R = config.T_base_tool.linear();
     if ((R.transpose() * R - Mat3<double>::Identity()).cwiseAbs().maxCoeff() > 1e-6 || R.determinant() < 0.0)
       return fail(Errc::kInvalidArgument, "CartesianArm: T_base_tool must hold a rotation");
-    CartesianArm a;
+    BasicCartesianArm a;
     a.config_ = config;
     a.p_ = config.T_base_tool.translation();
     a.q_ = Eigen::Quaterniond(R).normalized();
@@ -127,7 +128,7 @@ class CartesianArm {
   [[nodiscard]] std::uint64_t stop_commands() const noexcept { return stop_commands_; }
 
  private:
-  CartesianArm() = default;
+  BasicCartesianArm() = default;
   static bool positive(const Vec6<double>& x) noexcept { return x.allFinite() && (x.array() > 0.0).all(); }
   void apply_pending_stop() noexcept {
     if (stop_pending_.exchange(false)) {
@@ -148,6 +149,10 @@ class CartesianArm {
   detail::CopyableAtomic<bool> stop_pending_{false};
   detail::CopyableAtomic<bool> fault_{false};
 };
+
+/// S is unused: a class template only so that its member functions are compiled where they are
+/// called, not in every includer (docs/index.md, "Compile time").
+using CartesianArm = BasicCartesianArm<double>;
 
 static_assert(hw::CartesianArm<CartesianArm>);
 

@@ -119,24 +119,26 @@ struct Bgr {
 };
 
 /// The simulated endoscope scene. Not thread-safe; render() allocates nothing after creation.
-class EndoscopeScene {
+template <typename S = double>
+class BasicEndoscopeScene {
  public:
   using PoseFn = std::function<Pose3<double>(double)>;
 
   /// Build a scene; errors for invalid intrinsics, a non-positive field period, a grid step below
   /// 2 or negative noise.
-  [[nodiscard]] static Result<EndoscopeScene> create(const EndoscopeConfig& config,
-                                                     const Organ<double>& organ, std::uint64_t seed) {
+  [[nodiscard]] static Result<BasicEndoscopeScene> create(const EndoscopeConfig& config,
+                                                          const Organ<double>& organ, std::uint64_t seed) {
     auto cam = PinholeCamera<double>::create(config.intrinsics);
     if (!cam) return cam.error();
     TROCAR_TRY(validate(config));
-    EndoscopeScene s(config, organ, *cam, seed);
+    BasicEndoscopeScene s(config, organ, *cam, seed);
     return s;
   }
 
   /// A ready-made PAL scene: camera at the origin looking down +z at a tilted plane ~110 mm away,
   /// breathing 3 mm over 4 s, instrument entering through a trocar and pointing at the centre.
-  [[nodiscard]] static Result<EndoscopeScene> make_default(std::uint64_t seed, EndoscopeConfig config = {}) {
+  [[nodiscard]] static Result<BasicEndoscopeScene> make_default(std::uint64_t seed,
+                                                                EndoscopeConfig config = {}) {
     Breathing<double> b;
     b.amplitude = 0.003;
     b.period = 4.0;
@@ -273,8 +275,8 @@ class EndoscopeScene {
     float u{0}, v{0}, shade{0};
   };
 
-  EndoscopeScene(const EndoscopeConfig& c, const Organ<double>& organ, const PinholeCamera<double>& cam,
-                 std::uint64_t seed)
+  BasicEndoscopeScene(const EndoscopeConfig& c, const Organ<double>& organ, const PinholeCamera<double>& cam,
+                      std::uint64_t seed)
       : config_(c), organ_(organ), camera_(cam), seed_(seed), gauss_(splitmix64(seed ^ 0xA11CEULL)) {
     build();
   }
@@ -802,13 +804,18 @@ class EndoscopeScene {
   EndoscopeConfig built_for_{};  ///< the configuration the precomputed state was built for
 };
 
+/// S is unused: a class template only so that its member functions are compiled where they are
+/// called, not in every includer (docs/index.md, "Compile time").
+using EndoscopeScene = BasicEndoscopeScene<double>;
+
 /// A simulated interlaced camera over an EndoscopeScene: each grab() renders the next frame
 /// (frame period = two field periods). Satisfies hw::InterlacedCamera.
-class SimInterlacedCamera {
+template <typename S = double>
+class BasicSimInterlacedCamera {
  public:
   using pixel_type = std::uint8_t;
 
-  explicit SimInterlacedCamera(EndoscopeScene& scene, double t0 = 0.0)
+  explicit BasicSimInterlacedCamera(BasicEndoscopeScene<S>& scene, double t0 = 0.0)
       : scene_(&scene), t_(t0), image_(scene.camera().width(), scene.camera().height()) {}
 
   Result<hw::InterlacedFrame<std::uint8_t>> grab() {
@@ -829,12 +836,16 @@ class SimInterlacedCamera {
   [[nodiscard]] double time() const noexcept { return t_; }
 
  private:
-  EndoscopeScene* scene_;
+  BasicEndoscopeScene<S>* scene_;
   double t_;
   Image<std::uint8_t> image_;
   FrameTruth truth_{};
   std::uint64_t sequence_{0};
 };
+
+/// S is unused: a class template only so that its member functions are compiled where they are
+/// called, not in every includer (docs/index.md, "Compile time").
+using SimInterlacedCamera = BasicSimInterlacedCamera<double>;
 
 static_assert(hw::InterlacedCamera<SimInterlacedCamera>);
 

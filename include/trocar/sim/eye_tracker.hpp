@@ -123,18 +123,19 @@ struct GazeSlot {
 /// produces the next slot with its ground truth regardless of the clock. Every random choice
 /// comes from the caller's seed. poll(), next_slot() and advance() are noexcept and
 /// allocation-free. An invalid eye reads (0, 0) (never NaN).
-class EyeTracker {
+template <typename S = double>
+class BasicEyeTracker {
  public:
   /// A random gaze process.
-  [[nodiscard]] static Result<EyeTracker> create(const EyeTrackerConfig& config, std::uint64_t seed) {
+  [[nodiscard]] static Result<BasicEyeTracker> create(const EyeTrackerConfig& config, std::uint64_t seed) {
     TROCAR_TRY(check(config));
-    return EyeTracker(config, {}, ScriptEnd::Random, seed);
+    return BasicEyeTracker(config, {}, ScriptEnd::Random, seed);
   }
   /// A scripted gaze followed by `end`; jitter and missing samples still come from the seed.
   /// kInvalidArgument for ScriptEnd::Hold with an empty script (there is no last point to hold).
-  [[nodiscard]] static Result<EyeTracker> create(const EyeTrackerConfig& config,
-                                                 std::vector<GazeSegment> script, ScriptEnd end,
-                                                 std::uint64_t seed) {
+  [[nodiscard]] static Result<BasicEyeTracker> create(const EyeTrackerConfig& config,
+                                                      std::vector<GazeSegment> script, ScriptEnd end,
+                                                      std::uint64_t seed) {
     TROCAR_TRY(check(config));
     if (script.empty() && end == ScriptEnd::Hold)
       return fail(Errc::kInvalidArgument,
@@ -144,7 +145,7 @@ class EyeTracker {
         return fail(Errc::kInvalidArgument, "EyeTracker: script segment durations must be positive");
       if (!s.target.allFinite()) return fail(Errc::kNotFinite, "EyeTracker: non-finite script target");
     }
-    return EyeTracker(config, std::move(script), end, seed);
+    return BasicEyeTracker(config, std::move(script), end, seed);
   }
 
   // ---- hw::EyeTracker --------------------------------------------------------------------------
@@ -246,7 +247,8 @@ class EyeTracker {
     Vec2<double> to{0.5, 0.5};
   };
 
-  EyeTracker(const EyeTrackerConfig& c, std::vector<GazeSegment> script, ScriptEnd end, std::uint64_t seed)
+  BasicEyeTracker(const EyeTrackerConfig& c, std::vector<GazeSegment> script, ScriptEnd end,
+                  std::uint64_t seed)
       : config_(c), script_(std::move(script)), end_(end), rng_(seed) {
     now_ = c.start_time_s;
     point_ = c.start;
@@ -455,6 +457,10 @@ class EyeTracker {
   GazeTruth last_truth_{};
   bool link_up_{true};
 };
+
+/// S is unused: a class template only so that its member functions are compiled where they are
+/// called, not in every includer (docs/index.md, "Compile time").
+using EyeTracker = BasicEyeTracker<double>;
 
 static_assert(hw::EyeTracker<EyeTracker>);
 

@@ -36,10 +36,11 @@ struct MirrorConfig {
 /// rates (saturated per axis to max_rate) held until the next command, and step(dt) integrates
 /// them, stopping each axis at its joint limit. Satisfies hw::SteeringMirror; noexcept and
 /// allocation-free.
-class SteeringMirror {
+template <typename S = double>
+class BasicSteeringMirror {
  public:
   /// Checked construction: positive finite limits, a finite rigid mirror pose, q0 inside limits.
-  [[nodiscard]] static Result<SteeringMirror> create(const MirrorConfig& config) noexcept {
+  [[nodiscard]] static Result<BasicSteeringMirror> create(const MirrorConfig& config) noexcept {
     const hw::MirrorLimits& l = config.limits;
     if (!std::isfinite(l.max_angle) || !(l.max_angle > 0.0) || !std::isfinite(l.max_rate) ||
         !(l.max_rate > 0.0))
@@ -54,7 +55,7 @@ class SteeringMirror {
       return fail(Errc::kInvalidArgument, "SteeringMirror: T_world_mirror must hold a rotation");
     if (config.q0.cwiseAbs().maxCoeff() > l.max_angle)
       return fail(Errc::kOutOfRange, "SteeringMirror: q0 is outside the joint limits");
-    SteeringMirror m;
+    BasicSteeringMirror m;
     m.config_ = config;
     m.q_ = config.q0;
     return m;
@@ -132,7 +133,7 @@ class SteeringMirror {
   }
 
  private:
-  SteeringMirror() = default;
+  BasicSteeringMirror() = default;
 
   MirrorConfig config_{};
   Vec2<double> q_{Vec2<double>::Zero()};
@@ -142,6 +143,10 @@ class SteeringMirror {
   bool at_limit_{false};
   double time_{0.0};
 };
+
+/// S is unused: a class template only so that its member functions are compiled where they are
+/// called, not in every includer (docs/index.md, "Compile time").
+using SteeringMirror = BasicSteeringMirror<double>;
 
 /// What one camera of the rig sees of the laser spot.
 struct SpotView {
@@ -183,15 +188,17 @@ struct MirrorRigOptions {
 /// Tamadazte 2014 Fig. 2 and §V.A. The rig reports the ground truth of the laser spot: reflected
 /// direction, 3-D spot, image points and visibility in both cameras. step() and observe() are
 /// noexcept and allocation-free.
-class MirrorRig {
+template <typename S = double>
+class BasicMirrorRig {
  public:
   /// Checked construction: the laser source must be finite and away from the pivot, the frame rate
   /// positive and the pixel noise >= 0.
-  [[nodiscard]] static Result<MirrorRig> create(const SteeringMirror& mirror,
-                                                const Vec3<double>& laser_source, const Organ<double>& organ,
-                                                const PinholeCamera<double>& left,
-                                                const PinholeCamera<double>& right,
-                                                const MirrorRigOptions& options = {}) {
+  [[nodiscard]] static Result<BasicMirrorRig> create(const BasicSteeringMirror<S>& mirror,
+                                                     const Vec3<double>& laser_source,
+                                                     const Organ<double>& organ,
+                                                     const PinholeCamera<double>& left,
+                                                     const PinholeCamera<double>& right,
+                                                     const MirrorRigOptions& options = {}) {
     if (!laser_source.allFinite()) return fail(Errc::kNotFinite, "MirrorRig: non-finite laser source");
     const Vec3<double> d = mirror.pivot() - laser_source;
     if (!(d.norm() > 1e-9))
@@ -200,11 +207,11 @@ class MirrorRig {
       return fail(Errc::kInvalidArgument, "MirrorRig: the frame rate must be positive");
     if (!std::isfinite(options.pixel_noise) || !(options.pixel_noise >= 0.0))
       return fail(Errc::kInvalidArgument, "MirrorRig: the pixel noise must be finite and >= 0");
-    return MirrorRig(mirror, laser_source, d.normalized(), organ, left, right, options);
+    return BasicMirrorRig(mirror, laser_source, d.normalized(), organ, left, right, options);
   }
 
-  [[nodiscard]] SteeringMirror& mirror() noexcept { return mirror_; }
-  [[nodiscard]] const SteeringMirror& mirror() const noexcept { return mirror_; }
+  [[nodiscard]] BasicSteeringMirror<S>& mirror() noexcept { return mirror_; }
+  [[nodiscard]] const BasicSteeringMirror<S>& mirror() const noexcept { return mirror_; }
   [[nodiscard]] Laser& laser() noexcept { return laser_; }
   [[nodiscard]] const Laser& laser() const noexcept { return laser_; }
   [[nodiscard]] const Organ<double>& organ() const noexcept { return organ_; }
@@ -246,9 +253,9 @@ class MirrorRig {
   [[nodiscard]] MirrorObservation truth_at(const Vec2<double>& q) const noexcept { return compute_at(q); }
 
  private:
-  MirrorRig(const SteeringMirror& mirror, const Vec3<double>& source, const Vec3<double>& incoming,
-            const Organ<double>& organ, const PinholeCamera<double>& left, const PinholeCamera<double>& right,
-            const MirrorRigOptions& options)
+  BasicMirrorRig(const BasicSteeringMirror<S>& mirror, const Vec3<double>& source,
+                 const Vec3<double>& incoming, const Organ<double>& organ, const PinholeCamera<double>& left,
+                 const PinholeCamera<double>& right, const MirrorRigOptions& options)
       : mirror_(mirror),
         source_(source),
         incoming_(incoming),
@@ -268,9 +275,9 @@ class MirrorRig {
     o.q = q;
     o.beam_on = laser_.is_firing();
     const Mat3<double> R = mirror_.T_world_mirror().linear();
-    const Vec3<double> n = R * SteeringMirror::normal_mirror(q);
+    const Vec3<double> n = R * BasicSteeringMirror<S>::normal_mirror(q);
     o.reflected = incoming_.dot(n) < 0.0;  // the beam arrives on the reflecting (+z) face
-    o.beam_world = SteeringMirror::reflect(incoming_, n).normalized();
+    o.beam_world = BasicSteeringMirror<S>::reflect(incoming_, n).normalized();
     o.beam_mirror = R.transpose() * o.beam_world;
     if (!o.reflected) return o;
     const Vec3<double> pivot = mirror_.pivot();
@@ -302,7 +309,7 @@ class MirrorRig {
     return o;
   }
 
-  SteeringMirror mirror_;
+  BasicSteeringMirror<S> mirror_;
   Laser laser_{};
   Vec3<double> source_;
   Vec3<double> incoming_;
@@ -314,12 +321,17 @@ class MirrorRig {
   Rng rng_;
 };
 
+/// S is unused: a class template only so that its member functions are compiled where they are
+/// called, not in every includer (docs/index.md, "Compile time").
+using MirrorRig = BasicMirrorRig<double>;
+
 /// A ready-made rig like the test bench of Tamadazte 2014 §V.A, in metres: the mirror pivot at the world
 /// origin, the laser arriving along +x, the beam reflected along +z at rest onto `organ` (a plane
 /// or the 5 mm hills about 50 mm away), two 640x480 cameras 38 mm apart beside the mirror, looking
 /// at the spot region. With `organ_shape` Ellipsoid the organ is a cavity wall around the spot.
-[[nodiscard]] inline Result<MirrorRig> make_default_mirror_rig(OrganShape organ_shape = OrganShape::Plane,
-                                                               const MirrorRigOptions& options = {}) {
+template <typename S = double>
+[[nodiscard]] Result<BasicMirrorRig<S>> make_default_mirror_rig(OrganShape organ_shape = OrganShape::Plane,
+                                                                const MirrorRigOptions& options = {}) {
   constexpr double kDistance = 0.05;
   MirrorConfig mc;
   // Mirror frame: z = rest normal, bisector of -incoming (-x) and the rest beam (+z); x = the
@@ -329,7 +341,7 @@ class MirrorRig {
   R.col(2) = Vec3<double>(-1.0, 0.0, 1.0).normalized();
   R.col(1) = R.col(2).cross(R.col(0));
   mc.T_world_mirror = se3::make_pose<double>(R, Vec3<double>::Zero());
-  auto mirror = SteeringMirror::create(mc);
+  auto mirror = BasicSteeringMirror<S>::create(mc);
   if (!mirror) return mirror.error();
 
   Result<Organ<double>> organ = fail(Errc::kInvalidArgument, "make_default_mirror_rig: unknown organ shape");
@@ -352,7 +364,7 @@ class MirrorRig {
   auto right = PinholeCamera<double>::create(k, look_at<double>(Vec3<double>(0.019, -0.005, 0.0), target));
   if (!left) return left.error();
   if (!right) return right.error();
-  return MirrorRig::create(*mirror, Vec3<double>(-0.03, 0.0, 0.0), *organ, *left, *right, options);
+  return BasicMirrorRig<S>::create(*mirror, Vec3<double>(-0.03, 0.0, 0.0), *organ, *left, *right, options);
 }
 
 static_assert(hw::SteeringMirror<SteeringMirror>);

@@ -29,16 +29,17 @@ struct PoseTrackerConfig {
 /// overflows). A sample taken while the marker is hidden has valid == false. The noise is
 /// T = (exp(dw) R, p + dp) with dw, dp ~ N(0, sigma^2) per axis; residual_m reports
 /// sqrt(3) position_sigma, the expected RMS position error. poll() is noexcept and allocation-free.
-class PoseTracker {
+template <typename S = double>
+class BasicPoseTracker {
  public:
-  [[nodiscard]] static Result<PoseTracker> create(const PoseTrackerConfig& config,
-                                                  const SimClock& clock) noexcept {
+  [[nodiscard]] static Result<BasicPoseTracker> create(const PoseTrackerConfig& config,
+                                                       const SimClock& clock) noexcept {
     if (!std::isfinite(config.rate_hz) || !(config.rate_hz > 0.0))
       return fail(Errc::kInvalidArgument, "PoseTracker: rate_hz must be positive and finite");
     if (!std::isfinite(config.position_sigma) || !std::isfinite(config.angle_sigma) ||
         config.position_sigma < 0.0 || config.angle_sigma < 0.0)
       return fail(Errc::kInvalidArgument, "PoseTracker: noise sigmas must be finite and >= 0");
-    return PoseTracker(config, clock);
+    return BasicPoseTracker(config, clock);
   }
 
   // ---- hw::PoseTracker -------------------------------------------------------------------------
@@ -77,7 +78,7 @@ class PoseTracker {
   void set_visible(bool visible) noexcept { visible_ = visible; }
 
  private:
-  PoseTracker(const PoseTrackerConfig& c, const SimClock& clock) noexcept
+  BasicPoseTracker(const PoseTrackerConfig& c, const SimClock& clock) noexcept
       : config_(c),
         clock_(&clock),
         rng_(c.seed),
@@ -90,6 +91,10 @@ class PoseTracker {
   Pose3d truth_{Pose3d::Identity()};
   bool visible_{true};
 };
+
+/// S is unused: a class template only so that its member functions are compiled where they are
+/// called, not in every includer (docs/index.md, "Compile time").
+using PoseTracker = BasicPoseTracker<double>;
 
 static_assert(hw::PoseTracker<PoseTracker>);
 

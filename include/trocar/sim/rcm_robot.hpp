@@ -56,11 +56,12 @@ struct RcmRobotConfig {
 /// cone's rim, and the axis is put back exactly on the rim); both are counted in limit_hits().
 /// stop() is an emergency brake, not a latch: the next send() is followed again (see stop()).
 /// Satisfies hw::RcmVelocityRobot. step() and send() are noexcept and allocation-free.
-class RcmRobot {
+template <typename S = double>
+class BasicRcmRobot {
  public:
   /// Checked construction: a positive finite period, positive finite limits, a valid depth range
   /// containing the initial depth, a finite trocar pose and a rotation R_trocar_tool.
-  [[nodiscard]] static Result<RcmRobot> create(const RcmRobotConfig& config) noexcept {
+  [[nodiscard]] static Result<BasicRcmRobot> create(const RcmRobotConfig& config) noexcept {
     const hw::RcmLimits& l = config.limits;
     if (!std::isfinite(config.period_s) || !(config.period_s > 0.0))
       return fail(Errc::kInvalidArgument, "RcmRobot: the control period must be positive and finite");
@@ -83,7 +84,7 @@ class RcmRobot {
       return fail(Errc::kInvalidArgument, "RcmRobot: T_world_trocar and R_trocar_tool must hold rotations");
     if (config.R_trocar_tool(2, 2) < std::cos(config.max_tilt) - 1e-12)
       return fail(Errc::kOutOfRange, "RcmRobot: the initial tool axis is outside the tilt cone");
-    RcmRobot r;
+    BasicRcmRobot r;
     r.config_ = config;
     r.trocar_ = config.T_world_trocar.translation();
     r.q_world_trocar_ = Eigen::Quaterniond(Rq).normalized();
@@ -284,7 +285,7 @@ class RcmRobot {
   [[nodiscard]] const RcmRobotConfig& config() const noexcept { return config_; }
 
  private:
-  RcmRobot() = default;
+  BasicRcmRobot() = default;
 
   static bool positive(double x) noexcept { return std::isfinite(x) && x > 0.0; }
   static bool is_rotation(const Mat3<double>& R) noexcept {
@@ -373,6 +374,10 @@ class RcmRobot {
   detail::CopyableAtomic<bool> fault_{false};
 };
 
+/// S is unused: a class template only so that its member functions are compiled where they are
+/// called, not in every includer (docs/index.md, "Compile time").
+using RcmRobot = BasicRcmRobot<double>;
+
 /// Where the tool axis meets an organ: the point P of Krupa 2003 (the laser spots' centre, collinear
 /// with the tool axis), the depth d0 from the tip to P and the distance d = d0 + d2 from the
 /// incision point (eq. (14)).
@@ -386,8 +391,9 @@ struct ToolAxisHit {
 /// Ground truth of the depth d0 between the tool tip and the organ along the tool axis, at time
 /// t of the organ's breathing; Errc::kNotVisible when the axis does not meet the organ ahead of
 /// the tip.
-[[nodiscard]] inline Result<ToolAxisHit> tool_axis_hit(const RcmRobot& robot, const Organ<double>& organ,
-                                                       double t = 0.0) noexcept {
+template <typename S>
+[[nodiscard]] Result<ToolAxisHit> tool_axis_hit(const BasicRcmRobot<S>& robot, const Organ<double>& organ,
+                                                double t = 0.0) noexcept {
   const Vec3<double> z = robot.tool_axis();
   const auto hit = organ.intersect(robot.tip(), z, t);
   if (!hit) return fail(Errc::kNotVisible, "tool_axis_hit: the tool axis does not meet the organ");
