@@ -70,22 +70,25 @@ template <class Pixel>
 /// ln m = c0 + c1 x + c2 y + c3 (x^2 + y^2) weighted by m^2 has cov(c) = sigma_m^2 N^-1 (N the
 /// weighted normal matrix, sigma_m the noise of the demodulated amplitude m), and the centre
 /// (-c1 / 2 c3, -c2 / 2 c3) its gradient G: cov = G cov(c) G^T. Infinity when N is singular.
-[[nodiscard]] inline double spot_centre_sigma(const Eigen::Matrix4d& N, const Eigen::Vector4d& c,
-                                              double sigma_m) noexcept {
-  const Eigen::LDLT<Eigen::Matrix4d> ldlt(N);
-  if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > 0.0))
-    return std::numeric_limits<double>::infinity();
-  const Eigen::Matrix4d inv = ldlt.solve(Eigen::Matrix4d::Identity());
-  Eigen::Matrix<double, 2, 4> G = Eigen::Matrix<double, 2, 4>::Zero();
-  const double k = -0.5 / c(3);
+/// A template (S deduced from the arguments) so that only a caller compiles its LDLT solve.
+template <typename S>
+[[nodiscard]] S spot_centre_sigma(const Eigen::Matrix<S, 4, 4>& N, const Eigen::Matrix<S, 4, 1>& c,
+                                  S sigma_m) noexcept {
+  using M4 = Eigen::Matrix<S, 4, 4>;
+  const Eigen::LDLT<M4> ldlt(N);
+  if (ldlt.info() != Eigen::Success || !(ldlt.vectorD().minCoeff() > S(0)))
+    return std::numeric_limits<S>::infinity();
+  const M4 inv = ldlt.solve(M4::Identity());
+  Eigen::Matrix<S, 2, 4> G = Eigen::Matrix<S, 2, 4>::Zero();
+  const S k = S(-0.5) / c(3);
   G(0, 1) = k;
   G(1, 2) = k;
-  G(0, 3) = 0.5 * c(1) / (c(3) * c(3));
-  G(1, 3) = 0.5 * c(2) / (c(3) * c(3));
-  const Eigen::Matrix2d cov = sigma_m * sigma_m * (G * inv * G.transpose());
-  const double tr = cov.trace(), det = cov.determinant();
-  const double l1 = 0.5 * tr + std::sqrt(std::max(0.0, 0.25 * tr * tr - det));
-  return std::isfinite(l1) ? std::sqrt(std::max(0.0, l1)) : std::numeric_limits<double>::infinity();
+  G(0, 3) = S(0.5) * c(1) / (c(3) * c(3));
+  G(1, 3) = S(0.5) * c(2) / (c(3) * c(3));
+  const Eigen::Matrix<S, 2, 2> cov = sigma_m * sigma_m * (G * inv * G.transpose());
+  const S tr = cov.trace(), det = cov.determinant();
+  const S l1 = S(0.5) * tr + std::sqrt(std::max(S(0), S(0.25) * tr * tr - det));
+  return std::isfinite(l1) ? std::sqrt(std::max(S(0), l1)) : std::numeric_limits<S>::infinity();
 }
 
 /// One fit of split_merged_spot() around `seed`; true when a compact spot was found and the blob was
