@@ -193,4 +193,87 @@ TEST(RollFeature, WeighsByCovarianceAndRejectsEmptyInput) {
   EXPECT_EQ(trocar::vision::roll_feature<double>(es).code(), Errc::kInsufficientData);
 }
 
+// An LED lit on the even field, 5 px from a clipped highlight whose sharp edge (a shaft against it)
+// is slanted across rows (the two fields see it at different columns), 2 grey levels of noise. The
+// blink filter takes the edge's field difference for light: the blob's centroid is pulled about
+// 0.3 px towards the edge (and fails the bounds below). masked_led_centre() reports
+// the LED pixels whose blink-filter support touches clipped ones and centres the LED on its
+// observable pixels within a noise bound; far from the highlight it is the blob's centroid.
+struct ClippedScene {
+  Image<std::uint8_t> frame;
+  Image<float> led;
+  std::vector<trocar::vision::BlobPixel> px;
+  trocar::vision::Blob blob;
+};
+
+ClippedScene clipped_scene(double cx, double cy, double gap, double slope, std::uint32_t seed) {
+  constexpr int kW = 64, kH = 64;
+  ClippedScene s{Image<std::uint8_t>(kW, kH, 0), Image<float>(kW, kH / 2, 0.0f), {}, {}};
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0.0, 2.0);
+  for (int y = 0; y < kH; ++y)
+    for (int x = 0; x < kW; ++x) {
+      double v = 90.0 + noise(rng) + (x >= cx + gap + slope * (y - cy) ? 300.0 : 0.0);
+      if (y % 2 == 0) v += 120.0 * std::exp(-((x - cx) * (x - cx) + (y - cy) * (y - cy)) / (2.0 * 1.6 * 1.6));
+      s.frame.view()(x, y) = static_cast<std::uint8_t>(std::clamp(std::lround(v), 0L, 255L));
+    }
+  for (int k = 0; k < kH / 2; ++k)
+    for (int x = 0; x < kW; ++x)
+      s.led.view()(x, k) = static_cast<float>(
+          std::max(0, trocar::vision::blink_response_at<std::uint8_t>(s.frame.cview(), x, 2 * k)));
+  // The blob: the pixels above a fifth of the LED's peak within 6 px of it.
+  float peak = 0.0f;
+  for (int k = 0; k < kH / 2; ++k)
+    for (int x = 0; x < kW; ++x)
+      if (std::hypot(x - cx, 2 * k - cy) < 3.0) peak = std::max(peak, s.led.view()(x, k));
+  int x0 = kW, x1 = -1, y0 = kH, y1 = -1;
+  double sw = 0, sx = 0, sy = 0;
+  for (int k = 0; k < kH / 2; ++k)
+    for (int x = 0; x < kW; ++x) {
+      const float r = s.led.view()(x, k);
+      if (std::hypot(x - cx, 2 * k - cy) >= 6.0 || !(r > 0.2f * peak)) continue;
+      s.px.push_back({x, 2 * k, r});
+      x0 = std::min(x0, x);
+      x1 = std::max(x1, x);
+      y0 = std::min(y0, 2 * k);
+      y1 = std::max(y1, 2 * k);
+      sw += r;
+      sx += r * x;
+      sy += r * 2 * k;
+    }
+  s.blob.field = Field::Even;
+  s.blob.pixels = s.px;
+  s.blob.bbox = trocar::Rect{x0, y0, x1 - x0 + 1, y1 - y0 + 1};
+  s.blob.centroid = s.blob.centre = Vec2<double>(sx / sw, sy / sw);
+  return s;
+}
+
+TEST(MaskedLedCentre, CentresAnLedBesideASlantedClippedEdgeOnItsObservablePixels) {
+  constexpr int kRuns = 40;
+  Vec2<double> bias = Vec2<double>::Zero();
+  double var = 0.0;
+  int masked = 0;
+  for (int i = 0; i < kRuns; ++i) {
+    const Vec2<double> truth(30.3 + 0.13 * (i % 5), 32.0 + 0.23 * (i % 4));
+    auto s = clipped_scene(truth.x(), truth.y(), 5.0, 0.35, 200u + static_cast<std::uint32_t>(i));
+    auto c = trocar::vision::masked_led_centre<std::uint8_t>(s.frame.cview(), s.led.cview(), Field::Even,
+                                                             s.blob, 4, 255);
+    ASSERT_TRUE(c);
+    masked += c->masked > 0 ? 1 : 0;
+    bias += (c->centre - truth) / kRuns;
+    var += (c->centre - truth).squaredNorm() / kRuns;
+    EXPECT_LT((c->centre - truth).norm(), 0.4) << "run " << i;  // about 4 sigma of one centre
+  }
+  EXPECT_EQ(masked, kRuns);  // every run reports pixels next to the clipped edge
+  // The mean error within 3 standard errors of the per-run scatter, plus 0.03 px of sampling.
+  EXPECT_LT(bias.norm(), 3.0 * std::sqrt(var / kRuns) + 0.03);
+  // Far from the highlight nothing is masked and the centre is the blob's centroid.
+  auto s = clipped_scene(30.4, 32.2, 14.0, 0.35, 7u);
+  auto c = trocar::vision::masked_led_centre<std::uint8_t>(s.frame.cview(), s.led.cview(), Field::Even,
+                                                           s.blob, 4, 255);
+  ASSERT_TRUE(c);
+  EXPECT_EQ(c->masked, 0);
+  EXPECT_LT((c->centre - s.blob.centroid).norm(), 1e-9);
+}
+
 }  // namespace

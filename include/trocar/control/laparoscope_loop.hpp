@@ -296,6 +296,7 @@ class LaparoscopeLoop {
     const Field f = other(cfg_.detector.laser_field);
     fill_led_response(img, f, leds);
     auto e = stage_.process(led_field_.cview(), f, leds, cfg_.led_stage);
+    masked_leds_ = 0;
     if (e) {
       ax.led1 = e->leds[0].center;
       ax.led2 = e->leds[1].center;
@@ -303,9 +304,20 @@ class LaparoscopeLoop {
       return true;
     }
     if (leds.size() < 3) return false;
-    ax.led1 = leds[0].centre;
-    ax.led2 = leds[1].centre;
-    ax.led3 = leds[2].centre;
+    // The blob centres, but an LED whose lit pixels see clipped ones in the blink filter's support
+    // (a highlight's edge beside it, whose field difference the filter takes for light) is centred
+    // on its observable pixels.
+    const int sat = cfg_.detector.combing.saturation > 0 ? cfg_.detector.combing.saturation : 255;
+    std::array<Vec2<double>*, 3> p{&ax.led1, &ax.led2, &ax.led3};
+    for (std::size_t k = 0; k < 3; ++k) {
+      *p[k] = leds[k].centre;
+      auto c = vision::masked_led_centre<std::uint8_t>(img, led_field_.cview(), f, leds[k],
+                                                       cfg_.led_stage.roi_margin, sat);
+      if (c && c->masked > 0) {
+        *p[k] = c->centre;
+        ++masked_leds_;
+      }
+    }
     return true;
   }
 
@@ -613,6 +625,7 @@ class LaparoscopeLoop {
   geometry::LedSpacing<double> spacing_;
   CommandGate<4> gate_;
   vision::LedStage stage_{};
+  int masked_leds_{0};  // LEDs of the last frame centred on their observable pixels
   Image<float> led_field_;
   std::array<Rect, 8> cleared_{};
   std::size_t n_cleared_{0};

@@ -62,6 +62,108 @@ template <Scalar S>
   return f;
 }
 
+/// The blink filter's 5 x 5 support at frame pixel (x, y) holds a clipped pixel (>= sat) of either
+/// field: its response there is a saturated edge's field difference (or nothing), not LED light.
+template <class Pixel>
+[[nodiscard]] bool blink_support_clipped(ImageView<const Pixel> frame, int x, int y, int sat) noexcept {
+  for (int j = -2; j <= 2; ++j) {
+    const auto* row = frame.row(reflect101(y + j, frame.height()));
+    for (int i = -2; i <= 2; ++i)
+      if (static_cast<int>(row[reflect101(x + i, frame.width())]) >= sat) return true;
+  }
+  return false;
+}
+
+/// An LED centre from its observable pixels only (BasicLedStage::masked_centre()).
+struct MaskedLedCentre {
+  Vec2<double> centre{0.0, 0.0};  ///< frame pixels
+  int used{0};                    ///< pixels weighted (observable, and so is their mirror image)
+  int masked{0};  ///< pixels above the weight floor whose filter support touches clipped pixels
+};
+
+/// The centre of an LED that lies near clipped pixels, treating the pixels whose blink-filter support
+/// touches them as missing data: a pixel counts only when it and its mirror image about the current
+/// centre are both observable LED pixels, so that for a centrally symmetric LED image the missing
+/// side does not pull the centroid (iterated from the observable centroid). The LED pixels and
+/// weights are the blob's (its detected pixels and their responses); a blob without pixels takes
+/// the high-pass response on the LED field (row k = frame row 2k + f) in its box plus `margin`, less
+/// a fifth of its observable peak. Without masked pixels the result is the plain weighted centroid.
+/// kNotVisible when no observable weight is left, kOutOfRange for a region over 48 x 48.
+template <class Pixel>
+[[nodiscard]] Result<MaskedLedCentre> masked_led_centre(ImageView<const Pixel> frame,
+                                                        ImageView<const float> led_field, Field field,
+                                                        const Blob& b, int margin, int sat) noexcept {
+  constexpr int kMax = 48;  // region side limit, frame columns x field rows
+  const int f = first_row(field);
+  const int m = std::max(margin, 0);
+  const int x0 = std::max(b.bbox.x - m, 0), x1 = std::min(b.bbox.right() + m, led_field.width());
+  const int k0 = std::max((b.bbox.y - m - f + 1) / 2, 0);
+  const int k1 =
+      std::min((b.bbox.bottom() + m - f + 1) / 2, std::min(led_field.height(), frame.height() / 2));
+  if (x1 <= x0 || k1 <= k0) return fail(Errc::kNotVisible, "masked_led_centre: empty region");
+  if (x1 - x0 > kMax || k1 - k0 > kMax)
+    return fail(Errc::kOutOfRange, "masked_led_centre: LED region too large");
+  const auto at = [&](int x, int k) noexcept { return static_cast<std::size_t>((k - k0) * kMax + (x - x0)); };
+  std::array<std::uint8_t, kMax * kMax> bad{};
+  std::array<float, kMax * kMax> w{};
+  float peak = 0.0f;
+  for (int k = k0; k < k1; ++k)
+    for (int x = x0; x < x1; ++x) {
+      const bool clipped = blink_support_clipped<Pixel>(frame, x, 2 * k + f, sat);
+      bad[at(x, k)] = clipped ? 1 : 0;
+      if (!clipped) peak = std::max(peak, led_field(x, k));
+    }
+  if (!b.pixels.empty()) {
+    for (const BlobPixel& p : b.pixels) {
+      const int k = (p.y - f) / 2;
+      if (p.x >= x0 && p.x < x1 && k >= k0 && k < k1) w[at(p.x, k)] = std::max(p.response, 0.0f);
+    }
+  } else {
+    for (int k = k0; k < k1; ++k)
+      for (int x = x0; x < x1; ++x) w[at(x, k)] = std::max(0.0f, led_field(x, k) - 0.2f * peak);
+  }
+  MaskedLedCentre out;
+  for (int k = k0; k < k1; ++k)
+    for (int x = x0; x < x1; ++x)
+      if (bad[at(x, k)] && w[at(x, k)] > 0.0f) ++out.masked;
+  bool symmetric = false;  // the first pass: every observable pixel
+  for (int it = 0; it < (out.masked > 0 ? 40 : 1); ++it) {
+    double sw = 0.0, sx = 0.0, sy = 0.0;
+    int used = 0;
+    for (int k = k0; k < k1; ++k)
+      for (int x = x0; x < x1; ++x) {
+        const double wx = w[at(x, k)];
+        if (bad[at(x, k)] || !(wx > 0.0)) continue;
+        double wx_used = wx;
+        if (symmetric) {  // times the observable fraction at the mirror image (bilinear, field rows)
+          const double xm = 2.0 * out.centre.x() - x;
+          const double km = (2.0 * out.centre.y() - (2 * k + f) - f) / 2.0;
+          const int xa = static_cast<int>(std::floor(xm)), ka = static_cast<int>(std::floor(km));
+          const double tx = xm - xa, tk = km - ka;
+          double frac = 0.0;
+          for (int j = 0; j < 2; ++j)
+            for (int i = 0; i < 2; ++i) {
+              const int xi = xa + i, ki = ka + j;
+              if (xi < x0 || xi >= x1 || ki < k0 || ki >= k1 || bad[at(xi, ki)] || !(w[at(xi, ki)] > 0.0f))
+                continue;
+              frac += (i ? tx : 1.0 - tx) * (j ? tk : 1.0 - tk);
+            }
+          wx_used = wx * frac;
+          if (!(wx_used > 0.0)) continue;
+        }
+        sw += wx_used;
+        sx += wx_used * x;
+        sy += wx_used * (2 * k + f);
+        ++used;
+      }
+    if (!(sw > 0.0)) return fail(Errc::kNotVisible, "masked_led_centre: no observable LED light");
+    out.centre = Vec2<double>(sx / sw, sy / sw);
+    out.used = used;
+    symmetric = true;
+  }
+  return out;
+}
+
 /// Parameters of BasicLedStage::process(), for ellipses fitted in scalar S.
 template <Scalar S>
 struct BasicLedStageConfig {
