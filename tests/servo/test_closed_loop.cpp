@@ -361,7 +361,7 @@ Counts count_converged(int runs, std::uint64_t first_seed, bool surface_leds) {
 // true)), scored as converge() says (a breathing period in step 6, 3 s after entering it): at
 // least 7 reach step 6 and 6 hold the TRUE axis point within 1 px of (u*, v*) and the TRUE d0
 // within 0.5 mm of d0* (the goal). The last run gave 8 and 7, the 100 worlds below 100 %
-// and 94 % (docs/servo.md), so the floors are the expected counts less about one standard
+// and 96 % (docs/servo.md), so the floors are the expected counts less about one standard
 // deviation; a loop that stalls, fails or servoes a biased point or depth falls below them. The run
 // that misses (seed 1000) holds on spots at the highlight's flank, which the study prints by cause.
 TEST(ClosedLoop, ConvergesFromRandomStarts) {
