@@ -43,21 +43,24 @@ struct SimStereoDepth {
   double period_s{0.5};
   double sigma{0.0003};
   Rng rng{3};
-  std::optional<gaze::GazePoint> pending{};
+  // A plain point and a flag rather than an optional: GCC's -Wmaybe-uninitialized misreads a
+  // copied std::optional<GazePoint> under the sanitizer build's -O1.
+  gaze::GazePoint pending{};
+  bool has_pending{false};
   double ready_at{0.0};
   int delivered{0};
 
   std::optional<gaze::GazePoint> depth_at(const Vec2<double>& g, double now) noexcept {
-    if (pending && now >= ready_at) {
-      std::optional<gaze::GazePoint> out = pending;
-      pending.reset();
+    if (has_pending && now >= ready_at) {
+      has_pending = false;
       ++delivered;
-      return out;
+      return pending;
     }
-    if (!pending) {
+    if (!has_pending) {
       if (auto p = tissue_point(arm->T_base_tool(), plane_z, g)) {
         const double n = p->norm();
         pending = gaze::GazePoint{now, Vec3<double>(*p * (1.0 + sigma * rng.normal() / n))};
+        has_pending = true;
         ready_at = now + period_s;
       }
     }
