@@ -262,11 +262,9 @@ TEST(Intention, TheScreenMarginIsAHysteresis) {
 TEST(Intention, EveryTransitionOfARandomGazeIsExplainedByTheTruth) {
   // Ten-minute sessions of the tracker's random process (fixations, saccades, blinks, one-eye
   // drop-outs, look-aways, connection losses) against its ground truth.
-#if defined(TROCAR_SANITIZE) || defined(__SANITIZE_ADDRESS__)
-  const int sessions = 2, slots = 60 * 120;
-#else
+  // Full length under the sanitizers too: shorter sessions may see no missing-data transition at all
+  // (about one a minute with the simulator's 1 % drops), and the whole run costs a few seconds.
   const int sessions = 10, slots = 60 * 600;
-#endif
   int counts[8] = {};
   for (int seed = 0; seed < sessions; ++seed) {
     sim::EyeTrackerConfig cfg;

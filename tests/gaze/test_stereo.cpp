@@ -103,11 +103,8 @@ TEST(GazeStereo, DepthOnTexturedPlanesIsWithinTheNoiseOfTheTruth) {
   Rng rng(42);
   int accepted = 0, trials = 0, within = 0;
   std::vector<double> err_px;
-#if defined(TROCAR_SANITIZE) || defined(__SANITIZE_ADDRESS__)
-  const int scenes = 2;
-#else
+  // All twelve under the sanitizers too: the acceptance and coverage rates are statistics over them.
   const int scenes = 12;
-#endif
   for (int s = 0; s < scenes; ++s) {
     const cv::Mat tex = texture(names[s % 6], 100 + s);
     PlaneScene p;
