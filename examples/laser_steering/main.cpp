@@ -39,8 +39,8 @@ double segment_distance(const Vec2<double>& p, const Vec2<double>& a, const Vec2
 }
 
 /// The calibration of a design drawing (Tamadazte 2014 §V.B: nothing measured): cameras at (+-20, -4, 1) mm,
-/// (true: (+-19, -5, 0) mm) looking 50 mm ahead, the nominal focal length of a 0.2 rad field plus 5 %, the principal
-/// point at the image centre; D identified in the images with those F.
+/// (true: (+-19, -5, 0) mm) looking 50 mm ahead, the nominal focal length of a 0.2 rad field plus 5 %, the
+/// principal point at the image centre; D identified in the images with those F.
 struct Calibration {
   Mat3<double> F_0L, F_0R, F_LR;
 };
