@@ -21,6 +21,26 @@
 
 namespace trocar::vision {
 
+namespace detail {
+/// Systematic resampling (one uniform draw, then equal steps over the cumulative weights): out[i]
+/// is a copy of the particle of `in` whose weight interval holds the i-th step. `cumulative` and
+/// `out` are preallocated to in.size(); the weights need not be normalised.
+template <class P, class S>
+void systematic_resample(const std::vector<P>& in, std::vector<S>& cumulative, std::vector<P>& out,
+                         Rng& rng) noexcept {
+  const std::size_t n = in.size();
+  S c = S(0);
+  for (std::size_t i = 0; i < n; ++i) cumulative[i] = (c += in[i].weight);
+  const S step = c / S(n);
+  S u = S(rng.uniform()) * step;
+  std::size_t j = 0;
+  for (std::size_t i = 0; i < n; ++i, u += step) {
+    while (j + 1 < n && cumulative[j] < u) ++j;
+    out[i] = in[j];
+  }
+}
+}  // namespace detail
+
 /// Settings of an InstrumentTracker (SI units; pixels where named).
 struct InstrumentTrackerConfig {
   double radius_m{0.0025};          ///< shaft radius (a 5 mm instrument), > 0
@@ -366,16 +386,7 @@ class InstrumentTracker {
   }
 
   void resample() noexcept {
-    const std::size_t n = particles_.size();
-    S c = S(0);
-    for (std::size_t i = 0; i < n; ++i) cumulative_[i] = (c += particles_[i].weight);
-    const S step = c / S(n);
-    S u = S(rng_.uniform()) * step;
-    std::size_t j = 0;
-    for (std::size_t i = 0; i < n; ++i, u += step) {
-      while (j + 1 < n && cumulative_[j] < u) ++j;
-      next_[i] = particles_[j];
-    }
+    detail::systematic_resample(particles_, cumulative_, next_, rng_);
     particles_.swap(next_);
   }
 
@@ -578,16 +589,7 @@ class InstrumentTracker {
   }
 
   void tip_resample() noexcept {
-    const std::size_t n = tips_.size();
-    S c = S(0);
-    for (std::size_t i = 0; i < n; ++i) tip_cumulative_[i] = (c += tips_[i].weight);
-    const S step = c / S(n);
-    S u = S(rng_.uniform()) * step;
-    std::size_t j = 0;
-    for (std::size_t i = 0; i < n; ++i, u += step) {
-      while (j + 1 < n && tip_cumulative_[j] < u) ++j;
-      tips_next_[i] = tips_[j];
-    }
+    detail::systematic_resample(tips_, tip_cumulative_, tips_next_, rng_);
     tips_.swap(tips_next_);
   }
 
